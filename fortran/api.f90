@@ -1,0 +1,257 @@
+!> THE f2py surface of tapdem: intrinsic arguments only, a status code `ierr` last (0 = success);
+!> the message of the last failure comes from api_error_message. Nothing here stops the process.
+!> Arrays are Fortran-ordered (3, n): numpy passes an (n, 3) C-ordered array as `arr.T`.
+module tapdem_api
+  use tapdem_kinds, only: dp, ip, i8
+  use tapdem_errors
+  use tapdem_params
+  use tapdem_namelist_io
+  use tapdem_state, only: prm, initialised, n, x, img, v, w, f, tq, rad, dt, time, nstep, box, msd_on, msd_sum, &
+                          msd_steps, n_rebuilds, shortcuts, floor_u, wall_u, motion
+  use tapdem_neighbours, only: npairs, count_missed_contacts
+  use tapdem_integ2, only: integrate
+  use tapdem_boundaries, only: start_tap_motion
+  use tapdem_contact_law, only: tangential_force
+  use tapdem_observables
+  use tapdem_protocol
+  implicit none
+  private
+  public :: api_parse, api_error_message, api_get_real, api_get_int, api_get_str, api_names, api_time_step, &
+            api_stability, api_lattice, api_setup, api_step, api_get_state, api_get_forces, api_scalars, &
+            api_start_tap, api_msd, api_set_shortcuts, api_check_table, api_tangential_path, api_release, &
+            api_num_particles
+
+  type(params_t), save :: parsed       !< the scene of the last successful api_parse
+
+contains
+
+  !> Parse and validate a whole namelist text (two title lines, then records); it becomes the
+  !> scene used by api_setup. ierr: 1 a record could not be read, 2 a value is not allowed.
+  subroutine api_parse(text, ierr)
+    character(len=*), intent(in) :: text
+    integer(ip), intent(out) :: ierr
+    type(params_t) :: p
+    call clear_error()
+    call parse_namelist_text(text, p, ierr)
+    if (ierr == TAPDEM_OK) parsed = p
+  end subroutine api_parse
+
+  subroutine api_error_message(msg)
+    character(len=1024), intent(out) :: msg
+    msg = last_error()
+  end subroutine api_error_message
+
+  !> A resolved real parameter of the parsed scene by namelist name; k is the group for radius.
+  subroutine api_get_real(name, k, value, ierr)
+    character(len=*), intent(in) :: name
+    integer(ip), intent(in) :: k
+    real(dp), intent(out) :: value
+    integer(ip), intent(out) :: ierr
+    logical :: ok
+    call param_real(parsed, name, k, value, ok)
+    ierr = TAPDEM_OK
+    if (.not. ok) call set_error(ierr, TAPDEM_ERR_VALUE, 'no real parameter named ' // trim(name))
+  end subroutine api_get_real
+
+  subroutine api_get_int(name, k, value, ierr)
+    character(len=*), intent(in) :: name
+    integer(ip), intent(in) :: k
+    integer(ip), intent(out) :: value
+    integer(ip), intent(out) :: ierr
+    logical :: ok
+    call param_int(parsed, name, k, value, ok)
+    ierr = TAPDEM_OK
+    if (.not. ok) call set_error(ierr, TAPDEM_ERR_VALUE, 'no integer parameter named ' // trim(name))
+  end subroutine api_get_int
+
+  subroutine api_get_str(name, value, ierr)
+    character(len=*), intent(in) :: name
+    character(len=64), intent(out) :: value
+    integer(ip), intent(out) :: ierr
+    logical :: ok
+    call param_str(parsed, name, value, ok)
+    ierr = TAPDEM_OK
+    if (.not. ok) call set_error(ierr, TAPDEM_ERR_VALUE, 'no string parameter named ' // trim(name))
+  end subroutine api_get_str
+
+  !> Known namelist names of a role ('u' used, 'g' ignored, 'z' ignored but must be 0,
+  !> 'x' tapdem extensions, 'p' ignored names present in the last parsed text), as "name:kind ...".
+  subroutine api_names(role, names)
+    character(len=1), intent(in) :: role
+    character(len=1024), intent(out) :: names
+    if (role == 'p') then
+      names = ignored_present()
+    else
+      names = known_names(role)
+    end if
+  end subroutine api_names
+
+  !> Time step of the parsed scene [s] (thesis Eq. 2.10 when dt = 0).
+  subroutine api_time_step(value)
+    real(dp), intent(out) :: value
+    value = time_step(parsed)
+  end subroutine api_time_step
+
+  !> omega*dt of the stiffest contact mode of the parsed scene, its name, and the accepted limit.
+  subroutine api_stability(wdt, which, limit)
+    real(dp), intent(out) :: wdt, limit
+    character(len=64), intent(out) :: which
+    call stiffest_omega_dt(parsed, wdt, which)
+    limit = STABILITY_LIMIT
+  end subroutine api_stability
+
+  subroutine api_num_particles(value)
+    integer(ip), intent(out) :: value
+    value = n_free(parsed)
+  end subroutine api_num_particles
+
+  !> Lattice start for the parsed scene (positions (3,np) and radii).
+  subroutine api_lattice(np, xo, ro, seed, ierr)
+    integer(ip), intent(in) :: np
+    real(dp), intent(out) :: xo(3, np), ro(np)
+    integer(ip), intent(in) :: seed
+    integer(ip), intent(out) :: ierr
+    call clear_error()
+    call place_on_lattice(parsed, np, xo, ro, seed, ierr)
+  end subroutine api_lattice
+
+  !> Start a simulation of the parsed scene from positions, full-step velocities and spins at t = 0.
+  subroutine api_setup(np, x0, v0, w0, r0, ierr)
+    integer(ip), intent(in) :: np
+    real(dp), intent(in) :: x0(3, np), v0(3, np), w0(3, np), r0(np)
+    integer(ip), intent(out) :: ierr
+    call clear_error()
+    call setup_simulation(parsed, np, x0, v0, w0, r0, ierr)
+  end subroutine api_setup
+
+  !> Advance nsteps velocity-Verlet steps.
+  subroutine api_step(nsteps, ierr)
+    integer(i8), intent(in) :: nsteps
+    integer(ip), intent(out) :: ierr
+    call clear_error()
+    if (.not. initialised) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'step: no simulation is set up'); return
+    end if
+    if (nsteps < 0) then
+      call set_error(ierr, TAPDEM_ERR_VALUE, 'step: the number of steps must be >= 0'); return
+    end if
+    call integrate(nsteps, ierr)
+  end subroutine api_step
+
+  !> Copies of the state: wrapped positions, unwrapped positions, full-step velocities and spins,
+  !> periodic images, radii.
+  subroutine api_get_state(np, xo, xu, vo, wo, io, ro, ierr)
+    integer(ip), intent(in) :: np
+    real(dp), intent(out) :: xo(3, np), xu(3, np), vo(3, np), wo(3, np), ro(np)
+    integer(ip), intent(out) :: io(3, np)
+    integer(ip), intent(out) :: ierr
+    integer(ip) :: i
+    if (.not. initialised .or. np /= n) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'get_state: no simulation of this size is set up'); return
+    end if
+    ierr = TAPDEM_OK
+    xo = x
+    io = img
+    do i = 1, n
+      xu(:, i) = x(:, i) + img(:, i) * box
+    end do
+    call full_step_velocities(vo, wo)
+    ro = rad
+  end subroutine api_get_state
+
+  subroutine api_get_forces(np, fo, to, ierr)
+    integer(ip), intent(in) :: np
+    real(dp), intent(out) :: fo(3, np), to(3, np)
+    integer(ip), intent(out) :: ierr
+    if (.not. initialised .or. np /= n) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'get_forces: no simulation of this size is set up'); return
+    end if
+    ierr = TAPDEM_OK
+    fo = f
+    to = tq
+  end subroutine api_get_forces
+
+  !> Scalars: 1 time [s], 2 dt [s], 3 steps, 4 kinetic energy [J], 5 elastic energy [J],
+  !> 6 gravitational energy [J], 7 pairs in the Verlet table, 8 particle contacts, 9 wall contacts,
+  !> 10 max overlap [m], 11 table rebuilds, 12 floor y displacement [m], 13 floor x displacement [m],
+  !> 14 wall x displacement [m], 15 tap in progress (0/1).
+  subroutine api_scalars(out, ierr)
+    real(dp), intent(out) :: out(15)
+    integer(ip), intent(out) :: ierr
+    integer(ip) :: npc, nwc
+    real(dp) :: mo
+    out = 0.0_dp
+    if (.not. initialised) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'scalars: no simulation is set up'); return
+    end if
+    ierr = TAPDEM_OK
+    call contact_stats(npc, nwc, mo)
+    out = [time, dt, real(nstep, dp), kinetic_energy(), elastic_energy(), gravitational_energy(), &
+           real(npairs, dp), real(npc, dp), real(nwc, dp), mo, real(n_rebuilds, dp), floor_u(2), floor_u(1), &
+           wall_u(1), merge(1.0_dp, 0.0_dp, motion /= 0)]
+  end subroutine api_scalars
+
+  !> Begin one half-sine tap now: direction 1 vertical, 2 horizontal; gamma = tap intensity.
+  subroutine api_start_tap(direction, gamma, ierr)
+    integer(ip), intent(in) :: direction
+    real(dp), intent(in) :: gamma
+    integer(ip), intent(out) :: ierr
+    call clear_error()
+    if (.not. initialised) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'tap: no simulation is set up'); return
+    end if
+    call start_tap_motion(direction, gamma, ierr)
+  end subroutine api_start_tap
+
+  !> MSD sums of thesis Eq. 2.8: enable (1) or disable (0) accumulation, optionally reset them;
+  !> returns the sums [m^2] and the number of steps accumulated. enable = -1 leaves it as it is.
+  subroutine api_msd(enable, reset, sums, steps)
+    integer(ip), intent(in) :: enable, reset
+    real(dp), intent(out) :: sums(3)
+    integer(i8), intent(out) :: steps
+    if (enable == 0) msd_on = .false.
+    if (enable == 1) msd_on = .true.
+    if (reset /= 0) then
+      msd_sum = 0.0_dp; msd_steps = 0
+    end if
+    sums = msd_sum
+    steps = msd_steps
+  end subroutine api_msd
+
+  !> 1: skip what the scene does not need (default); 0: evaluate the full model everywhere.
+  subroutine api_set_shortcuts(flag)
+    integer(ip), intent(in) :: flag
+    shortcuts = flag /= 0
+  end subroutine api_set_shortcuts
+
+  !> O(N^2) audit: contacts missing from the Verlet table or the wall lists, and all contacts.
+  subroutine api_check_table(missed, contacts, ierr)
+    integer(ip), intent(out) :: missed, contacts
+    integer(ip), intent(out) :: ierr
+    missed = 0; contacts = 0
+    if (.not. initialised) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'check_table: no simulation is set up'); return
+    end if
+    ierr = TAPDEM_OK
+    call count_missed_contacts(missed, contacts)
+  end subroutine api_check_table
+
+  !> Drive the tangential kernel along a prescribed path of slip increments ds(:,k) under normal
+  !> forces fn(k), contact normal (0,1,0); returns the stored force after every increment.
+  subroutine api_tangential_path(m, ds, fn, mu, kt0, gexp, s_out)
+    integer(ip), intent(in) :: m
+    real(dp), intent(in) :: ds(3, m), fn(m), mu, kt0, gexp
+    real(dp), intent(out) :: s_out(3, m)
+    real(dp) :: s(3), tstar, nold
+    integer(ip) :: dir, k
+    s = 0.0_dp; tstar = 0.0_dp; nold = 0.0_dp; dir = 0
+    do k = 1, m
+      call tangential_force([0.0_dp, 1.0_dp, 0.0_dp], ds(:, k), fn(k), mu, kt0, gexp, s, tstar, dir, nold)
+      s_out(:, k) = s
+    end do
+  end subroutine api_tangential_path
+
+  subroutine api_release()
+    call release_simulation()
+  end subroutine api_release
+end module tapdem_api

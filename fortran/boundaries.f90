@@ -1,0 +1,92 @@
+!> Floor and wall kinematics of a tap (PHYSICS.md D7) and the periodic wrap with image counters (D11).
+module tapdem_boundaries
+  use tapdem_kinds, only: dp, ip
+  use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, TAPDEM_ERR_STATE, set_error
+  use tapdem_params, only: PI, WALLS_PERIODIC, WALLS_SOLID_MOVING, TAP_VERTICAL, TAP_HORIZONTAL
+  use tapdem_state
+  implicit none
+  private
+  public :: start_tap_motion, advance_boundaries, wrap_periodic, tap_displacement
+
+contains
+
+  !> Begin one half-sine tap at the current time: direction 1 vertical (floor in y, walls too if
+  !> they are "solid-moving"), 2 horizontal (floor and solid walls together in x).
+  !> Amplitude A = Gamma*g/(2 pi f)^2, duration 1/(2f).
+  subroutine start_tap_motion(direction, gamma, ierr)
+    integer(ip), intent(in) :: direction
+    real(dp), intent(in) :: gamma
+    integer(ip), intent(out) :: ierr
+    ierr = TAPDEM_OK
+    if (direction /= TAP_VERTICAL .and. direction /= TAP_HORIZONTAL) then
+      call set_error(ierr, TAPDEM_ERR_VALUE, 'tap direction must be 1 (vertical) or 2 (horizontal)'); return
+    end if
+    if (motion /= 0) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'a tap is already in progress'); return
+    end if
+    if (.not. (gamma >= 0.0_dp)) then
+      call set_error(ierr, TAPDEM_ERR_VALUE, 'gamma must be >= 0'); return
+    end if
+    motion = direction
+    motion_t0 = time
+    motion_omega = 2.0_dp * PI * prm%tap_frequency
+    motion_amp = gamma * norm2(grav) / motion_omega**2
+  end subroutine start_tap_motion
+
+  !> Floor and wall displacement at time t of the current tap program.
+  pure subroutine tap_displacement(t, uf, uw)
+    real(dp), intent(in) :: t
+    real(dp), intent(out) :: uf(3), uw(3)
+    real(dp) :: s, a
+    uf = 0.0_dp; uw = 0.0_dp
+    if (motion == 0) return
+    s = t - motion_t0
+    if (s < 0.0_dp .or. s * motion_omega >= PI) return
+    a = motion_amp * sin(motion_omega * s)
+    if (motion == TAP_VERTICAL) then
+      uf(2) = a
+      if (prm%lateral_walls == WALLS_SOLID_MOVING) uw(2) = a
+    else
+      uf(1) = a
+      if (prm%lateral_walls /= WALLS_PERIODIC) uw(1) = a
+    end if
+  end subroutine tap_displacement
+
+  !> Move the boundaries to the current time; their velocity over the step is the displacement
+  !> difference over dt (the prescribed motion's mean velocity, used in the slip increment).
+  !> Returns the largest boundary displacement of the step (it counts in the Verlet trigger).
+  subroutine advance_boundaries(dmove)
+    real(dp), intent(out) :: dmove
+    real(dp) :: uf(3), uw(3)
+    if (motion == 0) then
+      floor_v = 0.0_dp; wall_v = 0.0_dp; dmove = 0.0_dp
+      return
+    end if
+    call tap_displacement(time, uf, uw)
+    floor_v = (uf - floor_u) / dt
+    wall_v = (uw - wall_u) / dt
+    dmove = max(norm2(uf - floor_u), norm2(uw - wall_u))
+    floor_u = uf
+    wall_u = uw
+    if ((time - motion_t0) * motion_omega >= PI) then
+      motion = 0                     ! the half-sine is over: the boundary is back at rest at 0
+    end if
+  end subroutine advance_boundaries
+
+  !> Wrap positions into [0, L) in x and z and count the images.
+  subroutine wrap_periodic()
+    integer(ip) :: i, k
+    if (.not. periodic) return
+    do i = 1, n
+      do k = 1, 3, 2
+        if (x(k, i) < 0.0_dp) then
+          x(k, i) = x(k, i) + box(k)
+          img(k, i) = img(k, i) - 1
+        else if (x(k, i) >= box(k)) then
+          x(k, i) = x(k, i) - box(k)
+          img(k, i) = img(k, i) + 1
+        end if
+      end do
+    end do
+  end subroutine wrap_periodic
+end module tapdem_boundaries

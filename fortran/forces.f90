@@ -1,0 +1,131 @@
+!> Force evaluation: the pair loop over the Verlet table and the wall contacts, both calling the
+!> kernels of tapdem_contact_law. Only what the scene needs is evaluated: no tangential law or
+!> torques when every friction coefficient is zero, no lateral walls when they are periodic.
+module tapdem_forces
+  use tapdem_kinds, only: dp, ip
+  use tapdem_state
+  use tapdem_contact_law, only: normal_force, tangential_force
+  use tapdem_neighbours
+  implicit none
+  private
+  public :: compute_forces, wall_geometry
+
+contains
+
+  !> Contact forces and torques at the current positions. `slip_dt` multiplies the half-step
+  !> relative velocity into the slip increment (dt during stepping, 0 at setup).
+  subroutine compute_forces(slip_dt)
+    real(dp), intent(in) :: slip_dt
+    integer(ip) :: i, j, a, k, q
+    real(dp) :: xi(3), ri, d(3), r2, rs, r, delta, nrm(3), fn, fc(3), vc(3), ds(3), s(3), lev(3)
+    logical :: tang
+
+    tang = tangential_on .or. .not. shortcuts
+    f = 0.0_dp
+    if (tang) tq = 0.0_dp
+
+    do i = 1, n
+      xi = x(:, i)
+      ri = rad(i)
+      do a = first(i), first(i + 1) - 1
+        j = partner(a)
+        d = x(:, j) - xi
+        call min_image(d)
+        r2 = d(1)**2 + d(2)**2 + d(3)**2
+        rs = ri + rad(j)
+        if (r2 >= rs * rs) then
+          if (h_dmax(a) /= 0.0_dp) then        ! geometric separation erases the history (D1)
+            h_dmax(a) = 0.0_dp; h_s(:, a) = 0.0_dp; h_tstar(a) = 0.0_dp; h_nold(a) = 0.0_dp; h_dir(a) = 0
+          end if
+          cycle
+        end if
+        r = sqrt(r2)
+        delta = rs - r
+        nrm = d / r
+        call normal_force(delta, k1, unl, slope_mode, slope, h_dmax(a), fn)
+        fc = -fn * nrm                          ! on i
+        if (tang) then
+          ! slip of j's contact point relative to i's (PHYSICS.md 2.3 step 3), lever arm = R (D4)
+          lev = rad(j) * w(:, j) + ri * w(:, i)
+          vc = (v(:, j) - v(:, i)) - cross(lev, nrm)
+          ds = (vc - (vc(1)*nrm(1) + vc(2)*nrm(2) + vc(3)*nrm(3)) * nrm) * slip_dt
+          s = h_s(:, a)
+          call tangential_force(nrm, ds, fn, mu, kt0, gexp, s, h_tstar(a), h_dir(a), h_nold(a))
+          h_s(:, a) = s
+          fc = fc + s
+          ! tau_i = R_i n x S, tau_j = R_j n x S (step 9)
+          lev = cross(nrm, s)
+          tq(:, i) = tq(:, i) + ri * lev
+          tq(:, j) = tq(:, j) + rad(j) * lev
+        end if
+        f(:, i) = f(:, i) + fc
+        f(:, j) = f(:, j) - fc
+      end do
+    end do
+
+    do k = 1, N_WALLS
+      if (.not. wall_active(k)) cycle
+      do q = 1, wall_count(k)
+        i = wall_list(q, k)
+        call wall_contact(k, i, slip_dt, tang)
+      end do
+    end do
+  end subroutine compute_forces
+
+  !> Overlap and normal (particle -> wall) of sphere i with wall k, and the wall's velocity.
+  pure subroutine wall_geometry(k, i, delta, nrm, vw)
+    integer, intent(in) :: k
+    integer(ip), intent(in) :: i
+    real(dp), intent(out) :: delta, nrm(3), vw(3)
+    nrm = 0.0_dp
+    select case (k)
+    case (1)
+      delta = rad(i) - (x(2, i) - floor_u(2)); nrm(2) = -1.0_dp; vw = floor_v
+    case (2)
+      delta = rad(i) - (x(1, i) - wall_u(1)); nrm(1) = -1.0_dp; vw = wall_v
+    case (3)
+      delta = rad(i) - (box(1) + wall_u(1) - x(1, i)); nrm(1) = 1.0_dp; vw = wall_v
+    case (4)
+      delta = rad(i) - (x(3, i) - wall_u(3)); nrm(3) = -1.0_dp; vw = wall_v
+    case default
+      delta = rad(i) - (box(3) + wall_u(3) - x(3, i)); nrm(3) = 1.0_dp; vw = wall_v
+    end select
+  end subroutine wall_geometry
+
+  !> One sphere-wall contact: the same law with the boundary parameters, m* = m (D5).
+  subroutine wall_contact(k, i, slip_dt, tang)
+    integer, intent(in) :: k
+    integer(ip), intent(in) :: i
+    real(dp), intent(in) :: slip_dt
+    logical, intent(in) :: tang
+    real(dp) :: delta, nrm(3), vw(3), fn, fc(3), vc(3), ds(3), s(3)
+    call wall_geometry(k, i, delta, nrm, vw)
+    if (delta <= 0.0_dp) then
+      if (wh_dmax(k, i) /= 0.0_dp) then
+        wh_dmax(k, i) = 0.0_dp; wh_s(:, k, i) = 0.0_dp; wh_tstar(k, i) = 0.0_dp; wh_nold(k, i) = 0.0_dp
+        wh_dir(k, i) = 0
+      end if
+      return
+    end if
+    call normal_force(delta, k1b, unlb, slope_mode, slopeb, wh_dmax(k, i), fn)
+    fc = -fn * nrm
+    if (tang) then
+      vc = vw - v(:, i) - cross(rad(i) * w(:, i), nrm)
+      ds = (vc - (vc(1)*nrm(1) + vc(2)*nrm(2) + vc(3)*nrm(3)) * nrm) * slip_dt
+      s = wh_s(:, k, i)
+      call tangential_force(nrm, ds, fn, mub, kt0b, gexp, s, wh_tstar(k, i), wh_dir(k, i), wh_nold(k, i))
+      wh_s(:, k, i) = s
+      fc = fc + s
+      tq(:, i) = tq(:, i) + rad(i) * cross(nrm, s)
+    end if
+    f(:, i) = f(:, i) + fc
+  end subroutine wall_contact
+
+  pure function cross(a, b) result(c)
+    real(dp), intent(in) :: a(3), b(3)
+    real(dp) :: c(3)
+    c(1) = a(2)*b(3) - a(3)*b(2)
+    c(2) = a(3)*b(1) - a(1)*b(3)
+    c(3) = a(1)*b(2) - a(2)*b(1)
+  end function cross
+end module tapdem_forces

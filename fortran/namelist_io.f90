@@ -1,0 +1,772 @@
+!> The legacy input reader: two free-text title lines, then `&var name = value /comment` records
+!> (thesis Appendix B). Every variable of the thesis file is known; the ones tapdem does not use
+!> are accepted and reported as ignored. tapdem's own additions (walls, tapdir, gamma, ...) use the
+!> same record syntax. Errors name the line and the variable; nothing here stops the process.
+module tapdem_namelist_io
+  use tapdem_kinds, only: dp, ip
+  use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_PARSE, TAPDEM_ERR_VALUE, TAPDEM_ERR_IO, set_error, last_error, &
+                           MSG_LEN
+  use tapdem_params
+  implicit none
+  private
+  public :: parse_namelist_text, read_namelist_file, param_real, param_int, param_str, known_names, &
+            ignored_present
+
+  integer, parameter :: NAME_LEN = 8
+  !> name, kind (i integer, r real, s string), role (u used, x tapdem extension, g ignored, z ignored but must be 0)
+  integer, parameter :: N_KNOWN = 83
+  character(len=NAME_LEN), parameter :: KNOWN(N_KNOWN) = [character(len=NAME_LEN) :: &
+    'np', 'ntcol', 'nrcg', 'number', 'nxby0', 'nzby0', 'nxby1', 'nzby1', 'nxbz0', 'nybz0', 'nxbz1', &
+    'nybz1', 'nybx0', 'nzbx0', 'nybx1', 'nzbx1', 'nfix', 'nzcyl', 'nycyl', &
+    'dt', 'search', 'ycell', 'xyrat', 'zyrat', 'skn1', 'elast', 'slope', 'ratk', 'fmu', 'fmub', 'power', &
+    'rmassz', 'gravx', 'gravy', 'gravz', 'skn1b', 'elastb', 'slopeb', 'vamp', 'frq', 'tbump', 'tpour', &
+    'tmax', 't2move', 'radius', 'finis', &
+    'bdry', 'ncmax', 'nout', 'nczero', 'nvel', 'nyzone', 'mzcell', 'nycell', 'itervm', 'icoord', 'itty', &
+    'ixyz', 'istart', 'dtout', 'dtdump', 'tzero', 'vseed', 'tstart', 'draddt', &
+    'vave', 'vxzero', 'vyzero', 'vzzero', 'vxby0', 'vxby1', 'vyby0', 'vyby1', 'vyfloor', &
+    'walls', 'tapdir', 'gamma', 'islope', 'imsd', 'seed', 'xcell', 'zcell', 'rho']
+  character(len=1), parameter :: KIND_OF(N_KNOWN) = [character(len=1) :: &
+    'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', &
+    'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', &
+    'r', 'r', 'r', 'r', 'r', 'r', 'r', &
+    'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'r', 'r', 'r', 'r', 'r', 'r', &
+    'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', &
+    's', 's', 'r', 'i', 'i', 'i', 'r', 'r', 'r']
+  character(len=1), parameter :: ROLE(N_KNOWN) = [character(len=1) :: &
+    'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', &
+    'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', &
+    'u', 'u', 'u', 'u', 'u', 'u', 'u', &
+    'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', &
+    'z', 'z', 'z', 'z', 'z', 'z', 'z', 'z', 'z', &
+    'x', 'x', 'x', 'x', 'x', 'x', 'x', 'x', 'x']
+
+  integer, save :: given_line(N_KNOWN) = 0     !< line of the last assignment to each name (0 = not given)
+  character(len=MSG_LEN), save :: ignored_list = ''
+
+contains
+
+  !> Names of one role as a space-separated list: role 'u' used, 'g' ignored, 'z' ignored (must be 0),
+  !> 'x' tapdem extensions; kind is appended as name:kind.
+  function known_names(which) result(s)
+    character(len=1), intent(in) :: which
+    character(len=MSG_LEN) :: s
+    integer :: k
+    s = ''
+    do k = 1, N_KNOWN
+      if (ROLE(k) == which) s = trim(s) // ' ' // trim(KNOWN(k)) // ':' // KIND_OF(k)
+    end do
+    s = adjustl(s)
+  end function known_names
+
+  !> Ignored legacy names that the last parsed text assigned.
+  function ignored_present() result(s)
+    character(len=MSG_LEN) :: s
+    s = adjustl(ignored_list)
+  end function ignored_present
+
+  !> Read a namelist file into p (defaults first). ierr /= 0 with a message naming the line on failure.
+  subroutine read_namelist_file(path, overrides, p, ierr)
+    character(len=*), intent(in) :: path, overrides
+    type(params_t), intent(out) :: p
+    integer(ip), intent(out) :: ierr
+    integer :: u, ios, fsize
+    integer(ip) :: code
+    character(len=:), allocatable :: text
+    character(len=256) :: iom
+    open(newunit=u, file=path, status='old', access='stream', form='unformatted', action='read', &
+         iostat=ios, iomsg=iom)
+    if (ios /= 0) then
+      call set_error(ierr, TAPDEM_ERR_IO, 'cannot open input file ' // trim(path) // ': ' // trim(iom)); return
+    end if
+    inquire(unit=u, size=fsize)
+    allocate(character(len=max(fsize, 0)) :: text)
+    if (fsize > 0) read(u, iostat=ios, iomsg=iom) text
+    close(u)
+    if (ios /= 0) then
+      call set_error(ierr, TAPDEM_ERR_IO, 'cannot read input file ' // trim(path) // ': ' // trim(iom)); return
+    end if
+    call parse_namelist_text(text, p, ierr, overrides)
+    if (ierr /= TAPDEM_OK) then
+      code = ierr
+      call set_error(ierr, code, trim(path) // ': ' // trim(last_error()))
+    end if
+  end subroutine read_namelist_file
+
+  !> Parse a whole input text: lines 1-2 are titles; then records. Defaults for everything not given.
+  subroutine parse_namelist_text(text, p, ierr, overrides)
+    character(len=*), intent(in) :: text
+    character(len=*), intent(in), optional :: overrides   !< extra records applied after the file
+    type(params_t), intent(out) :: p
+    integer(ip), intent(out) :: ierr
+
+    ! ---- the namelist group: legacy names of the thesis code, then tapdem's additions
+    integer :: np, ntcol, nrcg, number(MAX_GROUPS), nxby0, nzby0, nxby1, nzby1, nxbz0, nybz0, nxbz1, nybz1, &
+               nybx0, nzbx0, nybx1, nzbx1, nfix, nzcyl, nycyl
+    real(dp) :: dt, search, ycell, xyrat, zyrat, skn1, elast, slope, ratk, fmu, fmub, power, rmassz, gravx, &
+                gravy, gravz, skn1b, elastb, slopeb, vamp, frq, tbump, tpour, tmax, t2move, radius(MAX_GROUPS), &
+                finis
+    integer :: bdry, ncmax, nout, nczero, nvel, nyzone, mzcell, nycell, itervm, icoord, itty, ixyz, istart
+    real(dp) :: dtout, dtdump, tzero, vseed, tstart, draddt, vave, vxzero, vyzero, vzzero, vxby0, vxby1, &
+                vyby0, vyby1, vyfloor
+    character(len=32) :: walls, tapdir
+    real(dp) :: gamma, xcell, zcell, rho
+    integer :: islope, imsd, seed
+    namelist /var/ np, ntcol, nrcg, number, nxby0, nzby0, nxby1, nzby1, nxbz0, nybz0, nxbz1, nybz1, &
+                   nybx0, nzbx0, nybx1, nzbx1, nfix, nzcyl, nycyl, &
+                   dt, search, ycell, xyrat, zyrat, skn1, elast, slope, ratk, fmu, fmub, power, rmassz, gravx, &
+                   gravy, gravz, skn1b, elastb, slopeb, vamp, frq, tbump, tpour, tmax, t2move, radius, finis, &
+                   bdry, ncmax, nout, nczero, nvel, nyzone, mzcell, nycell, itervm, icoord, itty, ixyz, istart, &
+                   dtout, dtdump, tzero, vseed, tstart, draddt, vave, vxzero, vyzero, vzzero, vxby0, vxby1, &
+                   vyby0, vyby1, vyfloor, walls, tapdir, gamma, islope, imsd, seed, xcell, zcell, rho
+
+    type(params_t) :: d
+    integer :: pos, lineno, line_start, rec_line, nb, acc, g, ios, idx_given(MAX_GROUPS)
+    character(len=:), allocatable :: line, rec
+    character(len=512) :: iom
+    character(len=MSG_LEN) :: buf
+    logical :: in_record, done
+    character(len=16) :: where_
+
+    ierr = TAPDEM_OK
+    given_line = 0
+    ignored_list = ''
+    idx_given = 0
+
+    ! ---- defaults: the params_t defaults expressed in legacy variables
+    np = -1
+    ntcol = d%steps_per_collision; nrcg = d%n_taps
+    number = 0; number(1) = d%group_count(1)
+    radius = 0.0_dp; radius(1) = d%group_radius(1)
+    nxby0 = 0; nzby0 = 0; nxby1 = 0; nzby1 = 0; nxbz0 = 0; nybz0 = 0; nxbz1 = 0; nybz1 = 0
+    nybx0 = 0; nzbx0 = 0; nybx1 = 0; nzbx1 = 0; nfix = 0; nzcyl = 0; nycyl = 0
+    dt = d%time_step; search = d%search_distance; ycell = d%box(2)
+    xyrat = d%box(1) / d%box(2); zyrat = d%box(3) / d%box(2)
+    skn1 = d%normal_stiffness; elast = d%restitution; slope = d%unloading_slope
+    ratk = d%tangential_stiffness_ratio; fmu = d%friction; fmub = d%wall_friction; power = d%tangential_exponent
+    rmassz = d%density * 4.0_dp/3.0_dp * PI
+    gravx = d%gravity(1); gravy = d%gravity(2); gravz = d%gravity(3)
+    skn1b = d%wall_normal_stiffness; elastb = d%wall_restitution; slopeb = d%wall_unloading_slope
+    vamp = 0.0_dp; frq = d%tap_frequency; tbump = 0.0_dp; tpour = d%relaxation_time
+    tmax = d%max_time; t2move = d%settle_time; finis = 0.0_dp
+    bdry = 0; ncmax = 0; nout = 0; nczero = 0; nvel = 0; nyzone = 0; mzcell = 0; nycell = 0; itervm = 0
+    icoord = 0; itty = 0; ixyz = 0; istart = 0
+    dtout = 0.0_dp; dtdump = 0.0_dp; tzero = 0.0_dp; vseed = 0.0_dp; tstart = 0.0_dp; draddt = 0.0_dp
+    vave = 0.0_dp; vxzero = 0.0_dp; vyzero = 0.0_dp; vzzero = 0.0_dp; vxby0 = 0.0_dp; vxby1 = 0.0_dp
+    vyby0 = 0.0_dp; vyby1 = 0.0_dp; vyfloor = 0.0_dp
+    walls = walls_name(d%lateral_walls); tapdir = tapdir_name(d%tap_direction)
+    gamma = d%gamma; xcell = d%box(1); zcell = d%box(3); rho = d%density
+    islope = 0; imsd = merge(1, 0, d%msd); seed = d%seed
+
+    ! ---- records, line by line; the overrides come after the file (and after its finis)
+    done = .false.
+    where_ = 'line'
+    call take_text(text, 2)
+    if (ierr /= TAPDEM_OK) return
+    if (present(overrides)) then
+      done = .false.
+      where_ = 'override'
+      call take_text(overrides, 0)
+      if (ierr /= TAPDEM_OK) return
+    end if
+
+    ! ---- resolve legacy variables into the scene
+    call resolve()
+
+  contains
+
+    !> Feed the lines of t to take_line, skipping the first `ntitle` lines.
+    subroutine take_text(t, ntitle)
+      character(len=*), intent(in) :: t
+      integer, intent(in) :: ntitle
+      pos = 1; lineno = 0; in_record = .false.
+      rec = ''; rec_line = 0
+      do while (pos <= len(t) .and. .not. done)
+        line_start = pos
+        do while (pos <= len(t))
+          if (t(pos:pos) == achar(10)) exit
+          pos = pos + 1
+        end do
+        line = t(line_start:pos-1)
+        pos = pos + 1
+        lineno = lineno + 1
+        if (len(line) > 0) then
+          if (line(len(line):len(line)) == achar(13)) line = line(1:len(line)-1)
+        end if
+        if (lineno <= ntitle) cycle                  ! the two free-text title lines
+        call take_line(line, lineno)
+        if (ierr /= TAPDEM_OK) return
+      end do
+      if (in_record) then
+        write(buf, '(a,i0,a)') trim(where_) // ' ', rec_line, ': record is not closed by "/"'
+        call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
+      end if
+    end subroutine take_text
+
+    subroutine take_line(ln, lno)
+      character(len=*), intent(in) :: ln
+      integer, intent(in) :: lno
+      character(len=:), allocatable :: s
+      integer :: slash
+      s = trim(adjustl(ln))
+      if (.not. in_record) then
+        if (len(s) == 0) return
+        if (s(1:1) == '!' .or. s(1:1) == '#') return
+        if (s(1:1) /= '&') then
+          write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': expected a record "&var name = value /", got "', &
+               trim(s(1:min(len(s), 60))), '"'
+          call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
+        end if
+        if (len(s) < 4) then
+          write(buf, '(a,i0,a)') trim(where_) // ' ', lno, ': only the group &var is known'
+          call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
+        end if
+        if (lower(s(2:4)) /= 'var' .or. (len(s) > 4 .and. is_ident_char(s(5:5)))) then
+          write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': unknown group "', trim(s(1:min(len(s), 20))), &
+               '"; only &var is known'
+          call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
+        end if
+        in_record = .true.; rec_line = lno
+        s = s(5:)
+        rec = ''
+      end if
+      slash = find_unquoted(s, '/')
+      if (slash == 0) then
+        rec = rec // ' ' // s
+        return
+      end if
+      rec = rec // ' ' // s(1:slash-1)
+      in_record = .false.
+      call take_record(rec, rec_line)
+    end subroutine take_line
+
+    !> One record body (between "&var" and "/"): check names and value types, then let the Fortran
+    !> namelist reader assign them.
+    subroutine take_record(body, lno)
+      character(len=*), intent(in) :: body
+      integer, intent(in) :: lno
+      integer :: eqs(64), neq, i, k, j, nstart(64), nend(64), idx(64), kn
+      character(len=NAME_LEN) :: nm
+      character(len=:), allocatable :: val, recbuf
+      neq = 0
+      i = 1
+      do while (i <= len(body))
+        if (body(i:i) == "'" .or. body(i:i) == '"') then
+          i = skip_quote(body, i)
+        else if (body(i:i) == '=') then
+          if (neq == size(eqs)) then
+            write(buf, '(a,i0,a)') trim(where_) // ' ', lno, ': too many assignments in one record'
+            call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
+          end if
+          neq = neq + 1; eqs(neq) = i
+        end if
+        i = i + 1
+      end do
+      if (neq == 0) then
+        if (len_trim(body) == 0) return
+        write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': no "name = value" in record "', trim(adjustl(body)), '"'
+        call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
+      end if
+      do k = 1, neq
+        call name_before(body, eqs(k), nstart(k), nend(k), nm, idx(k), lno, where_, ierr)
+        if (ierr /= TAPDEM_OK) return
+        kn = find_known(nm)
+        if (kn == 0) then
+          write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': unknown variable "', trim(nm), &
+               '" (docs/inputs.md lists every known name)'
+          call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
+        end if
+        if (idx(k) /= 0) then
+          if (KNOWN(kn) /= 'number' .and. KNOWN(kn) /= 'radius') then
+            write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': "', trim(nm), '" is a scalar and takes no index'
+            call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
+          end if
+          if (idx(k) < 1 .or. idx(k) > MAX_GROUPS) then
+            write(buf, '(a,i0,a,a,a,i0,a,i0)') trim(where_) // ' ', lno, ': ', trim(nm), '(', idx(k), &
+                 '): group index must be in 1..', MAX_GROUPS
+            call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
+          end if
+          idx_given(idx(k)) = 1
+        end if
+        given_line(kn) = merge(lno, -lno, where_ == 'line')
+        if (ROLE(kn) == 'g' .or. ROLE(kn) == 'z') then
+          if (index(' ' // trim(ignored_list) // ' ', ' ' // trim(KNOWN(kn)) // ' ') == 0) &
+            ignored_list = trim(ignored_list) // ' ' // trim(KNOWN(kn))
+        end if
+      end do
+      ! value of assignment k runs from eqs(k)+1 to the start of the next name
+      do k = 1, neq
+        if (k < neq) then
+          j = nstart(k+1) - 1
+        else
+          j = len(body)
+        end if
+        val = trim(adjustl(body(eqs(k)+1:j)))
+        do while (len(val) > 0)
+          if (val(len(val):len(val)) /= ',') exit
+          val = trim(val(1:len(val)-1))
+        end do
+        kn = find_known(lower(body(nstart(k):nend(k))))
+        call check_value(KNOWN(kn), KIND_OF(kn), val, lno)
+        if (ierr /= TAPDEM_OK) return
+      end do
+      recbuf = '&var ' // body // ' /'
+      read(recbuf, nml=var, iostat=ios, iomsg=iom)
+      if (ios /= 0) then
+        write(buf, '(a,i0,a,a)') trim(where_) // ' ', lno, ': cannot read this record: ', trim(iom)
+        call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
+      end if
+      if (given_line(find_known('finis')) == lno .and. where_ == 'line' .and. finis /= 0.0_dp) done = .true.
+    end subroutine take_record
+
+
+
+    subroutine check_value(nm, knd, val, lno)
+      character(len=*), intent(in) :: nm, knd, val
+      integer, intent(in) :: lno
+      logical :: ok
+      character(len=16) :: what
+      select case (knd)
+      case ('i')
+        ok = is_integer_list(val); what = 'an integer'
+      case ('r')
+        ok = is_real_list(val); what = 'a number'
+      case default
+        ok = len(val) >= 2
+        if (ok) ok = (val(1:1) == "'" .and. val(len(val):len(val)) == "'") .or. &
+                     (val(1:1) == '"' .and. val(len(val):len(val)) == '"')
+        what = 'a quoted string'
+      end select
+      if (.not. ok) then
+        write(buf, '(a,i0,a,a,a,a,a,a,a)') trim(where_) // ' ', lno, ': ', trim(nm), ' must be ', trim(what), ', got "', &
+             val, '"'
+        call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf))
+      end if
+    end subroutine check_value
+
+    subroutine resolve()
+      integer :: kk
+      character(len=:), allocatable :: s
+      ! unsupported legacy features must be off
+      call must_be_zero_i('nfix', nfix, 'fixed particles are not supported')
+      call must_be_zero_i('nzcyl', nzcyl, 'fixed cylinders are not supported')
+      call must_be_zero_i('nycyl', nycyl, 'fixed cylinders are not supported')
+      call must_be_zero_r('vave', vave, 'a random initial velocity spread is not supported')
+      call must_be_zero_r('vxzero', vxzero, 'a mean initial velocity is not supported')
+      call must_be_zero_r('vyzero', vyzero, 'a mean initial velocity is not supported')
+      call must_be_zero_r('vzzero', vzzero, 'a mean initial velocity is not supported')
+      call must_be_zero_r('vxby0', vxby0, 'steady boundary velocities are not supported')
+      call must_be_zero_r('vxby1', vxby1, 'steady boundary velocities are not supported')
+      call must_be_zero_r('vyby0', vyby0, 'steady boundary velocities are not supported')
+      call must_be_zero_r('vyby1', vyby1, 'steady boundary velocities are not supported')
+      call must_be_zero_r('vyfloor', vyfloor, 'a steadily moving floor is not supported')
+      if (ierr /= TAPDEM_OK) return
+
+      ! particle groups: the first groups hold the free particles, the last nb are legacy boundary particles
+      nb = nxby0*nzby0 + nxby1*nzby1 + nxbz0*nybz0 + nxbz1*nybz1 + nybx0*nzbx0 + nybx1*nzbx1
+      if (np < 0) np = sum(number) 
+      if (any(number < 0)) then
+        call set_error(ierr, TAPDEM_ERR_VALUE, with_line('number(k): group counts must be >= 0', 'number'))
+        return
+      end if
+      acc = 0; g = 0
+      do kk = 1, MAX_GROUPS
+        if (acc >= np - nb) exit
+        acc = acc + number(kk); g = kk
+      end do
+      if (acc /= np - nb .or. sum(number) /= np .or. g == 0) then
+        write(buf, '(a,i0,a,i0,a,i0,a)') 'np = ', np, ' must equal the free particles (the first groups number(k)) ' // &
+             'plus the nb = ', nb, ' legacy boundary particles (nxby0*nzby0 + ...); the groups sum to ', &
+             sum(number), ' and no leading groups add up to np - nb'
+        call set_error(ierr, TAPDEM_ERR_VALUE, with_line(trim(buf), 'np')); return
+      end if
+      p%n_groups = g
+      p%group_count = 0; p%group_radius = 0.0_dp
+      p%group_count(1:g) = number(1:g)
+      p%group_radius(1:g) = radius(1:g)
+
+      call exclusive('xcell', 'xyrat'); call exclusive('zcell', 'zyrat')
+      call exclusive('rho', 'rmassz'); call exclusive('gamma', 'vamp')
+      if (ierr /= TAPDEM_OK) return
+      p%box(2) = ycell
+      p%box(1) = merge(xcell, xyrat*ycell, given('xcell'))
+      p%box(3) = merge(zcell, zyrat*ycell, given('zcell'))
+      p%density = merge(rho, rmassz / (4.0_dp/3.0_dp*PI), given('rho') .or. .not. given('rmassz'))
+      p%gravity = [gravx, gravy, gravz]
+      p%tap_frequency = frq
+      if (given('vamp')) then
+        if (.not. (frq > 0.0_dp) .or. norm2(p%gravity) <= 0.0_dp) then
+          call set_error(ierr, TAPDEM_ERR_VALUE, with_line('vamp: converting vamp to gamma = vamp*2*pi*frq/|g| ' // &
+               'needs frq > 0 and nonzero gravity', 'vamp'))
+          return
+        end if
+        p%gamma = vamp * 2.0_dp * PI * frq / norm2(p%gravity)
+      else
+        p%gamma = gamma
+      end if
+      if (given('tbump')) then
+        p%tap_duration = tbump
+      else if (frq > 0.0_dp) then
+        p%tap_duration = 0.5_dp / frq
+      else
+        p%tap_duration = 0.0_dp
+      end if
+      p%normal_stiffness = skn1; p%restitution = elast; p%unloading_slope = slope
+      p%tangential_stiffness_ratio = ratk; p%tangential_exponent = power; p%friction = fmu
+      p%wall_normal_stiffness = skn1b; p%wall_restitution = elastb; p%wall_unloading_slope = slopeb
+      p%wall_friction = fmub
+      p%steps_per_collision = ntcol; p%time_step = dt; p%search_distance = search
+      p%relaxation_time = tpour; p%n_taps = nrcg; p%max_time = tmax; p%settle_time = t2move; p%seed = seed
+
+      s = lower(trim(adjustl(walls)))
+      select case (s)
+      case ('periodic'); p%lateral_walls = WALLS_PERIODIC
+      case ('solid'); p%lateral_walls = WALLS_SOLID
+      case ('solid-moving'); p%lateral_walls = WALLS_SOLID_MOVING
+      case default
+        call set_error(ierr, TAPDEM_ERR_VALUE, with_line("lateral_walls (walls): must be 'periodic', 'solid' " // &
+             "or 'solid-moving', got '" // s // "'", 'walls')); return
+      end select
+      s = lower(trim(adjustl(tapdir)))
+      select case (s)
+      case ('vertical'); p%tap_direction = TAP_VERTICAL
+      case ('horizontal'); p%tap_direction = TAP_HORIZONTAL
+      case ('alternating'); p%tap_direction = TAP_ALTERNATING
+      case default
+        call set_error(ierr, TAPDEM_ERR_VALUE, with_line("tap_direction (tapdir): must be 'vertical', " // &
+             "'horizontal' or 'alternating', got '" // s // "'", 'tapdir')); return
+      end select
+      if (islope /= 0 .and. islope /= 1) then
+        call set_error(ierr, TAPDEM_ERR_VALUE, with_line('slope_mode (islope): must be 0 (k2 = k1/e^2) or ' // &
+             '1 (k2 = k1 + slope*Fmax)', 'islope')); return
+      end if
+      if (imsd /= 0 .and. imsd /= 1) then
+        call set_error(ierr, TAPDEM_ERR_VALUE, with_line('msd (imsd): must be 0 or 1', 'imsd')); return
+      end if
+      p%slope_mode = islope == 1
+      p%msd = imsd == 1
+
+      call validate_params(p, ierr)
+      if (ierr /= TAPDEM_OK) call add_line_of_culprit()
+    end subroutine resolve
+
+    !> Append the line where the parameter named in the validation message was set.
+    subroutine add_line_of_culprit()
+      character(len=MSG_LEN) :: m
+      integer :: i1, i2, kk
+      m = last_error()
+      i1 = index(m, '(')
+      if (i1 == 0) then
+        if (m(1:6) == 'box[0]') call append_line_of(m, 'xcell', 'xyrat')
+        if (m(1:6) == 'box[2]') call append_line_of(m, 'zcell', 'zyrat')
+        if (m(1:6) == 'box[1]') call append_line_of(m, 'ycell', 'ycell')
+        return
+      end if
+      i2 = i1 + 1
+      do while (i2 <= len_trim(m))
+        if (.not. is_ident_char(m(i2:i2))) exit
+        i2 = i2 + 1
+      end do
+      kk = find_known(lower(m(i1+1:i2-1)))
+      if (kk > 0) call append_line_of(m, KNOWN(kk), KNOWN(kk))
+    end subroutine add_line_of_culprit
+
+    subroutine append_line_of(m, n1, n2)
+      character(len=*), intent(in) :: m, n1, n2
+      integer :: l
+      integer(ip) :: code
+      l = given_line(find_known(n1))
+      if (l == 0) l = given_line(find_known(n2))
+      if (l /= 0) then
+        if (l > 0) then
+          write(buf, '(a,a,i0,a)') trim(m), ' (line ', l, ')'
+        else
+          write(buf, '(a,a,i0,a)') trim(m), ' (override ', -l, ')'
+        end if
+        code = ierr
+        call set_error(ierr, code, trim(buf))
+      end if
+    end subroutine append_line_of
+
+    function with_line(m, nm) result(r)
+      character(len=*), intent(in) :: m, nm
+      character(len=MSG_LEN) :: r
+      integer :: l
+      l = given_line(find_known(nm))
+      if (l > 0) then
+        write(r, '(a,i0,a,a)') 'line ', l, ': ', m
+      else if (l < 0) then
+        write(r, '(a,i0,a,a)') 'override ', -l, ': ', m
+      else
+        r = m
+      end if
+    end function with_line
+
+    logical function given(nm)
+      character(len=*), intent(in) :: nm
+      given = given_line(find_known(nm)) /= 0
+    end function given
+
+    subroutine exclusive(a, b)
+      character(len=*), intent(in) :: a, b
+      if (ierr /= TAPDEM_OK) return
+      if (given(a) .and. given(b)) then
+        write(buf, '(a,a,a,i0,a,a,a,i0,a)') 'give either ', a, ' (line ', abs(given_line(find_known(a))), &
+             ') or ', b, ' (line ', abs(given_line(find_known(b))), '), not both'
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf))
+      end if
+    end subroutine exclusive
+
+    subroutine must_be_zero_i(nm, v, why)
+      character(len=*), intent(in) :: nm, why
+      integer, intent(in) :: v
+      if (ierr /= TAPDEM_OK) return
+      if (v /= 0) call set_error(ierr, TAPDEM_ERR_VALUE, with_line(nm // ' must be 0: ' // why // ' by tapdem', nm))
+    end subroutine must_be_zero_i
+
+    subroutine must_be_zero_r(nm, v, why)
+      character(len=*), intent(in) :: nm, why
+      real(dp), intent(in) :: v
+      if (ierr /= TAPDEM_OK) return
+      if (v /= 0.0_dp) call set_error(ierr, TAPDEM_ERR_VALUE, with_line(nm // ' must be 0: ' // why // ' by tapdem', nm))
+    end subroutine must_be_zero_r
+  end subroutine parse_namelist_text
+
+  !> The variable name (and optional index) just before the '=' at position ieq of a record body.
+  subroutine name_before(body, ieq, ns, ne, nm, ix, lno, where_, ierr)
+    character(len=*), intent(in) :: body
+    integer, intent(in) :: ieq, lno
+    character(len=*), intent(in) :: where_
+    integer, intent(out) :: ns, ne, ix
+    character(len=NAME_LEN), intent(out) :: nm
+    integer(ip), intent(out) :: ierr
+    character(len=MSG_LEN) :: buf
+    integer :: j, close_paren, io
+    ix = 0
+    ierr = TAPDEM_OK
+    j = ieq - 1
+    do while (j >= 1)
+      if (body(j:j) /= ' ') exit
+      j = j - 1
+    end do
+    if (j >= 1) then
+      if (body(j:j) == ')') then
+        close_paren = j
+        do while (j >= 1)
+          if (body(j:j) == '(') exit
+          j = j - 1
+        end do
+        if (j < 1) then
+          call bad_name(); return
+        end if
+        read(body(j+1:close_paren-1), *, iostat=io) ix
+        if (io /= 0) then
+          call bad_name(); return
+        end if
+        j = j - 1
+        do while (j >= 1)
+          if (body(j:j) /= ' ') exit
+          j = j - 1
+        end do
+      end if
+    end if
+    ne = j
+    do while (j >= 1)
+      if (.not. is_ident_char(body(j:j))) exit
+      j = j - 1
+    end do
+    ns = j + 1
+    if (ne < ns) then
+      call bad_name(); return
+    end if
+    if (ne - ns + 1 > NAME_LEN) then
+      write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': unknown variable "', body(ns:ne), &
+           '" (docs/inputs.md lists every known name)'
+      call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
+    end if
+    nm = lower(body(ns:ne))
+  contains
+    subroutine bad_name()
+      write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': cannot find the variable name before "=" in "', &
+           trim(adjustl(body)), '"'
+      call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf))
+      ns = 1; ne = 0; nm = ''
+    end subroutine bad_name
+  end subroutine name_before
+
+  ! ------------------------------------------------------------------ getters by namelist name
+
+  !> Real parameter by its namelist name (resolved values: xcell and rho exist even if the file gave
+  !> xyrat or rmassz). radius(k) is `radius` with index k.
+  subroutine param_real(p, name, k, v, ok)
+    type(params_t), intent(in) :: p
+    character(len=*), intent(in) :: name
+    integer, intent(in) :: k
+    real(dp), intent(out) :: v
+    logical, intent(out) :: ok
+    ok = .true.
+    select case (lower(trim(name)))
+    case ('xcell'); v = p%box(1)
+    case ('ycell'); v = p%box(2)
+    case ('zcell'); v = p%box(3)
+    case ('gravx'); v = p%gravity(1)
+    case ('gravy'); v = p%gravity(2)
+    case ('gravz'); v = p%gravity(3)
+    case ('rho'); v = p%density
+    case ('rmassz'); v = p%density * 4.0_dp/3.0_dp*PI
+    case ('skn1'); v = p%normal_stiffness
+    case ('elast'); v = p%restitution
+    case ('slope'); v = p%unloading_slope
+    case ('ratk'); v = p%tangential_stiffness_ratio
+    case ('power'); v = p%tangential_exponent
+    case ('fmu'); v = p%friction
+    case ('skn1b'); v = p%wall_normal_stiffness
+    case ('elastb'); v = p%wall_restitution
+    case ('slopeb'); v = p%wall_unloading_slope
+    case ('fmub'); v = p%wall_friction
+    case ('dt'); v = p%time_step
+    case ('search'); v = p%search_distance
+    case ('gamma'); v = p%gamma
+    case ('vamp'); v = p%gamma * norm2(p%gravity) / (2.0_dp*PI*p%tap_frequency)
+    case ('frq'); v = p%tap_frequency
+    case ('tbump'); v = p%tap_duration
+    case ('tpour'); v = p%relaxation_time
+    case ('tmax'); v = p%max_time
+    case ('t2move'); v = p%settle_time
+    case ('radius')
+      ok = k >= 1 .and. k <= p%n_groups
+      v = 0.0_dp
+      if (ok) v = p%group_radius(k)
+    case default
+      ok = .false.; v = 0.0_dp
+    end select
+  end subroutine param_real
+
+  subroutine param_int(p, name, k, v, ok)
+    type(params_t), intent(in) :: p
+    character(len=*), intent(in) :: name
+    integer, intent(in) :: k
+    integer(ip), intent(out) :: v
+    logical, intent(out) :: ok
+    ok = .true.
+    select case (lower(trim(name)))
+    case ('np'); v = n_free(p)
+    case ('ngroups'); v = p%n_groups
+    case ('ntcol'); v = p%steps_per_collision
+    case ('nrcg'); v = p%n_taps
+    case ('seed'); v = p%seed
+    case ('islope'); v = merge(1, 0, p%slope_mode)
+    case ('imsd'); v = merge(1, 0, p%msd)
+    case ('number')
+      ok = k >= 1 .and. k <= p%n_groups
+      v = 0
+      if (ok) v = p%group_count(k)
+    case default
+      ok = .false.; v = 0
+    end select
+  end subroutine param_int
+
+  subroutine param_str(p, name, v, ok)
+    type(params_t), intent(in) :: p
+    character(len=*), intent(in) :: name
+    character(len=*), intent(out) :: v
+    logical, intent(out) :: ok
+    ok = .true.
+    select case (lower(trim(name)))
+    case ('walls'); v = walls_name(p%lateral_walls)
+    case ('tapdir'); v = tapdir_name(p%tap_direction)
+    case default
+      ok = .false.; v = ''
+    end select
+  end subroutine param_str
+
+  ! ------------------------------------------------------------------ small text helpers
+
+  pure function lower(s) result(r)
+    character(len=*), intent(in) :: s
+    character(len=len(s)) :: r
+    integer :: i, c
+    r = s
+    do i = 1, len(s)
+      c = iachar(s(i:i))
+      if (c >= iachar('A') .and. c <= iachar('Z')) r(i:i) = achar(c + 32)
+    end do
+  end function lower
+
+  pure logical function is_ident_char(c)
+    character(len=1), intent(in) :: c
+    is_ident_char = (c >= 'a' .and. c <= 'z') .or. (c >= 'A' .and. c <= 'Z') .or. (c >= '0' .and. c <= '9') &
+                    .or. c == '_'
+  end function is_ident_char
+
+  pure integer function find_known(nm)
+    character(len=*), intent(in) :: nm
+    integer :: k
+    find_known = 0
+    if (len_trim(nm) > NAME_LEN) return
+    do k = 1, N_KNOWN
+      if (KNOWN(k) == nm) then
+        find_known = k; return
+      end if
+    end do
+  end function find_known
+
+  pure integer function skip_quote(s, i) result(j)
+    character(len=*), intent(in) :: s
+    integer, intent(in) :: i
+    j = i + 1
+    do while (j <= len(s))
+      if (s(j:j) == s(i:i)) return
+      j = j + 1
+    end do
+  end function skip_quote
+
+  pure integer function find_unquoted(s, c) result(pos)
+    character(len=*), intent(in) :: s
+    character(len=1), intent(in) :: c
+    integer :: i
+    pos = 0
+    i = 1
+    do while (i <= len(s))
+      if (s(i:i) == "'" .or. s(i:i) == '"') then
+        i = skip_quote(s, i)
+      else if (s(i:i) == c) then
+        pos = i; return
+      end if
+      i = i + 1
+    end do
+  end function find_unquoted
+
+  !> Comma/space separated items, each an optionally signed integer, with optional repeat "r*".
+  pure logical function is_integer_list(v) result(ok)
+    character(len=*), intent(in) :: v
+    integer :: i, ndig
+    ok = len_trim(v) > 0
+    ndig = 0
+    do i = 1, len_trim(v)
+      select case (v(i:i))
+      case ('0':'9'); ndig = ndig + 1
+      case ('+', '-')
+        if (i > 1) then
+          if (index(' ,*', v(i-1:i-1)) == 0) ok = .false.
+        end if
+      case (',', ' ')
+        ndig = 0
+      case ('*')
+        if (ndig == 0) ok = .false.
+      case default
+        ok = .false.
+      end select
+    end do
+  end function is_integer_list
+
+  !> Items made of the characters of Fortran real literals (the Fortran reader does the rest).
+  pure logical function is_real_list(v) result(ok)
+    character(len=*), intent(in) :: v
+    integer :: i
+    ok = len_trim(v) > 0
+    do i = 1, len_trim(v)
+      if (index('0123456789+-.eEdD, *', v(i:i)) == 0) ok = .false.
+    end do
+    if (ok) ok = scan(v, '0123456789') > 0
+  end function is_real_list
+end module tapdem_namelist_io

@@ -1,0 +1,294 @@
+!> Chain cells, the Verlet table and the near-wall lists (thesis 2.4).
+!> A pair (i<j) is in the table when its gap |x_j - x_i| - R_i - R_j is below `search`; a particle is
+!> in a wall's list when its gap to that wall is below `search`. The table is rebuilt by the
+!> trigger-distance rule (integ2), which keeps every force evaluation within search/2 of accumulated
+!> displacement, so no contact is ever missed. Contact histories survive rebuilds: pair histories are
+!> matched by (i, j); wall histories are stored per particle.
+module tapdem_neighbours
+  use tapdem_kinds, only: dp, ip
+  use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_ALLOC, set_error
+  use tapdem_state
+  implicit none
+  private
+  public :: build_tables, free_tables, min_image, count_missed_contacts
+  public :: first, partner, npairs, h_dmax, h_s, h_tstar, h_dir, h_nold
+  public :: N_WALLS, wall_active, wall_count, wall_list, wh_dmax, wh_s, wh_tstar, wh_dir, wh_nold
+  public :: allocate_wall_history
+
+  ! ---- Verlet table in compressed rows: partners of i are partner(first(i):first(i+1)-1), ascending
+  integer(ip), allocatable, save :: first(:), partner(:)
+  integer(ip), save :: npairs = 0
+  ! ---- pair contact histories, parallel to partner (PHYSICS.md 2.4)
+  real(dp), allocatable, save :: h_dmax(:), h_s(:,:), h_tstar(:), h_nold(:)
+  integer(ip), allocatable, save :: h_dir(:)
+
+  ! ---- walls: 1 floor (y), 2 x-low, 3 x-high, 4 z-low, 5 z-high
+  integer, parameter :: N_WALLS = 5
+  logical, save :: wall_active(N_WALLS) = .false.
+  integer(ip), save :: wall_count(N_WALLS) = 0
+  integer(ip), allocatable, save :: wall_list(:,:)       !< (n, N_WALLS)
+  real(dp), allocatable, save :: wh_dmax(:,:), wh_s(:,:,:), wh_tstar(:,:), wh_nold(:,:)
+  integer(ip), allocatable, save :: wh_dir(:,:)
+
+contains
+
+  !> Minimum-image separation in the periodic directions (positions are wrapped, |d| < L).
+  pure subroutine min_image(d)
+    real(dp), intent(inout) :: d(3)
+    if (periodic) then
+      if (d(1) > 0.5_dp*box(1)) then
+        d(1) = d(1) - box(1)
+      else if (d(1) < -0.5_dp*box(1)) then
+        d(1) = d(1) + box(1)
+      end if
+      if (d(3) > 0.5_dp*box(3)) then
+        d(3) = d(3) - box(3)
+      else if (d(3) < -0.5_dp*box(3)) then
+        d(3) = d(3) + box(3)
+      end if
+    end if
+  end subroutine min_image
+
+  subroutine allocate_wall_history(ierr)
+    integer(ip), intent(out) :: ierr
+    integer :: st
+    ierr = TAPDEM_OK
+    if (allocated(wall_list)) deallocate(wall_list, wh_dmax, wh_s, wh_tstar, wh_nold, wh_dir)
+    allocate(wall_list(n, N_WALLS), wh_dmax(N_WALLS, n), wh_s(3, N_WALLS, n), wh_tstar(N_WALLS, n), &
+             wh_nold(N_WALLS, n), wh_dir(N_WALLS, n), stat=st)
+    if (st /= 0) then
+      call set_error(ierr, TAPDEM_ERR_ALLOC, 'cannot allocate wall contact histories'); return
+    end if
+    wh_dmax = 0.0_dp; wh_s = 0.0_dp; wh_tstar = 0.0_dp; wh_nold = 0.0_dp; wh_dir = 0
+    wall_count = 0
+  end subroutine allocate_wall_history
+
+  subroutine free_tables()
+    if (allocated(first)) deallocate(first)
+    if (allocated(partner)) deallocate(partner)
+    if (allocated(h_dmax)) deallocate(h_dmax, h_s, h_tstar, h_nold, h_dir)
+    if (allocated(wall_list)) deallocate(wall_list, wh_dmax, wh_s, wh_tstar, wh_nold, wh_dir)
+    npairs = 0
+    wall_count = 0
+  end subroutine free_tables
+
+  !> Rebuild the Verlet table and the near-wall lists from the current positions.
+  subroutine build_tables(ierr)
+    integer(ip), intent(out) :: ierr
+    real(dp) :: cutoff, lo(3), csize(3), d(3), r2, rc
+    integer(ip) :: nc(3), ncell, c(3), i, j, k, a, b, cc, m, cap, st, row_start, nold_pairs
+    integer(ip), allocatable :: cell_of(:), cstart(:), cpart(:), fill(:), new_first(:), new_partner(:), tmp(:)
+    integer(ip) :: offs(3, 3), noff(3), ox, oy, oz, nb(3)
+    real(dp), allocatable :: n_dmax(:), n_s(:,:), n_tstar(:), n_nold(:)
+    integer(ip), allocatable :: n_dir(:)
+    integer(ip) :: ko, kn, ke
+
+    ierr = TAPDEM_OK
+    cutoff = 2.0_dp * maxval(rad) + prm%search_distance
+    ! ---- cell grid: periodic directions span the box, the others the particles' extent
+    do k = 1, 3
+      if (periodic .and. k /= 2) then
+        lo(k) = 0.0_dp
+        nc(k) = max(1, int(box(k) / cutoff))
+        csize(k) = box(k) / nc(k)
+      else
+        lo(k) = minval(x(k, :))
+        nc(k) = max(1, min(int((maxval(x(k, :)) - lo(k)) / cutoff), 100000))
+        csize(k) = max((maxval(x(k, :)) - lo(k)) / nc(k), cutoff)
+      end if
+    end do
+    ncell = nc(1) * nc(2) * nc(3)
+    allocate(cell_of(n), cstart(ncell + 1), cpart(n), fill(ncell), stat=st)
+    if (st /= 0) then
+      call set_error(ierr, TAPDEM_ERR_ALLOC, 'cannot allocate the cell grid'); return
+    end if
+    cstart = 0
+    do i = 1, n
+      do k = 1, 3
+        c(k) = min(max(int((x(k, i) - lo(k)) / csize(k)), 0), nc(k) - 1)
+      end do
+      cell_of(i) = 1 + c(1) + nc(1) * (c(2) + nc(2) * c(3))
+      cstart(cell_of(i) + 1) = cstart(cell_of(i) + 1) + 1
+    end do
+    cstart(1) = 1
+    do cc = 1, ncell
+      cstart(cc + 1) = cstart(cc + 1) + cstart(cc)
+    end do
+    fill = 0
+    do i = 1, n
+      cc = cell_of(i)
+      cpart(cstart(cc) + fill(cc)) = i
+      fill(cc) = fill(cc) + 1
+    end do
+
+    ! ---- pairs, row by row (rows ascending in i, partners sorted ascending)
+    cap = max(16 * n, 1024)
+    allocate(new_first(n + 1), new_partner(cap), stat=st)
+    if (st /= 0) then
+      call set_error(ierr, TAPDEM_ERR_ALLOC, 'cannot allocate the Verlet table'); return
+    end if
+    m = 0
+    do i = 1, n
+      new_first(i) = m + 1
+      row_start = m + 1
+      cc = cell_of(i) - 1
+      c(1) = mod(cc, nc(1)); c(2) = mod(cc / nc(1), nc(2)); c(3) = cc / (nc(1) * nc(2))
+      do k = 1, 3
+        call neighbour_offsets(c(k), nc(k), periodic .and. k /= 2, offs(:, k), noff(k))
+      end do
+      do oz = 1, noff(3)
+        do oy = 1, noff(2)
+          do ox = 1, noff(1)
+            nb = [offs(ox, 1), offs(oy, 2), offs(oz, 3)]
+            cc = 1 + nb(1) + nc(1) * (nb(2) + nc(2) * nb(3))
+            do a = cstart(cc), cstart(cc + 1) - 1
+              j = cpart(a)
+              if (j <= i) cycle
+              d = x(:, j) - x(:, i)
+              call min_image(d)
+              r2 = d(1)**2 + d(2)**2 + d(3)**2
+              rc = rad(i) + rad(j) + prm%search_distance
+              if (r2 < rc * rc) then
+                if (m == cap) then
+                  cap = 2 * cap
+                  allocate(tmp(cap))
+                  tmp(1:m) = new_partner(1:m)
+                  call move_alloc(tmp, new_partner)
+                end if
+                m = m + 1
+                new_partner(m) = j
+              end if
+            end do
+          end do
+        end do
+      end do
+      ! insertion sort of the row (short)
+      do a = row_start + 1, m
+        j = new_partner(a)
+        b = a - 1
+        do while (b >= row_start)
+          if (new_partner(b) <= j) exit
+          new_partner(b + 1) = new_partner(b)
+          b = b - 1
+        end do
+        new_partner(b + 1) = j
+      end do
+    end do
+    new_first(n + 1) = m + 1
+
+    ! ---- carry histories over by merging old and new rows
+    allocate(n_dmax(m), n_s(3, m), n_tstar(m), n_nold(m), n_dir(m), stat=st)
+    if (st /= 0) then
+      call set_error(ierr, TAPDEM_ERR_ALLOC, 'cannot allocate contact histories'); return
+    end if
+    n_dmax = 0.0_dp; n_s = 0.0_dp; n_tstar = 0.0_dp; n_nold = 0.0_dp; n_dir = 0
+    nold_pairs = npairs
+    if (allocated(first) .and. nold_pairs > 0) then
+      do i = 1, n
+        ko = first(i); ke = first(i + 1) - 1
+        do kn = new_first(i), new_first(i + 1) - 1
+          do while (ko <= ke)
+            if (partner(ko) >= new_partner(kn)) exit
+            ko = ko + 1
+          end do
+          if (ko > ke) exit
+          if (partner(ko) == new_partner(kn)) then
+            n_dmax(kn) = h_dmax(ko); n_s(:, kn) = h_s(:, ko); n_tstar(kn) = h_tstar(ko)
+            n_nold(kn) = h_nold(ko); n_dir(kn) = h_dir(ko)
+          end if
+        end do
+      end do
+    end if
+    call move_alloc(new_first, first)
+    if (allocated(partner)) deallocate(partner)
+    allocate(partner(m))
+    partner(1:m) = new_partner(1:m)
+    call move_alloc(n_dmax, h_dmax); call move_alloc(n_s, h_s); call move_alloc(n_tstar, h_tstar)
+    call move_alloc(n_nold, h_nold); call move_alloc(n_dir, h_dir)
+    npairs = m
+
+    ! ---- near-wall lists
+    wall_count = 0
+    do k = 1, N_WALLS
+      if (.not. wall_active(k)) cycle
+      do i = 1, n
+        if (wall_gap(k, i) < prm%search_distance) then
+          wall_count(k) = wall_count(k) + 1
+          wall_list(wall_count(k), k) = i
+        end if
+      end do
+    end do
+    n_rebuilds = n_rebuilds + 1
+    acc_disp = 0.0_dp
+  end subroutine build_tables
+
+  !> Gap between sphere i and wall k (negative = overlap) [m].
+  pure real(dp) function wall_gap(k, i) result(g)
+    integer, intent(in) :: k
+    integer(ip), intent(in) :: i
+    select case (k)
+    case (1); g = x(2, i) - floor_u(2) - rad(i)
+    case (2); g = x(1, i) - wall_u(1) - rad(i)
+    case (3); g = box(1) + wall_u(1) - x(1, i) - rad(i)
+    case (4); g = x(3, i) - wall_u(3) - rad(i)
+    case default; g = box(3) + wall_u(3) - x(3, i) - rad(i)
+    end select
+  end function wall_gap
+
+  !> The distinct neighbour cells of cell c along one axis (1, 2 or 3 of them).
+  pure subroutine neighbour_offsets(c, nc, wrap, offs, noff)
+    integer(ip), intent(in) :: c, nc
+    logical, intent(in) :: wrap
+    integer(ip), intent(out) :: offs(3), noff
+    integer(ip) :: o, cand, q
+    logical :: dup
+    noff = 0
+    do o = -1, 1
+      cand = c + o
+      if (wrap) then
+        cand = modulo(cand, nc)
+      else if (cand < 0 .or. cand >= nc) then
+        cycle
+      end if
+      dup = .false.
+      do q = 1, noff
+        if (offs(q) == cand) dup = .true.
+      end do
+      if (.not. dup) then
+        noff = noff + 1
+        offs(noff) = cand
+      end if
+    end do
+  end subroutine neighbour_offsets
+
+  !> O(N^2) check of the tables: contacts (overlap > 0) that the Verlet table or a wall list lacks.
+  subroutine count_missed_contacts(missed, contacts)
+    integer(ip), intent(out) :: missed, contacts
+    integer(ip) :: i, j, k, a
+    real(dp) :: d(3), r2
+    logical :: found
+    missed = 0; contacts = 0
+    do i = 1, n
+      do j = i + 1, n
+        d = x(:, j) - x(:, i)
+        call min_image(d)
+        r2 = d(1)**2 + d(2)**2 + d(3)**2
+        if (r2 < (rad(i) + rad(j))**2) then
+          contacts = contacts + 1
+          found = .false.
+          do a = first(i), first(i + 1) - 1
+            if (partner(a) == j) found = .true.
+          end do
+          if (.not. found) missed = missed + 1
+        end if
+      end do
+      do k = 1, N_WALLS
+        if (.not. wall_active(k)) cycle
+        if (wall_gap(k, i) < 0.0_dp) then
+          contacts = contacts + 1
+          if (.not. any(wall_list(1:wall_count(k), k) == i)) missed = missed + 1
+        end if
+      end do
+    end do
+  end subroutine count_missed_contacts
+end module tapdem_neighbours

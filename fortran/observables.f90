@@ -1,0 +1,123 @@
+!> Whole-system quantities computed on request (never inside the step loop).
+module tapdem_observables
+  use tapdem_kinds, only: dp, ip
+  use tapdem_state
+  use tapdem_neighbours
+  use tapdem_forces, only: wall_geometry
+  implicit none
+  private
+  public :: full_step_velocities, kinetic_energy, elastic_energy, gravitational_energy, contact_stats
+
+contains
+
+  !> Full-step velocities v(n) = v(n-1/2) + a(n) dt/2 (and the same for spin).
+  subroutine full_step_velocities(vf, wf)
+    real(dp), intent(out) :: vf(3, n), wf(3, n)
+    integer(ip) :: i
+    do i = 1, n
+      vf(:, i) = v(:, i) + (f(:, i) * inv_mass(i) + grav) * (0.5_dp * dt)
+      if (tangential_on .or. .not. shortcuts) then
+        wf(:, i) = w(:, i) + tq(:, i) * (inv_inertia(i) * 0.5_dp * dt)
+      else
+        wf(:, i) = w(:, i)
+      end if
+    end do
+  end subroutine full_step_velocities
+
+  !> Translational plus rotational kinetic energy at full steps [J].
+  real(dp) function kinetic_energy() result(e)
+    real(dp), allocatable :: vf(:,:), wf(:,:)
+    integer(ip) :: i
+    allocate(vf(3, n), wf(3, n))
+    call full_step_velocities(vf, wf)
+    e = 0.0_dp
+    do i = 1, n
+      e = e + 0.5_dp * mass(i) * sum(vf(:, i)**2) + 0.5_dp / inv_inertia(i) * sum(wf(:, i)**2)
+    end do
+  end function kinetic_energy
+
+  !> Recoverable elastic energy stored in the contacts [J]: 1/2 k2 (delta - delta_0)^2 for the
+  !> normal spring (= 1/2 k1 delta^2 when e = 1) and 1/2 |S|^2 / k_t0 for the tangential one.
+  real(dp) function elastic_energy() result(e)
+    integer(ip) :: i, j, a, k, q
+    real(dp) :: d(3), r, delta, nrm(3), vw(3)
+    e = 0.0_dp
+    do i = 1, n
+      do a = first(i), first(i + 1) - 1
+        j = partner(a)
+        d = x(:, j) - x(:, i)
+        call min_image(d)
+        r = norm2(d)
+        delta = rad(i) + rad(j) - r
+        if (delta > 0.0_dp) e = e + spring(delta, h_dmax(a), k1, unl, slope, h_s(:, a), kt0)
+      end do
+    end do
+    do k = 1, N_WALLS
+      if (.not. wall_active(k)) cycle
+      do q = 1, wall_count(k)
+        i = wall_list(q, k)
+        call wall_geometry(k, i, delta, nrm, vw)
+        if (delta > 0.0_dp) e = e + spring(delta, wh_dmax(k, i), k1b, unlb, slopeb, wh_s(:, k, i), kt0b)
+      end do
+    end do
+  contains
+    real(dp) function spring(dl, dm, kk1, un, sl, s, kt) result(es)
+      real(dp), intent(in) :: dl, dm, kk1, un, sl, s(3), kt
+      real(dp) :: k2, d0
+      if (slope_mode) then
+        k2 = kk1 + sl * kk1 * dm
+      else
+        k2 = kk1 / (1.0_dp - un)
+      end if
+      d0 = dm * (1.0_dp - kk1 / k2)
+      es = 0.0_dp
+      if (dl >= dm) then
+        es = 0.5_dp * kk1 * dl**2 - 0.5_dp * kk1 * dm**2 + 0.5_dp * k2 * (dm - d0)**2
+      else if (dl > d0) then
+        es = 0.5_dp * k2 * (dl - d0)**2
+      end if
+      if (kt > 0.0_dp) es = es + 0.5_dp * sum(s**2) / kt
+    end function spring
+  end function elastic_energy
+
+  !> Gravitational potential energy -sum m g.x (unwrapped positions, floor rest level = 0) [J].
+  real(dp) function gravitational_energy() result(e)
+    integer(ip) :: i
+    e = 0.0_dp
+    do i = 1, n
+      e = e - mass(i) * dot_product(grav, x(:, i) + img(:, i) * box)
+    end do
+  end function gravitational_energy
+
+  !> Contacts with overlap > 0: particle pairs, particle-wall contacts, largest overlap [m].
+  subroutine contact_stats(npc, nwc, max_overlap)
+    integer(ip), intent(out) :: npc, nwc
+    real(dp), intent(out) :: max_overlap
+    integer(ip) :: i, j, a, k, q
+    real(dp) :: d(3), delta, nrm(3), vw(3)
+    npc = 0; nwc = 0; max_overlap = 0.0_dp
+    do i = 1, n
+      do a = first(i), first(i + 1) - 1
+        j = partner(a)
+        d = x(:, j) - x(:, i)
+        call min_image(d)
+        delta = rad(i) + rad(j) - norm2(d)
+        if (delta > 0.0_dp) then
+          npc = npc + 1
+          max_overlap = max(max_overlap, delta)
+        end if
+      end do
+    end do
+    do k = 1, N_WALLS
+      if (.not. wall_active(k)) cycle
+      do q = 1, wall_count(k)
+        i = wall_list(q, k)
+        call wall_geometry(k, i, delta, nrm, vw)
+        if (delta > 0.0_dp) then
+          nwc = nwc + 1
+          max_overlap = max(max_overlap, delta)
+        end if
+      end do
+    end do
+  end subroutine contact_stats
+end module tapdem_observables

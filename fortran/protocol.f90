@@ -1,0 +1,169 @@
+!> Setting a simulation up from a scene and particle data, the lattice start, and the tap cycle
+!> used by the standalone executable.
+module tapdem_protocol
+  use tapdem_kinds, only: dp, ip, i8
+  use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, TAPDEM_ERR_STATE, TAPDEM_ERR_ALLOC, set_error
+  use tapdem_params
+  use tapdem_state
+  use tapdem_neighbours, only: build_tables, free_tables, allocate_wall_history, wall_active
+  use tapdem_forces, only: compute_forces
+  use tapdem_boundaries, only: wrap_periodic
+  implicit none
+  private
+  public :: setup_simulation, release_simulation, place_on_lattice, particle_radii
+
+contains
+
+  !> Radii of the free particles in group order.
+  subroutine particle_radii(p, r)
+    type(params_t), intent(in) :: p
+    real(dp), intent(out) :: r(:)
+    integer :: k, m
+    m = 0
+    do k = 1, p%n_groups
+      r(m + 1:m + p%group_count(k)) = p%group_radius(k)
+      m = m + p%group_count(k)
+    end do
+  end subroutine particle_radii
+
+  !> Allocate and initialise the state: positions x0, full-step velocities v0 and w0 at t = 0,
+  !> radii r0. Computes the first forces and sets the half-step velocities v(-1/2) = v0 - a0 dt/2.
+  subroutine setup_simulation(p, np, x0, v0, w0, r0, ierr)
+    type(params_t), intent(in) :: p
+    integer(ip), intent(in) :: np
+    real(dp), intent(in) :: x0(3, np), v0(3, np), w0(3, np), r0(np)
+    integer(ip), intent(out) :: ierr
+    integer(ip) :: i, k, st
+    character(len=300) :: buf
+
+    ierr = TAPDEM_OK
+    call validate_params(p, ierr)
+    if (ierr /= TAPDEM_OK) return
+    if (np < 1) then
+      call set_error(ierr, TAPDEM_ERR_VALUE, 'positions: at least one particle is needed'); return
+    end if
+    do i = 1, np
+      if (.not. (r0(i) > 0.0_dp .and. r0(i) < huge(1.0_dp))) then
+        write(buf, '(a,i0,a,es12.5)') 'radii: particle ', i - 1, ' has radius ', r0(i)
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf) // '; radii must be > 0 m'); return
+      end if
+      if (any(.not. (abs(x0(:, i)) < huge(1.0_dp))) .or. any(.not. (abs(v0(:, i)) < huge(1.0_dp))) .or. &
+          any(.not. (abs(w0(:, i)) < huge(1.0_dp)))) then
+        write(buf, '(a,i0,a)') 'particle ', i - 1, ' has a NaN or infinite position or velocity'
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      end if
+      if (x0(2, i) < 0.0_dp) then
+        write(buf, '(a,i0,a,es12.5,a)') 'positions: particle ', i - 1, ' is below the floor (y = ', x0(2, i), &
+             ' m < 0)'
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      end if
+      do k = 1, 3, 2
+        if (p%lateral_walls /= WALLS_PERIODIC .and. (x0(k, i) < 0.0_dp .or. x0(k, i) > p%box(k))) then
+          write(buf, '(a,i0,a,i0,a,es12.5,a,es12.5,a)') 'positions: particle ', i - 1, ' is outside the solid ' // &
+               'walls (coordinate ', k - 1, ' = ', x0(k, i), ' m, walls at 0 and ', p%box(k), ' m)'
+          call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+        end if
+      end do
+    end do
+
+    call release_simulation()
+    prm = p
+    n = np
+    allocate(x(3, n), img(3, n), v(3, n), w(3, n), f(3, n), tq(3, n), rad(n), inv_mass(n), inv_inertia(n), &
+             mass(n), stat=st)
+    if (st /= 0) then
+      call set_error(ierr, TAPDEM_ERR_ALLOC, 'cannot allocate the particle arrays'); return
+    end if
+    x = x0; img = 0; v = v0; w = w0; f = 0.0_dp; tq = 0.0_dp; rad = r0
+    mass = p%density * 4.0_dp/3.0_dp * PI * rad**3
+    inv_mass = 1.0_dp / mass
+    inv_inertia = 1.0_dp / (0.4_dp * mass * rad**2)
+
+    dt = time_step(p)
+    time = 0.0_dp
+    nstep = 0
+    k1 = p%normal_stiffness; k1b = p%wall_normal_stiffness
+    unl = 1.0_dp - p%restitution**2; unlb = 1.0_dp - p%wall_restitution**2
+    kt0 = p%tangential_stiffness_ratio * k1; kt0b = p%tangential_stiffness_ratio * k1b
+    mu = p%friction; mub = p%wall_friction
+    gexp = p%tangential_exponent
+    slope_mode = p%slope_mode; slope = p%unloading_slope; slopeb = p%wall_unloading_slope
+    grav = p%gravity
+    box = p%box
+    periodic = p%lateral_walls == WALLS_PERIODIC
+    tangential_on = mu > 0.0_dp .or. mub > 0.0_dp
+    msd_on = p%msd
+    msd_sum = 0.0_dp; msd_steps = 0
+    floor_u = 0.0_dp; floor_v = 0.0_dp; wall_u = 0.0_dp; wall_v = 0.0_dp; motion = 0
+    acc_disp = 0.0_dp; n_rebuilds = 0
+
+    call wrap_periodic()
+    call allocate_wall_history(ierr)
+    if (ierr /= TAPDEM_OK) return
+    wall_active = .false.
+    wall_active(1) = .true.
+    if (.not. periodic) wall_active(2:5) = .true.
+    call build_tables(ierr)
+    if (ierr /= TAPDEM_OK) return
+    call compute_forces(0.0_dp)
+    do i = 1, n
+      v(:, i) = v(:, i) - (f(:, i) * inv_mass(i) + grav) * (0.5_dp * dt)
+      w(:, i) = w(:, i) - tq(:, i) * (inv_inertia(i) * 0.5_dp * dt)
+    end do
+    initialised = .true.
+  end subroutine setup_simulation
+
+  subroutine release_simulation()
+    if (allocated(x)) deallocate(x, img, v, w, f, tq, rad, inv_mass, inv_inertia, mass)
+    call free_tables()
+    n = 0
+    initialised = .false.
+  end subroutine release_simulation
+
+  !> Place the free particles of scene p on a simple cubic lattice of spacing 2.04*R_max from the
+  !> floor up, each jittered by up to 1% of the spacing (a reproducible start for settling runs).
+  subroutine place_on_lattice(p, np, xo, ro, seed, ierr)
+    type(params_t), intent(in) :: p
+    integer(ip), intent(in) :: np
+    real(dp), intent(out) :: xo(3, np), ro(np)
+    integer(ip), intent(in) :: seed
+    integer(ip), intent(out) :: ierr
+    real(dp) :: a, rmax, jit
+    integer(ip) :: nx, nz, ny, i, ix, iy, iz
+    integer(i8) :: state
+    character(len=300) :: buf
+    ierr = TAPDEM_OK
+    if (np /= n_free(p)) then
+      write(buf, '(a,i0,a,i0)') 'lattice: the scene has ', n_free(p), ' particles, the arrays ', np
+      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+    end if
+    call particle_radii(p, ro)
+    rmax = max_radius(p)
+    a = 2.04_dp * rmax
+    nx = int(p%box(1) / a); nz = int(p%box(3) / a)
+    if (nx < 1 .or. nz < 1) then
+      call set_error(ierr, TAPDEM_ERR_VALUE, 'lattice: the box is narrower than one lattice spacing'); return
+    end if
+    ny = (np + nx*nz - 1) / (nx*nz)
+    if (a * ny > p%box(2)) then
+      write(buf, '(a,i0,a,i0,a,es12.5,a,es12.5,a)') 'n_particles: ', np, ' spheres need ', ny, &
+           ' lattice layers, ', a*ny, ' m, but box[1] (ycell) is ', p%box(2), ' m'
+      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+    end if
+    state = mod(abs(int(seed, i8)) * 7919_i8 + 12345_i8, 2147483646_i8) + 1_i8
+    jit = 0.01_dp * a
+    do i = 1, np
+      ix = mod(i - 1, nx); iz = mod((i - 1) / nx, nz); iy = (i - 1) / (nx * nz)
+      xo(1, i) = (ix + 0.5_dp) * (p%box(1) / nx) + jit * (2.0_dp * uniform(state) - 1.0_dp)
+      xo(2, i) = (iy + 0.5_dp) * a + jit * (2.0_dp * uniform(state) - 1.0_dp)
+      xo(3, i) = (iz + 0.5_dp) * (p%box(3) / nz) + jit * (2.0_dp * uniform(state) - 1.0_dp)
+    end do
+  contains
+    !> MINSTD (Park-Miller) generator, mapped to (0, 1): reproducible on every platform
+    real(dp) function uniform(st) result(u)
+      integer(i8), intent(inout) :: st
+      st = mod(st * 48271_i8, 2147483647_i8)
+      u = real(st, dp) / 2147483647.0_dp
+    end function uniform
+  end subroutine place_on_lattice
+end module tapdem_protocol

@@ -1,0 +1,60 @@
+!> The common state of one simulation (the legacy common block, as a module): particles, boundary,
+!> clocks, MSD sums and the constants derived from the scene. Owned and allocated only by Fortran.
+module tapdem_state
+  use tapdem_kinds, only: dp, ip, i8
+  use tapdem_params, only: params_t
+  implicit none
+  public
+
+  type(params_t), save :: prm                      !< the scene being simulated
+  logical, save :: initialised = .false.
+
+  ! ---- particles (index 1..n), all SI
+  integer(ip), save :: n = 0
+  real(dp), allocatable, save :: x(:,:)            !< (3,n) positions, wrapped into the box in periodic directions [m]
+  integer(ip), allocatable, save :: img(:,:)       !< (3,n) periodic image counters: unwrapped = x + img*box
+  real(dp), allocatable, save :: v(:,:)            !< (3,n) half-step velocities v(n+1/2) [m/s]
+  real(dp), allocatable, save :: w(:,:)            !< (3,n) half-step angular velocities [rad/s]
+  real(dp), allocatable, save :: f(:,:)            !< (3,n) contact forces at the current positions [N]
+  real(dp), allocatable, save :: tq(:,:)           !< (3,n) contact torques [N m]
+  real(dp), allocatable, save :: rad(:)            !< radii [m]
+  real(dp), allocatable, save :: inv_mass(:)       !< 1/m [1/kg]
+  real(dp), allocatable, save :: inv_inertia(:)    !< 1/I, I = 2/5 m R^2 [1/(kg m^2)]
+  real(dp), allocatable, save :: mass(:)           !< [kg]
+
+  ! ---- clocks
+  real(dp), save :: dt = 0.0_dp                    !< time step [s]
+  real(dp), save :: time = 0.0_dp                  !< simulated time [s]
+  integer(i8), save :: nstep = 0                   !< steps taken since setup
+
+  ! ---- contact constants (PHYSICS.md 1-2; walls D5)
+  real(dp), save :: k1 = 0.0_dp, k1b = 0.0_dp       !< loading stiffness [N/m]
+  real(dp), save :: unl = 0.0_dp, unlb = 0.0_dp     !< 1 - k1/k2 = 1 - e^2 (constant-k2 mode)
+  real(dp), save :: kt0 = 0.0_dp, kt0b = 0.0_dp     !< initial tangential stiffness ratk*k1 [N/m]
+  real(dp), save :: mu = 0.0_dp, mub = 0.0_dp
+  real(dp), save :: gexp = 1.0_dp/3.0_dp            !< tangential exponent
+  real(dp), save :: slope = 0.0_dp, slopeb = 0.0_dp !< slope mode S [1/m]
+  logical, save :: slope_mode = .false.
+  real(dp), save :: grav(3) = 0.0_dp
+  real(dp), save :: box(3) = 0.0_dp
+  logical, save :: periodic = .true.               !< lateral walls periodic (x and z)
+  logical, save :: tangential_on = .true.          !< some friction coefficient > 0: tangential law + rotation
+  logical, save :: shortcuts = .true.              !< false: evaluate the full model even where it is known zero
+  logical, save :: msd_on = .false.
+
+  ! ---- boundary: floor and lateral walls as rigid bodies with a prescribed displacement
+  real(dp), save :: floor_u(3) = 0.0_dp            !< floor displacement from rest [m]
+  real(dp), save :: floor_v(3) = 0.0_dp            !< floor mean velocity over the last step [m/s]
+  real(dp), save :: wall_u(3) = 0.0_dp             !< lateral-wall displacement [m]
+  real(dp), save :: wall_v(3) = 0.0_dp
+  integer(ip), save :: motion = 0                  !< 0 at rest, 1 vertical half-sine, 2 horizontal half-sine
+  real(dp), save :: motion_t0 = 0.0_dp, motion_amp = 0.0_dp, motion_omega = 0.0_dp
+
+  ! ---- thesis MSD (Eq. 2.8): running sums of the per-step mean squared displacement
+  real(dp), save :: msd_sum(3) = 0.0_dp            !< [m^2]
+  integer(i8), save :: msd_steps = 0
+
+  ! ---- Verlet-table bookkeeping
+  real(dp), save :: acc_disp = 0.0_dp              !< accumulated max displacement since the last rebuild [m]
+  integer(i8), save :: n_rebuilds = 0
+end module tapdem_state

@@ -1,0 +1,55 @@
+project('tapdem', 'c', 'fortran',
+  version: '0.1.0',
+  meson_version: '>=1.4.0',
+  default_options: ['warning_level=1', 'buildtype=release'])
+
+# -march: x86-64-v3 (AVX2 + FMA) by default from pyproject.toml; it is dropped on other CPUs.
+march = get_option('march')
+if march != '' and (host_machine.cpu_family() == 'x86_64' or not march.startswith('x86-64'))
+  add_project_arguments('-march=' + march, language: ['c', 'fortran'])
+endif
+
+py = import('python').find_installation(pure: false)
+py_dep = py.dependency()
+
+# numpy and f2py headers of *this* interpreter, as relative paths (TOOLCHAIN.md pitfall 10)
+incdir_numpy = run_command(py,
+  ['-c', 'import os, numpy; print(os.path.relpath(numpy.get_include()))'], check: true).stdout().strip()
+incdir_f2py = run_command(py,
+  ['-c', 'import os, numpy.f2py; print(os.path.relpath(numpy.f2py.get_include()))'], check: true).stdout().strip()
+np_dep = declare_dependency(include_directories: include_directories(incdir_numpy))
+inc_f2py = include_directories(incdir_f2py)
+fortranobject_lib = static_library('_fortranobject', incdir_f2py / 'fortranobject.c',
+  dependencies: [py_dep, np_dep], include_directories: inc_f2py)
+fortranobject_dep = declare_dependency(link_with: fortranobject_lib, include_directories: inc_f2py)
+
+omp = dependency('openmp', required: get_option('openmp'))
+
+# One static library: the whole Fortran core.
+core_sources = files(
+  'fortran/kinds.f90', 'fortran/errors.f90', 'fortran/params.f90', 'fortran/namelist_io.f90',
+  'fortran/state.f90', 'fortran/contact_law.f90', 'fortran/neighbours.f90', 'fortran/forces.f90',
+  'fortran/boundaries.f90', 'fortran/integ2.f90', 'fortran/observables.f90', 'fortran/protocol.f90',
+  'fortran/api.f90')
+core_lib = static_library('tapdemcore', core_sources, dependencies: omp)
+core_dep = declare_dependency(link_with: core_lib, dependencies: omp)
+
+# The f2py extension tapdem._core, generated from the thin API module only.
+f2py_src = custom_target('_core_f2py',
+  input: ['fortran/api.f90'],
+  output: ['_coremodule.c', '_core-f2pywrappers2.f90'],
+  command: [py, '-m', 'numpy.f2py', '@INPUT@', '-m', '_core', '--lower',
+            '--build-dir', '@OUTDIR@', '--f2cmap', meson.current_source_dir() / '.f2py_f2cmap'],
+  depend_files: '.f2py_f2cmap')
+py.extension_module('_core', f2py_src,
+  dependencies: [core_dep, fortranobject_dep, np_dep, py_dep],
+  install: true, subdir: 'tapdem')
+
+# The standalone executable, linked against the same library.
+executable('tapdem-sim', 'fortran/main.f90', dependencies: core_dep, install: true)
+
+py.install_sources(
+  'python/tapdem/__init__.py', 'python/tapdem/_backend.py', 'python/tapdem/errors.py',
+  'python/tapdem/scene.py', 'python/tapdem/simulation.py', 'python/tapdem/cli.py',
+  'python/tapdem/bench.py',
+  subdir: 'tapdem')

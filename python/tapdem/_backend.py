@@ -1,0 +1,222 @@
+"""The only module that imports the compiled extension ``tapdem._core``.
+
+It checks dtypes and memory order on the way in, copies results on the way out, and turns the
+core's status codes into exceptions (the table below mirrors ``fortran/errors.f90``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _core
+from .errors import (
+    InputError,
+    NamelistError,
+    NumericalError,
+    StateError,
+    TapdemError,
+    TapdemIOError,
+    TapdemMemoryError,
+)
+
+_api = _core.tapdem_api
+
+#: status code of fortran/errors.f90 -> exception class
+_ERRORS = {
+    1: NamelistError,
+    2: InputError,
+    3: StateError,
+    4: NumericalError,
+    5: TapdemIOError,
+    6: TapdemMemoryError,
+}
+
+
+def error_message() -> str:
+    """Message of the last failure in the core."""
+    msg = _api.api_error_message()
+    if isinstance(msg, bytes):
+        msg = msg.decode("utf-8", "replace")
+    return str(msg).strip()
+
+
+def check(ierr) -> None:
+    """Raise the exception that matches a core status code (0 = success)."""
+    code = int(ierr)
+    if code != 0:
+        raise _ERRORS.get(code, TapdemError)(error_message())
+
+
+def _text(value) -> str:
+    if isinstance(value, bytes):
+        value = value.decode("utf-8", "replace")
+    return str(value).strip()
+
+
+# ----------------------------------------------------------------------------- scene parameters
+
+
+def parse(text: str) -> None:
+    """Parse and validate a namelist text; it becomes the core's current scene."""
+    if "\0" in text:
+        raise NamelistError("namelist text contains a NUL character")
+    check(_api.api_parse(text))
+
+
+def get_real(name: str, k: int = 0) -> float:
+    value, ierr = _api.api_get_real(name, k)
+    check(ierr)
+    return float(value)
+
+
+def get_int(name: str, k: int = 0) -> int:
+    value, ierr = _api.api_get_int(name, k)
+    check(ierr)
+    return int(value)
+
+
+def get_str(name: str) -> str:
+    value, ierr = _api.api_get_str(name)
+    check(ierr)
+    return _text(value)
+
+
+def names(role: str) -> list[tuple[str, str]]:
+    """Known namelist names of a role as (name, kind) pairs.
+
+    role: ``"u"`` used legacy names, ``"g"`` ignored legacy names, ``"z"`` ignored legacy names that
+    must be 0, ``"x"`` tapdem extensions; kind is ``"i"``, ``"r"`` or ``"s"``.
+    ``"p"`` gives the ignored names present in the last parsed text (kind ``""``).
+    """
+    out = []
+    for item in _text(_api.api_names(role)).split():
+        name, _, kind = item.partition(":")
+        out.append((name, kind))
+    return out
+
+
+def time_step() -> float:
+    """Time step of the current scene [s]."""
+    return float(_api.api_time_step())
+
+
+def stability() -> tuple[float, str, float]:
+    """(omega*dt of the stiffest contact mode, its name, the accepted limit) for the current scene."""
+    wdt, which, limit = _api.api_stability()
+    return float(wdt), _text(which), float(limit)
+
+
+def num_particles() -> int:
+    return int(_api.api_num_particles())
+
+
+# ----------------------------------------------------------------------------- simulation state
+
+
+def _f64_3n(a, name: str, n: int) -> np.ndarray:
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.shape != (n, 3):
+        raise InputError(f"{name}: expected an array of shape ({n}, 3), got {arr.shape}")
+    # (n, 3) C order is exactly Fortran's (3, n): pass the transpose, no copy
+    return np.ascontiguousarray(arr).T
+
+
+def lattice(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    xo, ro, ierr = _api.api_lattice(n, seed)
+    check(ierr)
+    return np.array(xo.T), np.array(ro)
+
+
+def setup(positions, velocities, angular_velocities, radii) -> None:
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] < 1:
+        raise InputError(f"positions: expected an array of shape (N, 3) with N >= 1, got {pos.shape}")
+    n = pos.shape[0]
+    x0 = _f64_3n(pos, "positions", n)
+    v0 = _f64_3n(velocities, "velocities", n)
+    w0 = _f64_3n(angular_velocities, "angular_velocities", n)
+    r0 = np.ascontiguousarray(np.asarray(radii, dtype=np.float64))
+    if r0.shape != (n,):
+        raise InputError(f"radii: expected an array of shape ({n},), got {r0.shape}")
+    check(_api.api_setup(x0, v0, w0, r0))
+
+
+def step(nsteps: int) -> None:
+    check(_api.api_step(int(nsteps)))
+
+
+def get_state(n: int) -> dict[str, np.ndarray]:
+    xo, xu, vo, wo, io, ro, ierr = _api.api_get_state(n)
+    check(ierr)
+    return {
+        "positions": np.array(xo.T),
+        "unwrapped_positions": np.array(xu.T),
+        "velocities": np.array(vo.T),
+        "angular_velocities": np.array(wo.T),
+        "images": np.array(io.T),
+        "radii": np.array(ro),
+    }
+
+
+def get_forces(n: int) -> tuple[np.ndarray, np.ndarray]:
+    fo, to, ierr = _api.api_get_forces(n)
+    check(ierr)
+    return np.array(fo.T), np.array(to.T)
+
+
+SCALARS = (
+    "time",
+    "dt",
+    "steps",
+    "kinetic_energy",
+    "elastic_energy",
+    "gravitational_energy",
+    "table_pairs",
+    "particle_contacts",
+    "wall_contacts",
+    "max_overlap",
+    "table_rebuilds",
+    "floor_y",
+    "floor_x",
+    "wall_x",
+    "tap_in_progress",
+)
+
+
+def scalars() -> dict[str, float]:
+    out, ierr = _api.api_scalars()
+    check(ierr)
+    return dict(zip(SCALARS, (float(v) for v in out)))
+
+
+def start_tap(direction: int, gamma: float) -> None:
+    check(_api.api_start_tap(int(direction), float(gamma)))
+
+
+def msd(enable: int = -1, reset: bool = False) -> tuple[np.ndarray, int]:
+    sums, steps = _api.api_msd(int(enable), int(bool(reset)))
+    return np.array(sums), int(steps)
+
+
+def set_shortcuts(enabled: bool) -> None:
+    _api.api_set_shortcuts(int(bool(enabled)))
+
+
+def check_table() -> tuple[int, int]:
+    missed, contacts, ierr = _api.api_check_table()
+    check(ierr)
+    return int(missed), int(contacts)
+
+
+def tangential_path(ds, fn, mu: float, kt0: float, gexp: float) -> np.ndarray:
+    """Drive the tangential kernel along slip increments ds (m, 3) under normal forces fn (m,)."""
+    ds = np.asarray(ds, dtype=np.float64)
+    fn = np.ascontiguousarray(np.asarray(fn, dtype=np.float64))
+    if ds.ndim != 2 or ds.shape[1] != 3 or fn.shape != (ds.shape[0],):
+        raise InputError("tangential_path: ds must be (m, 3) and fn (m,)")
+    s_out = _api.api_tangential_path(np.ascontiguousarray(ds).T, fn, float(mu), float(kt0), float(gexp))
+    return np.array(s_out.T)
+
+
+def release() -> None:
+    _api.api_release()

@@ -1,0 +1,330 @@
+"""Scenes: a validated, frozen description of one tapdem simulation.
+
+A :class:`Scene` holds every parameter of the thesis model and protocol under a descriptive name;
+``docs/inputs.md`` maps each one to its legacy namelist name. Validation is done by the Fortran
+core (the same code that checks ``tapdem-sim`` input), so a scene built in Python and a namelist
+file read by the executable obey exactly the same rules.
+
+Example
+-------
+>>> import tapdem
+>>> scene = tapdem.Scene(restitution=0.8, lateral_walls="solid")
+>>> round(scene.dt, 12)
+5.952470958e-06
+>>> tapdem.Scene(restitution=1.5)
+Traceback (most recent call last):
+...
+tapdem.errors.InputError: restitution (elast): must be in (0, 1], got  1.50000E+00
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from typing import Iterable
+
+from . import _backend
+from .errors import InputError
+
+__all__ = ["Scene", "FIELDS", "LATERAL_WALLS", "TAP_DIRECTIONS"]
+
+LATERAL_WALLS = ("periodic", "solid", "solid-moving")
+TAP_DIRECTIONS = ("vertical", "horizontal", "alternating")
+
+
+@dataclass(frozen=True)
+class _Field:
+    """How one Scene field is written to and read from the legacy namelist."""
+
+    name: str  # Scene attribute
+    legacy: tuple[str, ...]  # namelist names (one per component for tuples)
+    kind: str  # "r" real, "i" integer, "s" string, "b" 0/1 flag
+    unit: str
+    doc: str
+
+
+#: Every Scene field except the particle groups, in namelist order.
+FIELDS: tuple[_Field, ...] = (
+    _Field("box", ("xcell", "ycell", "zcell"), "r", "m", "box extents x, y (vertical), z"),
+    _Field("lateral_walls", ("walls",), "s", "", "periodic | solid | solid-moving"),
+    _Field("gravity", ("gravx", "gravy", "gravz"), "r", "m/s^2", "gravitational acceleration"),
+    _Field("density", ("rho",), "r", "kg/m^3", "sphere density (legacy: rmassz = density*4*pi/3)"),
+    _Field("normal_stiffness", ("skn1",), "r", "N/m", "loading stiffness k1, particle-particle"),
+    _Field("restitution", ("elast",), "r", "", "coefficient of restitution e, particle-particle"),
+    _Field("unloading_slope", ("slope",), "r", "1/m", "S of k2 = k1 + S*Fmax (slope mode only)"),
+    _Field("slope_mode", ("islope",), "b", "", "unloading k2 = k1 + S*Fmax instead of k1/e^2"),
+    _Field("tangential_stiffness_ratio", ("ratk",), "r", "", "k_t0 / k1"),
+    _Field("tangential_exponent", ("power",), "r", "", "exponent of Walton's tangential stiffness"),
+    _Field("friction", ("fmu",), "r", "", "friction coefficient, particle-particle"),
+    _Field("wall_normal_stiffness", ("skn1b",), "r", "N/m", "loading stiffness k1 of walls and floor"),
+    _Field("wall_restitution", ("elastb",), "r", "", "coefficient of restitution against walls and floor"),
+    _Field("wall_unloading_slope", ("slopeb",), "r", "1/m", "S of walls and floor (slope mode only)"),
+    _Field("wall_friction", ("fmub",), "r", "", "friction coefficient against walls and floor"),
+    _Field("steps_per_collision", ("ntcol",), "i", "", "p of thesis Eq. 2.10"),
+    _Field("time_step", ("dt",), "r", "s", "time step; 0 = pi*e*sqrt(m/(2*k1))/p"),
+    _Field("search_distance", ("search",), "r", "m", "Verlet-table skin"),
+    _Field("gamma", ("gamma",), "r", "", "tap intensity Gamma (legacy: vamp = Gamma*g/(2*pi*frq))"),
+    _Field("tap_frequency", ("frq",), "r", "Hz", "frequency f of the half-sine tap"),
+    _Field("tap_duration", ("tbump",), "r", "s", "duration of one tap, 1/(2f)"),
+    _Field("relaxation_time", ("tpour",), "r", "s", "relaxation between taps"),
+    _Field("tap_direction", ("tapdir",), "s", "", "vertical | horizontal | alternating"),
+    _Field("n_taps", ("nrcg",), "i", "", "number of taps"),
+    _Field("max_time", ("tmax",), "r", "s", "upper bound on simulated time (tapdem-sim)"),
+    _Field("settle_time", ("t2move",), "r", "s", "settling time before the first tap (tapdem-sim)"),
+    _Field("seed", ("seed",), "i", "", "random seed of the initial configuration"),
+    _Field("msd", ("imsd",), "b", "", "accumulate the thesis MSD sums (Eq. 2.8)"),
+)
+
+_FIELD_BY_NAME = {f.name: f for f in FIELDS}
+
+
+def _real(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or isinstance(value, complex):
+        try:
+            import numpy as np
+
+            if isinstance(value, np.floating | np.integer):
+                return float(value)
+        except ImportError:  # pragma: no cover
+            pass
+        raise InputError(f"{name}: expected a real number, got {value!r}")
+    out = float(value)
+    if not math.isfinite(out):
+        raise InputError(f"{name}: must be finite, got {value!r}")
+    return out
+
+
+def _int(name: str, value) -> int:
+    import numpy as np
+
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise InputError(f"{name}: expected an integer, got {value!r}")
+    out = int(value)
+    if abs(out) > 2**31 - 1:
+        raise InputError(f"{name}: {out} is out of the 32-bit integer range")
+    return out
+
+
+def _fmt_real(x: float) -> str:
+    """Shortest text that reads back as exactly the same double (Fortran accepts Python's repr)."""
+    return repr(float(x))
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One tapdem scene: box, walls, contact law, time step and tap protocol (SI units).
+
+    The defaults are the thesis values of Appendix B with periodic walls and Gamma = 3.
+    Invalid values raise :class:`tapdem.InputError` naming the field, its legacy name and the
+    allowed range. Use :meth:`replace` for a modified copy.
+    """
+
+    box: tuple[float, float, float] = (0.24, 0.96, 0.24)
+    lateral_walls: str = "periodic"
+    gravity: tuple[float, float, float] = (0.0, -9.81, 0.0)
+    radius: float = 0.01
+    n_particles: int = 3456
+    extra_groups: tuple[tuple[int, float], ...] = ()
+    density: float = 1200.0
+    normal_stiffness: float = 2.8e5
+    restitution: float = 0.9
+    unloading_slope: float = 1.0e5
+    slope_mode: bool = False
+    tangential_stiffness_ratio: float = 0.8
+    tangential_exponent: float = 1.0 / 3.0
+    friction: float = 0.1
+    wall_normal_stiffness: float = 2.8e6
+    wall_restitution: float = 0.9
+    wall_unloading_slope: float = 1.0e5
+    wall_friction: float = 0.3
+    steps_per_collision: int = 40
+    time_step: float = 0.0
+    search_distance: float = 0.008
+    gamma: float = 3.0
+    tap_frequency: float = 15.0
+    tap_duration: float = 1.0 / 30.0
+    relaxation_time: float = 0.52
+    tap_direction: str = "vertical"
+    n_taps: int = 100
+    max_time: float = 4800.0
+    settle_time: float = 0.5
+    seed: int = 1
+    msd: bool = False
+    #: ignored legacy names that the namelist file this scene came from assigned (not compared)
+    ignored: tuple[str, ...] = field(default=(), compare=False, repr=False)
+
+    def __post_init__(self):
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
+        for name in ("box", "gravity"):
+            value = getattr(self, name)
+            try:
+                items = tuple(value)
+            except TypeError:
+                raise InputError(f"{name}: expected 3 numbers, got {value!r}") from None
+            if len(items) != 3:
+                raise InputError(f"{name}: expected 3 numbers, got {len(items)}")
+            set_(name, tuple(_real(f"{name}[{i}]", v) for i, v in enumerate(items)))
+        for f in FIELDS:
+            if f.name in ("box", "gravity"):
+                continue
+            value = getattr(self, f.name)
+            if f.kind == "r":
+                set_(f.name, _real(f.name, value))
+            elif f.kind == "i":
+                set_(f.name, _int(f.name, value))
+            elif f.kind == "b":
+                if not isinstance(value, (bool, int)) or int(value) not in (0, 1):
+                    raise InputError(f"{f.name}: expected True or False, got {value!r}")
+                set_(f.name, bool(value))
+            else:
+                allowed = LATERAL_WALLS if f.name == "lateral_walls" else TAP_DIRECTIONS
+                if value not in allowed:
+                    raise InputError(
+                        f"{f.name} ({f.legacy[0]}): must be one of {', '.join(map(repr, allowed))}, got {value!r}"
+                    )
+        set_("radius", _real("radius", self.radius))
+        set_("n_particles", _int("n_particles", self.n_particles))
+        groups = []
+        for k, g in enumerate(self.extra_groups, start=2):
+            try:
+                count, radius = g
+            except (TypeError, ValueError):
+                raise InputError(f"extra_groups: group {k} must be a (count, radius) pair, got {g!r}") from None
+            groups.append((_int(f"extra_groups: count of group {k}", count), _real(f"extra_groups: radius of group {k}", radius)))
+        if len(groups) + 1 > 8:
+            raise InputError(f"extra_groups: at most 7 extra groups (8 in all), got {len(groups)}")
+        set_("extra_groups", tuple(groups))
+        set_("ignored", tuple(self.ignored))
+        try:
+            _backend.parse(self.to_namelist_text())
+        except InputError as exc:
+            # the core names the line of the generated text: meaningless for keyword fields
+            raise type(exc)(re.sub(r"\s*\((line|override) \d+\)$", "", str(exc))) from None
+
+    # ------------------------------------------------------------------ derived quantities
+
+    @property
+    def groups(self) -> tuple[tuple[int, float], ...]:
+        """All free-particle groups as (count, radius [m]) pairs, group 1 first."""
+        return ((self.n_particles, self.radius),) + self.extra_groups
+
+    @property
+    def total_particles(self) -> int:
+        return sum(c for c, _ in self.groups)
+
+    @property
+    def dt(self) -> float:
+        """Time step [s]: ``time_step``, or thesis Eq. 2.10 with the smallest sphere when it is 0."""
+        _backend.parse(self.to_namelist_text())
+        return _backend.time_step()
+
+    @property
+    def g(self) -> float:
+        """Magnitude of gravity [m/s^2]."""
+        return math.sqrt(sum(c * c for c in self.gravity))
+
+    @property
+    def tap_velocity_amplitude(self) -> float:
+        """v_amp = Gamma g / (2 pi f) [m/s] (thesis Eq. B.1; legacy ``vamp``)."""
+        return self.gamma * self.g / (2.0 * math.pi * self.tap_frequency)
+
+    @property
+    def tap_amplitude(self) -> float:
+        """A = Gamma g / (2 pi f)^2 [m] (PHYSICS.md D7)."""
+        return self.gamma * self.g / (2.0 * math.pi * self.tap_frequency) ** 2
+
+    def radii(self):
+        """Radii of all free particles in group order [m] (numpy array)."""
+        import numpy as np
+
+        return np.concatenate([np.full(c, r, dtype=np.float64) for c, r in self.groups])
+
+    def mass(self, radius: float | None = None) -> float:
+        """Mass of a sphere of the given radius (default group 1) [kg]."""
+        r = self.radius if radius is None else radius
+        return self.density * 4.0 / 3.0 * math.pi * r**3
+
+    def replace(self, **changes) -> "Scene":
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    # ------------------------------------------------------------------ namelist I/O
+
+    def to_namelist_text(self, title: Iterable[str] = ("tapdem scene", "")) -> str:
+        """The scene as a legacy namelist text: two title lines, then one record per line."""
+        titles = list(title)[:2]
+        titles += [""] * (2 - len(titles))
+        lines = [t.replace("\n", " ") for t in titles] + [""]
+
+        def rec(name, value, comment):
+            lines.append(f"&var {name} = {value} /{comment}")
+
+        rec("np", self.total_particles, "number of free particles")
+        for k, (count, radius) in enumerate(self.groups, start=1):
+            rec(f"number({k})", count, f"particles in group {k}")
+            rec(f"radius({k})", _fmt_real(radius), f"radius of group {k} [m]")
+        for f in FIELDS:
+            value = getattr(self, f.name)
+            unit = f" [{f.unit}]" if f.unit else ""
+            if f.kind == "r" and len(f.legacy) == 3:
+                for leg, v in zip(f.legacy, value):
+                    rec(leg, _fmt_real(v), f"{f.name}: {f.doc}{unit}")
+                continue
+            if f.kind == "r":
+                text = _fmt_real(value)
+            elif f.kind == "b":
+                text = str(int(value))
+            elif f.kind == "s":
+                text = f"'{value}'"
+            else:
+                text = str(value)
+            rec(f.legacy[0], text, f"{f.name}: {f.doc}{unit}")
+        return "\n".join(lines) + "\n"
+
+    def to_namelist(self, path: str | os.PathLike, title: Iterable[str] = ("tapdem scene", "")) -> None:
+        """Write the scene as a legacy namelist file that :meth:`from_namelist` and tapdem-sim read."""
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write(self.to_namelist_text(title))
+
+    @classmethod
+    def from_namelist_text(cls, text: str) -> "Scene":
+        """Scene from a namelist text (two title lines, then ``&var`` records)."""
+        _backend.parse(text)
+        ignored = tuple(name for name, _ in _backend.names("p"))
+        kwargs = {}
+        for f in FIELDS:
+            if f.kind == "r" and len(f.legacy) == 3:
+                kwargs[f.name] = tuple(_backend.get_real(leg) for leg in f.legacy)
+            elif f.kind == "r":
+                kwargs[f.name] = _backend.get_real(f.legacy[0])
+            elif f.kind == "i":
+                kwargs[f.name] = _backend.get_int(f.legacy[0])
+            elif f.kind == "b":
+                kwargs[f.name] = bool(_backend.get_int(f.legacy[0]))
+            else:
+                kwargs[f.name] = _backend.get_str(f.legacy[0])
+        ngroups = _backend.get_int("ngroups")
+        groups = [(_backend.get_int("number", k), _backend.get_real("radius", k)) for k in range(1, ngroups + 1)]
+        kwargs["n_particles"], kwargs["radius"] = groups[0]
+        kwargs["extra_groups"] = tuple(groups[1:])
+        return cls(**kwargs, ignored=ignored)
+
+    @classmethod
+    def from_namelist(cls, path: str | os.PathLike) -> "Scene":
+        """Scene from a legacy namelist file such as the thesis's Appendix B input.
+
+        Errors name the file and the line. Ignored legacy variables found in the file are listed in
+        ``scene.ignored``.
+        """
+        try:
+            with open(path, encoding="utf-8", errors="replace") as fh:
+                text = fh.read()
+        except OSError as exc:
+            raise InputError(f"cannot read namelist file {os.fspath(path)}: {exc.strerror}") from None
+        try:
+            return cls.from_namelist_text(text)
+        except InputError as exc:
+            raise type(exc)(f"{os.fspath(path)}: {exc}") from None

@@ -27,6 +27,9 @@ contains
     if (.not. (gamma >= 0.0_dp)) then
       call set_error(ierr, TAPDEM_ERR_VALUE, 'gamma must be >= 0'); return
     end if
+    if (gamma > 0.0_dp .and. norm2(grav) <= 0.0_dp) then
+      call set_error(ierr, TAPDEM_ERR_VALUE, 'tap: gamma is in units of g, and gravity is zero'); return
+    end if
     motion = direction
     motion_t0 = time
     motion_omega = 2.0_dp * PI * prm%tap_frequency

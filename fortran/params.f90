@@ -250,10 +250,6 @@ contains
     end if
     call positive(p%max_time, 'max_time (tmax)', 's'); if (ierr /= 0) return
     call nonnegative(p%settle_time, 'settle_time (t2move)', 's'); if (ierr /= 0) return
-    if (p%gamma > 0.0_dp .and. norm2(p%gravity) <= 0.0_dp) then
-      call set_error(ierr, TAPDEM_ERR_VALUE, 'gravity (gravx, gravy, gravz): a tap with gamma > 0 needs nonzero gravity')
-      return
-    end if
     vol = 0.0_dp
     do k = 1, p%n_groups
       vol = vol + p%group_count(k) * 4.0_dp/3.0_dp * PI * p%group_radius(k)**3

@@ -11,7 +11,7 @@ demo: $(STAMP)
 	$(BIN)/tapdem-sim inputs/demo.in
 
 test: $(STAMP)
-	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q tests
+	PATH="$(abspath $(BIN)):$$PATH" OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q tests
 
 bench: $(STAMP)
 	OMP_NUM_THREADS=1 $(BIN)/tapdem bench --write docs/performance.md

@@ -27,7 +27,7 @@ program tapdem_sim
   nargs = command_argument_count()
   if (nargs < 1) then
     write(error_unit, '(a)') 'usage: tapdem-sim INPUT [name=value ...]'
-    error stop 2
+    stop 2, quiet=.true.
   end if
   call get_command_argument(1, length=alen)
   allocate(character(len=alen) :: path)
@@ -39,9 +39,9 @@ program tapdem_sim
     call get_command_argument(k, arg)
     if (index(arg, '=') == 0) then
       write(error_unit, '(a)') 'tapdem-sim: error: override "' // arg // '" is not of the form name=value'
-      error stop 2
+      stop 2, quiet=.true.
     end if
-    overrides = overrides // '&var ' // arg // ' /command-line override' // new_line('a')
+    overrides = overrides // '&var ' // quoted_if_string(arg) // ' /command-line override' // new_line('a')
     deallocate(arg)
   end do
 
@@ -86,6 +86,20 @@ program tapdem_sim
 
 contains
 
+  !> walls=solid and tapdir=horizontal need no quotes on the command line.
+  function quoted_if_string(a) result(r)
+    character(len=*), intent(in) :: a
+    character(len=:), allocatable :: r, nm, val
+    integer :: eq
+    eq = index(a, '=')
+    nm = adjustl(a(1:eq-1))
+    val = trim(adjustl(a(eq+1:)))
+    r = a
+    if (len(val) == 0) return
+    if ((trim(nm) == 'walls' .or. trim(nm) == 'tapdir') .and. val(1:1) /= "'" .and. val(1:1) /= '"') &
+      r = trim(nm) // " = '" // val // "'"
+  end function quoted_if_string
+
   subroutine report(what)
     character(len=*), intent(in) :: what
     character(len=24) :: label
@@ -104,6 +118,6 @@ contains
 
   subroutine fail()
     write(error_unit, '(a)') 'tapdem-sim: error: ' // trim(last_error())
-    error stop 2
+    stop 2, quiet=.true.
   end subroutine fail
 end program tapdem_sim

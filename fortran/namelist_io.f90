@@ -120,7 +120,8 @@ contains
                    vyby0, vyby1, vyfloor, walls, tapdir, gamma, islope, imsd, seed, xcell, zcell, rho
 
     type(params_t) :: d
-    integer :: pos, lineno, line_start, rec_line, nb, acc, g, ios, idx_given(MAX_GROUPS)
+    integer :: pos, lineno, line_start, rec_line, nb, acc, g, ios
+    integer :: group_line(MAX_GROUPS, 2)   !< like given_line, per group index: 1 number(k), 2 radius(k)
     character(len=:), allocatable :: line, rec
     character(len=512) :: iom
     character(len=MSG_LEN) :: buf
@@ -130,7 +131,7 @@ contains
     ierr = TAPDEM_OK
     given_line = 0
     ignored_list = ''
-    idx_given = 0
+    group_line = 0
 
     ! ---- defaults: the params_t defaults expressed in legacy variables
     np = -1
@@ -229,6 +230,13 @@ contains
         s = s(5:)
         rec = ''
       end if
+      if (in_record .and. rec_line /= lno .and. len(s) > 0) then
+        if (s(1:1) == '&') then
+          write(buf, '(a,i0,a,a,i0)') trim(where_) // ' ', rec_line, ': record is not closed by "/" before ', &
+               'the next record starts on line ', lno
+          call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
+        end if
+      end if
       slash = find_unquoted(s, '/')
       if (slash == 0) then
         rec = rec // ' ' // s
@@ -285,9 +293,17 @@ contains
                  '): group index must be in 1..', MAX_GROUPS
             call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
           end if
-          idx_given(idx(k)) = 1
         end if
         given_line(kn) = merge(lno, -lno, where_ == 'line')
+        if (where_ == 'override') call drop_file_partner(KNOWN(kn))
+        if (KNOWN(kn) == 'number' .or. KNOWN(kn) == 'radius') then
+          j = merge(1, 2, KNOWN(kn) == 'number')
+          if (idx(k) /= 0) then
+            group_line(idx(k), j) = given_line(kn)
+          else
+            group_line(:, j) = given_line(kn)          ! whole-array assignment
+          end if
+        end if
         if (ROLE(kn) == 'g' .or. ROLE(kn) == 'z') then
           if (index(' ' // trim(ignored_list) // ' ', ' ' // trim(KNOWN(kn)) // ' ') == 0) &
             ignored_list = trim(ignored_list) // ' ' // trim(KNOWN(kn))
@@ -365,15 +381,17 @@ contains
       nb = nxby0*nzby0 + nxby1*nzby1 + nxbz0*nybz0 + nxbz1*nybz1 + nybx0*nzbx0 + nybx1*nzbx1
       if (np < 0) np = sum(number) 
       if (any(number < 0)) then
-        call set_error(ierr, TAPDEM_ERR_VALUE, with_line('number(k): group counts must be >= 0', 'number'))
+        call set_error(ierr, TAPDEM_ERR_VALUE, with_line('number(k) (n_particles, extra_groups): group counts ' // &
+             'must be >= 0', 'number'))
         return
       end if
-      acc = 0; g = 0
-      do kk = 1, MAX_GROUPS
+      ! group 1 is always free (validate_params then reports a count < 1 by its name)
+      acc = number(1); g = 1
+      do kk = 2, MAX_GROUPS
         if (acc >= np - nb) exit
         acc = acc + number(kk); g = kk
       end do
-      if (acc /= np - nb .or. sum(number) /= np .or. g == 0) then
+      if (acc /= np - nb .or. sum(number) /= np) then
         write(buf, '(a,i0,a,i0,a,i0,a)') 'np = ', np, ' must equal the free particles (the first groups number(k)) ' // &
              'plus the nb = ', nb, ' legacy boundary particles (nxby0*nzby0 + ...); the groups sum to ', &
              sum(number), ' and no leading groups add up to np - nb'
@@ -452,30 +470,55 @@ contains
     !> Append the line where the parameter named in the validation message was set.
     subroutine add_line_of_culprit()
       character(len=MSG_LEN) :: m
-      integer :: i1, i2, kk
+      integer :: i1, i2, kk, ig, ios2, l
       m = last_error()
-      i1 = index(m, '(')
-      if (i1 == 0) then
-        if (m(1:6) == 'box[0]') call append_line_of(m, 'xcell', 'xyrat')
-        if (m(1:6) == 'box[2]') call append_line_of(m, 'zcell', 'zyrat')
-        if (m(1:6) == 'box[1]') call append_line_of(m, 'ycell', 'ycell')
-        return
+      if (m(1:6) == 'box[0]') then
+        call append_line_of(m, 'xcell', 'xyrat'); return
+      else if (m(1:6) == 'box[2]') then
+        call append_line_of(m, 'zcell', 'zyrat'); return
+      else if (m(1:6) == 'box[1]') then
+        call append_line_of(m, 'ycell', 'ycell'); return
       end if
+      i1 = index(m, '(')
+      if (i1 == 0) return
       i2 = i1 + 1
       do while (i2 <= len_trim(m))
         if (.not. is_ident_char(m(i2:i2))) exit
         i2 = i2 + 1
       end do
       kk = find_known(lower(m(i1+1:i2-1)))
-      if (kk > 0) call append_line_of(m, KNOWN(kk), KNOWN(kk))
+      if (kk == 0) return
+      if (KNOWN(kk) == 'number' .or. KNOWN(kk) == 'radius') then
+        ! "radius(k)": the line of that group; "number(k)" (all groups): the line of group 1
+        ig = 1
+        if (m(i2:i2) == '(') then
+          read(m(i2+1:index(m(i2:), ')')+i2-2), *, iostat=ios2) ig
+          if (ios2 /= 0 .or. ig < 1 .or. ig > MAX_GROUPS) ig = 1
+        end if
+        l = group_line(ig, merge(1, 2, KNOWN(kk) == 'number'))
+        if (l /= 0) then
+          call append_line_no(m, l); return
+        end if
+      end if
+      select case (KNOWN(kk))
+      case ('rho'); call append_line_of(m, 'rho', 'rmassz')     ! "density (rho, or rmassz ...)"
+      case ('gamma'); call append_line_of(m, 'gamma', 'vamp')   ! "gamma (gamma, or vamp ...)"
+      case default; call append_line_of(m, KNOWN(kk), KNOWN(kk))
+      end select
     end subroutine add_line_of_culprit
 
     subroutine append_line_of(m, n1, n2)
       character(len=*), intent(in) :: m, n1, n2
       integer :: l
-      integer(ip) :: code
       l = given_line(find_known(n1))
       if (l == 0) l = given_line(find_known(n2))
+      call append_line_no(m, l)
+    end subroutine append_line_of
+
+    subroutine append_line_no(m, l)
+      character(len=*), intent(in) :: m
+      integer, intent(in) :: l
+      integer(ip) :: code
       if (l /= 0) then
         if (l > 0) then
           write(buf, '(a,a,i0,a)') trim(m), ' (line ', l, ')'
@@ -485,7 +528,7 @@ contains
         code = ierr
         call set_error(ierr, code, trim(buf))
       end if
-    end subroutine append_line_of
+    end subroutine append_line_no
 
     function with_line(m, nm) result(r)
       character(len=*), intent(in) :: m, nm
@@ -508,13 +551,47 @@ contains
 
     subroutine exclusive(a, b)
       character(len=*), intent(in) :: a, b
+      integer :: la, lb
       if (ierr /= TAPDEM_OK) return
       if (given(a) .and. given(b)) then
-        write(buf, '(a,a,a,i0,a,a,a,i0,a)') 'give either ', a, ' (line ', abs(given_line(find_known(a))), &
-             ') or ', b, ' (line ', abs(given_line(find_known(b))), '), not both'
+        la = given_line(find_known(a)); lb = given_line(find_known(b))
+        write(buf, '(a,a,a,a,a,a,a,a,a)') 'give either ', a, ' (', trim(source_of(la)), ') or ', b, ' (', &
+             trim(source_of(lb)), '), not both'
         call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf))
       end if
     end subroutine exclusive
+
+    !> "line N" for a line of the file (l > 0), "override N" for a command-line override (l < 0).
+    function source_of(l) result(r)
+      integer, intent(in) :: l
+      character(len=32) :: r
+      if (l >= 0) then
+        write(r, '(a,i0)') 'line ', l
+      else
+        write(r, '(a,i0)') 'override ', -l
+      end if
+    end function source_of
+
+    !> An override of one name of an exclusive pair replaces the other name's value from the file
+    !> (e.g. gamma=3 on a file that gives vamp).
+    subroutine drop_file_partner(nm)
+      character(len=*), intent(in) :: nm
+      character(len=NAME_LEN) :: partner
+      integer :: kp
+      select case (trim(nm))
+      case ('xcell'); partner = 'xyrat'
+      case ('xyrat'); partner = 'xcell'
+      case ('zcell'); partner = 'zyrat'
+      case ('zyrat'); partner = 'zcell'
+      case ('rho'); partner = 'rmassz'
+      case ('rmassz'); partner = 'rho'
+      case ('gamma'); partner = 'vamp'
+      case ('vamp'); partner = 'gamma'
+      case default; return
+      end select
+      kp = find_known(partner)
+      if (given_line(kp) > 0) given_line(kp) = 0
+    end subroutine drop_file_partner
 
     subroutine must_be_zero_i(nm, v, why)
       character(len=*), intent(in) :: nm, why

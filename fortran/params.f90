@@ -159,15 +159,24 @@ contains
       call set_error(ierr, TAPDEM_ERR_VALUE, 'n_particles (number(1)): there must be at least one group of free particles')
       return
     end if
+    ! group 1 is Scene.n_particles/radius, group k > 1 is Scene.extra_groups[k-2]
     do k = 1, p%n_groups
       if (p%group_count(k) < 1) then
-        write(buf, '(a,i0,a,i0,a,i0)') 'particle group ', k, ' (number(', k, ')): count must be >= 1, got ', &
-             p%group_count(k)
+        if (k == 1) then
+          write(buf, '(a,i0)') 'n_particles (number(1)): must be >= 1, got ', p%group_count(k)
+        else
+          write(buf, '(a,i0,a,i0,a,i0)') 'extra_groups[', k-2, '] count (number(', k, ')): must be >= 1, got ', &
+               p%group_count(k)
+        end if
         call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
       end if
       if (.not. (p%group_radius(k) > 0.0_dp)) then
-        write(buf, '(a,i0,a,i0,a,es12.5)') 'particle group ', k, ' radius (radius(', k, ')): must be > 0 m, got ', &
-             p%group_radius(k)
+        if (k == 1) then
+          write(buf, '(a,es12.5)') 'radius (radius(1)): must be > 0 m, got ', p%group_radius(k)
+        else
+          write(buf, '(a,i0,a,i0,a,es12.5)') 'extra_groups[', k-2, '] radius (radius(', k, ')): must be > 0 m, got ', &
+               p%group_radius(k)
+        end if
         call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
       end if
     end do
@@ -178,20 +187,21 @@ contains
     call positive(p%search_distance, 'search_distance (search)', 'm'); if (ierr /= 0) return
     do k = 1, 3, 2
       if (p%box(k) < 4.0_dp * rmax) then
-        write(buf, '(a,i0,a,es12.5,a,es12.5,a)') 'box[', k-1, '] must be at least two sphere diameters (', &
-             4.0_dp*rmax, ' m), got ', p%box(k), ' m'
+        write(buf, '(a,i0,a,a,a,es12.5,a,es12.5,a)') 'box[', k-1, '] (', merge('xcell = xyrat*ycell', &
+             'zcell = zyrat*ycell', k == 1), ') must be at least two sphere diameters, ', &
+             4.0_dp*rmax, ' m, got ', p%box(k), ' m'
         call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
       end if
       if (p%lateral_walls == WALLS_PERIODIC .and. p%box(k) < 2.0_dp*(2.0_dp*rmax + p%search_distance)) then
-        write(buf, '(a,i0,a,es12.5,a,es12.5,a)') 'box[', k-1, &
-             '] with periodic walls must be at least 2*(2*R_max + search_distance) = ', &
+        write(buf, '(a,i0,a,a,a,es12.5,a,es12.5,a)') 'box[', k-1, '] (', merge('xcell = xyrat*ycell', &
+             'zcell = zyrat*ycell', k == 1), ') with periodic walls must be at least 2*(2*R_max + search_distance) = ', &
              2.0_dp*(2.0_dp*rmax + p%search_distance), ' m (minimum-image convention), got ', p%box(k), ' m'
         call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
       end if
     end do
     if (p%box(2) < 4.0_dp * rmax) then
-      write(buf, '(a,es12.5,a,es12.5,a)') 'box[1] (ycell) must be at least two sphere diameters (', &
-           4.0_dp*rmax, ' m), got ', p%box(2), ' m'
+      write(buf, '(a,es12.5,a,es12.5,a)') 'box[1] (ycell) must be at least two sphere diameters, ', &
+           4.0_dp*rmax, ' m, got ', p%box(2), ' m'
       call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
     end if
     call positive(p%density, 'density (rho, or rmassz = mass of a unit sphere)', 'kg/m^3'); if (ierr /= 0) return

@@ -121,7 +121,7 @@ contains
   end subroutine release_simulation
 
   !> Place the free particles of scene p on a simple cubic lattice of spacing 2.04*R_max from the
-  !> floor up, each jittered by up to 1% of the spacing (a reproducible start for settling runs).
+  !> floor up, each coordinate jittered by up to 0.4% of the spacing (reproducible, no initial overlap).
   subroutine place_on_lattice(p, np, xo, ro, seed, ierr)
     type(params_t), intent(in) :: p
     integer(ip), intent(in) :: np
@@ -151,7 +151,7 @@ contains
       call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
     end if
     state = mod(abs(int(seed, i8)) * 7919_i8 + 12345_i8, 2147483646_i8) + 1_i8
-    jit = 0.01_dp * a
+    jit = 0.004_dp * a
     do i = 1, np
       ix = mod(i - 1, nx); iz = mod((i - 1) / nx, nz); iy = (i - 1) / (nx * nz)
       xo(1, i) = (ix + 0.5_dp) * (p%box(1) / nx) + jit * (2.0_dp * uniform(state) - 1.0_dp)

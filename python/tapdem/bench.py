@@ -1,0 +1,172 @@
+"""``tapdem bench``: particle-steps per second on a settled thesis bed, at rest and during a tap.
+
+The bed is the thesis scene (3456 spheres, d = 2 cm, 12 d x 12 d, periodic walls, p = 40) started
+on a jittered lattice and settled under gravity; it is cached in ``~/.cache/tapdem`` (positions
+only: the contact histories rebuild within the warm-up steps). Every figure is a median of
+``repeats`` timed runs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from .scene import Scene
+from .simulation import Simulation
+
+__all__ = ["run_bench", "settled_bed", "machine_info"]
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "tapdem"
+
+
+def settled_bed(scene: Scene, settle_time: float = 0.6, log=print) -> np.ndarray:
+    """Positions of the scene's spheres after a lattice start settled for ``settle_time`` s."""
+    key = hashlib.sha256((scene.to_namelist_text() + f"{settle_time!r}").encode()).hexdigest()[:16]
+    path = _cache_dir() / f"settled-{scene.total_particles}-{key}.npy"
+    if path.exists():
+        return np.load(path)
+    log(f"settling a {scene.total_particles}-sphere bed for {settle_time} s (cached in {path}) ...")
+    sim = Simulation.on_lattice(scene)
+    t0 = time.perf_counter()
+    sim.step(int(round(settle_time / sim.dt)))
+    log(f"  settled in {time.perf_counter() - t0:.1f} s, kinetic energy {sim.kinetic_energy:.3e} J")
+    pos = sim.positions
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.save(path, pos)
+    return pos
+
+
+def machine_info() -> dict:
+    cpu = platform.processor() or "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
+            cwd=Path(__file__).resolve().parent,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    from . import __version__
+
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "tapdem": __version__,
+        "commit": commit or "unknown",
+        "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+    }
+
+
+def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True, log=print) -> dict:
+    """Measure and return the figures (particle-steps per second, taps per hour)."""
+    scene = Scene()
+    pos = settled_bed(scene, log=log)
+    n = len(pos)
+    sim = Simulation(scene, pos)
+    sim.step(3000)  # warm-up: contacts reload and the bed comes back to rest
+    rest = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sim.step(rest_steps)
+        rest.append(n * rest_steps / (time.perf_counter() - t0))
+    log(f"at rest: median {statistics.median(rest):.3e} particle-steps/s over {repeats} runs")
+
+    tap_steps = int(round(scene.tap_duration / sim.dt))
+    tap = []
+    for _ in range(repeats):
+        sim.start_tap("vertical")
+        t0 = time.perf_counter()
+        sim.step(tap_steps)
+        tap.append(n * tap_steps / (time.perf_counter() - t0))
+        sim.step(int(0.1 / sim.dt))  # untimed: let the bed fall back
+    log(f"during a tap: median {statistics.median(tap):.3e} particle-steps/s over {repeats} runs")
+
+    cycle_steps = int(np.ceil((scene.tap_duration + scene.relaxation_time) / sim.dt))
+    result = {
+        "particles": n,
+        "dt": sim.dt,
+        "repeats": repeats,
+        "rest_particle_steps_per_s": statistics.median(rest),
+        "rest_runs": rest,
+        "tap_particle_steps_per_s": statistics.median(tap),
+        "tap_runs": tap,
+        "tap_cycle_steps": cycle_steps,
+    }
+    if full_cycle:
+        sim.step(int(0.3 / sim.dt))
+        sim.start_tap("vertical")
+        t0 = time.perf_counter()
+        sim.step(cycle_steps)
+        seconds = time.perf_counter() - t0
+        result["tap_cycle_seconds"] = seconds
+        result["taps_per_hour"] = 3600.0 / seconds
+        log(f"one thesis tap cycle ({cycle_steps} steps, fixed tpour): {seconds:.1f} s = "
+            f"{3600.0 / seconds:.0f} taps per hour")
+    else:
+        result["taps_per_hour"] = None
+    result["machine"] = machine_info()
+    sim.close()
+    return result
+
+
+def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
+    """Append one dated record of a benchmark run to docs/performance.md."""
+    m = result["machine"]
+    lines = [
+        "",
+        f"### {m['date']} — tapdem {m['tapdem']} (commit {m['commit']})",
+        "",
+        f"- machine: {m['cpu']}, {m['cores']} cores; {m['platform']}; Python {m['python']}",
+        f"- command: `{command}`",
+        f"- bed: {result['particles']} spheres settled, dt = {result['dt']:.4e} s, median of {result['repeats']} runs",
+        "",
+        "| quantity | median | runs |",
+        "| --- | --- | --- |",
+        f"| particle-steps/s at rest | {result['rest_particle_steps_per_s']:.3e} | "
+        + ", ".join(f"{x:.3e}" for x in result["rest_runs"]) + " |",
+        f"| particle-steps/s during a tap | {result['tap_particle_steps_per_s']:.3e} | "
+        + ", ".join(f"{x:.3e}" for x in result["tap_runs"]) + " |",
+    ]
+    if result.get("taps_per_hour"):
+        lines.append(
+            f"| one tap cycle ({result['tap_cycle_steps']} steps) | {result['tap_cycle_seconds']:.1f} s "
+            f"= {result['taps_per_hour']:.0f} taps/hour | 1 run |"
+        )
+    text = "\n".join(lines) + "\n"
+    p = Path(path)
+    if not p.exists():
+        p.write_text("# Performance\n\nRecords appended by `tapdem bench --write`.\n")
+    with open(p, "a", encoding="utf-8") as fh:
+        fh.write(text)
+
+
+def main(args) -> int:
+    result = run_bench(repeats=args.repeats, full_cycle=not args.no_cycle,
+                       log=(lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print)
+    if args.json:
+        print(json.dumps(result))
+    if args.write:
+        cmd = "tapdem bench " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "tapdem bench"
+        write_record(result, args.write, cmd)
+    return 0

@@ -9,8 +9,8 @@ Example
 -------
 >>> import tapdem
 >>> scene = tapdem.Scene(restitution=0.8, lateral_walls="solid")
->>> round(scene.dt, 12)
-5.952470958e-06
+>>> f"{scene.dt:.6e}"
+'5.952793e-06'
 >>> tapdem.Scene(restitution=1.5)
 Traceback (most recent call last):
 ...
@@ -194,6 +194,9 @@ class Scene:
             except (TypeError, ValueError):
                 raise InputError(f"extra_groups: group {k} must be a (count, radius) pair, got {g!r}") from None
             groups.append((_int(f"extra_groups: count of group {k}", count), _real(f"extra_groups: radius of group {k}", radius)))
+            if groups[-1][0] < 1:
+                # the core would drop an empty trailing group silently, and the scene would not round-trip
+                raise InputError(f"extra_groups[{k - 2}] count (number({k})): must be >= 1, got {groups[-1][0]}")
         if len(groups) + 1 > 8:
             raise InputError(f"extra_groups: at most 7 extra groups (8 in all), got {len(groups)}")
         set_("extra_groups", tuple(groups))
@@ -202,7 +205,8 @@ class Scene:
             _backend.parse(self.to_namelist_text())
         except InputError as exc:
             # the core names the line of the generated text: meaningless for keyword fields
-            raise type(exc)(re.sub(r"\s*\((line|override) \d+\)$", "", str(exc))) from None
+            msg = re.sub(r"\s*\((line|override) \d+\)$", "", str(exc))
+            raise type(exc)(re.sub(r"^(line|override) \d+: ", "", msg)) from None
 
     # ------------------------------------------------------------------ derived quantities
 

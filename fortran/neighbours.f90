@@ -10,7 +10,7 @@ module tapdem_neighbours
   use tapdem_state
   implicit none
   private
-  public :: build_tables, free_tables, min_image, count_missed_contacts
+  public :: build_tables, free_tables, min_image, count_missed_contacts, pair_overlap
   public :: first, partner, npairs, h_dmax, h_s, h_tstar, h_dir, h_nold
   public :: N_WALLS, wall_active, wall_count, wall_list, wh_dmax, wh_s, wh_tstar, wh_dir, wh_nold
   public :: allocate_wall_history
@@ -48,6 +48,15 @@ contains
       end if
     end if
   end subroutine min_image
+
+  !> Overlap R_i + R_j - |x_j - x_i| of a pair (minimum image) [m]; negative = gap.
+  real(dp) function pair_overlap(i, j) result(delta)
+    integer(ip), intent(in) :: i, j
+    real(dp) :: d(3)
+    d = x(:, j) - x(:, i)
+    call min_image(d)
+    delta = rad(i) + rad(j) - norm2(d)
+  end function pair_overlap
 
   subroutine allocate_wall_history(ierr)
     integer(ip), intent(out) :: ierr

@@ -39,16 +39,12 @@ contains
   !> Recoverable elastic energy stored in the contacts [J]: 1/2 k2 (delta - delta_0)^2 for the
   !> normal spring (= 1/2 k1 delta^2 when e = 1) and 1/2 |S|^2 / k_t0 for the tangential one.
   real(dp) function elastic_energy() result(e)
-    integer(ip) :: i, j, a, k, q
-    real(dp) :: d(3), r, delta, nrm(3), vw(3)
+    integer(ip) :: i, a, k, q
+    real(dp) :: delta, nrm(3), vw(3)
     e = 0.0_dp
     do i = 1, n
       do a = first(i), first(i + 1) - 1
-        j = partner(a)
-        d = x(:, j) - x(:, i)
-        call min_image(d)
-        r = norm2(d)
-        delta = rad(i) + rad(j) - r
+        delta = pair_overlap(i, partner(a))
         if (delta > 0.0_dp) e = e + spring(delta, h_dmax(a), k1, unl, slope, h_s(:, a), kt0)
       end do
     end do
@@ -93,15 +89,12 @@ contains
   subroutine contact_stats(npc, nwc, max_overlap)
     integer(ip), intent(out) :: npc, nwc
     real(dp), intent(out) :: max_overlap
-    integer(ip) :: i, j, a, k, q
-    real(dp) :: d(3), delta, nrm(3), vw(3)
+    integer(ip) :: i, a, k, q
+    real(dp) :: delta, nrm(3), vw(3)
     npc = 0; nwc = 0; max_overlap = 0.0_dp
     do i = 1, n
       do a = first(i), first(i + 1) - 1
-        j = partner(a)
-        d = x(:, j) - x(:, i)
-        call min_image(d)
-        delta = rad(i) + rad(j) - norm2(d)
+        delta = pair_overlap(i, partner(a))
         if (delta > 0.0_dp) then
           npc = npc + 1
           max_overlap = max(max_overlap, delta)

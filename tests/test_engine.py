@@ -211,3 +211,22 @@ def test_errors_are_exceptions_not_process_exits():
         b.start_tap("vertical")
     with pytest.raises(tapdem.InputError):
         b.step(-1)
+
+
+def test_contact_histories_survive_table_rebuilds():
+    """Two skins give different rebuild schedules; with histories carried over correctly (and pairs
+    summed in canonical order) the trajectories of a frictional bed are bit-identical."""
+    runs = []
+    for search in (0.008, 0.0015):
+        scene = small_bed(n=60, search=search, gamma=3.0)
+        sim = tapdem.Simulation.on_lattice(scene)
+        sim.step(120000)  # the lattice collapses and settles within 0.8 s
+        s = sim.scalars()
+        assert s["particle_contacts"] > 80  # a settled bed: lasting frictional contacts
+        sim.start_tap("vertical")
+        sim.step(6000)
+        s = sim.scalars()
+        runs.append((sim.positions, sim.angular_velocities, s["table_rebuilds"]))
+    assert runs[0][2] != runs[1][2]
+    assert np.array_equal(runs[0][0], runs[1][0])
+    assert np.array_equal(runs[0][1], runs[1][1])

@@ -53,3 +53,7 @@ py.install_sources(
   'python/tapdem/scene.py', 'python/tapdem/simulation.py', 'python/tapdem/cli.py',
   'python/tapdem/bench.py',
   subdir: 'tapdem')
+py.install_sources(
+  'python/tapdem/analysis/__init__.py', 'python/tapdem/analysis/packing.py',
+  'python/tapdem/analysis/msd.py', 'python/tapdem/analysis/lattices.py',
+  subdir: 'tapdem/analysis')

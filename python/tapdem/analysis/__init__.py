@@ -1,0 +1,38 @@
+"""Post-processing of tapdem snapshots: packing (bulk and Voronoi solids fraction), MSD and
+bulk movement (thesis Sec. 2.5, 2.6 and Eq. 3.1), and crystal lattices for tests.
+
+Pure numpy/scipy: nothing here imports the Fortran core, so everything works on synthetic data.
+"""
+
+from . import lattices, msd, packing
+from .lattices import lattice, packing_fraction, touching_radius
+from .msd import (
+    MSDResult,
+    ThesisMSD,
+    bulk_movement,
+    bulk_movement_per_tap,
+    mean_squared_displacement,
+    per_tap,
+    thesis_msd,
+    thesis_msd_total,
+    unwrap,
+)
+from .packing import (
+    BulkPacking,
+    bulk_packing,
+    bulk_solids_fraction,
+    fill_height,
+    sphere_slab_volume,
+    spherical_cap_volume,
+    voronoi_cell_volumes,
+    voronoi_solids_fraction,
+)
+
+__all__ = [
+    "lattices", "msd", "packing",
+    "lattice", "packing_fraction", "touching_radius",
+    "MSDResult", "ThesisMSD", "bulk_movement", "bulk_movement_per_tap", "mean_squared_displacement",
+    "per_tap", "thesis_msd", "thesis_msd_total", "unwrap",
+    "BulkPacking", "bulk_packing", "bulk_solids_fraction", "fill_height", "sphere_slab_volume",
+    "spherical_cap_volume", "voronoi_cell_volumes", "voronoi_solids_fraction",
+]

@@ -1,33 +1,9 @@
 """Thesis MSD (Eqs. 2.8-2.9), ordinary MSD and bulk movement (Eq. 3.1) on hand-computable inputs."""
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _load_msd():
-    try:
-        from tapdem.analysis import msd  # installed package (once in meson.build)
-        return msd
-    except Exception:
-        pass
-    name = "_tapdem_analysis_src"
-    if name not in sys.modules:
-        pkg = ROOT / "python" / "tapdem" / "analysis"
-        spec = importlib.util.spec_from_file_location(name, pkg / "__init__.py",
-                                                      submodule_search_locations=[str(pkg)])
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[name] = mod
-        spec.loader.exec_module(mod)
-    return sys.modules[name].msd
-
-
-msd = _load_msd()
+from tapdem.analysis import msd
 
 
 def test_thesis_msd_uniform_drift():

@@ -1,34 +1,9 @@
 """Bulk and Voronoi solids fraction (tapdem.analysis.packing) on analytically known inputs."""
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _load_analysis():
-    try:
-        from tapdem.analysis import lattices, packing  # installed package (once in meson.build)
-        return lattices, packing
-    except Exception:
-        pass
-    name = "_tapdem_analysis_src"
-    if name not in sys.modules:
-        pkg = ROOT / "python" / "tapdem" / "analysis"
-        spec = importlib.util.spec_from_file_location(name, pkg / "__init__.py",
-                                                      submodule_search_locations=[str(pkg)])
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[name] = mod
-        spec.loader.exec_module(mod)
-    mod = sys.modules[name]
-    return mod.lattices, mod.packing
-
-
-lattices, packing = _load_analysis()
+from tapdem.analysis import lattices, packing
 
 trapezoid = getattr(np, "trapezoid", None) or np.trapz
 

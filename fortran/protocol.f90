@@ -92,6 +92,7 @@ contains
     box = p%box
     periodic = p%lateral_walls == WALLS_PERIODIC
     tangential_on = mu > 0.0_dp .or. mub > 0.0_dp
+    shortcuts = .true.               ! a new simulation never inherits a testing switch
     msd_on = p%msd
     msd_sum = 0.0_dp; msd_steps = 0
     floor_u = 0.0_dp; floor_v = 0.0_dp; wall_u = 0.0_dp; wall_v = 0.0_dp; motion = 0

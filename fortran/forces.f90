@@ -20,7 +20,7 @@ contains
     real(dp) :: xi(3), ri, d(3), r2, rs, r, delta, nrm(3), fn, fc(3), vc(3), ds(3), s(3), lev(3)
     logical :: tang
 
-    tang = tangential_on .or. .not. shortcuts
+    tang = tangential_model()
     f = 0.0_dp
     if (tang) tq = 0.0_dp
 

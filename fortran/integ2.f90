@@ -30,7 +30,7 @@ contains
     logical :: rot
 
     ierr = TAPDEM_OK
-    rot = tangential_on .or. .not. shortcuts
+    rot = tangential_model()
     half_search = 0.5_dp * prm%search_distance
     do s = 1, nsteps
       d2max = 0.0_dp

@@ -16,7 +16,7 @@ contains
     integer(ip) :: i
     do i = 1, n
       vf(:, i) = v(:, i) + (f(:, i) * inv_mass(i) + grav) * (0.5_dp * dt)
-      if (tangential_on .or. .not. shortcuts) then
+      if (tangential_model()) then
         wf(:, i) = w(:, i) + tq(:, i) * (inv_inertia(i) * 0.5_dp * dt)
       else
         wf(:, i) = w(:, i)

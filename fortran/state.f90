@@ -57,4 +57,11 @@ module tapdem_state
   ! ---- Verlet-table bookkeeping
   real(dp), save :: acc_disp = 0.0_dp              !< accumulated max displacement since the last rebuild [m]
   integer(i8), save :: n_rebuilds = 0
+
+contains
+
+  !> Whether the tangential law, torques and rotation are evaluated this step.
+  pure logical function tangential_model()
+    tangential_model = tangential_on .or. .not. shortcuts
+  end function tangential_model
 end module tapdem_state

@@ -19,7 +19,7 @@ module tapdem_api
   public :: api_parse, api_error_message, api_get_real, api_get_int, api_get_str, api_names, api_time_step, &
             api_stability, api_lattice, api_setup, api_step, api_get_state, api_get_forces, api_scalars, &
             api_start_tap, api_msd, api_set_shortcuts, api_check_table, api_tangential_path, api_release, &
-            api_num_particles
+            api_num_particles, api_clocks
 
   type(params_t), save :: parsed       !< the scene of the last successful api_parse
 
@@ -190,6 +190,18 @@ contains
            real(npairs, dp), real(npc, dp), real(nwc, dp), mo, real(n_rebuilds, dp), floor_u(2), floor_u(1), &
            wall_u(1), merge(1.0_dp, 0.0_dp, motion /= 0)]
   end subroutine api_scalars
+
+  !> Clocks only (cheap, no observables): time [s], dt [s], steps taken.
+  subroutine api_clocks(t, step_dt, steps, ierr)
+    real(dp), intent(out) :: t, step_dt
+    integer(i8), intent(out) :: steps
+    integer(ip), intent(out) :: ierr
+    t = time; step_dt = dt; steps = nstep
+    if (.not. initialised) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'clocks: no simulation is set up'); return
+    end if
+    ierr = TAPDEM_OK
+  end subroutine api_clocks
 
   !> Begin one half-sine tap now: direction 1 vertical, 2 horizontal; gamma = tap intensity.
   subroutine api_start_tap(direction, gamma, ierr)

@@ -189,6 +189,13 @@ def scalars() -> dict[str, float]:
     return dict(zip(SCALARS, (float(v) for v in out)))
 
 
+def clocks() -> tuple[float, float, int]:
+    """(time [s], dt [s], steps) without computing any observable."""
+    t, dt, steps, ierr = _api.api_clocks()
+    check(ierr)
+    return float(t), float(dt), int(steps)
+
+
 def start_tap(direction: int, gamma: float) -> None:
     check(_api.api_start_tap(int(direction), float(gamma)))
 

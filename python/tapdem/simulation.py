@@ -184,16 +184,19 @@ class Simulation:
     @property
     def dt(self) -> float:
         """Time step [s]."""
-        return self.scalars()["dt"]
+        self._live()
+        return _backend.clocks()[1]
 
     @property
     def time(self) -> float:
         """Simulated time since set-up [s]."""
-        return self.scalars()["time"]
+        self._live()
+        return _backend.clocks()[0]
 
     @property
     def step_count(self) -> int:
-        return int(self.scalars()["steps"])
+        self._live()
+        return _backend.clocks()[2]
 
     @property
     def kinetic_energy(self) -> float:

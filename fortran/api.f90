@@ -14,12 +14,17 @@ module tapdem_api
   use tapdem_contact_law, only: tangential_force
   use tapdem_observables
   use tapdem_protocol
+  use tapdem_cycle
+  use tapdem_checkpoint
+  use tapdem_state, only: cyc_phase, cyc_steps, cyc_relax_steps, cyc_at_rest, cyc_max_overlap, cyc_last_ke, &
+                          cyc_last_speed, cyc_relax_max, cyc_label
   implicit none
   private
   public :: api_parse, api_error_message, api_get_real, api_get_int, api_get_str, api_names, api_time_step, &
             api_stability, api_lattice, api_setup, api_step, api_get_state, api_get_forces, api_scalars, &
             api_start_tap, api_msd, api_set_shortcuts, api_check_table, api_tangential_path, api_release, &
-            api_num_particles, api_clocks
+            api_num_particles, api_clocks, api_pour, api_cycle_begin, api_cycle_advance, api_cycle_state, &
+            api_checkpoint_size, api_checkpoint_get, api_checkpoint_set, api_bulk_solids_fraction
 
   type(params_t), save :: parsed       !< the scene of the last successful api_parse
 
@@ -262,6 +267,113 @@ contains
       s_out(:, k) = s
     end do
   end subroutine api_tangential_path
+
+  !> The start of a seeded random pour for the parsed scene: positions (3,np), velocities, radii.
+  subroutine api_pour(np, xo, vo, ro, seed, ierr)
+    integer(ip), intent(in) :: np
+    real(dp), intent(out) :: xo(3, np), vo(3, np), ro(np)
+    integer(ip), intent(in) :: seed
+    integer(ip), intent(out) :: ierr
+    call clear_error()
+    call pour_positions(parsed, np, xo, vo, ro, seed, ierr)
+  end subroutine api_pour
+
+  !> Begin a tap cycle (direction 1 vertical, 2 horizontal) or a settling (direction 0); see
+  !> tapdem_cycle for the arguments.
+  subroutine api_cycle_begin(label, direction, gamma, mode, t_relax, t_check, rest_ke, rest_speed, rest_needed, &
+                             overlap_limit, ierr)
+    integer(ip), intent(in) :: label, direction, mode, rest_needed
+    real(dp), intent(in) :: gamma, t_relax, t_check, rest_ke, rest_speed, overlap_limit
+    integer(ip), intent(out) :: ierr
+    call clear_error()
+    if (.not. initialised) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'tap: no simulation is set up'); return
+    end if
+    call cycle_begin(label, direction, gamma, mode, t_relax, t_check, rest_ke, rest_speed, rest_needed, &
+                     overlap_limit, ierr)
+  end subroutine api_cycle_begin
+
+  !> Advance the cycle in progress by at most max_steps steps; done = 1 once it has finished.
+  subroutine api_cycle_advance(max_steps, done, ierr)
+    integer(i8), intent(in) :: max_steps
+    integer(ip), intent(out) :: done, ierr
+    call clear_error()
+    done = 0
+    if (.not. initialised) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'tap: no simulation is set up'); return
+    end if
+    if (max_steps < 0) then
+      call set_error(ierr, TAPDEM_ERR_VALUE, 'tap: the number of steps must be >= 0'); return
+    end if
+    call cycle_advance(max_steps, done, ierr)
+  end subroutine api_cycle_advance
+
+  !> The cycle's record: rs = [largest overlap / smaller radius at the checks, KE_trans/sum(m|g|d) and
+  !> max speed/sqrt(|g| d_max) at the last check]; is = [phase, label, steps, relaxation steps,
+  !> relaxation bound in steps, 1 if ended by the rest criterion].
+  subroutine api_cycle_state(rs, is)
+    real(dp), intent(out) :: rs(3)
+    integer(i8), intent(out) :: is(6)
+    rs = [cyc_max_overlap, cyc_last_ke, cyc_last_speed]
+    is = [int(cyc_phase, i8), int(cyc_label, i8), cyc_steps, cyc_relax_steps, cyc_relax_max, &
+          merge(1_i8, 0_i8, cyc_at_rest)]
+  end subroutine api_cycle_state
+
+  !> Sizes of a checkpoint: particles, Verlet pairs, and the lengths of the scalar vectors.
+  subroutine api_checkpoint_size(np, npr, nrs, nis, ierr)
+    integer(ip), intent(out) :: np, npr, nrs, nis, ierr
+    np = n; npr = npairs; nrs = N_REAL_SCALARS; nis = N_INT_SCALARS
+    ierr = TAPDEM_OK
+    if (.not. initialised) call set_error(ierr, TAPDEM_ERR_STATE, 'checkpoint: no simulation is set up')
+  end subroutine api_checkpoint_size
+
+  !> The complete state (tapdem_checkpoint): particle arrays, Verlet table with histories, wall
+  !> lists with histories, and the packed scalars.
+  subroutine api_checkpoint_get(np, npr, xo, io, vo, wo, fo, to, ro, fi, pa, hr, hd, wl, whr, whd, rs, is, ierr)
+    integer(ip), intent(in) :: np, npr
+    real(dp), intent(out) :: xo(3, np), vo(3, np), wo(3, np), fo(3, np), to(3, np), ro(np)
+    integer(ip), intent(out) :: io(3, np), fi(np + 1), pa(npr), hd(npr), wl(np, 5), whd(5, np)
+    real(dp), intent(out) :: hr(6, npr), whr(6, 5, np)
+    real(dp), intent(out) :: rs(32)
+    integer(i8), intent(out) :: is(32)
+    integer(ip), intent(out) :: ierr
+    if (.not. initialised .or. np /= n .or. npr /= npairs) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'checkpoint: no simulation of these sizes is set up'); return
+    end if
+    ierr = TAPDEM_OK
+    call get_arrays(np, npr, xo, io, vo, wo, fo, to, ro, fi, pa, hr, hd, wl, whr, whd)
+    call pack_scalars(rs, is)
+  end subroutine api_checkpoint_get
+
+  !> Restore a state of api_checkpoint_get under the parsed scene.
+  subroutine api_checkpoint_set(np, npr, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd, rs, is, ierr)
+    integer(ip), intent(in) :: np, npr
+    real(dp), intent(in) :: xi(3, np), vi(3, np), wi(3, np), fi_(3, np), ti(3, np), ri(np)
+    integer(ip), intent(in) :: ii(3, np), fi(np + 1), pa(npr), hd(npr), wl(np, 5), whd(5, np)
+    real(dp), intent(in) :: hr(6, npr), whr(6, 5, np)
+    real(dp), intent(in) :: rs(32)
+    integer(i8), intent(in) :: is(32)
+    integer(ip), intent(out) :: ierr
+    call clear_error()
+    call restore_state(parsed, np, npr, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd, rs, is, ierr)
+  end subroutine api_checkpoint_set
+
+  !> Bulk solids fraction of the lowest `fraction` of the fill height and the fill height [m]
+  !> (the tapdem-sim measurement, PHYSICS.md D9).
+  subroutine api_bulk_solids_fraction(fraction, nu, height, ierr)
+    real(dp), intent(in) :: fraction
+    real(dp), intent(out) :: nu, height
+    integer(ip), intent(out) :: ierr
+    nu = 0.0_dp; height = 0.0_dp
+    if (.not. initialised) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'bulk_solids_fraction: no simulation is set up'); return
+    end if
+    if (.not. (fraction > 0.0_dp .and. fraction <= 1.0_dp)) then
+      call set_error(ierr, TAPDEM_ERR_VALUE, 'fraction: must be in (0, 1]'); return
+    end if
+    ierr = TAPDEM_OK
+    call bulk_solids_fraction(fraction, nu, height)
+  end subroutine api_bulk_solids_fraction
 
   subroutine api_release()
     call release_simulation()

@@ -64,9 +64,24 @@ contains
       end if
       call compute_forces(dt)
       if (.not. (d2max < huge(d2max))) then
-        call set_error(ierr, TAPDEM_ERR_NUMERIC, 'numerical blow-up: a displacement is NaN or infinite')
+        call report_nan(ierr)
         return
       end if
     end do
   end subroutine integrate
+
+  !> Name the first particle whose position is no longer finite.
+  subroutine report_nan(ierr)
+    integer(ip), intent(out) :: ierr
+    integer(ip) :: i
+    character(len=200) :: buf
+    buf = 'numerical blow-up: a displacement is NaN or infinite'
+    do i = 1, n
+      if (any(.not. (abs(x(:, i)) < huge(1.0_dp)))) then
+        write(buf, '(a,i0,a)') 'numerical blow-up: particle ', i - 1, ' has a NaN or infinite position'
+        exit
+      end if
+    end do
+    call set_error(ierr, TAPDEM_ERR_NUMERIC, trim(buf))
+  end subroutine report_nan
 end module tapdem_integ2

@@ -1,90 +1,165 @@
-!> tapdem-sim: the standalone executable. `tapdem-sim INPUT [name=value ...]` reads a namelist file,
-!> applies the overrides (each one a record `&var name=value /` after the file), starts the spheres
-!> on a jittered lattice, lets them settle for t2move seconds and runs nrcg taps (tbump + tpour each),
-!> stopping early at tmax. Progress goes to standard output; errors to standard error with exit 2.
+!> tapdem-sim: the standalone executable, for batch use without Python.
+!>
+!>   tapdem-sim INPUT [-o PREFIX] [--restart FILE] [--relax fixed|rest] [name=value ...]
+!>
+!> Reads a namelist file and applies the overrides (each one a record `&var name=value /` after the
+!> file). Then, the whole protocol: a seeded random pour (seed) settled until at rest, at most t2move
+!> seconds -- or the state of a restart file written by an earlier run -- followed by taps up to
+!> number nrcg (each a half-sine of the floor and a relaxation of tpour, fixed or, with
+!> --relax rest, until at rest), stopping before a tap that would pass tmax.
+!> Writes, next to PREFIX (default: the input's name without its extension, in the current
+!> directory):
+!>   PREFIX.taps     one line per tap: tap, t, bulk solids fraction, fill height, kinetic energy, ...
+!>   PREFIX.zmsd     with imsd = 1: the thesis's zmsd columns "t msdx msdy msdz" (format e14.8), one
+!>                   line per tap with the sums since the start of that tap (the thesis code wrote the
+!>                   running value at every step; its last line of a tap is this line)
+!>   PREFIX.restart  the complete state after the last finished tap (replaced atomically)
+!> Progress goes to standard output; errors to standard error with exit status 2 (3 for a
+!> numerical blow-up; the restart file of the last finished tap is left in place).
 program tapdem_sim
   use tapdem_kinds, only: dp, ip, i8
   use tapdem_errors, only: TAPDEM_OK, last_error
   use tapdem_params
   use tapdem_namelist_io, only: read_namelist_file
-  use tapdem_state, only: dt, time, nstep, n
-  use tapdem_protocol, only: setup_simulation, place_on_lattice, release_simulation
-  use tapdem_integ2, only: integrate
-  use tapdem_boundaries, only: start_tap_motion
-  use tapdem_observables, only: kinetic_energy, contact_stats
+  use tapdem_state, only: dt, time, nstep, n, msd_sum, msd_on, msd_steps, cyc_label, cyc_at_rest, cyc_relax_steps, &
+                          cyc_steps, cyc_max_overlap
+  use tapdem_protocol, only: setup_simulation, pour_positions, release_simulation
+  use tapdem_cycle, only: cycle_begin, cycle_advance
+  use tapdem_checkpoint, only: write_checkpoint_file, read_checkpoint_file
+  use tapdem_observables, only: kinetic_energy, contact_stats, bulk_solids_fraction
   use iso_fortran_env, only: output_unit, error_unit
   implicit none
 
+  ! the rest criterion and fault limits of tapdem.RelaxPolicy's defaults (docs/protocol.md)
+  real(dp), parameter :: REST_KE = 1.0e-6_dp, REST_SPEED = 0.05_dp, CHECK_EVERY = 0.01_dp, OVERLAP_LIMIT = 0.2_dp
+  integer(ip), parameter :: REST_CHECKS = 3
+
   type(params_t) :: p
-  character(len=:), allocatable :: path, overrides, arg
-  integer :: nargs, k, alen
-  integer(ip) :: ierr, np, tap, dir, npc, nwc
+  character(len=:), allocatable :: path, overrides, arg, prefix, restart
+  integer :: nargs, k, utap, umsd, relax_mode, nover
+  integer(ip) :: ierr, np, tap, dir, done, first_tap
   real(dp), allocatable :: x0(:,:), v0(:,:), r0(:)
-  real(dp) :: mo
-  integer(i8) :: nsettle, ncycle, ran
-  integer(i8) :: c0, c1, crate
+  integer(i8) :: c0, c1, crate, nmotion
+  logical :: have_restart
 
   nargs = command_argument_count()
-  if (nargs < 1) then
-    write(error_unit, '(a)') 'usage: tapdem-sim INPUT [name=value ...]'
-    stop 2, quiet=.true.
-  end if
-  call get_command_argument(1, length=alen)
-  allocate(character(len=alen) :: path)
-  call get_command_argument(1, path)
-  overrides = ''
-  do k = 2, nargs
-    call get_command_argument(k, length=alen)
-    allocate(character(len=alen) :: arg)
-    call get_command_argument(k, arg)
-    if (index(arg, '=') == 0) then
-      write(error_unit, '(a)') 'tapdem-sim: error: override "' // arg // '" is not of the form name=value'
-      stop 2, quiet=.true.
-    end if
-    overrides = overrides // '&var ' // quoted_if_string(arg) // ' /command-line override' // new_line('a')
-    deallocate(arg)
+  if (nargs < 1) call usage()
+  path = ''; prefix = ''; restart = ''; overrides = ''; relax_mode = 0; nover = 0
+  k = 1
+  do while (k <= nargs)
+    arg = argument(k)
+    select case (arg)
+    case ('-o', '--output')
+      if (k == nargs) call fail_msg('option ' // arg // ' needs a value (the output prefix)')
+      k = k + 1; prefix = argument(k)
+    case ('--restart')
+      if (k == nargs) call fail_msg('option --restart needs a value (a .restart file)')
+      k = k + 1; restart = argument(k)
+    case ('--relax')
+      if (k == nargs) call fail_msg('option --relax needs a value: fixed or rest')
+      k = k + 1
+      select case (argument(k))
+      case ('fixed'); relax_mode = 0
+      case ('rest'); relax_mode = 1
+      case default; call fail_msg('option --relax: must be fixed or rest, got "' // argument(k) // '"')
+      end select
+    case ('-h', '--help')
+      call usage()
+    case default
+      if (len(arg) > 0 .and. arg(1:1) == '-') call fail_msg('unknown option "' // arg // '"')
+      if (len(path) == 0) then
+        path = arg
+      else
+        if (index(arg, '=') == 0) call fail_msg('override "' // arg // '" is not of the form name=value')
+        overrides = overrides // '&var ' // quoted_if_string(arg) // ' /command-line override' // new_line('a')
+        nover = nover + 1
+      end if
+    end select
+    k = k + 1
   end do
+  if (len(path) == 0) call usage()
+  if (len(prefix) == 0) prefix = default_prefix(path)
+  have_restart = len(restart) > 0
 
   call read_namelist_file(path, overrides, p, ierr)
   if (ierr /= TAPDEM_OK) call fail()
 
-  np = n_free(p)
-  allocate(x0(3, np), v0(3, np), r0(np))
-  call place_on_lattice(p, np, x0, r0, p%seed, ierr)
-  if (ierr /= TAPDEM_OK) call fail()
-  v0 = 0.0_dp
-  call setup_simulation(p, np, x0, v0, v0, r0, ierr)
-  if (ierr /= TAPDEM_OK) call fail()
-
-  write(output_unit, '(a,a)') 'tapdem-sim: ', path
-  write(output_unit, '(a,i0,a,a,a,a,a,f6.3,a,es12.5,a)') '  particles ', n, ', walls ', &
-       trim(walls_name(p%lateral_walls)), ', taps ', trim(tapdir_name(p%tap_direction)), ', gamma ', p%gamma, &
-       ', dt ', dt, ' s'
   call system_clock(c0, crate)
+  write(output_unit, '(a,a)') 'tapdem-sim: ', path
+  if (have_restart) then
+    call read_checkpoint_file(p, restart, ierr)
+    if (ierr /= TAPDEM_OK) call fail()
+    first_tap = cyc_label + 1
+    call header()
+    call report('restarted')
+  else
+    np = n_free(p)
+    allocate(x0(3, np), v0(3, np), r0(np))
+    call pour_positions(p, np, x0, v0, r0, p%seed, ierr)
+    if (ierr /= TAPDEM_OK) call fail()
+    call setup_simulation(p, np, x0, v0, 0.0_dp * v0, r0, ierr)
+    if (ierr /= TAPDEM_OK) call fail()
+    call header()
+    call cycle_begin(0, 0, 0.0_dp, 1, min(p%settle_time, p%max_time), CHECK_EVERY, REST_KE, REST_SPEED, &
+                     REST_CHECKS, OVERLAP_LIMIT, ierr)
+    if (ierr /= TAPDEM_OK) call fail()
+    call cycle_advance(huge(1_i8), done, ierr)
+    if (ierr /= TAPDEM_OK) call fail()
+    call write_checkpoint_file(prefix // '.restart', ierr)
+    if (ierr /= TAPDEM_OK) call fail()
+    call report('settled')
+    first_tap = 1
+  end if
 
-  nsettle = nint(min(p%settle_time, p%max_time) / dt, i8)
-  call integrate(nsettle, ierr)
-  if (ierr /= TAPDEM_OK) call fail()
-  call report('settled')
+  call open_series(prefix // '.taps', utap, have_restart)
+  if (.not. have_restart) write(utap, '(a)') '# tap  t[s]  nu  fill_height[m]  KE[J]  steps  relax_time[s]  ' // &
+       'at_rest  max_overlap/R  coordination'
+  if (msd_on) call open_series(prefix // '.zmsd', umsd, have_restart)
 
-  ncycle = ceiling((p%tap_duration + p%relaxation_time) / dt, i8)
-  do tap = 1, p%n_taps
-    if (time + ncycle * dt > p%max_time * (1.0_dp + 1.0e-12_dp)) then
+  nmotion = ceiling(1.0_dp / (2.0_dp * p%tap_frequency) / dt, i8)
+  do tap = first_tap, p%n_taps
+    if (time + (nmotion + nint(p%relaxation_time / dt, i8)) * dt > p%max_time * (1.0_dp + 1.0e-12_dp)) then
       write(output_unit, '(a,i0,a)') '  stopping before tap ', tap, ': tmax reached'
       exit
     end if
     dir = p%tap_direction
     if (dir == TAP_ALTERNATING) dir = merge(TAP_VERTICAL, TAP_HORIZONTAL, mod(tap, 2) == 1)
-    call start_tap_motion(dir, p%gamma, ierr)
+    msd_sum = 0.0_dp; msd_steps = 0
+    call cycle_begin(tap, dir, p%gamma, relax_mode, p%relaxation_time, CHECK_EVERY, REST_KE, REST_SPEED, &
+                     REST_CHECKS, OVERLAP_LIMIT, ierr)
     if (ierr /= TAPDEM_OK) call fail()
-    ran = ncycle
-    call integrate(ran, ierr)
+    call cycle_advance(huge(1_i8), done, ierr)
+    if (ierr /= TAPDEM_OK) call fail()
+    call write_tap_line()
+    call write_checkpoint_file(prefix // '.restart', ierr)
     if (ierr /= TAPDEM_OK) call fail()
     call report('tap')
   end do
+  close(utap)
+  if (msd_on) close(umsd)
   call release_simulation()
 
 contains
+
+  function argument(i) result(a)
+    integer, intent(in) :: i
+    character(len=:), allocatable :: a
+    integer :: l
+    call get_command_argument(i, length=l)
+    allocate(character(len=l) :: a)
+    call get_command_argument(i, a)
+  end function argument
+
+  !> the input's file name without directory and extension
+  function default_prefix(pth) result(r)
+    character(len=*), intent(in) :: pth
+    character(len=:), allocatable :: r
+    integer :: s, d
+    s = index(pth, '/', back=.true.)
+    r = pth(s + 1:)
+    d = index(r, '.', back=.true.)
+    if (d > 1) r = r(1:d - 1)
+  end function default_prefix
 
   !> walls=solid and tapdir=horizontal need no quotes on the command line.
   function quoted_if_string(a) result(r)
@@ -100,24 +175,80 @@ contains
       r = trim(nm) // " = '" // val // "'"
   end function quoted_if_string
 
+  !> open a series file: new (replace) or, after a restart, appended to
+  subroutine open_series(name, u, append)
+    character(len=*), intent(in) :: name
+    integer, intent(out) :: u
+    logical, intent(in) :: append
+    integer :: ios
+    if (append) then
+      open(newunit=u, file=name, status='unknown', position='append', action='write', iostat=ios)
+    else
+      open(newunit=u, file=name, status='replace', action='write', iostat=ios)
+    end if
+    if (ios /= 0) call fail_msg('cannot write ' // name)
+  end subroutine open_series
+
+  subroutine write_tap_line()
+    real(dp) :: nu, h, mo
+    integer(ip) :: npc, nwc
+    call bulk_solids_fraction(0.8_dp, nu, h)
+    call contact_stats(npc, nwc, mo)
+    write(utap, '(i7,1x,f12.6,1x,f9.6,1x,es13.6,1x,es13.6,1x,i8,1x,f9.6,1x,i1,1x,es11.4,1x,f7.4)') tap, time, &
+         nu, h, kinetic_energy(), cyc_steps, cyc_relax_steps * dt, merge(1, 0, cyc_at_rest), cyc_max_overlap, &
+         real(2 * npc + nwc, dp) / real(n, dp)
+    flush(utap)
+    if (msd_on) then
+      write(umsd, '(e14.8,3(1x,e14.8))') time, msd_sum(1), msd_sum(2), msd_sum(3)
+      flush(umsd)
+    end if
+  end subroutine write_tap_line
+
+  subroutine header()
+    write(output_unit, '(a,i0,a,a,a,a,a,f6.3,a,es12.5,a)') '  particles ', n, ', walls ', &
+         trim(walls_name(p%lateral_walls)), ', taps ', trim(tapdir_name(p%tap_direction)), ', gamma ', p%gamma, &
+         ', dt ', dt, ' s'
+    if (relax_mode == 1) then
+      write(output_unit, '(a)') '  relaxation until rest (tpour = bound), output ' // prefix // '.*'
+    else
+      write(output_unit, '(a)') '  relaxation fixed tpour, output ' // prefix // '.*'
+    end if
+  end subroutine header
+
   subroutine report(what)
     character(len=*), intent(in) :: what
     character(len=24) :: label
+    real(dp) :: nu, h, mo
+    integer(ip) :: npc, nwc
     call system_clock(c1)
     call contact_stats(npc, nwc, mo)
+    call bulk_solids_fraction(0.8_dp, nu, h)
     if (what == 'tap') then
       write(label, '(a,i0)') 'tap ', tap
     else
       label = what
     end if
-    write(output_unit, '(2x,a12,a,f10.5,a,i10,a,es11.4,a,i7,a,es10.3,a,f9.2,a)') adjustl(label), ' t ', time, &
-         ' s  steps ', nstep, '  KE ', kinetic_energy(), ' J  contacts ', npc + nwc, '  max overlap ', mo, &
-         ' m  wall ', real(c1 - c0, dp) / real(crate, dp), ' s'
+    write(output_unit, '(2x,a12,a,f10.5,a,i10,a,f8.5,a,es11.4,a,i7,a,es10.3,a,f9.2,a)') adjustl(label), ' t ', time, &
+         ' s  steps ', nstep, '  nu ', nu, '  KE ', kinetic_energy(), ' J  contacts ', npc + nwc, &
+         '  max overlap ', mo, ' m  wall ', real(c1 - c0, dp) / real(crate, dp), ' s'
     flush(output_unit)
   end subroutine report
 
+  subroutine usage()
+    write(error_unit, '(a)') 'usage: tapdem-sim INPUT [-o PREFIX] [--restart FILE] [--relax fixed|rest] ' // &
+         '[name=value ...]'
+    stop 2, quiet=.true.
+  end subroutine usage
+
   subroutine fail()
     write(error_unit, '(a)') 'tapdem-sim: error: ' // trim(last_error())
+    if (index(last_error(), 'numerical blow-up') > 0) stop 3, quiet=.true.
     stop 2, quiet=.true.
   end subroutine fail
+
+  subroutine fail_msg(msg)
+    character(len=*), intent(in) :: msg
+    write(error_unit, '(a)') 'tapdem-sim: error: ' // msg
+    stop 2, quiet=.true.
+  end subroutine fail_msg
 end program tapdem_sim

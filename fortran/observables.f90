@@ -4,9 +4,11 @@ module tapdem_observables
   use tapdem_state
   use tapdem_neighbours
   use tapdem_forces, only: wall_geometry
+  use tapdem_params, only: PI
   implicit none
   private
-  public :: full_step_velocities, kinetic_energy, elastic_energy, gravitational_energy, contact_stats
+  public :: full_step_velocities, kinetic_energy, elastic_energy, gravitational_energy, contact_stats, &
+            bulk_solids_fraction
 
 contains
 
@@ -113,4 +115,30 @@ contains
       end do
     end do
   end subroutine contact_stats
+
+  !> Bulk solids fraction of the lowest `fraction` of the fill height (PHYSICS.md D9): H is the highest
+  !> sphere top above the floor's rest position y = 0; spheres cut by the plane y = fraction*H, or by
+  !> the floor, count with the part of their volume inside the slab. Same definition as
+  !> tapdem.analysis.bulk_packing (which the tests compare it with).
+  subroutine bulk_solids_fraction(fraction, nu, height)
+    real(dp), intent(in) :: fraction
+    real(dp), intent(out) :: nu, height
+    real(dp) :: hm, vol
+    integer(ip) :: i
+    height = maxval(x(2, :) + rad)
+    hm = fraction * height
+    vol = 0.0_dp
+    do i = 1, n
+      vol = vol + below(hm, x(2, i), rad(i)) - below(0.0_dp, x(2, i), rad(i))
+    end do
+    nu = vol / (box(1) * box(3) * hm)
+  contains
+    !> volume of a sphere (centre y, radius r) below the plane at height t
+    pure real(dp) function below(t, y, r) result(vb)
+      real(dp), intent(in) :: t, y, r
+      real(dp) :: h
+      h = min(max(t - (y - r), 0.0_dp), 2.0_dp * r)
+      vb = PI * h * h * (3.0_dp * r - h) / 3.0_dp
+    end function below
+  end subroutine bulk_solids_fraction
 end module tapdem_observables

@@ -10,7 +10,14 @@ module tapdem_protocol
   use tapdem_boundaries, only: wrap_periodic
   implicit none
   private
-  public :: setup_simulation, release_simulation, place_on_lattice, particle_radii
+  public :: setup_simulation, release_simulation, place_on_lattice, particle_radii, pour_positions
+  public :: allocate_particles, derive_constants, derive_masses, leading_zeros
+
+  !> Target solids fraction of the random column a pour starts from (random sequential addition
+  !> jams near 0.38; 0.30 fills quickly and leaves room between the spheres).
+  real(dp), parameter, public :: POUR_COLUMN_FRACTION = 0.30_dp
+  !> Random initial velocity components are uniform in +-POUR_SPEED*sqrt(|g| d_max).
+  real(dp), parameter, public :: POUR_SPEED = 0.1_dp
 
 contains
 
@@ -33,7 +40,7 @@ contains
     integer(ip), intent(in) :: np
     real(dp), intent(in) :: x0(3, np), v0(3, np), w0(3, np), r0(np)
     integer(ip), intent(out) :: ierr
-    integer(ip) :: i, k, st
+    integer(ip) :: i, k
     character(len=300) :: buf
 
     ierr = TAPDEM_OK
@@ -67,36 +74,19 @@ contains
     end do
 
     call release_simulation()
-    prm = p
-    n = np
-    allocate(x(3, n), img(3, n), v(3, n), w(3, n), f(3, n), tq(3, n), rad(n), inv_mass(n), inv_inertia(n), &
-             mass(n), stat=st)
-    if (st /= 0) then
-      call set_error(ierr, TAPDEM_ERR_ALLOC, 'cannot allocate the particle arrays'); return
-    end if
+    call allocate_particles(np, ierr)
+    if (ierr /= TAPDEM_OK) return
+    call derive_constants(p)
     x = x0; img = 0; v = v0; w = w0; f = 0.0_dp; tq = 0.0_dp; rad = r0
-    mass = p%density * 4.0_dp/3.0_dp * PI * rad**3
-    inv_mass = 1.0_dp / mass
-    inv_inertia = 1.0_dp / (0.4_dp * mass * rad**2)
-
-    dt = time_step(p)
+    call derive_masses()
     time = 0.0_dp
     nstep = 0
-    k1 = p%normal_stiffness; k1b = p%wall_normal_stiffness
-    unl = 1.0_dp - p%restitution**2; unlb = 1.0_dp - p%wall_restitution**2
-    kt0 = p%tangential_stiffness_ratio * k1; kt0b = p%tangential_stiffness_ratio * k1b
-    mu = p%friction; mub = p%wall_friction
-    gexp = p%tangential_exponent
-    slope_mode = p%slope_mode; slope = p%unloading_slope; slopeb = p%wall_unloading_slope
-    grav = p%gravity
-    box = p%box
-    periodic = p%lateral_walls == WALLS_PERIODIC
-    tangential_on = mu > 0.0_dp .or. mub > 0.0_dp
     shortcuts = .true.               ! a new simulation never inherits a testing switch
     msd_on = p%msd
     msd_sum = 0.0_dp; msd_steps = 0
     floor_u = 0.0_dp; floor_v = 0.0_dp; wall_u = 0.0_dp; wall_v = 0.0_dp; motion = 0
     acc_disp = 0.0_dp; n_rebuilds = 0
+    cyc_phase = 0; cyc_steps = 0; cyc_relax_steps = 0; cyc_at_rest = .false.
 
     call wrap_periodic()
     call allocate_wall_history(ierr)
@@ -113,6 +103,45 @@ contains
     end do
     initialised = .true.
   end subroutine setup_simulation
+
+  !> Allocate the particle arrays for np particles (n = np).
+  subroutine allocate_particles(np, ierr)
+    integer(ip), intent(in) :: np
+    integer(ip), intent(out) :: ierr
+    integer :: st
+    ierr = TAPDEM_OK
+    n = np
+    allocate(x(3, n), img(3, n), v(3, n), w(3, n), f(3, n), tq(3, n), rad(n), inv_mass(n), inv_inertia(n), &
+             mass(n), stat=st)
+    if (st /= 0) then
+      n = 0
+      call set_error(ierr, TAPDEM_ERR_ALLOC, 'cannot allocate the particle arrays'); return
+    end if
+  end subroutine allocate_particles
+
+  !> The scene and the contact constants derived from it (PHYSICS.md 1-2, D5, D6).
+  subroutine derive_constants(p)
+    type(params_t), intent(in) :: p
+    prm = p
+    dt = time_step(p)
+    k1 = p%normal_stiffness; k1b = p%wall_normal_stiffness
+    unl = 1.0_dp - p%restitution**2; unlb = 1.0_dp - p%wall_restitution**2
+    kt0 = p%tangential_stiffness_ratio * k1; kt0b = p%tangential_stiffness_ratio * k1b
+    mu = p%friction; mub = p%wall_friction
+    gexp = p%tangential_exponent
+    slope_mode = p%slope_mode; slope = p%unloading_slope; slopeb = p%wall_unloading_slope
+    grav = p%gravity
+    box = p%box
+    periodic = p%lateral_walls == WALLS_PERIODIC
+    tangential_on = mu > 0.0_dp .or. mub > 0.0_dp
+  end subroutine derive_constants
+
+  !> Masses and inverse inertias from the radii and the density.
+  subroutine derive_masses()
+    mass = prm%density * 4.0_dp/3.0_dp * PI * rad**3
+    inv_mass = 1.0_dp / mass
+    inv_inertia = 1.0_dp / (0.4_dp * mass * rad**2)
+  end subroutine derive_masses
 
   subroutine release_simulation()
     if (allocated(x)) deallocate(x, img, v, w, f, tq, rad, inv_mass, inv_inertia, mass)
@@ -151,7 +180,7 @@ contains
            ' lattice layers, ', a*ny, ' m, but box[1] (ycell) is ', p%box(2), ' m'
       call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
     end if
-    state = mod(abs(int(seed, i8)) * 7919_i8 + 12345_i8, 2147483646_i8) + 1_i8
+    state = seed_state(seed)
     jit = 0.004_dp * a
     do i = 1, np
       ix = mod(i - 1, nx); iz = mod((i - 1) / nx, nz); iy = (i - 1) / (nx * nz)
@@ -159,12 +188,146 @@ contains
       xo(2, i) = (iy + 0.5_dp) * a + jit * (2.0_dp * uniform(state) - 1.0_dp)
       xo(3, i) = (iz + 0.5_dp) * (p%box(3) / nz) + jit * (2.0_dp * uniform(state) - 1.0_dp)
     end do
-  contains
-    !> MINSTD (Park-Miller) generator, mapped to (0, 1): reproducible on every platform
-    real(dp) function uniform(st) result(u)
-      integer(i8), intent(inout) :: st
-      st = mod(st * 48271_i8, 2147483647_i8)
-      u = real(st, dp) / 2147483647.0_dp
-    end function uniform
   end subroutine place_on_lattice
+
+  !> " .1596" -> " 0.1596": gfortran's f0.d leaves out the zero before the decimal point.
+  subroutine leading_zeros(buf)
+    character(len=*), intent(inout) :: buf
+    integer :: k
+    k = 1
+    do while (k < len_trim(buf))
+      if (buf(k:k) == '.' .and. (k == 1 .or. scan(buf(max(k-1,1):max(k-1,1)), '0123456789') == 0)) then
+        if (k < len(buf) .and. scan(buf(k+1:k+1), '0123456789') > 0) then
+          buf = buf(1:k-1) // '0' // buf(k:)
+          k = k + 1
+        end if
+      end if
+      k = k + 1
+    end do
+  end subroutine leading_zeros
+
+  !> MINSTD (Park-Miller) generator, mapped to (0, 1): reproducible on every platform.
+  real(dp) function uniform(st) result(u)
+    integer(i8), intent(inout) :: st
+    st = mod(st * 48271_i8, 2147483647_i8)
+    u = real(st, dp) / 2147483647.0_dp
+  end function uniform
+
+  !> Generator state from a seed (any integer; never the fixed point 0).
+  integer(i8) function seed_state(seed) result(st)
+    integer(ip), intent(in) :: seed
+    st = mod(abs(int(seed, i8)) * 7919_i8 + 12345_i8, 2147483646_i8) + 1_i8
+  end function seed_state
+
+  !> The start of a seeded random pour: the scene's spheres at random non-overlapping positions
+  !> (random sequential addition) in a column over the whole cross-section, from the floor up to
+  !> the height that holds them at solids fraction POUR_COLUMN_FRACTION, with random velocities
+  !> (components uniform in +-POUR_SPEED*sqrt(|g| d_max)). Spheres are placed in group order.
+  !> Same seed, same scene -> the same column, bit for bit.
+  subroutine pour_positions(p, np, xo, vo, ro, seed, ierr)
+    type(params_t), intent(in) :: p
+    integer(ip), intent(in) :: np
+    real(dp), intent(out) :: xo(3, np), vo(3, np), ro(np)
+    integer(ip), intent(in) :: seed
+    integer(ip), intent(out) :: ierr
+    integer(i8), parameter :: MAX_TRIES = 20000_i8
+    real(dp) :: lo(3), hi(3), height, vol, rmax, csize(3), d(3), vscale
+    integer(ip) :: nc(3), i, j, k, c(3), cc, o1, o2, o3, nb(3), st
+    integer(ip), allocatable :: head(:), next(:)
+    integer(i8) :: state, tries
+    logical :: per, ok
+    character(len=300) :: buf
+
+    ierr = TAPDEM_OK
+    if (np /= n_free(p)) then
+      write(buf, '(a,i0,a,i0)') 'pour: the scene has ', n_free(p), ' particles, the arrays ', np
+      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+    end if
+    call particle_radii(p, ro)
+    rmax = max_radius(p)
+    per = p%lateral_walls == WALLS_PERIODIC
+    vol = sum(4.0_dp / 3.0_dp * PI * ro**3)
+    height = vol / (POUR_COLUMN_FRACTION * p%box(1) * p%box(3)) + 2.0_dp * rmax
+    if (height > p%box(2)) then
+      write(buf, '(a,i0,a,f0.4,a,f5.3,a,f0.4,a)') 'pour: ', np, ' spheres need a column ', height, &
+           ' m high at solids fraction ', POUR_COLUMN_FRACTION, ', but box[1] (ycell) is ', p%box(2), ' m'
+      call leading_zeros(buf)
+      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+    end if
+    ! admissible centres: x and z over the whole period, or between the solid walls; y above the floor
+    do k = 1, 3
+      lo(k) = 0.0_dp; hi(k) = p%box(k)
+    end do
+    hi(2) = height
+    ! chain cells of side >= 2*rmax over the column, for the overlap test
+    do k = 1, 3
+      nc(k) = max(1, int((hi(k) - lo(k)) / (2.0_dp * rmax)))
+      csize(k) = (hi(k) - lo(k)) / nc(k)
+    end do
+    allocate(head(nc(1) * nc(2) * nc(3)), next(np), stat=st)
+    if (st /= 0) then
+      call set_error(ierr, TAPDEM_ERR_ALLOC, 'pour: cannot allocate the cell grid'); return
+    end if
+    head = 0; next = 0
+    state = seed_state(seed)
+    vscale = POUR_SPEED * sqrt(norm2(p%gravity) * 2.0_dp * rmax)
+    do i = 1, np
+      tries = 0
+      do
+        tries = tries + 1
+        if (tries > MAX_TRIES) then
+          write(buf, '(a,i0,a,i0,a)') 'pour: no free place found for sphere ', i - 1, ' after ', MAX_TRIES, &
+               ' random tries; the box is too small for the spheres (raise ycell)'
+          call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+        end if
+        do k = 1, 3
+          if (per .and. k /= 2) then
+            xo(k, i) = lo(k) + (hi(k) - lo(k)) * uniform(state)
+          else
+            xo(k, i) = lo(k) + ro(i) + (hi(k) - lo(k) - 2.0_dp * ro(i)) * uniform(state)
+          end if
+        end do
+        do k = 1, 3
+          c(k) = min(max(int((xo(k, i) - lo(k)) / csize(k)), 0), nc(k) - 1)
+        end do
+        ok = .true.
+        scan: do o3 = -1, 1
+          do o2 = -1, 1
+            do o1 = -1, 1
+              nb = c + [o1, o2, o3]
+              if (nb(2) < 0 .or. nb(2) >= nc(2)) cycle
+              do k = 1, 3, 2
+                if (per) then
+                  nb(k) = modulo(nb(k), nc(k))
+                else if (nb(k) < 0 .or. nb(k) >= nc(k)) then
+                  nb(k) = -1
+                end if
+              end do
+              if (nb(1) < 0 .or. nb(3) < 0) cycle
+              j = head(1 + nb(1) + nc(1) * (nb(2) + nc(2) * nb(3)))
+              do while (j > 0)
+                d = xo(:, j) - xo(:, i)
+                if (per) then
+                  d(1) = d(1) - p%box(1) * anint(d(1) / p%box(1))
+                  d(3) = d(3) - p%box(3) * anint(d(3) / p%box(3))
+                end if
+                if (sum(d**2) < (ro(i) + ro(j))**2) then
+                  ok = .false.
+                  exit scan
+                end if
+                j = next(j)
+              end do
+            end do
+          end do
+        end do scan
+        if (ok) exit
+      end do
+      cc = 1 + c(1) + nc(1) * (c(2) + nc(2) * c(3))
+      next(i) = head(cc)
+      head(cc) = i
+      do k = 1, 3
+        vo(k, i) = vscale * (2.0_dp * uniform(state) - 1.0_dp)
+      end do
+    end do
+  end subroutine pour_positions
 end module tapdem_protocol

@@ -58,6 +58,24 @@ module tapdem_state
   real(dp), save :: acc_disp = 0.0_dp              !< accumulated max displacement since the last rebuild [m]
   integer(i8), save :: n_rebuilds = 0
 
+  ! ---- the tap cycle in progress (tapdem_cycle): one tap or settling, driven step by step
+  integer(ip), save :: cyc_phase = 0               !< 0 idle, 1 boundary moving, 2 relaxing, 3 finished
+  integer(ip), save :: cyc_mode = 0                !< relaxation: 0 fixed length, 1 until rest (fixed length = bound)
+  integer(ip), save :: cyc_label = 0               !< tap number (0 = settling), used in fault messages
+  integer(i8), save :: cyc_steps = 0               !< steps since the cycle began
+  integer(i8), save :: cyc_relax_steps = 0         !< steps since the relaxation began
+  integer(i8), save :: cyc_relax_max = 0           !< relaxation length (fixed) or its upper bound (rest)
+  integer(i8), save :: cyc_check_steps = 1         !< steps between the rest/fault checks
+  integer(ip), save :: cyc_rest_count = 0          !< consecutive checks that found the bed at rest
+  integer(ip), save :: cyc_rest_needed = 3         !< consecutive checks needed to call it at rest
+  logical, save :: cyc_at_rest = .false.           !< the rest criterion ended the relaxation
+  real(dp), save :: cyc_rest_ke = 0.0_dp           !< rest: KE_trans / sum(m |g| d) below this
+  real(dp), save :: cyc_rest_speed = 0.0_dp        !< rest: max |v| / sqrt(|g| d_max) below this
+  real(dp), save :: cyc_overlap_limit = 0.2_dp     !< fault: overlap / smaller radius above this
+  real(dp), save :: cyc_max_overlap = 0.0_dp       !< largest overlap / smaller radius seen at the checks
+  real(dp), save :: cyc_last_ke = 0.0_dp           !< KE_trans / sum(m |g| d) at the last check
+  real(dp), save :: cyc_last_speed = 0.0_dp        !< max |v| / sqrt(|g| d_max) at the last check
+
 contains
 
   !> Whether the tangential law, torques and rotation are evaluated this step.

@@ -1,5 +1,5 @@
 """The standalone executable tapdem-sim: clear failures (exit status 2, message on stderr naming
-the line or the override) and the demo run of inputs/demo.in."""
+the line or the override), the whole protocol (pour, taps, legacy text series) and its restart."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import tapdem  # noqa: F401  (in an editable install, importing tapdem rebuilds tapdem-sim)
@@ -34,10 +35,10 @@ def sim() -> Path:
     return exe
 
 
-def run(sim: Path, *args, timeout: float = 60.0) -> subprocess.CompletedProcess:
+def run(sim: Path, *args, timeout: float = 60.0, cwd=None) -> subprocess.CompletedProcess:
     env = dict(os.environ, OMP_NUM_THREADS="1")
     return subprocess.run([str(sim), *map(str, args)], capture_output=True, text=True, timeout=timeout,
-                          cwd=REPO, env=env)
+                          cwd=cwd or REPO, env=env)
 
 
 def error_line(proc: subprocess.CompletedProcess) -> str:
@@ -84,11 +85,11 @@ def test_unknown_name_in_the_file(sim, tmp_path):
     assert f'line {n}: unknown variable "sede"' in error_line(proc)
 
 
-def test_appendix_b_file_is_read(sim):
+def test_appendix_b_file_is_read(sim, tmp_path):
     if not APPENDIX_B.is_file():
         pytest.skip(f"thesis Appendix B input not found at {APPENDIX_B}")
-    # nothing is simulated (t2move = 0, nrcg = 0); an override of gamma replaces the file's vamp
-    proc = run(sim, APPENDIX_B, "t2move=0", "nrcg=0", "gamma=2.5")
+    # pour only, no settling and no tap (t2move = 0, nrcg = 0); an override of gamma replaces vamp
+    proc = run(sim, APPENDIX_B, "t2move=0", "nrcg=0", "gamma=2.5", "-o", tmp_path / "b")
     assert proc.returncode == 0, proc.stderr
     assert "particles 3456," in proc.stdout and "gamma  2.500" in proc.stdout
 
@@ -126,40 +127,108 @@ def test_missing_file(sim, tmp_path):
 def test_no_arguments_prints_usage(sim):
     proc = run(sim)
     assert proc.returncode == 2
-    assert "usage: tapdem-sim INPUT [name=value ...]" in proc.stderr
+    assert "usage: tapdem-sim INPUT [-o PREFIX] [--restart FILE] [--relax fixed|rest] [name=value ...]" in proc.stderr
 
 
-def test_overrides_apply_after_the_file_and_its_finis(sim):
+def test_overrides_apply_after_the_file_and_its_finis(sim, tmp_path):
     assert re.search(r"^&var finis = 1", demo_text(), re.M)  # the demo ends with finis
-    proc = run(sim, DEMO, "nrcg=1", "t2move=0.02", "tpour=0.05", "walls='solid'", "tapdir='horizontal'")
+    proc = run(sim, DEMO, "nrcg=1", "t2move=0.02", "tpour=0.05", "walls='solid'", "tapdir='horizontal'",
+               "-o", tmp_path / "o")
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout
     assert "walls solid, taps horizontal" in out
+    # a pour cannot be at rest after 0.02 s: the settling ran to its bound t2move
     assert re.search(r"^\s+settled\s+t\s+0\.02000 s", out, re.M)
     assert len(re.findall(r"^\s+tap \d+ ", out, re.M)) == 1
 
 
-def test_demo_runs_and_reports_each_tap(sim):
+TPOUR = 0.2  # shorter relaxations than the demo's 0.52 s keep the tests quick
+
+
+def taps_table(path: Path) -> np.ndarray:
+    return np.loadtxt(path, comments="#", ndmin=2)
+
+
+@pytest.fixture(scope="module")
+def demo_run(sim, tmp_path_factory):
+    """tapdem-sim on the demo scene, 3 short taps: (stdout, output prefix)."""
+    out = tmp_path_factory.mktemp("demo") / "demo"
+    proc = run(sim, DEMO, "nrcg=3", f"tpour={TPOUR}", "-o", out, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout, out
+
+
+def test_demo_runs_the_protocol_and_reports_each_tap(demo_run):
+    out, prefix = demo_run
     text = demo_text()
     literal = {m.group(1): m.group(2) for m in re.finditer(r"^&var (\w+(?:\(\d\))?) = (\S+) /", text, re.M)}
     lines = text.splitlines()
     # the legacy layout: two titles, then one commented record per line, each with its unit
     assert all(ln.startswith("&var ") and re.search(r"/\S.*\[.*\]$", ln) for ln in lines[2:]), lines
     assert literal["imsd"] == "1"
-    ntaps, tbump, tpour, t2move = int(literal["nrcg"]), float(literal["tbump"]), float(literal["tpour"]), float(
-        literal["t2move"]
-    )
-
-    proc = run(sim, DEMO, timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    out = proc.stdout
+    tbump, tpour, t2move = float(literal["tbump"]), TPOUR, float(literal["t2move"])
     assert re.search(rf"^\s+particles {int(literal['np'])}, walls periodic, taps vertical, gamma  3\.000, dt ", out, re.M)
     dt = float(re.search(r"dt\s+(\S+) s", out).group(1))
     assert dt == pytest.approx(tapdem.Scene.from_namelist(DEMO).dt, rel=1e-5)
     taps = re.findall(r"^\s+tap (\d+)\s+t\s+(\S+) s", out, re.M)
-    assert [int(k) for k, _ in taps] == list(range(1, ntaps + 1))
+    assert [int(k) for k, _ in taps] == [1, 2, 3]
+    # the pour settles until at rest, at most t2move
     settled = float(re.search(r"^\s+settled\s+t\s+(\S+) s", out, re.M).group(1))
-    assert settled == pytest.approx(t2move, abs=dt)
+    assert 0.2 < settled <= t2move + dt
     times = [settled] + [float(t) for _, t in taps]
     for a, b in zip(times, times[1:]):
         assert b - a == pytest.approx(tbump + tpour, abs=2 * dt)
+    # the per-tap table: one row per tap, at the times printed, nu of a poured-and-tapped bed
+    table = taps_table(prefix.with_suffix(".taps"))
+    assert table[:, 0].tolist() == [1, 2, 3]
+    assert table[:, 1] == pytest.approx([float(t) for _, t in taps], abs=1e-5)
+    assert np.all((table[:, 2] > 0.55) & (table[:, 2] < 0.66))
+    assert np.all(table[:, 6] == pytest.approx(tpour, abs=dt))  # fixed relaxation
+    assert np.all(table[:, 7] == 0)
+
+
+def test_zmsd_has_the_thesis_columns(demo_run):
+    out, prefix = demo_run
+    lines = prefix.with_suffix(".zmsd").read_text().splitlines()
+    assert len(lines) == 3
+    # the thesis format e14.8: "0.84324587E+00 0.41788013E-08 ..." (4 columns)
+    for ln in lines:
+        cols = ln.split()
+        assert len(cols) == 4 and all(re.fullmatch(r"0\.\d{8}E[+-]\d\d", c) for c in cols), ln
+    msd = np.array([[float(c) for c in ln.split()] for ln in lines])
+    # vertical taps: the vertical MSD dominates the horizontal ones (thesis Table 4.2)
+    assert np.all(msd[:, 2] > 3 * msd[:, 1]) and np.all(msd[:, 2] > 3 * msd[:, 3])
+
+
+def test_restart_continues_bit_for_bit(sim, demo_run, tmp_path):
+    _, prefix = demo_run
+    part = tmp_path / "part"
+    proc = run(sim, DEMO, "nrcg=1", f"tpour={TPOUR}", "-o", part, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    proc = run(sim, DEMO, "nrcg=3", f"tpour={TPOUR}", "-o", part, "--restart", part.with_suffix(".restart"),
+               timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "restarted" in proc.stdout
+    whole = prefix.with_suffix(".taps").read_text().splitlines()
+    resumed = part.with_suffix(".taps").read_text().splitlines()
+    assert resumed == whole  # same header, same three rows to the last printed digit
+    assert part.with_suffix(".zmsd").read_text() == prefix.with_suffix(".zmsd").read_text()
+
+
+def test_restart_file_that_is_not_a_checkpoint(sim, tmp_path):
+    bad = tmp_path / "bad.restart"
+    bad.write_bytes(b"not a checkpoint at all")
+    proc = run(sim, DEMO, "--restart", bad, "-o", tmp_path / "x")
+    assert proc.returncode == 2
+    assert error_line(proc) == f"tapdem-sim: error: restart: {bad} is not a tapdem checkpoint file"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--relax", "slow"], 'option --relax: must be fixed or rest, got "slow"'),
+    (["--frobnicate"], 'unknown option "--frobnicate"'),
+    (["-o"], "option -o needs a value (the output prefix)"),
+])
+def test_bad_options(sim, args, message):
+    proc = run(sim, DEMO, *args)
+    assert proc.returncode == 2
+    assert error_line(proc) == f"tapdem-sim: error: {message}"

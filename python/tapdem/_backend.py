@@ -227,3 +227,87 @@ def tangential_path(ds, fn, mu: float, kt0: float, gexp: float) -> np.ndarray:
 
 def release() -> None:
     _api.api_release()
+
+
+# ----------------------------------------------------------------------------- protocol
+
+
+def pour(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Random pour column for the parsed scene: positions (n, 3), velocities (n, 3), radii (n,)."""
+    xo, vo, ro, ierr = _api.api_pour(n, int(seed))
+    check(ierr)
+    return np.array(xo.T), np.array(vo.T), np.array(ro)
+
+
+def cycle_begin(label: int, direction: int, gamma: float, mode: int, t_relax: float, t_check: float,
+                rest_ke: float, rest_speed: float, rest_needed: int, overlap_limit: float) -> None:
+    check(_api.api_cycle_begin(int(label), int(direction), float(gamma), int(mode), float(t_relax),
+                               float(t_check), float(rest_ke), float(rest_speed), int(rest_needed),
+                               float(overlap_limit)))
+
+
+def cycle_advance(max_steps: int) -> bool:
+    done, ierr = _api.api_cycle_advance(int(max_steps))
+    check(ierr)
+    return bool(done)
+
+
+def cycle_state() -> dict[str, float]:
+    rs, is_ = _api.api_cycle_state()
+    return {
+        "max_overlap": float(rs[0]),
+        "rest_ke": float(rs[1]),
+        "rest_speed": float(rs[2]),
+        "phase": int(is_[0]),
+        "label": int(is_[1]),
+        "steps": int(is_[2]),
+        "relax_steps": int(is_[3]),
+        "relax_max": int(is_[4]),
+        "at_rest": bool(is_[5]),
+    }
+
+
+#: names of the checkpoint arrays, in the order of api_checkpoint_get / api_checkpoint_set
+CHECKPOINT_ARRAYS = (
+    "positions", "images", "half_step_velocities", "half_step_spins", "forces", "torques", "radii",
+    "table_first", "table_partner", "pair_history", "pair_direction", "wall_list", "wall_history",
+    "wall_direction", "real_scalars", "int_scalars",
+)
+
+
+def checkpoint_get() -> dict[str, np.ndarray]:
+    """The complete core state as named arrays (Fortran index order, see fortran/checkpoint.f90)."""
+    n, npr, _, _, ierr = _api.api_checkpoint_size()
+    check(ierr)
+    out = _api.api_checkpoint_get(n, npr)
+    check(out[-1])
+    return {name: np.array(a, order="C") for name, a in zip(CHECKPOINT_ARRAYS, out[:-1])}
+
+
+def checkpoint_set(state: dict) -> None:
+    """Restore a state of :func:`checkpoint_get` under the parsed scene."""
+    missing = [k for k in CHECKPOINT_ARRAYS if k not in state]
+    if missing:
+        raise InputError(f"checkpoint: arrays missing: {', '.join(missing)}")
+    int_names = {"images", "table_first", "table_partner", "pair_direction", "wall_list", "wall_direction"}
+    args = []
+    for name in CHECKPOINT_ARRAYS:
+        a = np.asarray(state[name])
+        if name == "int_scalars":
+            a = a.astype(np.int64)
+        elif name in int_names:
+            a = a.astype(np.int32)
+        else:
+            a = a.astype(np.float64)
+        args.append(np.asfortranarray(a))
+    n = args[0].shape[1] if args[0].ndim == 2 else -1
+    if args[0].shape != (3, n) or args[8].ndim != 1:
+        raise InputError("checkpoint: positions must have shape (3, N)")
+    check(_api.api_checkpoint_set(*args))
+
+
+def bulk_solids_fraction(fraction: float = 0.8) -> tuple[float, float]:
+    """(nu, fill height [m]) computed in the core, as tapdem-sim reports it."""
+    nu, h, ierr = _api.api_bulk_solids_fraction(float(fraction))
+    check(ierr)
+    return float(nu), float(h)

@@ -8,16 +8,116 @@ holds can dangle when the core reallocates.
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import time as _time
+from collections import deque
+from dataclasses import dataclass
+
 import numpy as np
 
 from . import _backend
 from .errors import InputError, StateError
 from .scene import Scene
 
-__all__ = ["Simulation", "TAP_DIRECTION_CODES"]
+__all__ = ["Simulation", "TAP_DIRECTION_CODES", "RelaxPolicy", "TapRecord", "PourRecord"]
 
 #: tap direction name -> core code (fortran/params.f90)
 TAP_DIRECTION_CODES = {"vertical": 1, "horizontal": 2}
+_DIRECTION_NAMES = {v: k for k, v in TAP_DIRECTION_CODES.items()}
+
+
+@dataclass(frozen=True)
+class RelaxPolicy:
+    """How a relaxation ends, and the fault checks made along the way (docs/protocol.md).
+
+    ``mode="fixed"`` relaxes for exactly the given time (the thesis's ``tpour``); ``mode="rest"``
+    stops as soon as the bed is at rest, with that time as the upper bound. The bed is at rest when,
+    at ``rest_checks`` consecutive checks ``check_interval`` apart, the translational kinetic
+    energy is below ``rest_ke * sum_i(m_i |g| d_i)`` and the largest sphere speed below
+    ``rest_speed * sqrt(|g| d_max)``. Rotation is left out on purpose: a sphere spinning about its
+    contact normal feels no torque in the thesis model and never stops. Every check also stops
+    the run with :class:`tapdem.NumericalError` if a position or velocity is not finite, a centre
+    is below the floor, outside a solid wall or above ``ycell``, or an overlap exceeds
+    ``overlap_limit`` times the smaller radius.
+    """
+
+    mode: str = "fixed"
+    rest_ke: float = 1.0e-6
+    rest_speed: float = 0.05
+    check_interval: float = 0.01
+    rest_checks: int = 3
+    overlap_limit: float = 0.2
+
+    def __post_init__(self):
+        if self.mode not in ("fixed", "rest"):
+            raise InputError(f"relax: must be 'fixed' or 'rest', got {self.mode!r}")
+        for name in ("rest_ke", "rest_speed", "check_interval"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise InputError(f"{name}: must be a finite number > 0, got {value!r}")
+        if isinstance(self.rest_checks, bool) or not isinstance(self.rest_checks, int) or self.rest_checks < 1:
+            raise InputError(f"rest_checks: must be an integer >= 1, got {self.rest_checks!r}")
+        if not (isinstance(self.overlap_limit, (int, float)) and 0 < self.overlap_limit <= 1):
+            raise InputError(f"overlap_limit: must be in (0, 1] (fraction of the smaller radius), "
+                             f"got {self.overlap_limit!r}")
+
+
+@dataclass(frozen=True)
+class PourRecord:
+    """The poured bed: how the pour went and what it gave."""
+
+    seed: int
+    solids_fraction: float  #: bulk solids fraction, lowest 80 % of the fill height (D9)
+    fill_height: float  #: [m]
+    time: float  #: simulated settling time [s]
+    steps: int
+    at_rest: bool  #: the rest criterion ended the settling (False: it hit the time bound)
+    kinetic_energy: float  #: [J] at the end
+    wall_seconds: float
+
+
+@dataclass(frozen=True)
+class TapRecord:
+    """Observables of one tap, measured at the end of its relaxation (docs/outputs.md)."""
+
+    tap: int  #: 1-based tap number
+    direction: int  #: 1 vertical, 2 horizontal
+    gamma: float
+    time: float  #: simulated time at the end of the relaxation [s]
+    solids_fraction: float
+    fill_height: float  #: [m]
+    msd_x: float  #: thesis MSD of this tap (Eq. 2.8 summed over the tap's steps) [m^2]; NaN if off
+    msd_y: float
+    msd_z: float
+    msd_total: float  #: sqrt(msd_x^2 + msd_y^2 + msd_z^2) (thesis tables' "total") [m^2]
+    sq_disp_x: float  #: ordinary mean squared displacement over the tap (unwrapped) [m^2]
+    sq_disp_y: float
+    sq_disp_z: float
+    drift_x: float  #: mean displacement of the bed over the tap [m]
+    drift_y: float
+    drift_z: float
+    bulk_movement: float  #: thesis Eq. 3.1 per tap over the last `bulk_window` taps [m]; NaN before
+    kinetic_energy: float  #: [J], translational + rotational, at the end
+    rest_ke: float  #: KE_trans / sum(m |g| d) at the end
+    max_speed: float  #: [m/s] at the end
+    steps: int  #: steps of the whole cycle (motion + relaxation)
+    relax_steps: int
+    relax_time: float  #: [s]
+    at_rest: int  #: 1 if the rest criterion ended the relaxation
+    max_overlap: float  #: largest overlap / smaller radius seen at the checks
+    coordination: float  #: mean contacts per sphere at the end, walls and floor included
+    table_rebuilds: int  #: Verlet-table rebuilds during the tap
+    wall_seconds: float  #: compute time of the tap in this process [s]
+
+    def as_row(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+#: per-tap series names and dtypes (the columns of TapRecord)
+SERIES_DTYPES = {
+    f.name: (np.int64 if f.type in ("int", int) else np.float64) for f in dataclasses.fields(TapRecord)
+}
 
 
 class Simulation:
@@ -49,9 +149,27 @@ class Simulation:
 
     _owner: "Simulation | None" = None
 
-    def __init__(self, scene: Scene, positions, velocities=None, angular_velocities=None, radii=None):
+    def __init__(self, scene: Scene, positions=None, velocities=None, angular_velocities=None, radii=None,
+                 *, bulk_window: int = 10):
         if not isinstance(scene, Scene):
             raise InputError(f"scene: expected a tapdem.Scene, got {type(scene).__name__}")
+        if isinstance(bulk_window, bool) or not isinstance(bulk_window, (int, np.integer)) or bulk_window < 1:
+            raise InputError(f"bulk_window: must be an integer >= 1, got {bulk_window!r}")
+        self._scene = scene
+        self._n = scene.total_particles
+        self._ready = False
+        self._taps = 0
+        self._cycle: dict | None = None
+        self._bulk_window = int(bulk_window)
+        self._history: deque = deque(maxlen=self._bulk_window + 1)
+        self.pour_record: PourRecord | None = None
+        if positions is None:
+            if velocities is not None or angular_velocities is not None or radii is not None:
+                raise InputError("positions: velocities, spins or radii given without positions")
+            _backend.parse(scene.to_namelist_text())
+            self._retire_previous()
+            Simulation._owner = self
+            return
         pos = np.asarray(positions, dtype=np.float64)
         if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] < 1:
             raise InputError(f"positions: expected an array of shape (N, 3) with N >= 1, got {pos.shape}")
@@ -70,9 +188,14 @@ class Simulation:
                 )
         _backend.parse(scene.to_namelist_text())
         _backend.setup(pos, vel, spin, radii)
-        self._scene = scene
         self._n = n
+        self._ready = True
         Simulation._owner = self
+
+    def _retire_previous(self) -> None:
+        if Simulation._owner is not None and Simulation._owner is not self:
+            _backend.release()
+            Simulation._owner = None
 
     @classmethod
     def on_lattice(cls, scene: Scene, seed: int | None = None) -> "Simulation":
@@ -93,6 +216,8 @@ class Simulation:
                 "this Simulation is no longer active: the Fortran core holds one simulation per process "
                 "and a newer Simulation replaced it"
             )
+        if not self._ready:
+            raise StateError("this Simulation has no bed yet: call pour() (or give positions)")
 
     def close(self) -> None:
         """Release the core's memory; the object cannot be used afterwards."""
@@ -120,6 +245,214 @@ class Simulation:
             raise InputError(f"direction: must be 'vertical' or 'horizontal', got {direction!r}")
         g = self._scene.gamma if gamma is None else float(gamma)
         _backend.start_tap(TAP_DIRECTION_CODES[direction], g)
+
+    # ------------------------------------------------------------------ protocol: pour and taps
+
+    def begin_pour(self, seed: int | None = None, relax: RelaxPolicy | None = None,
+                   max_time: float | None = None) -> None:
+        """Place the spheres for a seeded random pour and begin settling them (see :meth:`pour`)."""
+        if Simulation._owner is not self:
+            raise StateError("this Simulation is no longer active: a newer Simulation replaced it")
+        seed = self._scene.seed if seed is None else seed
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not -2**31 < seed < 2**31:
+            raise InputError(f"seed: must be a 32-bit integer, got {seed!r}")
+        relax = RelaxPolicy(mode="rest") if relax is None else relax
+        t_max = self._scene.settle_time if max_time is None else float(max_time)
+        if not (math.isfinite(t_max) and t_max >= 0):
+            raise InputError(f"max_time: settling time bound must be >= 0 s, got {max_time!r}")
+        _backend.parse(self._scene.to_namelist_text())
+        pos, vel, radii = _backend.pour(self._scene.total_particles, int(seed))
+        _backend.setup(pos, vel, np.zeros_like(vel), radii)
+        self._n = pos.shape[0]
+        self._ready = True
+        Simulation._owner = self
+        self._taps = 0
+        self._history.clear()
+        self._begin_cycle(0, 0, 0.0, relax, t_max)
+        self._cycle.update(kind="pour", seed=int(seed))
+
+    def pour(self, seed: int | None = None, relax: RelaxPolicy | None = None,
+             max_time: float | None = None) -> PourRecord:
+        """Seeded random pour: the spheres start at random non-overlapping places in a column of
+        solids fraction 0.30 over the whole cross-section, with small random velocities, and
+        settle under gravity until at rest (``relax``, default ``RelaxPolicy(mode="rest")``), at
+        most ``max_time`` (default ``scene.settle_time``, the namelist's ``t2move``). The same
+        seed gives the same bed bit for bit. ``seed`` defaults to ``scene.seed``.
+        """
+        self.begin_pour(seed, relax, max_time)
+        while not self.advance(100_000):
+            pass
+        return self.finish()
+
+    def begin_tap(self, direction: str | None = None, gamma: float | None = None,
+                  relax: RelaxPolicy | None = None, relax_time: float | None = None) -> None:
+        """Begin the next tap: a half-sine of the floor (vertical) or of the floor and walls in x
+        (horizontal) of intensity ``gamma`` (default ``scene.gamma``), then a relaxation of
+        ``relax_time`` (default ``scene.relaxation_time``, the thesis's ``tpour``) ended by
+        ``relax`` (default fixed length). ``direction`` defaults to ``scene.tap_direction``;
+        "alternating" taps vertically on odd and horizontally on even tap numbers.
+        """
+        self._live()
+        if self._cycle is not None:
+            raise StateError("a tap or pour is in progress: advance() it to the end and finish() it first")
+        number = self._taps + 1
+        direction = self._scene.tap_direction if direction is None else direction
+        if direction == "alternating":
+            direction = "vertical" if number % 2 == 1 else "horizontal"
+        if direction not in TAP_DIRECTION_CODES:
+            raise InputError(f"direction: must be 'vertical', 'horizontal' or 'alternating', got {direction!r}")
+        g = self._scene.gamma if gamma is None else gamma
+        if isinstance(g, bool) or not isinstance(g, (int, float, np.floating)) or not (math.isfinite(g) and g >= 0):
+            raise InputError(f"gamma: must be a finite number >= 0, got {gamma!r}")
+        relax = RelaxPolicy() if relax is None else relax
+        t_relax = self._scene.relaxation_time if relax_time is None else float(relax_time)
+        if not (math.isfinite(t_relax) and t_relax >= 0):
+            raise InputError(f"relax_time: must be >= 0 s, got {relax_time!r}")
+        if not self._history:
+            self._history.append(self.unwrapped_positions)
+        _backend.msd(enable=1 if self._scene.msd else 0, reset=True)
+        start = self.unwrapped_positions
+        rebuilds = _backend.scalars()["table_rebuilds"]
+        self._begin_cycle(number, TAP_DIRECTION_CODES[direction], float(g), relax, t_relax)
+        self._cycle.update(kind="tap", start=start, rebuilds=rebuilds)
+
+    def _begin_cycle(self, label, direction, gamma, relax: RelaxPolicy, t_relax) -> None:
+        if not isinstance(relax, RelaxPolicy):
+            raise InputError(f"relax: expected a tapdem.RelaxPolicy, got {type(relax).__name__}")
+        _backend.cycle_begin(label, direction, gamma, 1 if relax.mode == "rest" else 0, t_relax,
+                             relax.check_interval, relax.rest_ke, relax.rest_speed, relax.rest_checks,
+                             relax.overlap_limit)
+        self._cycle = {"label": label, "direction": direction, "gamma": gamma, "mode": relax.mode,
+                       "wall_seconds": 0.0}
+
+    def advance(self, max_steps: int = 10_000) -> bool:
+        """Advance the tap or pour in progress by at most ``max_steps`` steps; True once it is over.
+
+        How the steps are chunked never changes the result.
+        """
+        self._live()
+        if self._cycle is None:
+            raise StateError("no tap or pour is in progress: call begin_tap() or begin_pour()")
+        if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
+            raise InputError(f"max_steps: must be an integer >= 1, got {max_steps!r}")
+        t0 = _time.perf_counter()
+        try:
+            return _backend.cycle_advance(int(max_steps))
+        finally:
+            self._cycle["wall_seconds"] += _time.perf_counter() - t0
+
+    @property
+    def cycle_progress(self) -> dict | None:
+        """The tap or pour in progress: kind, label, steps so far and the relaxation bound; or None."""
+        if self._cycle is None:
+            return None
+        st = _backend.cycle_state()
+        return {"kind": self._cycle["kind"], "label": self._cycle["label"], "steps": st["steps"],
+                "relax_steps": st["relax_steps"], "relax_max": st["relax_max"],
+                "done": st["phase"] == 3}
+
+    def finish(self) -> "TapRecord | PourRecord":
+        """Measure the finished tap or pour and return its record."""
+        self._live()
+        cyc = self._cycle
+        if cyc is None or _backend.cycle_state()["phase"] != 3:
+            raise StateError("finish: no finished tap or pour; advance() it until it returns True")
+        st = _backend.cycle_state()
+        sc = _backend.scalars()
+        state = _backend.get_state(self._n)
+        from .analysis.packing import bulk_packing
+        from .analysis.msd import bulk_movement
+        pos, radii, vel = state["unwrapped_positions"], state["radii"], state["velocities"]
+        bp = bulk_packing(pos, radii, self._scene.box)
+        self._cycle = None
+        if cyc["kind"] == "pour":
+            rec = PourRecord(seed=cyc["seed"], solids_fraction=bp.solids_fraction, fill_height=bp.fill_height,
+                             time=sc["time"], steps=st["steps"], at_rest=st["at_rest"],
+                             kinetic_energy=sc["kinetic_energy"], wall_seconds=cyc["wall_seconds"])
+            self.pour_record = rec
+            return rec
+        self._taps = cyc["label"]
+        d = pos - cyc["start"]
+        sq = np.mean(d * d, axis=0)
+        drift = np.mean(d, axis=0)
+        if self._scene.msd:
+            msd = _backend.msd()[0]
+        else:
+            msd = np.full(3, np.nan)
+        self._history.append(pos)
+        if len(self._history) > self._bulk_window:
+            bulk = bulk_movement(pos, self._history[0]) / self._bulk_window
+        else:
+            bulk = math.nan
+        return TapRecord(
+            tap=cyc["label"], direction=cyc["direction"], gamma=cyc["gamma"], time=sc["time"],
+            solids_fraction=bp.solids_fraction, fill_height=bp.fill_height,
+            msd_x=float(msd[0]), msd_y=float(msd[1]), msd_z=float(msd[2]),
+            msd_total=float(np.sqrt(np.sum(msd * msd))),
+            sq_disp_x=float(sq[0]), sq_disp_y=float(sq[1]), sq_disp_z=float(sq[2]),
+            drift_x=float(drift[0]), drift_y=float(drift[1]), drift_z=float(drift[2]),
+            bulk_movement=float(bulk), kinetic_energy=sc["kinetic_energy"], rest_ke=st["rest_ke"],
+            max_speed=float(np.sqrt(np.max(np.sum(vel * vel, axis=1)))),
+            steps=st["steps"], relax_steps=st["relax_steps"], relax_time=st["relax_steps"] * sc["dt"],
+            at_rest=int(st["at_rest"]), max_overlap=st["max_overlap"],
+            coordination=(2.0 * sc["particle_contacts"] + sc["wall_contacts"]) / self._n,
+            table_rebuilds=int(sc["table_rebuilds"] - cyc["rebuilds"]), wall_seconds=cyc["wall_seconds"],
+        )
+
+    def tap(self, direction: str | None = None, gamma: float | None = None,
+            relax: RelaxPolicy | None = None, relax_time: float | None = None) -> TapRecord:
+        """One whole tap (see :meth:`begin_tap`); returns its :class:`TapRecord`."""
+        self.begin_tap(direction, gamma, relax, relax_time)
+        while not self.advance(100_000):
+            pass
+        return self.finish()
+
+    @property
+    def tap_count(self) -> int:
+        """Taps finished since the pour (or since the given positions)."""
+        return self._taps
+
+    # ------------------------------------------------------------------ checkpoints
+
+    def checkpoint(self) -> tuple[dict[str, np.ndarray], dict]:
+        """The complete state: (arrays, metadata). :meth:`restore` continues bit for bit.
+
+        Taken between taps or in the middle of one; the arrays are the core's (contact
+        histories and the Verlet table included) plus the tap in progress and the bulk-movement
+        history kept in Python.
+        """
+        self._live()
+        arrays = {"core/" + k: v for k, v in _backend.checkpoint_get().items()}
+        arrays["python/history"] = np.array(list(self._history)) if self._history else np.zeros((0, self._n, 3))
+        meta = {"taps": self._taps, "bulk_window": self._bulk_window, "cycle": None,
+                "pour": dataclasses.asdict(self.pour_record) if self.pour_record else None}
+        if self._cycle is not None:
+            cyc = {k: v for k, v in self._cycle.items() if k != "start"}
+            if "start" in self._cycle:
+                arrays["python/tap_start"] = self._cycle["start"]
+            meta["cycle"] = cyc
+        return arrays, meta
+
+    @classmethod
+    def restore(cls, scene: Scene, arrays: dict, meta: dict) -> "Simulation":
+        """A simulation continuing exactly from :meth:`checkpoint`'s (arrays, metadata)."""
+        sim = cls(scene, bulk_window=int(meta.get("bulk_window", 10)))
+        core = {k[5:]: v for k, v in arrays.items() if k.startswith("core/")}
+        _backend.parse(scene.to_namelist_text())
+        _backend.checkpoint_set(core)
+        sim._n = int(np.asarray(core["positions"]).shape[1])
+        sim._ready = True
+        sim._taps = int(meta["taps"])
+        for snap in np.asarray(arrays.get("python/history", np.zeros((0, sim._n, 3)))):
+            sim._history.append(np.array(snap))
+        if meta.get("pour"):
+            sim.pour_record = PourRecord(**meta["pour"])
+        if meta.get("cycle"):
+            cyc = dict(meta["cycle"])
+            if "python/tap_start" in arrays:
+                cyc["start"] = np.array(arrays["python/tap_start"])
+            sim._cycle = cyc
+        return sim
 
     # ------------------------------------------------------------------ state (copies)
 

@@ -1,0 +1,222 @@
+!> The complete state of a simulation as plain arrays, and back: particles (half-step velocities
+!> and the forces of the current step included), the Verlet table with every pair's contact history,
+!> the wall lists and wall histories, the boundary, the clocks, the MSD sums and the tap cycle in
+!> progress. Restoring it and stepping on gives bit-for-bit the trajectory that was never stopped.
+!> The scalars are packed in two fixed-length vectors whose slots are listed in pack_scalars;
+!> tapdem-sim writes the same arrays to an unformatted stream file.
+module tapdem_checkpoint
+  use tapdem_kinds, only: dp, ip, i8
+  use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, TAPDEM_ERR_STATE, TAPDEM_ERR_IO, TAPDEM_ERR_ALLOC, set_error
+  use tapdem_params, only: params_t
+  use tapdem_state
+  use tapdem_neighbours
+  use tapdem_protocol, only: release_simulation, allocate_particles, derive_constants, derive_masses
+  implicit none
+  private
+  public :: CHECKPOINT_FORMAT, N_REAL_SCALARS, N_INT_SCALARS, pack_scalars, get_arrays, restore_state
+  public :: write_checkpoint_file, read_checkpoint_file
+
+  integer(i8), parameter :: CHECKPOINT_FORMAT = 1
+  integer, parameter :: N_REAL_SCALARS = 32, N_INT_SCALARS = 32
+  character(len=8), parameter :: FILE_MAGIC = 'TAPDEMCK'
+
+contains
+
+  !> Scalars of the state. Reals: 1 time, 2 dt, 3-5 floor_u, 6-8 floor_v, 9-11 wall_u, 12-14 wall_v,
+  !> 15 motion_t0, 16 motion_amp, 17 motion_omega, 18-20 msd_sum, 21 acc_disp, 22 rest_ke,
+  !> 23 rest_speed, 24 overlap_limit, 25 max_overlap, 26 last_ke, 27 last_speed.
+  !> Integers: 1 format, 2 n, 3 npairs, 4 nstep, 5 motion, 6 msd_steps, 7 msd_on, 8 n_rebuilds,
+  !> 9 shortcuts, 10-14 wall_active, 15-19 wall_count, 20 cyc_phase, 21 cyc_mode, 22 cyc_label,
+  !> 23 cyc_steps, 24 cyc_relax_steps, 25 cyc_relax_max, 26 cyc_check_steps, 27 cyc_rest_count,
+  !> 28 cyc_rest_needed, 29 cyc_at_rest.
+  subroutine pack_scalars(rs, is)
+    real(dp), intent(out) :: rs(N_REAL_SCALARS)
+    integer(i8), intent(out) :: is(N_INT_SCALARS)
+    integer :: k
+    rs = 0.0_dp; is = 0
+    rs(1) = time; rs(2) = dt; rs(3:5) = floor_u; rs(6:8) = floor_v; rs(9:11) = wall_u; rs(12:14) = wall_v
+    rs(15) = motion_t0; rs(16) = motion_amp; rs(17) = motion_omega; rs(18:20) = msd_sum; rs(21) = acc_disp
+    rs(22) = cyc_rest_ke; rs(23) = cyc_rest_speed; rs(24) = cyc_overlap_limit; rs(25) = cyc_max_overlap
+    rs(26) = cyc_last_ke; rs(27) = cyc_last_speed
+    is(1) = CHECKPOINT_FORMAT; is(2) = n; is(3) = npairs; is(4) = nstep; is(5) = motion; is(6) = msd_steps
+    is(7) = merge(1, 0, msd_on); is(8) = n_rebuilds; is(9) = merge(1, 0, shortcuts)
+    do k = 1, N_WALLS
+      is(9 + k) = merge(1, 0, wall_active(k))
+      is(14 + k) = wall_count(k)
+    end do
+    is(20) = cyc_phase; is(21) = cyc_mode; is(22) = cyc_label; is(23) = cyc_steps; is(24) = cyc_relax_steps
+    is(25) = cyc_relax_max; is(26) = cyc_check_steps; is(27) = cyc_rest_count; is(28) = cyc_rest_needed
+    is(29) = merge(1, 0, cyc_at_rest)
+  end subroutine pack_scalars
+
+  subroutine unpack_scalars(rs, is)
+    real(dp), intent(in) :: rs(N_REAL_SCALARS)
+    integer(i8), intent(in) :: is(N_INT_SCALARS)
+    integer :: k
+    time = rs(1); dt = rs(2); floor_u = rs(3:5); floor_v = rs(6:8); wall_u = rs(9:11); wall_v = rs(12:14)
+    motion_t0 = rs(15); motion_amp = rs(16); motion_omega = rs(17); msd_sum = rs(18:20); acc_disp = rs(21)
+    cyc_rest_ke = rs(22); cyc_rest_speed = rs(23); cyc_overlap_limit = rs(24); cyc_max_overlap = rs(25)
+    cyc_last_ke = rs(26); cyc_last_speed = rs(27)
+    nstep = is(4); motion = int(is(5), ip); msd_steps = is(6); msd_on = is(7) /= 0; n_rebuilds = is(8)
+    shortcuts = is(9) /= 0
+    do k = 1, N_WALLS
+      wall_active(k) = is(9 + k) /= 0
+      wall_count(k) = int(is(14 + k), ip)
+    end do
+    cyc_phase = int(is(20), ip); cyc_mode = int(is(21), ip); cyc_label = int(is(22), ip); cyc_steps = is(23)
+    cyc_relax_steps = is(24); cyc_relax_max = is(25); cyc_check_steps = is(26)
+    cyc_rest_count = int(is(27), ip); cyc_rest_needed = int(is(28), ip); cyc_at_rest = is(29) /= 0
+  end subroutine unpack_scalars
+
+  !> Copy the arrays of the state out. hr(:, a) = [dmax, s(3), tstar, nold] of pair a;
+  !> whr(:, k, i) the same for particle i and wall k.
+  subroutine get_arrays(np, npr, xo, io, vo, wo, fo, to, ro, fi, pa, hr, hd, wl, whr, whd)
+    integer(ip), intent(in) :: np, npr
+    real(dp), intent(out) :: xo(3, np), vo(3, np), wo(3, np), fo(3, np), to(3, np), ro(np)
+    integer(ip), intent(out) :: io(3, np), fi(np + 1), pa(npr), hd(npr), wl(np, N_WALLS), whd(N_WALLS, np)
+    real(dp), intent(out) :: hr(6, npr), whr(6, N_WALLS, np)
+    xo = x; io = img; vo = v; wo = w; fo = f; to = tq; ro = rad
+    fi = first(1:n + 1); pa = partner(1:npairs); hd = h_dir(1:npairs)
+    hr(1, :) = h_dmax(1:npairs); hr(2:4, :) = h_s(:, 1:npairs); hr(5, :) = h_tstar(1:npairs)
+    hr(6, :) = h_nold(1:npairs)
+    wl = wall_list; whd = wh_dir
+    whr(1, :, :) = wh_dmax; whr(2:4, :, :) = wh_s; whr(5, :, :) = wh_tstar; whr(6, :, :) = wh_nold
+  end subroutine get_arrays
+
+  !> Rebuild the state of scene p from the arrays of get_arrays and the scalars of pack_scalars.
+  subroutine restore_state(p, np, npr, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd, rs, is, ierr)
+    type(params_t), intent(in) :: p
+    integer(ip), intent(in) :: np, npr
+    real(dp), intent(in) :: xi(3, np), vi(3, np), wi(3, np), fi_(3, np), ti(3, np), ri(np)
+    integer(ip), intent(in) :: ii(3, np), fi(np + 1), pa(npr), hd(npr), wl(np, N_WALLS), whd(N_WALLS, np)
+    real(dp), intent(in) :: hr(6, npr), whr(6, N_WALLS, np)
+    real(dp), intent(in) :: rs(N_REAL_SCALARS)
+    integer(i8), intent(in) :: is(N_INT_SCALARS)
+    integer(ip), intent(out) :: ierr
+    integer(ip) :: i, k, st
+    character(len=200) :: buf
+
+    ierr = TAPDEM_OK
+    if (is(1) /= CHECKPOINT_FORMAT) then
+      write(buf, '(a,i0,a,i0)') 'checkpoint: format ', is(1), ' is not the supported format ', CHECKPOINT_FORMAT
+      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+    end if
+    if (is(2) /= np .or. is(3) /= npr .or. np < 1 .or. npr < 0) then
+      call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: the array sizes do not match its scalars'); return
+    end if
+    if (fi(1) /= 1 .or. fi(np + 1) /= npr + 1 .or. any(fi(2:np + 1) < fi(1:np))) then
+      call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: the Verlet table rows are not consistent'); return
+    end if
+    do i = 1, np
+      if (any(pa(fi(i):fi(i + 1) - 1) <= i) .or. any(pa(fi(i):fi(i + 1) - 1) > np)) then
+        call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: a Verlet table partner is out of range'); return
+      end if
+    end do
+    do k = 1, N_WALLS
+      if (is(14 + k) < 0 .or. is(14 + k) > np) then
+        call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: a wall list length is out of range'); return
+      end if
+      if (any(wl(1:is(14 + k), k) < 1) .or. any(wl(1:is(14 + k), k) > np)) then
+        call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: a wall list entry is out of range'); return
+      end if
+    end do
+    if (.not. (ri(1) > 0.0_dp) .or. any(.not. (ri > 0.0_dp))) then
+      call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: radii must be > 0'); return
+    end if
+
+    call release_simulation()
+    call allocate_particles(np, ierr)
+    if (ierr /= TAPDEM_OK) return
+    call derive_constants(p)
+    x = xi; img = ii; v = vi; w = wi; f = fi_; tq = ti; rad = ri
+    call derive_masses()
+    call allocate_wall_history(ierr)
+    if (ierr /= TAPDEM_OK) return
+    allocate(first(np + 1), partner(npr), h_dmax(npr), h_s(3, npr), h_tstar(npr), h_nold(npr), h_dir(npr), stat=st)
+    if (st /= 0) then
+      call set_error(ierr, TAPDEM_ERR_ALLOC, 'checkpoint: cannot allocate the Verlet table'); return
+    end if
+    first = fi; partner = pa; h_dir = hd; npairs = npr
+    h_dmax = hr(1, :); h_s = hr(2:4, :); h_tstar = hr(5, :); h_nold = hr(6, :)
+    wall_list = wl; wh_dir = whd
+    wh_dmax = whr(1, :, :); wh_s = whr(2:4, :, :); wh_tstar = whr(5, :, :); wh_nold = whr(6, :, :)
+    call unpack_scalars(rs, is)
+    initialised = .true.
+  end subroutine restore_state
+
+  !> Write the state to an unformatted stream file, atomically: a temporary file is written and
+  !> closed, then renamed over `path`, so a crash leaves the previous file intact.
+  subroutine write_checkpoint_file(path, ierr)
+    character(len=*), intent(in) :: path
+    integer(ip), intent(out) :: ierr
+    real(dp) :: rs(N_REAL_SCALARS)
+    integer(i8) :: is(N_INT_SCALARS)
+    integer :: u, ios, st
+    real(dp), allocatable :: hr(:,:), whr(:,:,:)
+    ierr = TAPDEM_OK
+    if (.not. initialised) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'checkpoint: no simulation is set up'); return
+    end if
+    call pack_scalars(rs, is)
+    allocate(hr(6, npairs), whr(6, N_WALLS, n), stat=st)
+    if (st /= 0) then
+      call set_error(ierr, TAPDEM_ERR_ALLOC, 'checkpoint: cannot allocate buffers'); return
+    end if
+    hr(1, :) = h_dmax(1:npairs); hr(2:4, :) = h_s(:, 1:npairs); hr(5, :) = h_tstar(1:npairs)
+    hr(6, :) = h_nold(1:npairs)
+    whr(1, :, :) = wh_dmax; whr(2:4, :, :) = wh_s; whr(5, :, :) = wh_tstar; whr(6, :, :) = wh_nold
+    open(newunit=u, file=path // '.tmp', access='stream', form='unformatted', status='replace', iostat=ios)
+    if (ios /= 0) then
+      call set_error(ierr, TAPDEM_ERR_IO, 'checkpoint: cannot write ' // path // '.tmp'); return
+    end if
+    write(u, iostat=ios) FILE_MAGIC, is, rs, x, img, v, w, f, tq, rad, first(1:n + 1), partner(1:npairs), &
+                         hr, h_dir(1:npairs), wall_list, whr, wh_dir
+    close(u)
+    if (ios /= 0) then
+      call set_error(ierr, TAPDEM_ERR_IO, 'checkpoint: writing ' // path // '.tmp failed'); return
+    end if
+    call rename(path // '.tmp', path, ios)
+    if (ios /= 0) call set_error(ierr, TAPDEM_ERR_IO, 'checkpoint: cannot rename ' // path // '.tmp to ' // path)
+  end subroutine write_checkpoint_file
+
+  !> Read a file of write_checkpoint_file and restore the state of scene p from it.
+  subroutine read_checkpoint_file(p, path, ierr)
+    type(params_t), intent(in) :: p
+    character(len=*), intent(in) :: path
+    integer(ip), intent(out) :: ierr
+    character(len=8) :: magic
+    real(dp) :: rs(N_REAL_SCALARS)
+    integer(i8) :: is(N_INT_SCALARS)
+    integer :: u, ios, st
+    integer(ip) :: np, npr
+    real(dp), allocatable :: xi(:,:), vi(:,:), wi(:,:), fi_(:,:), ti(:,:), ri(:), hr(:,:), whr(:,:,:)
+    integer(ip), allocatable :: ii(:,:), fi(:), pa(:), hd(:), wl(:,:), whd(:,:)
+    ierr = TAPDEM_OK
+    open(newunit=u, file=path, access='stream', form='unformatted', status='old', action='read', iostat=ios)
+    if (ios /= 0) then
+      call set_error(ierr, TAPDEM_ERR_IO, 'restart: cannot open ' // path); return
+    end if
+    read(u, iostat=ios) magic, is, rs
+    if (ios /= 0 .or. magic /= FILE_MAGIC) then
+      close(u)
+      call set_error(ierr, TAPDEM_ERR_IO, 'restart: ' // path // ' is not a tapdem checkpoint file'); return
+    end if
+    if (is(2) < 1 .or. is(3) < 0 .or. is(2) > 100000000_i8 .or. is(3) > 2000000000_i8) then
+      close(u)
+      call set_error(ierr, TAPDEM_ERR_IO, 'restart: ' // path // ' has impossible sizes'); return
+    end if
+    np = int(is(2), ip); npr = int(is(3), ip)
+    allocate(xi(3, np), vi(3, np), wi(3, np), fi_(3, np), ti(3, np), ri(np), hr(6, npr), whr(6, N_WALLS, np), &
+             ii(3, np), fi(np + 1), pa(npr), hd(npr), wl(np, N_WALLS), whd(N_WALLS, np), stat=st)
+    if (st /= 0) then
+      close(u)
+      call set_error(ierr, TAPDEM_ERR_ALLOC, 'restart: cannot allocate buffers'); return
+    end if
+    read(u, iostat=ios) xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd
+    close(u)
+    if (ios /= 0) then
+      call set_error(ierr, TAPDEM_ERR_IO, 'restart: ' // path // ' is truncated'); return
+    end if
+    call restore_state(p, np, npr, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd, rs, is, ierr)
+  end subroutine read_checkpoint_file
+end module tapdem_checkpoint

@@ -1,0 +1,256 @@
+"""The experiment protocol in the core: the seeded pour, the tap cycle with fixed or at-rest
+relaxation, the per-tap record, mid-tap checkpoints, and the fault checks."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import tapdem
+from tapdem import _backend
+from tapdem.analysis import bulk_packing
+from tapdem.simulation import RelaxPolicy
+
+SCENE = tapdem.Scene().replace(n_particles=144, box=(0.12, 0.4, 0.12), msd=True, settle_time=1.5,
+                               relaxation_time=0.2)
+D = 0.02
+
+
+@pytest.fixture(scope="module")
+def poured():
+    """A poured and settled 144-sphere bed: (pour record, checkpoint arrays, metadata)."""
+    sim = tapdem.Simulation(SCENE)
+    rec = sim.pour(seed=11)
+    arrays, meta = sim.checkpoint()
+    return rec, arrays, meta
+
+
+def restored(poured) -> tapdem.Simulation:
+    _, arrays, meta = poured
+    return tapdem.Simulation.restore(SCENE, arrays, meta)
+
+
+def same_record(a, b) -> bool:
+    da, db = dataclasses.asdict(a), dataclasses.asdict(b)
+    da.pop("wall_seconds"), db.pop("wall_seconds")
+    return all((x == y) or (np.isnan(x) and np.isnan(y)) for x, y in zip(da.values(), db.values()))
+
+
+# ----------------------------------------------------------------------------- pour
+
+
+def test_pour_column_is_random_non_overlapping_and_seeded():
+    _backend.parse(SCENE.to_namelist_text())
+    x, v, r = _backend.pour(SCENE.total_particles, 7)
+    x2, v2, _ = _backend.pour(SCENE.total_particles, 7)
+    x3, _, _ = _backend.pour(SCENE.total_particles, 8)
+    assert np.array_equal(x, x2) and np.array_equal(v, v2)
+    assert not np.array_equal(x, x3)
+    # no two spheres overlap (minimum image in the periodic x and z)
+    d = x[:, None, :] - x[None, :, :]
+    for k in (0, 2):
+        d[..., k] -= SCENE.box[k] * np.round(d[..., k] / SCENE.box[k])
+    dist = np.sqrt((d * d).sum(-1)) + np.eye(len(x)) * 1.0
+    assert dist.min() >= 2 * 0.01
+    # inside the box, above the floor; the column holds the spheres at solids fraction 0.30
+    assert np.all(x[:, 1] >= r) and np.all((x[:, [0, 2]] >= 0) & (x[:, [0, 2]] < 0.12))
+    column = (144 * np.pi * D**3 / 6) / (0.30 * 0.12 * 0.12) + D
+    assert x[:, 1].max() <= column and x[:, 1].max() > 0.8 * column
+    # small random velocities: components within +-0.1 sqrt(g d)
+    assert np.abs(v).max() <= 0.1 * np.sqrt(9.81 * D) and np.abs(v).max() > 0.05 * np.sqrt(9.81 * D)
+
+
+def test_same_seed_same_bed_bit_for_bit():
+    beds = []
+    for seed in (3, 3, 4):
+        sim = tapdem.Simulation(SCENE)
+        sim.pour(seed=seed, max_time=0.05)
+        beds.append(sim.positions)
+    assert np.array_equal(beds[0], beds[1])
+    assert not np.array_equal(beds[0], beds[2])
+
+
+def test_pour_settles_to_rest(poured):
+    rec, _, _ = poured
+    assert rec.at_rest and 0.2 < rec.time < SCENE.settle_time
+    assert 0.55 < rec.solids_fraction < 0.64
+    sim = restored(poured)
+    assert sim.positions[:, 1].min() > 0.0099  # resting on the floor, not through it
+    assert sim.scalars()["max_overlap"] < 1e-3 * D
+
+
+def test_a_pour_that_cannot_fit_names_ycell():
+    with pytest.raises(tapdem.InputError, match=r"pour: 144 spheres need a column 0\.1596 m high at solids "
+                                                r"fraction 0\.300, but box\[1\] \(ycell\) is 0\.1000 m"):
+        tapdem.Simulation(SCENE.replace(box=(0.12, 0.1, 0.12))).pour()
+
+
+# ----------------------------------------------------------------------------- taps
+
+
+def test_chunking_never_changes_a_tap(poured):
+    a = restored(poured)
+    ra = a.tap()
+    pa = a.unwrapped_positions
+    b = restored(poured)
+    b.begin_tap()
+    while not b.advance(997):
+        pass
+    rb = b.finish()
+    assert np.array_equal(pa, b.unwrapped_positions) and same_record(ra, rb)
+
+
+def test_mid_tap_checkpoint_resumes_bit_for_bit(poured):
+    a = restored(poured)
+    a.begin_tap(gamma=4.0)
+    a.advance(3001)                            # during the floor's motion (3300 steps)
+    arrays, meta = a.checkpoint()
+    ra = a.finish() if a.advance(10**7) else None
+    pa = a.unwrapped_positions
+    b = tapdem.Simulation.restore(SCENE, arrays, meta)
+    assert b.advance(10**7)
+    rb = b.finish()
+    assert np.array_equal(pa, b.unwrapped_positions) and same_record(ra, rb)
+
+
+def test_fixed_relaxation_lasts_tpour(poured):
+    sim = restored(poured)
+    rec = sim.tap()
+    dt = sim.dt
+    assert rec.relax_time == pytest.approx(SCENE.relaxation_time, abs=dt) and rec.at_rest == 0
+    assert rec.steps == rec.relax_steps + int(np.ceil(1 / (2 * SCENE.tap_frequency) / dt))
+    assert rec.tap == 1 and sim.tap_count == 1 and rec.time == pytest.approx(sim.time)
+
+
+def test_relaxation_until_rest_stops_early_and_the_bed_is_really_at_rest(poured):
+    sim = restored(poured)
+    policy = RelaxPolicy(mode="rest")
+    rec = sim.tap(relax=policy, relax_time=1.0)
+    assert rec.at_rest == 1 and rec.relax_time < 1.0
+    assert 0 < rec.rest_ke < policy.rest_ke            # never exactly zero (PHYSICS.md 1.1)
+    assert rec.max_speed < policy.rest_speed * np.sqrt(9.81 * D)
+    # "at rest" means the packing no longer changes: in 0.3 s more nu changes by < 1e-5 and 95 % of
+    # the spheres move less than 1e-4 d. A few loose spheres on the floor keep rolling at ~1 mm/s
+    # (the model has no rolling resistance) and move by < 2 % of d.
+    before = sim.unwrapped_positions
+    sim.step(int(0.3 / sim.dt))
+    after = sim.unwrapped_positions
+    moved = np.linalg.norm(after - before, axis=1)
+    assert np.quantile(moved, 0.95) < 1e-4 * D and moved.max() < 0.02 * D
+    nu_after = bulk_packing(after, sim.radii, SCENE.box).solids_fraction
+    assert nu_after == pytest.approx(rec.solids_fraction, abs=1e-5)
+
+
+def test_tap_record_matches_the_state(poured):
+    sim = restored(poured)
+    start = sim.unwrapped_positions
+    rec = sim.tap()
+    end = sim.unwrapped_positions
+    d = end - start
+    assert [rec.sq_disp_x, rec.sq_disp_y, rec.sq_disp_z] == pytest.approx(np.mean(d * d, axis=0), rel=1e-12)
+    assert [rec.drift_x, rec.drift_y, rec.drift_z] == pytest.approx(np.mean(d, axis=0), rel=1e-12, abs=1e-18)
+    assert [rec.msd_x, rec.msd_y, rec.msd_z] == pytest.approx(sim.msd_sums, rel=1e-12)
+    assert rec.msd_total == pytest.approx(np.linalg.norm(sim.msd_sums))
+    # the thesis MSD (sum of squared per-step displacements) is at most the squared path length;
+    # during a vertical tap the y component dominates
+    assert rec.msd_y > 5 * max(rec.msd_x, rec.msd_z)
+    bp = bulk_packing(end, sim.radii, SCENE.box)
+    assert rec.solids_fraction == bp.solids_fraction and rec.fill_height == bp.fill_height
+    s = sim.scalars()
+    assert rec.coordination == pytest.approx((2 * s["particle_contacts"] + s["wall_contacts"]) / 144)
+    assert 3.0 < rec.coordination < 8.0
+    assert 0 < rec.max_overlap < 0.05 and rec.table_rebuilds > 0
+    assert rec.kinetic_energy == pytest.approx(s["kinetic_energy"])
+
+
+def test_alternating_taps_and_bulk_movement_window(poured):
+    _, arrays, meta = poured
+    sim = tapdem.Simulation.restore(SCENE.replace(tap_direction="alternating"), arrays, dict(meta, bulk_window=2))
+    hist = [sim.unwrapped_positions]
+    recs = []
+    for _ in range(3):
+        recs.append(sim.tap(relax_time=0.05))
+        hist.append(sim.unwrapped_positions)
+    assert [r.direction for r in recs] == [1, 2, 1]
+    assert np.isnan(recs[0].bulk_movement)
+    expected = np.mean(np.linalg.norm(hist[3] - hist[1], axis=1)) / 2
+    assert recs[2].bulk_movement == pytest.approx(expected, rel=1e-12)
+
+
+# ----------------------------------------------------------------------------- faults
+
+
+def test_a_sphere_leaving_the_box_stops_the_tap_naming_tap_step_and_particle():
+    lattice = tapdem.Simulation.on_lattice(SCENE)
+    pos = lattice.positions
+    vel = np.zeros_like(pos)
+    vel[143, 1] = 40.0                         # the top sphere at 40 m/s upwards: out through ycell = 0.4 m
+    sim = tapdem.Simulation(SCENE, pos, velocities=vel)
+    sim.begin_tap()
+    with pytest.raises(tapdem.NumericalError,
+                       match=r"numerical blow-up in tap 1, step \d+ of the tap \(step \d+, t = .* s\): "
+                             r"particle 143 left the box through the top"):
+        sim.advance(10**6)
+
+
+def test_an_overlap_beyond_the_limit_is_a_fault():
+    pos = np.array([[0.06, 0.0105, 0.06], [0.06, 0.0105, 0.06 + 0.014]])   # 0.6 R overlap at rest
+    sim = tapdem.Simulation(SCENE.replace(n_particles=2), pos)
+    sim.begin_tap(relax=RelaxPolicy(overlap_limit=0.2, check_interval=1e-9))   # a check every step
+    with pytest.raises(tapdem.NumericalError, match=r"tap 1, step 1 of the tap .*: particles 0 and 1 overlap "
+                                                    r"by 0\.\d+ of the smaller radius \(limit 0\.200\)"):
+        sim.advance(10**6)
+
+
+# ----------------------------------------------------------------------------- bad input
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(mode="slow"), "relax: must be 'fixed' or 'rest'"),
+    (dict(rest_ke=0.0), "rest_ke: must be a finite number > 0"),
+    (dict(rest_speed=float("nan")), "rest_speed: must be a finite number > 0"),
+    (dict(check_interval=-1.0), "check_interval: must be a finite number > 0"),
+    (dict(rest_checks=0), "rest_checks: must be an integer >= 1"),
+    (dict(overlap_limit=2.0), r"overlap_limit: must be in \(0, 1\]"),
+])
+def test_bad_relax_policy(kwargs, message):
+    with pytest.raises(tapdem.InputError, match=message):
+        RelaxPolicy(**kwargs)
+
+
+def test_bad_tap_arguments_and_order(poured):
+    sim = restored(poured)
+    with pytest.raises(tapdem.InputError, match="direction: must be 'vertical', 'horizontal' or 'alternating'"):
+        sim.begin_tap(direction="sideways")
+    with pytest.raises(tapdem.InputError, match="gamma: must be a finite number >= 0"):
+        sim.begin_tap(gamma=-1.0)
+    with pytest.raises(tapdem.InputError, match="relax_time: must be >= 0 s"):
+        sim.begin_tap(relax_time=float("inf"))
+    with pytest.raises(tapdem.StateError, match="no tap or pour is in progress"):
+        sim.advance(10)
+    sim.begin_tap()
+    with pytest.raises(tapdem.StateError, match="a tap or pour is in progress"):
+        sim.begin_tap()
+    with pytest.raises(tapdem.StateError, match="no finished tap or pour"):
+        sim.finish()
+    with pytest.raises(tapdem.InputError, match="max_steps: must be an integer >= 1"):
+        sim.advance(0)
+
+
+def test_a_simulation_without_a_bed_says_so():
+    sim = tapdem.Simulation(SCENE)
+    with pytest.raises(tapdem.StateError, match=r"no bed yet: call pour\(\)"):
+        sim.positions
+    with pytest.raises(tapdem.InputError, match="seed: must be a 32-bit integer"):
+        sim.pour(seed="x")
+    with pytest.raises(tapdem.InputError, match="velocities, spins or radii given without positions"):
+        tapdem.Simulation(SCENE, velocities=np.zeros((144, 3)))
+
+
+def test_core_and_python_bulk_solids_fraction_agree(poured):
+    sim = restored(poured)
+    nu, h = _backend.bulk_solids_fraction(0.8)
+    bp = bulk_packing(sim.unwrapped_positions, sim.radii, SCENE.box)
+    assert nu == pytest.approx(bp.solids_fraction, rel=1e-13) and h == pytest.approx(bp.fill_height, rel=1e-14)

@@ -51,7 +51,7 @@ executable('tapdem-sim', 'fortran/main.f90', dependencies: core_dep, install: tr
 py.install_sources(
   'python/tapdem/__init__.py', 'python/tapdem/_backend.py', 'python/tapdem/errors.py',
   'python/tapdem/scene.py', 'python/tapdem/simulation.py', 'python/tapdem/cli.py',
-  'python/tapdem/bench.py',
+  'python/tapdem/bench.py', 'python/tapdem/runfile.py',
   subdir: 'tapdem')
 py.install_sources(
   'python/tapdem/analysis/__init__.py', 'python/tapdem/analysis/packing.py',

@@ -104,6 +104,22 @@ contains
     initialised = .true.
   end subroutine setup_simulation
 
+  !> The radii of a start configuration, after checking that the arrays hold the scene's spheres.
+  subroutine start_radii(p, np, what, ro, ierr)
+    type(params_t), intent(in) :: p
+    integer(ip), intent(in) :: np
+    character(len=*), intent(in) :: what
+    real(dp), intent(out) :: ro(np)
+    integer(ip), intent(out) :: ierr
+    character(len=200) :: buf
+    ierr = TAPDEM_OK
+    if (np /= n_free(p)) then
+      write(buf, '(a,a,i0,a,i0)') what, ': the scene has ', n_free(p), ' particles, the arrays ', np
+      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+    end if
+    call particle_radii(p, ro)
+  end subroutine start_radii
+
   !> Allocate the particle arrays for np particles (n = np).
   subroutine allocate_particles(np, ierr)
     integer(ip), intent(in) :: np
@@ -163,11 +179,8 @@ contains
     integer(i8) :: state
     character(len=300) :: buf
     ierr = TAPDEM_OK
-    if (np /= n_free(p)) then
-      write(buf, '(a,i0,a,i0)') 'lattice: the scene has ', n_free(p), ' particles, the arrays ', np
-      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
-    end if
-    call particle_radii(p, ro)
+    call start_radii(p, np, 'lattice', ro, ierr)
+    if (ierr /= TAPDEM_OK) return
     rmax = max_radius(p)
     a = 2.04_dp * rmax
     nx = int(p%box(1) / a); nz = int(p%box(3) / a)
@@ -239,11 +252,8 @@ contains
     character(len=300) :: buf
 
     ierr = TAPDEM_OK
-    if (np /= n_free(p)) then
-      write(buf, '(a,i0,a,i0)') 'pour: the scene has ', n_free(p), ' particles, the arrays ', np
-      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
-    end if
-    call particle_radii(p, ro)
+    call start_radii(p, np, 'pour', ro, ierr)
+    if (ierr /= TAPDEM_OK) return
     rmax = max_radius(p)
     per = p%lateral_walls == WALLS_PERIODIC
     vol = sum(4.0_dp / 3.0_dp * PI * ro**3)

@@ -3,12 +3,14 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.tapdem-installed
-SOURCES := $(wildcard fortran/*.f90 python/tapdem/*.py) meson.build meson.options pyproject.toml .f2py_f2cmap
+SOURCES := $(wildcard fortran/*.f90 python/tapdem/*.py python/tapdem/*.py.in python/tapdem/analysis/*.py) meson.build meson.options pyproject.toml .f2py_f2cmap
 
 .PHONY: demo test bench clean toolchain
 
+# pour and tap the demo scene (216 spheres, 20 taps): demo.h5 and demo_solids_fraction.png
 demo: $(STAMP)
-	$(BIN)/tapdem-sim inputs/demo.in
+	OMP_NUM_THREADS=1 $(BIN)/tapdem run inputs/demo.in -o demo.h5 --taps 20 --overwrite
+	$(BIN)/tapdem plot demo.h5
 
 test: $(STAMP)
 	PATH="$(abspath $(BIN)):$$PATH" OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q tests
@@ -31,4 +33,4 @@ $(STAMP): $(SOURCES) | toolchain $(BIN)/python
 	touch $(STAMP)
 
 clean:
-	rm -rf build .mesonpy-* $(VENV) demo.h5 .pytest_cache
+	rm -rf build .mesonpy-* $(VENV) demo.h5 demo_solids_fraction.png .pytest_cache

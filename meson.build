@@ -51,9 +51,32 @@ executable('tapdem-sim', 'fortran/main.f90', dependencies: core_dep, install: tr
 py.install_sources(
   'python/tapdem/__init__.py', 'python/tapdem/_backend.py', 'python/tapdem/errors.py',
   'python/tapdem/scene.py', 'python/tapdem/simulation.py', 'python/tapdem/cli.py',
-  'python/tapdem/bench.py', 'python/tapdem/runfile.py',
+  'python/tapdem/bench.py', 'python/tapdem/runfile.py', 'python/tapdem/experiment.py',
+  'python/tapdem/figures.py',
   subdir: 'tapdem')
 py.install_sources(
   'python/tapdem/analysis/__init__.py', 'python/tapdem/analysis/packing.py',
   'python/tapdem/analysis/msd.py', 'python/tapdem/analysis/lattices.py',
   subdir: 'tapdem/analysis')
+
+# Build provenance, recorded in every run file (tapdem/_buildinfo.py).
+git = find_program('git', required: false)
+git_commit = 'unknown'
+if git.found()
+  r = run_command(git, '-C', meson.project_source_root(), 'describe', '--always', '--dirty', '--abbrev=40',
+                  check: false)
+  if r.returncode() == 0
+    git_commit = r.stdout().strip()
+  endif
+endif
+fc = meson.get_compiler('fortran')
+buildinfo = configuration_data()
+buildinfo.set_quoted('VERSION', meson.project_version())
+buildinfo.set_quoted('GIT_COMMIT', git_commit)
+buildinfo.set_quoted('FORTRAN_COMPILER', fc.get_id() + ' ' + fc.version())
+buildinfo.set_quoted('BUILD_TYPE', get_option('buildtype'))
+buildinfo.set_quoted('MARCH', march)
+buildinfo.set_quoted('OPENMP', omp.found() ? 'enabled' : 'disabled')
+buildinfo_py = configure_file(input: 'python/tapdem/_buildinfo.py.in', output: '_buildinfo.py',
+                              configuration: buildinfo)
+py.install_sources(buildinfo_py, subdir: 'tapdem')

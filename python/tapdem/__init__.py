@@ -9,6 +9,15 @@ with the thesis's trigger distance) driven from Python. See docs/architecture.md
 >>> sim.step(100)
 >>> sim.positions.shape
 (144, 3)
+
+The experiment of the thesis, one realization (docs/protocol.md)::
+
+    sim = tapdem.Simulation(scene)
+    sim.pour(seed=3)                       # seeded random pour, settled until at rest
+    record = sim.tap()                     # one tap: TapRecord of the observables
+    run = tapdem.Run.create(scene, "run.h5")   # the same, written to HDF5 with checkpoints
+    run.run(100)
+    tapdem.open_run("run.h5").series["solids_fraction"]
 """
 
 from .errors import (
@@ -21,13 +30,22 @@ from .errors import (
     TapdemMemoryError,
 )
 from .scene import Scene
-from .simulation import Simulation
+from .simulation import PourRecord, RelaxPolicy, Simulation, TapRecord
+from .runfile import open_run
+from .experiment import Run, RunInterrupted, RunOptions
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Scene",
     "Simulation",
+    "RelaxPolicy",
+    "TapRecord",
+    "PourRecord",
+    "Run",
+    "RunOptions",
+    "RunInterrupted",
+    "open_run",
     "TapdemError",
     "InputError",
     "NamelistError",

@@ -1,0 +1,297 @@
+"""One realization of the thesis experiment, end to end: pour, tap, observe, store, resume.
+
+A :class:`Run` owns a :class:`~tapdem.Simulation` and the run's HDF5 file
+(:mod:`tapdem.runfile`, schema in ``docs/outputs.md``). The loop of :meth:`Run.run`, per tap::
+
+    begin the tap (direction and Gamma from the scene or the run's overrides)
+    advance it in chunks of steps; between chunks: progress, and SIGTERM / Ctrl-C
+        -> write a checkpoint of the state mid-tap, close the file, raise RunInterrupted
+    measure the tap (TapRecord) and append it to the per-tap series
+    every `snapshot_every` taps: a snapshot (unwrapped positions, radii, velocities, local nu)
+    every `checkpoint_every` taps: a checkpoint of the complete state
+
+A run killed with SIGKILL loses at most the taps since its last checkpoint; :meth:`Run.resume`
+continues from that checkpoint bit for bit (10 taps + resume + 10 taps = 20 taps, exactly).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import platform
+import signal
+import socket
+import sys
+import time as _time
+
+import numpy as np
+
+from . import _buildinfo
+from .errors import InputError, StateError, TapdemError
+from .runfile import RunWriter, open_run
+from .scene import Scene
+from .simulation import SERIES_DTYPES, PourRecord, RelaxPolicy, Simulation, TapRecord
+
+__all__ = ["Run", "RunInterrupted", "provenance", "snapshot_fields"]
+
+#: steps per advance() chunk: the granularity of progress and of the signal check
+CHUNK_STEPS = 2000
+
+
+class RunInterrupted(TapdemError):
+    """SIGTERM or SIGINT arrived: a checkpoint was written and the file closed. ``signum`` says which."""
+
+    def __init__(self, message: str, signum: int):
+        super().__init__(message)
+        self.signum = signum
+
+
+def provenance(seed: int, command: str | None = None) -> dict:
+    """What made a run: tapdem version, git commit and build flags of the core, host, seed."""
+    return {
+        "tapdem_version": _buildinfo.VERSION,
+        "git_commit": _buildinfo.GIT_COMMIT,
+        "fortran_compiler": _buildinfo.FORTRAN_COMPILER,
+        "build_type": _buildinfo.BUILD_TYPE,
+        "march": _buildinfo.MARCH,
+        "openmp": _buildinfo.OPENMP,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "host": socket.gethostname(),
+        "created": _time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "command": command if command is not None else " ".join(sys.argv),
+        "seed": int(seed),
+    }
+
+
+def snapshot_fields(n: int) -> dict:
+    """Fields of a snapshot: unwrapped positions, radii, full-step velocities, local (Voronoi) nu."""
+    return {
+        "positions": (np.float64, (n, 3)),
+        "radii": (np.float64, (n,)),
+        "velocities": (np.float64, (n, 3)),
+        "local_nu": (np.float64, (n,)),
+    }
+
+
+def _scene_fields(scene: Scene) -> dict:
+    out = {}
+    for f in dataclasses.fields(scene):
+        value = getattr(scene, f.name)
+        if isinstance(value, (tuple, list)):
+            value = np.asarray(value) if value and not isinstance(value[0], (tuple, list)) else str(value)
+        elif value is None:
+            value = ""
+        elif isinstance(value, bool):
+            value = int(value)
+        out[f.name] = value
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class RunOptions:
+    """Settings of a run that a resume must keep (stored with every checkpoint)."""
+
+    direction: str | None = None  #: None: the scene's tap_direction
+    gamma: float | None = None  #: None: the scene's gamma
+    relax: RelaxPolicy = RelaxPolicy()
+    snapshot_every: int = 10
+    checkpoint_every: int = 1
+    voronoi: bool = True  #: local nu on snapshots
+    bulk_window: int = 10
+
+    def __post_init__(self):
+        for name in ("snapshot_every", "checkpoint_every", "bulk_window"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (0 if name == "snapshot_every" else 1):
+                allowed = ">= 0 (0 = never)" if name == "snapshot_every" else ">= 1"
+                raise InputError(f"{name}: must be an integer {allowed}, got {v!r}")
+        if self.direction not in (None, "vertical", "horizontal", "alternating"):
+            raise InputError(f"direction: must be vertical, horizontal or alternating, got {self.direction!r}")
+        if self.gamma is not None and not (isinstance(self.gamma, (int, float)) and math.isfinite(self.gamma)
+                                           and self.gamma >= 0):
+            raise InputError(f"gamma: must be a finite number >= 0, got {self.gamma!r}")
+
+    def to_json(self) -> dict:
+        d = dataclasses.asdict(self)
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict) -> "RunOptions":
+        d = dict(d)
+        d["relax"] = RelaxPolicy(**d["relax"])
+        return cls(**d)
+
+
+class Run:
+    """One realization: a simulation and the HDF5 file it writes. Create with :meth:`create`
+    (pours the bed) or :meth:`resume`; then :meth:`run` taps; :meth:`close` when done."""
+
+    def __init__(self, sim: Simulation, writer: RunWriter, options: RunOptions):
+        self.sim = sim
+        self.writer = writer
+        self.options = options
+        self._stop_signal: int | None = None
+
+    # ------------------------------------------------------------------ construction
+
+    @classmethod
+    def create(cls, scene: Scene, path, *, seed: int | None = None, options: RunOptions | None = None,
+               overwrite: bool = False, command: str | None = None, progress=None) -> "Run":
+        """Pour a new bed (seed, default ``scene.seed``) and create the run file at ``path``.
+
+        The file appears once the pour has settled, with the poured state as snapshot and
+        checkpoint at tap 0. ``progress(kind, steps)`` is called between chunks if given.
+        """
+        if not isinstance(scene, Scene):
+            raise InputError(f"scene: expected a tapdem.Scene, got {type(scene).__name__}")
+        options = RunOptions() if options is None else options
+        path = os.fspath(path)
+        if os.path.exists(path) and not overwrite:
+            raise InputError(f"{path}: the run file exists; use --resume to continue it or --overwrite")
+        seed = scene.seed if seed is None else seed
+        sim = Simulation(scene, bulk_window=options.bulk_window)
+        sim.begin_pour(seed)
+        while not sim.advance(CHUNK_STEPS):
+            if progress is not None:
+                progress("pour", sim.cycle_progress)
+        pour = sim.finish()
+        prov = provenance(seed, command)
+        prov.update({f"pour_{k}": (int(v) if isinstance(v, bool) else v)
+                     for k, v in dataclasses.asdict(pour).items()})
+        prov.update({f"option_{k}": str(v) for k, v in options.to_json().items()})
+        writer = RunWriter.create(path, namelist=scene.to_namelist_text(), scene_fields=_scene_fields(scene),
+                                  provenance=prov, seed=int(seed), series=SERIES_DTYPES,
+                                  snapshot_fields=snapshot_fields(sim.n_particles), overwrite=overwrite)
+        run = cls(sim, writer, options)
+        run._snapshot(0)
+        run._checkpoint()
+        return run
+
+    @classmethod
+    def resume(cls, path, *, progress=None) -> "Run":
+        """Reopen a run file and continue from its last checkpoint (mid-tap if it was interrupted)."""
+        path = os.fspath(path)
+        writer = RunWriter.resume(path)
+        try:
+            ck = writer.checkpoint()
+            if ck is None:
+                raise StateError(f"{path}: the run file has no checkpoint to resume from")
+            tap, arrays, meta = ck
+            scene = open_run(path).scene
+            options = RunOptions.from_json(meta["options"])
+            sim = Simulation.restore(scene, arrays, meta["simulation"])
+        except BaseException:
+            writer.close()
+            raise
+        return cls(sim, writer, options)
+
+    # ------------------------------------------------------------------ the loop
+
+    @property
+    def n_taps(self) -> int:
+        """Finished taps stored in the file."""
+        return self.writer.n_taps
+
+    def run(self, n_taps: int, progress=None) -> list[TapRecord]:
+        """Tap ``n_taps`` more times (a tap interrupted earlier is finished first and counts).
+
+        ``progress(record_or_None, fraction_of_tap)`` is called after each chunk and each tap.
+        SIGTERM and SIGINT (Ctrl-C) are caught while this runs: the state is checkpointed, the
+        file closed and :class:`RunInterrupted` raised.
+        """
+        if isinstance(n_taps, bool) or not isinstance(n_taps, (int, np.integer)) or n_taps < 0:
+            raise InputError(f"taps: must be an integer >= 0, got {n_taps!r}")
+        records = []
+        old = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+        in_main = _is_main_thread()
+        if in_main:
+            for s in old:
+                signal.signal(s, self._on_signal)
+        try:
+            target = self.n_taps + int(n_taps)
+            while self.n_taps < target:
+                if self.sim.cycle_progress is None:
+                    o = self.options
+                    self.sim.begin_tap(o.direction, o.gamma, o.relax)
+                while not self.sim.advance(CHUNK_STEPS):
+                    if self._stop_signal is not None:
+                        self._interrupt()
+                    if progress is not None:
+                        cp = self.sim.cycle_progress
+                        progress(None, min(cp["steps"] / max(1, _expected_steps(self.sim, cp)), 0.99))
+                rec = self.sim.finish()
+                self.writer.append_tap(rec.as_row())
+                records.append(rec)
+                if self.options.snapshot_every and rec.tap % self.options.snapshot_every == 0:
+                    self._snapshot(rec.tap)
+                if rec.tap % self.options.checkpoint_every == 0 or self.n_taps == target:
+                    self._checkpoint()
+                if progress is not None:
+                    progress(rec, 1.0)
+                if self._stop_signal is not None:
+                    self._interrupt()
+        finally:
+            if in_main:
+                for s, h in old.items():
+                    signal.signal(s, h)
+        return records
+
+    def _on_signal(self, signum, frame) -> None:
+        self._stop_signal = signum
+
+    def _interrupt(self) -> None:
+        signum = self._stop_signal
+        self._checkpoint()
+        taps = self.n_taps
+        cp = self.sim.cycle_progress
+        where = f"after tap {taps}" if cp is None else f"{cp['steps']} steps into tap {taps + 1}"
+        path = self.writer.path
+        self.close()
+        raise RunInterrupted(f"interrupted by {signal.Signals(signum).name}: checkpoint written {where} "
+                             f"in {path}; continue with: tapdem run --resume {path} --taps N", signum)
+
+    # ------------------------------------------------------------------ storage
+
+    def _snapshot(self, tap: int) -> None:
+        st = _backend_state(self.sim)
+        arrays = {"positions": st["unwrapped_positions"], "radii": st["radii"], "velocities": st["velocities"]}
+        if self.options.voronoi:
+            from .analysis.packing import voronoi_solids_fraction
+            scene = self.sim.scene
+            per = scene.lateral_walls == "periodic"
+            arrays["local_nu"] = voronoi_solids_fraction(st["positions"], st["radii"], scene.box,
+                                                         periodic=(per, False, per))
+        self.writer.write_snapshot(tap, arrays)
+
+    def _checkpoint(self) -> None:
+        arrays, meta = self.sim.checkpoint()
+        self.writer.write_checkpoint(self.n_taps, arrays, {"simulation": meta, "options": self.options.to_json(),
+                                                            "time": self.sim.time})
+
+    def close(self) -> None:
+        self.writer.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _backend_state(sim: Simulation) -> dict:
+    from . import _backend
+    sim._live()
+    return _backend.get_state(sim.n_particles)
+
+
+def _expected_steps(sim: Simulation, cp: dict) -> int:
+    """Steps of a whole cycle when the relaxation runs to its bound (for progress only)."""
+    motion = int(round(1.0 / (2.0 * sim.scene.tap_frequency) / sim.dt)) if cp["kind"] == "tap" else 0
+    return motion + cp["relax_max"]
+
+
+def _is_main_thread() -> bool:
+    import threading
+    return threading.current_thread() is threading.main_thread()

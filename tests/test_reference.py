@@ -1,0 +1,59 @@
+"""Stored reference runs (tests/reference/*.json, made by tests/reference/generate.py).
+
+Tolerances (docs/outputs.md, "Reference runs"): the same compiler and flags reproduce a run bit for
+bit, so integers (steps, flags, counts) must match exactly and reals to a relative 1e-9 (room for
+the last digits of libm). A different compiler, -march or libm can change the last bit of one
+contact force, and the bed's chaotic dynamics amplify it over a few taps: then these tests fail
+by design, and the references are regenerated on purpose, never edited by hand.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+HERE = Path(__file__).resolve().parent / "reference"
+sys.path.insert(0, str(HERE))
+import generate  # noqa: E402
+
+RTOL = 1e-9
+
+
+@pytest.mark.parametrize("name", sorted(generate.CASES))
+def test_reference_run(name, tmp_path):
+    stored = json.loads((HERE / f"{name}.json").read_text())
+    assert stored["namelist"] == generate.scene_of(name).to_namelist_text(), "the case changed: regenerate"
+    new = generate.run_case(name, tmp_path)
+    for key, ref in stored["pour"].items():
+        assert new["pour"][key] == pytest.approx(ref, rel=RTOL), f"pour {key}"
+    assert set(new["series"]) == set(stored["series"])
+    for key, ref in stored["series"].items():
+        got = np.asarray(new["series"][key])
+        ref = np.asarray(ref, dtype=got.dtype)
+        if np.issubdtype(got.dtype, np.integer):
+            np.testing.assert_array_equal(got, ref, err_msg=key)
+        else:
+            np.testing.assert_allclose(got, ref, rtol=RTOL, atol=0, equal_nan=True, err_msg=key)
+
+
+def test_references_are_physical():
+    """What the stored numbers say: settled pours, looser next to solid walls (the thesis's 0.589
+    against 0.617 for periodic walls; in this 6 d box the walls take a larger share), and the tap
+    direction visible in the thesis MSD (Eq. 2.8): y dominates vertical taps, x horizontal ones."""
+    nu0 = {}
+    for name in generate.CASES:
+        rec = json.loads((HERE / f"{name}.json").read_text())
+        assert rec["pour"]["at_rest"] == 1
+        nu0[name] = rec["pour"]["solids_fraction"]
+        assert 0.50 < nu0[name] < 0.64, name
+        s = rec["series"]
+        for direction, mx, my in zip(s["direction"], s["msd_x"], s["msd_y"]):
+            if direction == 1:
+                assert my > mx, name
+            elif "solid" in name:              # solid walls push the bed sideways
+                assert mx > my, name
+    assert nu0["solid_horizontal"] < nu0["periodic_vertical"] - 0.03

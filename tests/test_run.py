@@ -1,0 +1,254 @@
+"""Runs end to end: `tapdem run`, the run file, bit-identical resume, SIGKILL / SIGTERM / Ctrl-C,
+numerical faults that keep the last good checkpoint, and every bad-input path of the command."""
+
+from __future__ import annotations
+
+import os
+import random
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import tapdem
+from tapdem.experiment import Run, RunOptions
+from tapdem.runfile import open_run
+
+#: 144 spheres in a 6 d x 6 d periodic box, short relaxations: a tap takes about a second
+SCENE = tapdem.Scene().replace(n_particles=144, box=(0.12, 0.4, 0.12), msd=True, settle_time=1.5,
+                               relaxation_time=0.15, seed=5)
+N_TAPS = 20
+VOLATILE = {"wall_seconds"}  # compute time: the only series that differs between identical runs
+
+
+def tapdem_cmd(*args) -> list[str]:
+    return [sys.executable, "-c", "import sys, tapdem.cli; sys.exit(tapdem.cli.main())", *map(str, args)]
+
+
+def cli(*args, timeout=300) -> subprocess.CompletedProcess:
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    return subprocess.run(tapdem_cmd(*args), capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def same_series(a: dict, b: dict, n: int) -> None:
+    assert set(a) == set(b)
+    for name in a:
+        if name in VOLATILE:
+            continue
+        np.testing.assert_array_equal(a[name][:n], b[name][:n], err_msg=name)
+
+
+@pytest.fixture(scope="module")
+def scene_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("scene") / "small.in"
+    SCENE.to_namelist(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """20 uninterrupted taps: (series, final checkpoint arrays, path)."""
+    path = tmp_path_factory.mktemp("ref") / "ref.h5"
+    with Run.create(SCENE, path, options=RunOptions(snapshot_every=5)) as run:
+        run.run(N_TAPS)
+    with open_run(path) as r:
+        series = {k: np.array(v) for k, v in r.series.items()}
+        tap, arrays, meta = r.checkpoint()
+    assert tap == N_TAPS
+    return series, arrays, path
+
+
+def final_positions(path) -> np.ndarray:
+    with open_run(path) as r:
+        tap, arrays, meta = r.checkpoint()
+    return arrays["core/positions"], arrays["core/images"], tap
+
+
+def test_ten_taps_resume_ten_taps_is_twenty_taps_bit_for_bit(reference, tmp_path):
+    series, arrays, _ = reference
+    path = tmp_path / "split.h5"
+    with Run.create(SCENE, path, options=RunOptions(snapshot_every=5)) as run:
+        run.run(10)
+    with Run.resume(path) as run:
+        assert run.n_taps == 10
+        run.run(10)
+    with open_run(path) as r:
+        assert r.n_taps == N_TAPS
+        same_series(series, r.series, N_TAPS)
+        np.testing.assert_array_equal(r.snapshot_taps, [0, 5, 10, 15, 20])
+    pos, img, tap = final_positions(path)
+    assert tap == N_TAPS
+    np.testing.assert_array_equal(pos, arrays["core/positions"])
+    np.testing.assert_array_equal(img, arrays["core/images"])
+
+
+def test_run_file_contents(reference):
+    series, arrays, path = reference
+    with open_run(path) as r:
+        assert r.n_taps == N_TAPS and r.seed == 5
+        assert r.scene == SCENE
+        for name in ("solids_fraction", "fill_height", "msd_x", "msd_y", "msd_z", "sq_disp_y", "bulk_movement",
+                     "kinetic_energy", "steps", "relax_time", "max_overlap", "coordination"):
+            assert len(r.series[name]) == N_TAPS, name
+        np.testing.assert_array_equal(r.series["tap"], np.arange(1, N_TAPS + 1))
+        # 0.15 s relaxations leave this small bed still moving (KE ~ 1e-2 m g d per sphere), so nu is
+        # only roughly that of a packing here; tests/test_reference.py checks settled values
+        assert np.all((r.series["solids_fraction"] > 0.5) & (r.series["solids_fraction"] < 0.68))
+        assert np.all(r.series["msd_y"] > r.series["msd_x"])
+        prov = r.provenance
+        for key in ("tapdem_version", "git_commit", "fortran_compiler", "march", "seed", "pour_solids_fraction"):
+            assert key in prov, key
+        assert prov["tapdem_version"] == tapdem.__version__
+        snap = r.snapshot(20)
+        assert snap["positions"].shape == (144, 3) and np.all(snap["radii"] == 0.01)
+        # the snapshot holds the unwrapped positions of the final state
+        img = arrays["core/images"].T
+        np.testing.assert_allclose(snap["positions"], arrays["core/positions"].T + img * np.array(SCENE.box),
+                                   rtol=0, atol=1e-15)
+        nu = snap["local_nu"]
+        measured = nu[np.isfinite(nu)]
+        assert 0.5 * 144 < measured.size < 144          # the free surface is not measured
+        assert 0.5 < measured.mean() < 0.75
+        with pytest.raises(KeyError, match="7"):
+            r.snapshot(7)
+
+
+def wait_for_taps(path: Path, n: int, proc: subprocess.Popen, timeout=120.0) -> int:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        assert proc.poll() is None, proc.communicate()
+        if path.exists():
+            try:
+                with open_run(path) as r:
+                    if r.n_taps >= n:
+                        return r.n_taps
+            except tapdem.TapdemError:
+                pass                      # the file is being created
+        time.sleep(0.05)
+    raise AssertionError(f"{path} did not reach {n} taps in {timeout} s")
+
+
+def start_run(scene_file, path) -> subprocess.Popen:
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    return subprocess.Popen(tapdem_cmd("run", scene_file, "-o", path, "--taps", N_TAPS, "--snapshot-every", 5,
+                                       "--no-progress"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def test_sigkill_at_a_random_moment_then_resume(reference, scene_file, tmp_path):
+    series, arrays, _ = reference
+    path = tmp_path / "killed.h5"
+    proc = start_run(scene_file, path)
+    wait_for_taps(path, 3, proc)
+    time.sleep(random.uniform(0.0, 0.5))        # anywhere in a tap, a snapshot or a checkpoint
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    with open_run(path) as r:                   # readable after the crash
+        done = r.n_taps
+        assert 3 <= done < N_TAPS
+        same_series(series, r.series, done)
+    res = cli("run", "--resume", path, "--taps", N_TAPS - done, "--no-progress")
+    assert res.returncode == 0, res.stderr
+    with open_run(path) as r:
+        assert r.n_taps == N_TAPS
+        same_series(series, r.series, N_TAPS)
+    pos, img, _ = final_positions(path)
+    np.testing.assert_array_equal(pos, arrays["core/positions"])
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_sigterm_and_ctrl_c_checkpoint_mid_tap_and_exit_cleanly(signum, reference, scene_file, tmp_path):
+    series, arrays, _ = reference
+    path = tmp_path / "stopped.h5"
+    proc = start_run(scene_file, path)
+    wait_for_taps(path, 2, proc)
+    time.sleep(0.2)
+    proc.send_signal(signum)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signum, err
+    assert f"interrupted by {signal.Signals(signum).name}: checkpoint written" in err
+    assert "Traceback" not in err
+    with open_run(path) as r:
+        done = r.n_taps
+        ck_tap, _, meta = r.checkpoint()
+        assert ck_tap == done
+    res = cli("run", "--resume", path, "--taps", N_TAPS - done, "--no-progress")
+    assert res.returncode == 0, res.stderr
+    with open_run(path) as r:
+        same_series(series, r.series, N_TAPS)
+    pos, _, _ = final_positions(path)
+    np.testing.assert_array_equal(pos, arrays["core/positions"])
+
+
+def test_a_blow_up_names_the_tap_and_keeps_the_last_good_checkpoint(scene_file, tmp_path):
+    path = tmp_path / "blown.h5"
+    # 3 good taps, then Gamma = 60 throws the bed out through the top of the box (ycell = 0.4 m)
+    with Run.create(SCENE, path) as run:
+        run.run(3)
+    with Run.resume(path) as run:
+        run.options = RunOptions(gamma=60.0)
+        with pytest.raises(tapdem.NumericalError, match=r"numerical blow-up in tap 4, step \d+ of the tap .*"
+                                                        r"particle \d+ left the box through the top"):
+            run.run(2)
+    with open_run(path) as r:
+        assert r.n_taps == 3
+        assert r.checkpoint()[0] == 3
+    with Run.resume(path) as run:               # the last good checkpoint still resumes
+        run.run(1)
+        assert run.n_taps == 4
+    # the command line reports it with exit status 3
+    res = cli("run", scene_file, "-o", tmp_path / "blown2.h5", "--taps", 2, "--gamma", 60, "--no-progress")
+    assert res.returncode == 3, res.stderr
+    assert "tapdem: error: numerical blow-up in tap 1" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_progress_bar_shows_tap_nu_and_seconds_per_tap(scene_file, tmp_path):
+    res = cli("run", scene_file, "-o", tmp_path / "p.h5", "--taps", 2)
+    assert res.returncode == 0, res.stderr
+    assert re.search(r"tap 2, nu 0\.\d{4}, \d+\.\d s/tap", res.stderr), res.stderr
+    assert "poured: nu = 0." in res.stderr
+
+
+def test_relax_rest_is_recorded(scene_file, tmp_path):
+    path = tmp_path / "rest.h5"
+    res = cli("run", scene_file, "-o", path, "--taps", 2, "--relax", "rest", "--no-progress")
+    assert res.returncode == 0, res.stderr
+    with open_run(path) as r:
+        assert r.provenance["option_relax"].startswith("RelaxPolicy(mode='rest'") or "rest" in \
+            r.provenance["option_relax"]
+        assert np.all(r.series["relax_time"] <= SCENE.relaxation_time + 1e-9)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["run", "missing.in", "-o", "{tmp}/x.h5", "--taps", "1"], "cannot read namelist file missing.in: No such file"),
+    (["run", "{scene}", "-o", "{tmp}/x.h5", "--taps", "1", "--gamma", "-1"], "gamma"),
+    (["run", "{scene}", "-o", "{tmp}/x.h5", "--taps", "1", "--seed", "99999999999"], "seed"),
+    (["run", "{scene}", "-o", "{tmp}/x.h5", "--taps", "1", "--snapshot-every", "-1"], "snapshot_every"),
+    (["run", "{scene}", "-o", "{tmp}/x.h5", "--taps", "1", "--checkpoint-every", "0"], "checkpoint_every"),
+    (["run", "--resume", "{tmp}/none.h5", "--taps", "1"], "none.h5"),
+    (["run", "--resume", "{scene}", "--taps", "1"], "small.in"),
+    (["run", "--resume", "{tmp}/x.h5", "--taps", "1", "--gamma", "3"], "not allowed with it: --gamma"),
+    (["run", "{scene}", "--taps", "1"], "a new run needs SCENE.in and -o RUN.h5"),
+    (["run", "{scene}", "-o", "{tmp}/x.h5", "--taps", "-2"], "--taps must be >= 0"),
+])
+def test_bad_input_is_one_clear_line(args, message, scene_file, tmp_path):
+    args = [a.format(tmp=tmp_path, scene=scene_file) for a in args]
+    res = cli(*args, timeout=60)
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    assert message in res.stderr and "Traceback" not in res.stderr
+
+
+def test_an_existing_run_file_is_never_overwritten_silently(reference, scene_file):
+    _, _, path = reference
+    before = path.read_bytes()
+    res = cli("run", scene_file, "-o", path, "--taps", "1", "--no-progress")
+    assert res.returncode == 2 and "the run file exists" in res.stderr
+    assert path.read_bytes() == before
+
+
+

@@ -254,3 +254,15 @@ def test_core_and_python_bulk_solids_fraction_agree(poured):
     nu, h = _backend.bulk_solids_fraction(0.8)
     bp = bulk_packing(sim.unwrapped_positions, sim.radii, SCENE.box)
     assert nu == pytest.approx(bp.solids_fraction, rel=1e-13) and h == pytest.approx(bp.fill_height, rel=1e-14)
+
+
+def test_single_sliced_sphere_core_and_python():
+    """One sphere resting on the floor: H = 2R, the plane at 0.8 H = 1.6 R cuts it; nu is the cap
+    of height 1.6 R, pi h^2 (3R - h)/3, over the box volume below the plane (D9)."""
+    r = 0.01
+    sim = tapdem.Simulation(SCENE.replace(n_particles=1), np.array([[0.05, r, 0.07]]))
+    h = 1.6 * r
+    expected = np.pi * h * h * (3 * r - h) / 3 / (0.12 * 0.12 * h)
+    nu, height = _backend.bulk_solids_fraction(0.8)
+    assert height == pytest.approx(2 * r, rel=1e-15) and nu == pytest.approx(expected, rel=1e-13)
+    assert bulk_packing(sim.positions, sim.radii, SCENE.box).solids_fraction == pytest.approx(expected, rel=1e-13)

@@ -219,8 +219,7 @@ def test_relax_rest_is_recorded(scene_file, tmp_path):
     res = cli("run", scene_file, "-o", path, "--taps", 2, "--relax", "rest", "--no-progress")
     assert res.returncode == 0, res.stderr
     with open_run(path) as r:
-        assert r.provenance["option_relax"].startswith("RelaxPolicy(mode='rest'") or "rest" in \
-            r.provenance["option_relax"]
+        assert "'mode': 'rest'" in r.provenance["option_relax"]
         assert np.all(r.series["relax_time"] <= SCENE.relaxation_time + 1e-9)
 
 

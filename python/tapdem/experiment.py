@@ -31,7 +31,7 @@ from . import _buildinfo
 from .errors import InputError, StateError, TapdemError
 from .runfile import RunWriter, open_run
 from .scene import Scene
-from .simulation import SERIES_DTYPES, PourRecord, RelaxPolicy, Simulation, TapRecord
+from .simulation import SERIES_DTYPES, RelaxPolicy, Simulation, TapRecord
 
 __all__ = ["Run", "RunInterrupted", "provenance", "snapshot_fields"]
 
@@ -76,17 +76,9 @@ def snapshot_fields(n: int) -> dict:
 
 
 def _scene_fields(scene: Scene) -> dict:
-    out = {}
-    for f in dataclasses.fields(scene):
-        value = getattr(scene, f.name)
-        if isinstance(value, (tuple, list)):
-            value = np.asarray(value) if value and not isinstance(value[0], (tuple, list)) else str(value)
-        elif value is None:
-            value = ""
-        elif isinstance(value, bool):
-            value = int(value)
-        out[f.name] = value
-    return out
+    """Every Scene field by name (the namelist text stays the authority; this is for plain HDF5 tools)."""
+    return {f.name: ("" if getattr(scene, f.name) is None else getattr(scene, f.name))
+            for f in dataclasses.fields(scene)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -179,7 +171,8 @@ class Run:
             if ck is None:
                 raise StateError(f"{path}: the run file has no checkpoint to resume from")
             tap, arrays, meta = ck
-            scene = open_run(path).scene
+            with open_run(path) as reader:
+                scene = reader.scene
             options = RunOptions.from_json(meta["options"])
             sim = Simulation.restore(scene, arrays, meta["simulation"])
         except BaseException:

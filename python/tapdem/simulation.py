@@ -24,7 +24,6 @@ __all__ = ["Simulation", "TAP_DIRECTION_CODES", "RelaxPolicy", "TapRecord", "Pou
 
 #: tap direction name -> core code (fortran/params.f90)
 TAP_DIRECTION_CODES = {"vertical": 1, "horizontal": 2}
-_DIRECTION_NAMES = {v: k for k, v in TAP_DIRECTION_CODES.items()}
 
 
 @dataclass(frozen=True)

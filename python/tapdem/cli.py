@@ -4,6 +4,7 @@
                [--relax fixed|rest] [--snapshot-every K] [--checkpoint-every K] [--msd] [--overwrite]
     tapdem run --resume RUN.h5 --taps M
     tapdem plot RUN.h5 [--out DIR] [--pdf]
+    tapdem fit RUN.h5|ENSEMBLE_DIR [--laws L,...] [--start-tap N] [--criterion aic|aicc|bic] [--weights sem|ci95] [--json]
     tapdem bench [--repeats N] [--json] [--write docs/performance.md]
 
 Exit status: 0 done; 2 bad input or file; 3 numerical blow-up (the last good checkpoint is kept);
@@ -47,6 +48,19 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("file", help="run file (HDF5)")
     pl.add_argument("--out", metavar="DIR", help="directory for the figures (default: beside the file)")
     pl.add_argument("--pdf", action="store_true", help="also write PDF")
+    ft = sub.add_parser("fit", help="fit the relaxation laws of thesis 1.2.2 to nu(tap)",
+                        description="Fit the Knight, KWW, Linz, double-exponential and power laws to the "
+                                    "solids fraction of a run (or of each case of an ensemble, weighted by "
+                                    "its per-tap uncertainty); parameters with standard errors, AIC/BIC, the "
+                                    "best law (docs/analysis.md).")
+    ft.add_argument("file", help="run file (HDF5) or ensemble directory")
+    ft.add_argument("--laws", help="comma-separated subset of: knight,kww,linz,double_exponential,power")
+    ft.add_argument("--start-tap", type=int, default=0, metavar="N",
+                    help="fit only from tap N on, counting taps from there (run files)")
+    ft.add_argument("--criterion", choices=("aic", "aicc", "bic"), default="aic", help="chooses the best law")
+    ft.add_argument("--weights", choices=("sem", "ci95"), default="sem",
+                    help="ensembles: sigma = std/sqrt(count) (sem) or ci95/1.96")
+    ft.add_argument("--json", action="store_true", help="print one JSON object")
     b = sub.add_parser("bench", help="particle-steps per second on the settled 3456-sphere thesis bed")
     b.add_argument("--repeats", type=int, default=5, help="timed runs per figure (median reported)")
     b.add_argument("--json", action="store_true", help="print one JSON object")
@@ -67,6 +81,8 @@ def main(argv=None) -> int:
             for name in write_figures(args.file, args.out, ("png", "pdf") if args.pdf else ("png",)):
                 print(name)
             return 0
+        if args.command == "fit":
+            return _fit(args)
         if args.command == "bench":
             from . import bench
 
@@ -82,6 +98,51 @@ def main(argv=None) -> int:
             return 128 + exc.signum
         print(f"tapdem: error: {exc}", file=sys.stderr)
         return 3 if isinstance(exc, NumericalError) else 2
+    return 0
+
+
+def _json(obj) -> str:
+    import json
+    import math
+
+    def clean(x):
+        if isinstance(x, float) and not math.isfinite(x):
+            return None
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        if hasattr(x, "tolist"):
+            return clean(x.tolist())
+        return x
+
+    return json.dumps(clean(obj), indent=1)
+
+
+def _fit(args) -> int:
+    import os
+
+    import tapdem
+
+    from .analysis.fits import fit_ensemble_case, fit_run
+    from .errors import InputError
+
+    laws = args.laws.split(",") if args.laws else None
+    if os.path.isdir(args.file):
+        if not hasattr(tapdem, "open_ensemble"):
+            raise InputError(f"{args.file}: is a directory, but this tapdem cannot read ensembles yet "
+                             "(tapdem.open_ensemble is missing); give a run file")
+        ens = tapdem.open_ensemble(args.file)
+        results = [fit_ensemble_case(ens[name], laws=laws, weights=args.weights, criterion=args.criterion,
+                                     name=name) for name in ens.cases]
+    else:
+        if args.start_tap < 0:
+            raise InputError(f"--start-tap must be >= 0, got {args.start_tap}")
+        results = [fit_run(args.file, laws=laws, start_tap=args.start_tap, criterion=args.criterion)]
+    if args.json:
+        print(_json(results[0].to_dict() if len(results) == 1 else [r.to_dict() for r in results]))
+    else:
+        print("\n\n".join(r.summary() for r in results))
     return 0
 
 

@@ -1,10 +1,13 @@
-"""Post-processing of tapdem snapshots: packing (bulk and Voronoi solids fraction), MSD and
-bulk movement (thesis Sec. 2.5, 2.6 and Eq. 3.1), and crystal lattices for tests.
+"""Post-processing of tapdem snapshots and series: packing (bulk and Voronoi solids fraction), MSD
+and bulk movement (thesis Sec. 2.5, 2.6 and Eq. 3.1), relaxation-law fits (Sec. 1.2.2), ordered
+structure (Steinhardt bond order, freud), plateaus and densification jumps (Sec. 3.2), and crystal
+lattices for tests.
 
-Pure numpy/scipy: nothing here imports the Fortran core, so everything works on synthetic data.
+Nothing here imports the Fortran core, so everything works on synthetic data (docs/analysis.md).
 """
 
-from . import lattices, msd, packing
+from . import fits, lattices, msd, packing
+from .fits import LAWS, LawFit, RelaxationFit, fit_ensemble_case, fit_relaxation, fit_run
 from .lattices import lattice, packing_fraction, touching_radius
 from .msd import (
     MSDResult,
@@ -29,7 +32,8 @@ from .packing import (
 )
 
 __all__ = [
-    "lattices", "msd", "packing",
+    "fits", "lattices", "msd", "packing",
+    "LAWS", "LawFit", "RelaxationFit", "fit_ensemble_case", "fit_relaxation", "fit_run",
     "lattice", "packing_fraction", "touching_radius",
     "MSDResult", "ThesisMSD", "bulk_movement", "bulk_movement_per_tap", "mean_squared_displacement",
     "per_tap", "thesis_msd", "thesis_msd_total", "unwrap",

@@ -5,6 +5,7 @@
     tapdem run --resume RUN.h5 --taps M
     tapdem plot RUN.h5 [--out DIR] [--pdf]
     tapdem fit RUN.h5|ENSEMBLE_DIR [--laws L,...] [--start-tap N] [--criterion aic|aicc|bic] [--weights sem|ci95] [--json]
+    tapdem order RUN.h5 [--taps T ...] [--json]
     tapdem bench [--repeats N] [--json] [--write docs/performance.md]
 
 Exit status: 0 done; 2 bad input or file; 3 numerical blow-up (the last good checkpoint is kept);
@@ -61,6 +62,10 @@ def _parser() -> argparse.ArgumentParser:
     ft.add_argument("--weights", choices=("sem", "ci95"), default="sem",
                     help="ensembles: sigma = std/sqrt(count) (sem) or ci95/1.96")
     ft.add_argument("--json", action="store_true", help="print one JSON object")
+    od = sub.add_parser("order", help="ordered (FCC/HCP) fraction per snapshot from Steinhardt bond order")
+    od.add_argument("file", help="run file (HDF5)")
+    od.add_argument("--taps", type=int, nargs="+", metavar="T", help="only these snapshot taps")
+    od.add_argument("--json", action="store_true", help="print one JSON object")
     b = sub.add_parser("bench", help="particle-steps per second on the settled 3456-sphere thesis bed")
     b.add_argument("--repeats", type=int, default=5, help="timed runs per figure (median reported)")
     b.add_argument("--json", action="store_true", help="print one JSON object")
@@ -83,6 +88,8 @@ def main(argv=None) -> int:
             return 0
         if args.command == "fit":
             return _fit(args)
+        if args.command == "order":
+            return _order(args)
         if args.command == "bench":
             from . import bench
 
@@ -143,6 +150,24 @@ def _fit(args) -> int:
         print(_json(results[0].to_dict() if len(results) == 1 else [r.to_dict() for r in results]))
     else:
         print("\n\n".join(r.summary() for r in results))
+    return 0
+
+
+def _order(args) -> int:
+    from .analysis.order import order_per_tap
+
+    s = order_per_tap(args.file, taps=args.taps)
+    if args.json:
+        print(_json(s.as_dict()))
+        return 0
+    print(f"fractions of the spheres in the lowest 80 % of the fill height; floor and wall layers "
+          f"{s.near:.4g} m wide")
+    print(f"{'tap':>6} {'ordered':>8} {'fcc':>6} {'hcp':>6} {'bcc':>6} {'cluster':>8} {'floor':>6} "
+          f"{'walls':>6} {'inside':>6} {'height/m':>9}")
+    for k in range(s.taps.size):
+        print(f"{s.taps[k]:>6d} {s.ordered[k]:>8.3f} {s.fcc[k]:>6.3f} {s.hcp[k]:>6.3f} {s.bcc[k]:>6.3f} "
+              f"{s.largest_cluster[k]:>8.3f} {s.floor_ordered[k]:>6.3f} {s.wall_ordered[k]:>6.3f} "
+              f"{s.interior_ordered[k]:>6.3f} {s.ordered_height[k]:>9.4f}")
     return 0
 
 

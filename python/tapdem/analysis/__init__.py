@@ -6,8 +6,9 @@ lattices for tests.
 Nothing here imports the Fortran core, so everything works on synthetic data (docs/analysis.md).
 """
 
-from . import fits, lattices, msd, packing
+from . import fits, lattices, msd, order, packing
 from .fits import LAWS, LawFit, RelaxationFit, fit_ensemble_case, fit_relaxation, fit_run
+from .order import STRUCTURES, BondOrder, OrderSeries, order_per_tap, reference_values
 from .lattices import lattice, packing_fraction, touching_radius
 from .msd import (
     MSDResult,
@@ -32,8 +33,9 @@ from .packing import (
 )
 
 __all__ = [
-    "fits", "lattices", "msd", "packing",
+    "fits", "lattices", "msd", "order", "packing",
     "LAWS", "LawFit", "RelaxationFit", "fit_ensemble_case", "fit_relaxation", "fit_run",
+    "STRUCTURES", "BondOrder", "OrderSeries", "order_per_tap", "reference_values",
     "lattice", "packing_fraction", "touching_radius",
     "MSDResult", "ThesisMSD", "bulk_movement", "bulk_movement_per_tap", "mean_squared_displacement",
     "per_tap", "thesis_msd", "thesis_msd_total", "unwrap",

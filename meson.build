@@ -58,7 +58,7 @@ py.install_sources(
   'python/tapdem/analysis/__init__.py', 'python/tapdem/analysis/packing.py',
   'python/tapdem/analysis/msd.py', 'python/tapdem/analysis/lattices.py',
   'python/tapdem/analysis/fits.py', 'python/tapdem/analysis/data.py',
-  'python/tapdem/analysis/order.py',
+  'python/tapdem/analysis/order.py', 'python/tapdem/analysis/plateaus.py',
   subdir: 'tapdem/analysis')
 
 # Build provenance, recorded in every run file (tapdem/_buildinfo.py).

@@ -5,6 +5,7 @@
     tapdem run --resume RUN.h5 --taps M
     tapdem plot RUN.h5 [--out DIR] [--pdf]
     tapdem fit RUN.h5|ENSEMBLE_DIR [--laws L,...] [--start-tap N] [--criterion aic|aicc|bic] [--weights sem|ci95] [--json]
+    tapdem plateaus RUN.h5 [--json]
     tapdem order RUN.h5 [--taps T ...] [--json]
     tapdem bench [--repeats N] [--json] [--write docs/performance.md]
 
@@ -62,6 +63,9 @@ def _parser() -> argparse.ArgumentParser:
     ft.add_argument("--weights", choices=("sem", "ci95"), default="sem",
                     help="ensembles: sigma = std/sqrt(count) (sem) or ci95/1.96")
     ft.add_argument("--json", action="store_true", help="print one JSON object")
+    pt = sub.add_parser("plateaus", help="metastable plateaus and densification jumps in nu(tap)")
+    pt.add_argument("file", help="run file (HDF5)")
+    pt.add_argument("--json", action="store_true", help="print one JSON object")
     od = sub.add_parser("order", help="ordered (FCC/HCP) fraction per snapshot from Steinhardt bond order")
     od.add_argument("file", help="run file (HDF5)")
     od.add_argument("--taps", type=int, nargs="+", metavar="T", help="only these snapshot taps")
@@ -88,6 +92,12 @@ def main(argv=None) -> int:
             return 0
         if args.command == "fit":
             return _fit(args)
+        if args.command == "plateaus":
+            from .analysis.plateaus import find_run_plateaus
+
+            res = find_run_plateaus(args.file)
+            print(_json(res.to_dict()) if args.json else res.summary())
+            return 0
         if args.command == "order":
             return _order(args)
         if args.command == "bench":

@@ -6,9 +6,10 @@ lattices for tests.
 Nothing here imports the Fortran core, so everything works on synthetic data (docs/analysis.md).
 """
 
-from . import fits, lattices, msd, order, packing
+from . import fits, lattices, msd, order, packing, plateaus
 from .fits import LAWS, LawFit, RelaxationFit, fit_ensemble_case, fit_relaxation, fit_run
 from .order import STRUCTURES, BondOrder, OrderSeries, order_per_tap, reference_values
+from .plateaus import Jump, Plateau, PlateauAnalysis, find_plateaus, find_run_plateaus
 from .lattices import lattice, packing_fraction, touching_radius
 from .msd import (
     MSDResult,
@@ -33,9 +34,10 @@ from .packing import (
 )
 
 __all__ = [
-    "fits", "lattices", "msd", "order", "packing",
+    "fits", "lattices", "msd", "order", "packing", "plateaus",
     "LAWS", "LawFit", "RelaxationFit", "fit_ensemble_case", "fit_relaxation", "fit_run",
     "STRUCTURES", "BondOrder", "OrderSeries", "order_per_tap", "reference_values",
+    "Jump", "Plateau", "PlateauAnalysis", "find_plateaus", "find_run_plateaus",
     "lattice", "packing_fraction", "touching_radius",
     "MSDResult", "ThesisMSD", "bulk_movement", "bulk_movement_per_tap", "mean_squared_displacement",
     "per_tap", "thesis_msd", "thesis_msd_total", "unwrap",

@@ -7,7 +7,7 @@ SOURCES := $(wildcard fortran/*.f90 python/tapdem/*.py python/tapdem/*.py.in pyt
 
 .PHONY: demo test bench clean toolchain
 
-# pour and tap the demo scene (216 spheres, 20 taps): demo.h5 and demo_solids_fraction.png
+# pour and tap the demo scene (216 spheres, 20 taps): demo.h5 and its figures demo_*.png
 demo: $(STAMP)
 	OMP_NUM_THREADS=1 $(BIN)/tapdem run inputs/demo.in -o demo.h5 --taps 20 --overwrite
 	$(BIN)/tapdem plot demo.h5
@@ -33,4 +33,4 @@ $(STAMP): $(SOURCES) | toolchain $(BIN)/python
 	touch $(STAMP)
 
 clean:
-	rm -rf build .mesonpy-* $(VENV) demo.h5 demo_solids_fraction.png .pytest_cache
+	rm -rf build .mesonpy-* $(VENV) demo.h5 demo_*.png demo_*.pdf .pytest_cache

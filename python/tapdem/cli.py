@@ -3,7 +3,7 @@
     tapdem run SCENE.in -o RUN.h5 --taps N [--gamma G] [--direction D] [--walls W] [--seed S]
                [--relax fixed|rest] [--snapshot-every K] [--checkpoint-every K] [--msd] [--overwrite]
     tapdem run --resume RUN.h5 --taps M
-    tapdem plot RUN.h5 [--out DIR] [--pdf]
+    tapdem plot RUN.h5|ENSEMBLE_DIR [--out DIR] [--pdf] [--after N]
     tapdem fit RUN.h5|ENSEMBLE_DIR [--laws L,...] [--start-tap N] [--criterion aic|aicc|bic] [--weights sem|ci95] [--json]
     tapdem plateaus RUN.h5 [--json]
     tapdem order RUN.h5 [--taps T ...] [--json]
@@ -46,10 +46,14 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--msd", action="store_true", help="accumulate the thesis MSD (as imsd = 1 in the scene)")
     r.add_argument("--overwrite", action="store_true", help="replace an existing run file")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
-    pl = sub.add_parser("plot", help="figures of a run file (PNG; PDF with --pdf)")
-    pl.add_argument("file", help="run file (HDF5)")
+    pl = sub.add_parser("plot", help="the thesis figure set of a run file or ensemble (PNG; PDF with --pdf)",
+                        description="Write every figure that applies to the file (docs/analysis.md): "
+                                    "<stem>_<kind>.png beside it or in --out.")
+    pl.add_argument("file", help="run file (HDF5) or ensemble directory")
     pl.add_argument("--out", metavar="DIR", help="directory for the figures (default: beside the file)")
     pl.add_argument("--pdf", action="store_true", help="also write PDF")
+    pl.add_argument("--after", type=int, metavar="N", help="ensembles: nu after N taps against Gamma "
+                                                             "(default: the last tap every case reached)")
     ft = sub.add_parser("fit", help="fit the relaxation laws of thesis 1.2.2 to nu(tap)",
                         description="Fit the Knight, KWW, Linz, double-exponential and power laws to the "
                                     "solids fraction of a run (or of each case of an ensemble, weighted by "
@@ -85,11 +89,7 @@ def main(argv=None) -> int:
         if args.command == "run":
             return _run(args, parser)
         if args.command == "plot":
-            from .figures import write_figures
-
-            for name in write_figures(args.file, args.out, ("png", "pdf") if args.pdf else ("png",)):
-                print(name)
-            return 0
+            return _plot(args)
         if args.command == "fit":
             return _fit(args)
         if args.command == "plateaus":
@@ -134,6 +134,24 @@ def _json(obj) -> str:
         return x
 
     return json.dumps(clean(obj), indent=1)
+
+
+def _plot(args) -> int:
+    import os
+
+    from .figures import write_ensemble_figures, write_figures
+
+    formats = ("png", "pdf") if args.pdf else ("png",)
+    skipped: list[str] = []
+    if os.path.isdir(args.file):
+        written = write_ensemble_figures(args.file, args.out, formats, skipped, n_taps=args.after)
+    else:
+        written = write_figures(args.file, args.out, formats, skipped)
+    for name in written:
+        print(name)
+    for note in skipped:
+        print(f"tapdem plot: skipped {note}", file=sys.stderr)
+    return 0
 
 
 def _fit(args) -> int:

@@ -5,6 +5,7 @@
     tapdem run --resume RUN.h5 --taps M
     tapdem plot RUN.h5|ENSEMBLE_DIR [--out DIR] [--pdf] [--after N]
     tapdem fit RUN.h5|ENSEMBLE_DIR [--laws L,...] [--start-tap N] [--criterion aic|aicc|bic] [--weights sem|ci95] [--json]
+    tapdem export RUN.h5 [--out DIR] [--format xyz|vtu|all] [--taps T ...] [--no-wrap]
     tapdem plateaus RUN.h5 [--json]
     tapdem order RUN.h5 [--taps T ...] [--json]
     tapdem bench [--repeats N] [--json] [--write docs/performance.md]
@@ -67,6 +68,14 @@ def _parser() -> argparse.ArgumentParser:
     ft.add_argument("--weights", choices=("sem", "ci95"), default="sem",
                     help="ensembles: sigma = std/sqrt(count) (sem) or ci95/1.96")
     ft.add_argument("--json", action="store_true", help="print one JSON object")
+    ex = sub.add_parser("export", help="write the snapshots for OVITO (extended XYZ) and ParaView (VTU + PVD)",
+                        description="One frame per snapshot with radius, local nu and velocity per sphere: "
+                                    "<stem>.xyz (OVITO) and <stem>.pvd + <stem>_vtu/ (ParaView).")
+    ex.add_argument("file", help="run file (HDF5)")
+    ex.add_argument("--out", metavar="DIR", help="directory (default: beside the file)")
+    ex.add_argument("--format", choices=("xyz", "vtu", "all"), default="all", help="which files to write")
+    ex.add_argument("--taps", type=int, nargs="+", metavar="T", help="only these snapshot taps")
+    ex.add_argument("--no-wrap", action="store_true", help="write unwrapped positions (no periodic wrapping)")
     pt = sub.add_parser("plateaus", help="metastable plateaus and densification jumps in nu(tap)")
     pt.add_argument("file", help="run file (HDF5)")
     pt.add_argument("--json", action="store_true", help="print one JSON object")
@@ -92,6 +101,13 @@ def main(argv=None) -> int:
             return _plot(args)
         if args.command == "fit":
             return _fit(args)
+        if args.command == "export":
+            from .export import FORMATS, export_run
+
+            formats = FORMATS if args.format == "all" else (args.format,)
+            for name in export_run(args.file, args.out, formats, args.taps, wrap=not args.no_wrap):
+                print(name)
+            return 0
         if args.command == "plateaus":
             from .analysis.plateaus import find_run_plateaus
 

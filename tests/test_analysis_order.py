@@ -112,11 +112,17 @@ def test_classification_survives_disorder(kind, jitter):
     assert bo.fraction(kind) > 0.97, {k: bo.fraction(k) for k in STRUCTURES}
 
 
-def test_random_packing_is_disordered():
-    box = (8.0, 8.0, 8.0)
-    pos = random_packing(300, 0.5, box, seed=2, height=8.0)
-    bo = BondOrder().compute(pos, 0.5, box, periodic=(True, False, True))
-    assert bo.fraction("ordered") < 0.02
+def test_a_poured_bed_is_disordered():
+    """A real random packing (the seeded DEM pour of 144 spheres, nu about 0.59, some 8 neighbours
+    each) is not mistaken for a crystal."""
+    scene = tapdem.Scene().replace(n_particles=144, box=(0.12, 0.4, 0.12), settle_time=1.5)
+    sim = tapdem.Simulation(scene)
+    sim.pour(seed=4)
+    pos, radii = sim.positions, sim.radii
+    bo = BondOrder().compute(pos, radii, scene.box, periodic_axes(scene.lateral_walls))
+    below = pos[:, 1] < 0.8 * np.max(pos[:, 1] + radii)
+    assert np.mean(bo.neighbor_counts[below]) > 7  # dense enough that order would be possible
+    assert bo.fraction("ordered", below) < 0.1
     assert np.all(bo.cluster[~bo.ordered] == -1)
 
 

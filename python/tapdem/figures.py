@@ -402,8 +402,11 @@ def plot_msd(run, taps=None, ax=None):
         a.set_ylabel(f"MSD$_{{{name}}}$ (m$^2$)")
         a.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
         a.grid(True, alpha=0.3)
+    from matplotlib.ticker import MaxNLocator
+
     axs[0].set_title(f"thesis MSD (Eq. 2.8) from the start of tap {int(chosen[0])}", fontsize=10)
     axs[-1].set_xlabel("tap number (values at the end of each tap)")
+    axs[-1].xaxis.set_major_locator(MaxNLocator(integer=True))
     return axs
 
 
@@ -553,8 +556,8 @@ def plot_order(series, ax=None):
     ax.set_xlabel("tap number")
     ax.set_ylabel("fraction of spheres (lowest 80 % of the fill height)")
     ax.set_ylim(-0.02, 1.02)
-    ax.set_title(f"bond-order analysis (layers {s.near * 100:.1f} cm wide)" if math.isfinite(s.near)
-                 else "bond-order analysis", fontsize=10)
+    ax.set_title(f"bond-order analysis (floor and wall layers: centres within {s.near:.3g} m)"
+                 if math.isfinite(s.near) else "bond-order analysis", fontsize=10)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     return ax

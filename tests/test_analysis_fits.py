@@ -5,14 +5,12 @@ errors, and `tapdem fit` on a run file."""
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
 
 import tapdem
 from tapdem.analysis import fits
-from tapdem.analysis.data import relaxation_curve, synthetic_run
+from tapdem.analysis.data import ensemble_case, relaxation_curve, synthetic_run
 from tapdem.analysis.fits import LAWS, fit_ensemble_case, fit_relaxation, fit_run
 from tapdem.errors import InputError
 
@@ -106,32 +104,12 @@ def test_weights_sigma_enter_the_fit_and_its_errors():
     assert rel.stderr["tau"] == pytest.approx(weighted.stderr["tau"], rel=0.1)
 
 
-@dataclass
-class FakeCase:
-    """The reading interface of tapdem.open_ensemble's cases (issue 4), as a plain object."""
-
-    taps: np.ndarray
-    mean: dict
-    std: dict
-    ci95: dict
-    count: dict
-    runs: tuple = ()
-    gamma: float | None = 3.0
-    name: str | None = "fake"
-
-
 def fake_case(law="kww", n_real=8, seed=0, taps=TAPS[:301]):
     rng = np.random.default_rng(seed)
     curve = relaxation_curve(law, taps, **TRUE[law])
-    real = curve + rng.normal(0, 3e-3, (n_real, taps.size))
-    count = np.full(taps.size, n_real)
-    count[-20:] = 1  # only one realization got this far: no spread to weigh by
-    mean = real.mean(axis=0)
-    std = real.std(axis=0, ddof=1)
-    from scipy import stats
-    ci = stats.t.ppf(0.975, n_real - 1) * std / np.sqrt(n_real)
-    obs = "solids_fraction"
-    return FakeCase(taps, {obs: mean}, {obs: std}, {obs: ci}, {obs: count})
+    case = ensemble_case(curve + rng.normal(0, 3e-3, (n_real, taps.size)), taps, name="fake")
+    case.count["solids_fraction"][-20:] = 1  # only one realization got this far: no spread to weigh by
+    return case
 
 
 def test_ensemble_fit_weights_by_the_standard_error_and_drops_single_realization_taps():

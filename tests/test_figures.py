@@ -5,14 +5,13 @@ writes the figure set."""
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
 import tapdem
 from tapdem import figures
-from tapdem.analysis.data import fcc_bed, relaxation_curve, synthetic_run
+from tapdem.analysis.data import ensemble_case, fcc_bed, relaxation_curve, synthetic_run
 from tapdem.analysis.fits import fit_run
 from tapdem.analysis.order import BondOrder, order_per_tap
 from tapdem.analysis.plateaus import find_run_plateaus
@@ -55,28 +54,9 @@ def runs(tmp_path_factory):
     return [make_run(d / f"r{k}.h5", seed=k, drift=0.001 * (k + 1)) for k in range(3)]
 
 
-@dataclass
-class FakeCase:
-    """The reading interface of tapdem.open_ensemble's cases (issue 4)."""
-
-    taps: np.ndarray
-    mean: dict
-    std: dict
-    ci95: dict
-    count: dict
-    runs: tuple
-    gamma: float | None
-    name: str | None = None
-
-
 def case_of(paths, gamma):
-    curves = np.array([np.concatenate([[open_run(p).provenance["pour_solids_fraction"]],
-                                       open_run(p).series["solids_fraction"]]) for p in paths])
-    n = len(paths)
-    std = curves.std(axis=0, ddof=1)
-    obs = "solids_fraction"
-    return FakeCase(np.arange(curves.shape[1]), {obs: curves.mean(axis=0)}, {obs: std},
-                    {obs: 2.0 * std / np.sqrt(n)}, {obs: np.full(curves.shape[1], n)}, tuple(paths), gamma)
+    """An ensemble case (the open_ensemble interface) of these run files."""
+    return ensemble_case([curve(p)[1] for p in paths], runs=tuple(paths), gamma=gamma)
 
 
 def curve(path):

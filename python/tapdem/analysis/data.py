@@ -6,12 +6,13 @@ the schema of :class:`tapdem.Run` without simulating anything.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["relaxation_curve", "random_packing", "fcc_bed", "synthetic_run"]
+__all__ = ["relaxation_curve", "random_packing", "fcc_bed", "synthetic_run", "EnsembleCase", "ensemble_case"]
 
 
 def relaxation_curve(law: str, taps, noise: float = 0.0, seed: int = 0, **params) -> np.ndarray:
@@ -126,3 +127,35 @@ def synthetic_run(path, scene, nu, snapshots: dict, nu0: float | None = None, lo
         writer.close()
     return os.fspath(path)
 
+
+
+@dataclass
+class EnsembleCase:
+    """A stand-in with the reading interface of a case of :func:`tapdem.open_ensemble` (issue 4):
+    ``taps`` and, per observable, ``mean``, ``std``, ``ci95`` (half width of the 95 % interval)
+    and ``count`` (realizations that reached each tap), plus ``runs`` and ``gamma``."""
+
+    taps: np.ndarray
+    mean: dict
+    std: dict
+    ci95: dict
+    count: dict
+    runs: tuple = ()
+    gamma: float | None = None
+    name: str | None = None
+
+
+def ensemble_case(curves, taps=None, obs: str = "solids_fraction", runs=(), gamma=None, name=None) -> EnsembleCase:
+    """An :class:`EnsembleCase` from the curves of its realizations, ``(n_realizations, n_taps)``:
+    mean, sample standard deviation and Student-t 95 % half width per tap."""
+    from scipy import stats
+
+    c = np.asarray(curves, dtype=float)
+    if c.ndim != 2 or c.shape[0] < 2:
+        raise InputError(f"curves must have shape (n_realizations >= 2, n_taps), got {c.shape}")
+    n = c.shape[0]
+    t = np.arange(c.shape[1]) if taps is None else np.asarray(taps)
+    std = c.std(axis=0, ddof=1)
+    ci = stats.t.ppf(0.975, n - 1) * std / np.sqrt(n)
+    return EnsembleCase(t, {obs: c.mean(axis=0)}, {obs: std}, {obs: ci}, {obs: np.full(c.shape[1], n)},
+                        tuple(runs), gamma, name)

@@ -193,3 +193,11 @@ def test_tapdem_order_command(crystallising_run, capsys):
     assert out["ordered"][1] == pytest.approx(order_per_tap(crystallising_run).ordered[1])
     assert main(["order", str(crystallising_run), "--taps", "5"]) == 2
     assert "no snapshot at tap 5" in capsys.readouterr().err
+
+
+def test_module_example_runs():
+    import doctest
+
+    from tapdem.analysis import order
+
+    assert doctest.testmod(order).failed == 0

@@ -187,8 +187,6 @@ def _fit(args) -> int:
         results = [fit_ensemble_case(ens[name], laws=laws, weights=args.weights, criterion=args.criterion,
                                      name=name) for name in ens.cases]
     else:
-        if args.start_tap < 0:
-            raise InputError(f"--start-tap must be >= 0, got {args.start_tap}")
         results = [fit_run(args.file, laws=laws, start_tap=args.start_tap, criterion=args.criterion)]
     if args.json:
         print(_json(results[0].to_dict() if len(results) == 1 else [r.to_dict() for r in results]))

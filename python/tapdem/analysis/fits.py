@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Mapping, Sequence
+from typing import Callable, Mapping
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -318,10 +318,10 @@ def _as_1d(name: str, values, n: int | None = None) -> np.ndarray:
     return a
 
 
-def _failed(law: Law, message: str, n: int, t_size: int) -> LawFit:
+def _failed(law: Law, message: str, n: int) -> LawFit:
     nan = {p: math.nan for p in law.params}
     k = len(law.params)
-    return LawFit(law.name, False, message, nan, dict(nan), np.full((k, k), np.nan), np.full(t_size, np.nan), n, k)
+    return LawFit(law.name, False, message, nan, dict(nan), np.full((k, k), np.nan), np.full(n, np.nan), n, k)
 
 
 def _starts(law: Law, t, nu, w, lo, hi, keep: int = 3):
@@ -377,7 +377,7 @@ def _fit_one(law: Law, t, nu, sigma, absolute_sigma: bool) -> LawFit:
         if r.status > 0 and np.isfinite(r.cost) and (best is None or r.cost < best.cost):
             best = r
     if best is None:
-        return _failed(law, "the optimiser did not converge from any starting point", n, t.size)
+        return _failed(law, "the optimiser did not converge from any starting point", n)
     p = best.x.copy()
     if law is DOUBLE_EXPONENTIAL and p[2] > p[4]:  # name the fast mode 1
         p = p[[0, 3, 4, 1, 2]]
@@ -385,16 +385,16 @@ def _fit_one(law: Law, t, nu, sigma, absolute_sigma: bool) -> LawFit:
     with np.errstate(over="ignore", invalid="ignore"):
         model = law.func(t, *p)
     if not np.all(np.isfinite(model)):
-        return _failed(law, "the fitted law is not finite at every tap", n, t.size)
+        return _failed(law, "the fitted law is not finite at every tap", n)
     on_bound = [name for name, v, a, b in zip(law.params, p, lo, hi)
                 if abs(v - a) <= _BOUND_TOL * (1 + abs(a)) or abs(v - b) <= _BOUND_TOL * (1 + abs(b))]
     if on_bound:
         return _failed(law, f"{', '.join(on_bound)} ran to the bound of the allowed range: the law does not "
-                            "describe these data with finite parameters", n, t.size)
+                            "describe these data with finite parameters", n)
     J = best.jac
-    u, s, vt = np.linalg.svd(J, full_matrices=False)
+    _, s, vt = np.linalg.svd(J, full_matrices=False)
     if s.size < k or s[-1] <= _RANK_TOL * s[0]:
-        return _failed(law, "parameters not identifiable from these data (rank-deficient Jacobian)", n, t.size)
+        return _failed(law, "parameters not identifiable from these data (rank-deficient Jacobian)", n)
     cov = (vt.T / s**2) @ vt
     residuals = nu - model
     rss = float(np.sum(residuals**2))
@@ -404,7 +404,7 @@ def _fit_one(law: Law, t, nu, sigma, absolute_sigma: bool) -> LawFit:
         cov = cov * (chi2 / dof)
     err = np.sqrt(np.diag(cov))
     if not np.all(np.isfinite(err)):
-        return _failed(law, "standard errors are not finite", n, t.size)
+        return _failed(law, "standard errors are not finite", n)
     if sigma is not None:
         aic = chi2 + 2 * k
         bic = chi2 + k * math.log(n)
@@ -491,6 +491,8 @@ def fit_run(run, laws=None, start_tap: int = 0, **kwargs) -> RelaxationFit:
     """Fit one run file (path or :class:`tapdem.runfile.RunFile`): nu of the poured bed (tap 0) and
     after every tap.  ``start_tap`` > 0 fits only the taps from there on, counted from it (for a
     run whose Gamma changed at that tap)."""
+    if isinstance(start_tap, bool) or not isinstance(start_tap, (int, np.integer)) or start_tap < 0:
+        raise InputError(f"start_tap must be an integer >= 0, got {start_tap!r}")
     r, t, nu = _run_curve(run, start_tap)
     label = f"{getattr(r, 'path', 'run')}: seed {r.seed}" + (f", taps from {start_tap}" if start_tap else "")
     return fit_relaxation(t, nu, laws=laws, label=label, **kwargs)

@@ -1,13 +1,18 @@
 project('tapdem', 'c', 'fortran',
   version: '0.1.0',
   meson_version: '>=1.4.0',
-  default_options: ['warning_level=1', 'buildtype=release'])
+  default_options: ['warning_level=1', 'buildtype=release', 'b_lto=true'])
 
 # -march: x86-64-v3 (AVX2 + FMA) by default from pyproject.toml; it is dropped on other CPUs.
 march = get_option('march')
 if march != '' and (host_machine.cpu_family() == 'x86_64' or not march.startswith('x86-64'))
   add_project_arguments('-march=' + march, language: ['c', 'fortran'])
 endif
+
+# The core is linked into a shared object (the f2py extension): let the compiler inline calls
+# between its modules (contact kernels, minimum image) instead of assuming they may be interposed.
+# With b_lto (default_options) this inlines across files.
+add_project_arguments('-fno-semantic-interposition', language: 'fortran')
 
 py = import('python').find_installation(pure: false)
 py_dep = py.dependency()

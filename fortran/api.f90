@@ -7,7 +7,7 @@ module tapdem_api
   use tapdem_params
   use tapdem_namelist_io
   use tapdem_state, only: prm, initialised, n, x, img, v, w, f, tq, rad, dt, time, nstep, box, msd_on, msd_sum, &
-                          msd_steps, n_rebuilds, shortcuts, floor_u, wall_u, motion
+                          msd_steps, n_rebuilds, shortcuts, floor_u, wall_u, motion, boundary_work
   use tapdem_neighbours, only: npairs, count_missed_contacts
   use tapdem_integ2, only: integrate
   use tapdem_boundaries, only: start_tap_motion
@@ -179,9 +179,10 @@ contains
   !> Scalars: 1 time [s], 2 dt [s], 3 steps, 4 kinetic energy [J], 5 elastic energy [J],
   !> 6 gravitational energy [J], 7 pairs in the Verlet table, 8 particle contacts, 9 wall contacts,
   !> 10 max overlap [m], 11 table rebuilds, 12 floor y displacement [m], 13 floor x displacement [m],
-  !> 14 wall x displacement [m], 15 tap in progress (0/1).
+  !> 14 wall x displacement [m], 15 tap in progress (0/1), 16 work done by the moving floor and
+  !> walls on the spheres since set-up [J].
   subroutine api_scalars(out, ierr)
-    real(dp), intent(out) :: out(15)
+    real(dp), intent(out) :: out(16)
     integer(ip), intent(out) :: ierr
     integer(ip) :: npc, nwc
     real(dp) :: mo
@@ -193,7 +194,7 @@ contains
     call contact_stats(npc, nwc, mo)
     out = [time, dt, real(nstep, dp), kinetic_energy(), elastic_energy(), gravitational_energy(), &
            real(npairs, dp), real(npc, dp), real(nwc, dp), mo, real(n_rebuilds, dp), floor_u(2), floor_u(1), &
-           wall_u(1), merge(1.0_dp, 0.0_dp, motion /= 0)]
+           wall_u(1), merge(1.0_dp, 0.0_dp, motion /= 0), boundary_work]
   end subroutine api_scalars
 
   !> Clocks only (cheap, no observables): time [s], dt [s], steps taken.

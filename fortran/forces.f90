@@ -118,6 +118,8 @@ contains
       fc = fc + s
       tq(:, i) = tq(:, i) + rad(i) * cross(nrm, s)
     end if
+    ! power of the boundary on the sphere, over the step that brought it here (zero at rest)
+    boundary_work = boundary_work + (fc(1)*vw(1) + fc(2)*vw(2) + fc(3)*vw(3)) * slip_dt
     f(:, i) = f(:, i) + fc
   end subroutine wall_contact
 

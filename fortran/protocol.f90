@@ -85,7 +85,7 @@ contains
     msd_on = p%msd
     msd_sum = 0.0_dp; msd_steps = 0
     floor_u = 0.0_dp; floor_v = 0.0_dp; wall_u = 0.0_dp; wall_v = 0.0_dp; motion = 0
-    acc_disp = 0.0_dp; n_rebuilds = 0
+    acc_disp = 0.0_dp; n_rebuilds = 0; boundary_work = 0.0_dp
     cyc_phase = 0; cyc_steps = 0; cyc_relax_steps = 0; cyc_at_rest = .false.
 
     call wrap_periodic()

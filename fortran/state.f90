@@ -58,6 +58,9 @@ module tapdem_state
   real(dp), save :: acc_disp = 0.0_dp              !< accumulated max displacement since the last rebuild [m]
   integer(i8), save :: n_rebuilds = 0
 
+  ! ---- energy bookkeeping
+  real(dp), save :: boundary_work = 0.0_dp         !< work done on the spheres by the moving floor and walls [J]
+
   ! ---- the tap cycle in progress (tapdem_cycle): one tap or settling, driven step by step
   integer(ip), save :: cyc_phase = 0               !< 0 idle, 1 boundary moving, 2 relaxing, 3 finished
   integer(ip), save :: cyc_mode = 0                !< relaxation: 0 fixed length, 1 until rest (fixed length = bound)

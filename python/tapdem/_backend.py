@@ -180,6 +180,7 @@ SCALARS = (
     "floor_x",
     "wall_x",
     "tap_in_progress",
+    "boundary_work",
 )
 
 

@@ -130,6 +130,90 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
     return result
 
 
+LAMMPS_INPUT = """# the settled tapdem bench bed in LAMMPS (written by tapdem bench --compare-lammps)
+units si
+atom_style sphere
+boundary p f p
+newton off
+comm_modify vel yes
+read_data {data}
+pair_style gran/hooke/history {kn} {kt} {gn} {gt} {mu} 1
+pair_coeff * *
+neighbor {skin} bin
+neigh_modify delay 0 every 1 check yes
+fix integrate all nve/sphere
+fix gravity all gravity 9.81 vector 0 -1 0
+fix floor all wall/gran hooke/history {knb} {ktb} {gnb} {gtb} {mub} 1 yplane 0.0 NULL {wiggle}
+timestep {dt}
+thermo 0
+run {warm}
+run {steps}
+"""
+
+
+def _lammps_damping(e: float, k: float, meff: float) -> float:
+    """gamma_n of LAMMPS's Hooke law (force k delta - meff gamma_n v_n) that gives restitution e."""
+    import math
+
+    return -2.0 * math.log(e) * math.sqrt(k / meff) / math.sqrt(math.pi**2 + math.log(e) ** 2)
+
+
+def run_lammps(pos: np.ndarray, scene: Scene, steps: int, tap: bool, workdir: Path, lmp: str = "lmp") -> float:
+    """Particle-steps per second of LAMMPS (gran/hooke/history, a floor wall/gran, skin 0.1 d, one
+    process) on the same bed, at rest or with the floor oscillating at the tap's amplitude."""
+    import re
+
+    n = len(pos)
+    r = scene.radius
+    m = scene.mass()
+    lines = ["tapdem bed", "", f"{n} atoms", "1 atom types", "",
+             f"0 {scene.box[0]} xlo xhi", f"0 {scene.box[1]} ylo yhi", f"0 {scene.box[2]} zlo zhi", "", "Atoms # sphere", ""]
+    lines += [f"{i + 1} 1 {2 * r} {scene.density} {x:.12g} {y:.12g} {z:.12g}" for i, (x, y, z) in enumerate(pos)]
+    data = workdir / "bed.data"
+    data.write_text("\n".join(lines) + "\n")
+    kn, knb = scene.normal_stiffness, scene.wall_normal_stiffness
+    wiggle = ""
+    if tap:
+        wiggle = f"wiggle y {scene.tap_amplitude} {1.0 / scene.tap_frequency}"
+    text = LAMMPS_INPUT.format(
+        data=data, kn=kn, kt=2.0 / 7.0 * kn, gn=_lammps_damping(scene.restitution, kn, m / 2), gt=0.0,
+        mu=scene.friction, knb=knb, ktb=2.0 / 7.0 * knb, gnb=_lammps_damping(scene.wall_restitution, knb, m),
+        gtb=0.0, mub=scene.wall_friction, skin=0.1 * 2 * r, dt=scene.dt, warm=2000, steps=steps, wiggle=wiggle)
+    script = workdir / "in.bed"
+    script.write_text(text)
+    proc = subprocess.run([lmp, "-in", str(script), "-log", str(workdir / "log.lammps"), "-screen", "none"],
+                          capture_output=True, text=True, cwd=workdir, env=dict(os.environ, OMP_NUM_THREADS="1"))
+    log = (workdir / "log.lammps").read_text() if (workdir / "log.lammps").exists() else proc.stdout
+    loops = re.findall(r"Loop time of ([0-9.eE+-]+) on 1 procs for (\d+) steps with (\d+) atoms", log)
+    if proc.returncode != 0 or len(loops) < 2:
+        raise RuntimeError(f"LAMMPS failed (exit {proc.returncode}): {proc.stderr.strip()[-400:]}")
+    seconds, nsteps, natoms = float(loops[-1][0]), int(loops[-1][1]), int(loops[-1][2])
+    return natoms * nsteps / seconds
+
+
+def compare_lammps(result: dict, repeats: int, log=print) -> dict:
+    """Run the bench bed in LAMMPS (if `lmp` is installed) and add its figures and the ratios."""
+    import shutil
+    import tempfile
+
+    lmp = shutil.which("lmp") or shutil.which("lmp_serial")
+    if lmp is None:
+        raise RuntimeError("--compare-lammps: no LAMMPS executable (lmp) on PATH; install it with "
+                           "apt-get install lammps")
+    scene = Scene()
+    pos = settled_bed(scene, log=log)
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for kind, tap, steps in (("rest", False, 2000), ("tap", True, int(round(scene.tap_duration / scene.dt)))):
+            runs = [run_lammps(pos, scene, steps, tap, Path(tmp), lmp) for _ in range(repeats)]
+            out[f"lammps_{kind}_particle_steps_per_s"] = statistics.median(runs)
+            out[f"lammps_{kind}_runs"] = runs
+            out[f"{kind}_ratio_to_lammps"] = result[f"{kind}_particle_steps_per_s"] / statistics.median(runs)
+            log(f"LAMMPS {kind}: median {statistics.median(runs):.3e} particle-steps/s; tapdem/LAMMPS = "
+                f"{out[f'{kind}_ratio_to_lammps']:.2f}")
+    return out
+
+
 def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
     """Append one dated record of a benchmark run to docs/performance.md."""
     m = result["machine"]
@@ -148,6 +232,13 @@ def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
         f"| particle-steps/s during a tap | {result['tap_particle_steps_per_s']:.3e} | "
         + ", ".join(f"{x:.3e}" for x in result["tap_runs"]) + " |",
     ]
+    if result.get("lammps_rest_particle_steps_per_s"):
+        for kind in ("rest", "tap"):
+            lines.append(
+                f"| LAMMPS {kind} (gran/hooke/history, wall/gran floor, skin 0.1 d) | "
+                f"{result[f'lammps_{kind}_particle_steps_per_s']:.3e} (tapdem/LAMMPS = "
+                f"{result[f'{kind}_ratio_to_lammps']:.2f}) | "
+                + ", ".join(f"{x:.3e}" for x in result[f"lammps_{kind}_runs"]) + " |")
     if result.get("taps_per_hour"):
         lines.append(
             f"| one tap cycle ({result['tap_cycle_steps']} steps) | {result['tap_cycle_seconds']:.1f} s "
@@ -164,6 +255,13 @@ def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
 def main(args) -> int:
     result = run_bench(repeats=args.repeats, full_cycle=not args.no_cycle,
                        log=(lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print)
+    if getattr(args, "compare_lammps", False):
+        try:
+            result.update(compare_lammps(result, args.repeats,
+                                         log=(lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print))
+        except RuntimeError as exc:
+            print(f"tapdem bench: {exc}", file=sys.stderr)
+            return 2
     if args.json:
         print(json.dumps(result))
     if args.write:

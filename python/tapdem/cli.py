@@ -4,6 +4,7 @@
                [--relax fixed|rest] [--snapshot-every K] [--checkpoint-every K] [--msd] [--overwrite]
     tapdem run --resume RUN.h5 --taps M
     tapdem plot RUN.h5 [--out DIR] [--pdf]
+    tapdem study accuracy [--out docs/accuracy.md] [--quick]
     tapdem bench [--repeats N] [--json] [--write docs/performance.md]
 
 Exit status: 0 done; 2 bad input or file; 3 numerical blow-up (the last good checkpoint is kept);
@@ -47,11 +48,17 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("file", help="run file (HDF5)")
     pl.add_argument("--out", metavar="DIR", help="directory for the figures (default: beside the file)")
     pl.add_argument("--pdf", action="store_true", help="also write PDF")
+    st = sub.add_parser("study", help="measured speed-accuracy studies (docs/accuracy.md)")
+    st.add_argument("which", choices=("accuracy",), help="the study to run")
+    st.add_argument("--out", default="docs/accuracy.md", help="page to write (default docs/accuracy.md)")
+    st.add_argument("--quick", action="store_true", help="fewer values and steps (minutes, not tens of minutes)")
     b = sub.add_parser("bench", help="particle-steps per second on the settled 3456-sphere thesis bed")
     b.add_argument("--repeats", type=int, default=5, help="timed runs per figure (median reported)")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.add_argument("--write", metavar="FILE", help="append a dated record to FILE (docs/performance.md)")
     b.add_argument("--no-cycle", action="store_true", help="skip the full tap-cycle measurement")
+    b.add_argument("--compare-lammps", action="store_true",
+                   help="also run the same bed in LAMMPS (lmp on PATH) and print the ratios")
     return p
 
 
@@ -66,6 +73,11 @@ def main(argv=None) -> int:
 
             for name in write_figures(args.file, args.out, ("png", "pdf") if args.pdf else ("png",)):
                 print(name)
+            return 0
+        if args.command == "study":
+            from .study import write_accuracy_page
+
+            write_accuracy_page(args.out, quick=args.quick, log=lambda m: print(m, file=sys.stderr))
             return 0
         if args.command == "bench":
             from . import bench

@@ -1,0 +1,275 @@
+"""``tapdem study accuracy``: what each speed knob costs in accuracy, measured (docs/accuracy.md).
+
+Knobs studied here:
+
+* steps per collision p (``ntcol``, thesis Eq. 2.10): error of the restitution coefficient and of
+  the contact duration for pair and floor impacts (against the exact results of PHYSICS.md 3.2),
+  the energy drift of an elastic, frictionless bed, the largest overlap in a tapped bed, and the
+  compute time per tap;
+* the search distance (``search``, the Verlet skin): table rebuilds, pairs in the table and compute
+  time during a tap, with an O(N^2) audit at every check that no contact is ever missed.
+
+Not yet measured here (they need ensembles): the difference of ensemble nu after a fixed number of
+taps from the p = 80 ensemble, and ensemble statistics of relaxation until rest against fixed tpour.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .scene import Scene
+from .simulation import RelaxPolicy, Simulation
+
+__all__ = ["impact", "energy_drift", "tapped_bed", "search_study", "write_accuracy_page", "P_VALUES"]
+
+#: the steps-per-collision values of the study (the issue's list)
+P_VALUES = (10, 15, 20, 30, 40, 60, 80)
+#: where within a step the impacts start (fractions of the approach per step)
+PHASES = (0.05, 0.2, 0.35, 0.5, 0.65, 0.8, 0.95)
+R = 0.01
+_FREE = dict(gravity=(0.0, 0.0, 0.0), friction=0.0, wall_friction=0.0)
+
+
+@dataclass(frozen=True)
+class Impact:
+    p: int
+    kind: str  #: "pair" or "floor"
+    v0: float
+    restitution: float  #: measured
+    restitution_exact: float
+    duration: float  #: measured force-active contact time [s]
+    duration_exact: float  #: (pi/2)(1 + e) sqrt(m*/k1) [s]
+    max_overlap: float  #: [m]
+    max_overlap_exact: float  #: v0 sqrt(m*/k1) [m]
+
+
+def _stable(p: int, **changes) -> Scene | None:
+    """The scene at p, or None where the validator refuses it (p below the stability limit)."""
+    from .errors import InputError
+
+    try:
+        return Scene(**_FREE, **changes).replace(steps_per_collision=p)
+    except InputError:
+        return None
+
+
+def impact(p: int, kind: str = "pair", v0: float = 0.3, phase: float = 0.37) -> Impact | None:
+    """One head-on pair impact or one floor impact at approach speed v0 with steps per collision p;
+    the contact starts at fraction ``phase`` of a step. None when the scene is refused at this p."""
+    scene = _stable(p, n_particles=2 if kind == "pair" else 1)
+    if scene is None:
+        return None
+    dt = scene.dt
+    if kind == "pair":
+        e, k1, mstar = scene.restitution, scene.normal_stiffness, scene.mass() / 2
+        pos = np.array([[0.10, 0.5, 0.12], [0.10 + 2 * R + phase * v0 * dt, 0.5, 0.12]])
+        vel = np.array([[v0 / 2, 0, 0], [-v0 / 2, 0, 0]])
+    else:
+        e, k1, mstar = scene.wall_restitution, scene.wall_normal_stiffness, scene.mass()
+        pos = np.array([[0.12, R + phase * v0 * dt, 0.12]])
+        vel = np.array([[0.0, -v0, 0.0]])
+    tc = 0.5 * math.pi * (1 + e) * math.sqrt(mstar / k1)
+    sim = Simulation(scene, pos, vel)
+    steps_on, max_ov = 0, 0.0
+    for _ in range(int(3 * tc / dt) + 5):
+        sim.step(1)
+        if np.any(sim.forces != 0.0):
+            steps_on += 1
+        max_ov = max(max_ov, sim.scalars()["max_overlap"])
+    v = sim.velocities
+    if kind == "pair":
+        e_num = (v[1, 0] - v[0, 0]) / v0
+    else:
+        e_num = v[0, 1] / v0
+    sim.close()
+    return Impact(p, kind, v0, float(e_num), e, steps_on * dt, tc, max_ov, v0 * math.sqrt(mstar / k1))
+
+
+def energy_drift(p: int, n_steps: int = 20000) -> float | None:
+    """Relative drift |E(end) - E(0)| / E_kin(0) of 64 elastic, frictionless spheres colliding in a
+    periodic box without gravity, over n_steps (None where p is refused)."""
+    scene = _stable(p, n_particles=64, restitution=1.0, wall_restitution=1.0, box=(0.12, 0.12, 0.12))
+    if scene is None:
+        return None
+    rng = np.random.default_rng(1)
+    g = (np.arange(4) + 0.5) * 0.03
+    pos = np.array(np.meshgrid(g, g, g, indexing="ij")).reshape(3, -1).T
+    vel = rng.normal(0, 0.3, size=(64, 3))
+    sim = Simulation(scene, pos, vel)
+    s0 = sim.scalars()
+    e0 = s0["kinetic_energy"] + s0["elastic_energy"]
+    sim.step(n_steps)
+    s1 = sim.scalars()
+    sim.close()
+    return abs(s1["kinetic_energy"] + s1["elastic_energy"] - e0) / s0["kinetic_energy"]
+
+
+def _small_bed(**changes) -> Scene:
+    return Scene().replace(n_particles=144, box=(0.12, 0.6, 0.12), settle_time=1.5, relaxation_time=0.3,
+                           **changes)
+
+
+def tapped_bed(p: int, seed: int = 3, taps: int = 2) -> dict | None:
+    """A 144-sphere bed poured and tapped at Gamma = 3 with steps per collision p: the largest overlap
+    seen (fraction of R), nu after the taps, and compute seconds per tap."""
+    try:
+        scene = _small_bed(steps_per_collision=p)
+    except Exception:
+        return None
+    sim = Simulation(scene)
+    sim.pour(seed=seed)
+    recs = [sim.tap() for _ in range(taps)]
+    sim.close()
+    return {"p": p, "max_overlap": max(r.max_overlap for r in recs), "nu": recs[-1].solids_fraction,
+            "seconds_per_tap": float(np.median([r.wall_seconds for r in recs])),
+            "steps_per_tap": recs[-1].steps}
+
+
+def search_study(search: float, seed: int = 3, audit_every: int = 200) -> dict:
+    """One Gamma = 3 tap of the 144-sphere bed with Verlet skin `search` [m]: rebuilds, mean pairs in
+    the table, compute seconds, and contacts missed by the table (O(N^2) audit every
+    `audit_every` steps; must be 0)."""
+    scene = _small_bed(search_distance=search)
+    sim = Simulation(scene)
+    sim.pour(seed=seed)
+    rebuilds0 = sim.scalars()["table_rebuilds"]
+    sim.begin_tap(relax=RelaxPolicy())
+    missed, audits, pairs, seconds = 0, 0, [], 0.0
+    done = False
+    while not done:
+        t0 = time.perf_counter()
+        done = sim.advance(audit_every)
+        seconds += time.perf_counter() - t0
+        m, _ = sim.check_neighbour_table()
+        missed += m
+        audits += 1
+        pairs.append(sim.scalars()["table_pairs"])
+    rec = sim.finish()
+    sim.close()
+    return {"search": search, "rebuilds": int(rec.table_rebuilds), "pairs": float(np.mean(pairs)),
+            "seconds": seconds, "missed": missed, "audits": audits,
+            "rebuilds_total": int(rec.table_rebuilds), "rebuilds_before": int(rebuilds0)}
+
+
+def write_accuracy_page(path, quick: bool = False, log=print) -> None:
+    """Run the study and write docs/accuracy.md (with its figures beside it in docs/figures/)."""
+    from pathlib import Path
+
+    out = Path(path)
+    figdir = out.parent / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    ps = (10, 20, 40, 80) if quick else P_VALUES
+    phases = (0.1, 0.5, 0.9) if quick else PHASES
+    rows = []
+    for p in ps:
+        for kind in ("pair", "floor"):
+            imps = [impact(p, kind, phase=ph) for ph in phases]
+            rows.append((p, kind, None if imps[0] is None else imps))
+            log(f"p = {p}, {kind}: {'refused' if imps[0] is None else 'done'}")
+    drift = {p: energy_drift(p, 4000 if quick else 20000) for p in ps}
+    beds = {p: tapped_bed(p, taps=1 if quick else 2) for p in ps}
+    searches = (0.002, 0.004, 0.008, 0.016) if not quick else (0.002, 0.008)
+    sstudy = [search_study(s) for s in searches]
+    lines = [
+        "# Accuracy and stability",
+        "",
+        "Made by `tapdem study accuracy` (python/tapdem/study.py)" + (" in its --quick form" if quick else "")
+        + "; regenerate it with that command. Every number is measured by that run, on one core of the "
+        "machine it ran on (timings are single runs on a shared machine: compare them within a table).",
+        "",
+        "Not measured yet (they need ensembles, the ensembles issue): the difference of ensemble nu after a "
+        "fixed number of taps from the p = 80 ensemble, and ensemble nu(tap) and MSD of relaxation until rest "
+        "against the fixed tpour (a single-realization comparison is in docs/protocol.md).",
+        "",
+        "## Steps per collision p: impacts",
+        "",
+        "Head-on pair impact and floor impact at 0.3 m/s, thesis contact law (e = 0.9, k1 = 2.8e5 N/m, "
+        "k1b = 2.8e6 N/m). The error depends on where within a step the contact starts, so each impact is "
+        "run with the contact starting at several fractions of a step (" + ", ".join(f"{x:g}" for x in phases)
+        + ") and the mean and largest |error| are given. The contact duration is counted in whole steps "
+        "(steps with a non-zero force), so its error cannot fall below about one step, 1/(1.06 p). "
+        "Exact values from PHYSICS.md 3.2. "
+        "'refused': the scene validator rejects that p (below the stability limit). The impact scenes are "
+        "frictionless, so their stiffest mode is the normal spring and p = 10 is accepted; with the thesis's "
+        "friction the floor's tangential spring is stiffer and p >= 13 is needed (the tapped bed below).",
+        "",
+        "| p | impact | restitution error, mean / max | contact duration error, mean / max | max overlap error, max |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+
+    def errs(imps):
+        e = np.array([abs(i.restitution - i.restitution_exact) for i in imps])
+        d = np.array([abs(i.duration / i.duration_exact - 1) for i in imps])
+        o = np.array([abs(i.max_overlap / i.max_overlap_exact - 1) for i in imps])
+        return e, d, o
+
+    for p, kind, imps in rows:
+        if imps is None:
+            lines.append(f"| {p} | {kind} | refused | | |")
+        else:
+            e, d, o = errs(imps)
+            lines.append(f"| {p} | {kind} | {e.mean():.1e} / {e.max():.1e} | {d.mean():.1e} / {d.max():.1e} | "
+                         f"{o.max():.1e} |")
+    lines += ["", "## Steps per collision p: energy, overlap, cost", "",
+              "Energy drift: 64 elastic (e = 1), frictionless spheres colliding in a periodic box without "
+              "gravity, |E(end) - E(0)| / KE(0). Tapped bed: 144 spheres (6 d x 6 d, periodic) poured "
+              "(seed 3) and tapped at Gamma = 3, tpour = 0.3 s: largest overlap seen at the checks, "
+              "compute seconds per tap (one core, median).", "",
+              "| p | energy drift | max overlap in the tapped bed (/R) | seconds per tap | steps per tap |",
+              "| --- | --- | --- | --- | --- |"]
+    for p in ps:
+        d, b = drift[p], beds[p]
+        if d is None or b is None:
+            lines.append(f"| {p} | refused | | | |")
+        else:
+            lines.append(f"| {p} | {d:.2e} | {b['max_overlap']:.2e} | {b['seconds_per_tap']:.2f} | {b['steps_per_tap']} |")
+    lines += ["", "## Search distance (Verlet skin)", "",
+              "One Gamma = 3 tap of the poured 144-sphere bed, p = 40. Contacts missed: an O(N^2) search "
+              "compared with the table and wall lists every 200 steps of the tap; it must be 0 at every "
+              "setting (the trigger rule of thesis 2.4 guarantees it).", "",
+              "| search [m] | search / d | rebuilds in the tap | mean pairs in the table | compute seconds | contacts missed (audits) |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for s in sstudy:
+        lines.append(f"| {s['search']:.3f} | {s['search'] / 0.02:.2f} | {s['rebuilds']} | {s['pairs']:.0f} | "
+                     f"{s['seconds']:.2f} | {s['missed']} ({s['audits']}) |")
+    # figure: restitution and contact-duration errors against p
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.6))
+    for kind, mk in (("pair", "o"), ("floor", "s")):
+        pts = [(p, errs(imps)) for p, k, imps in rows if k == kind and imps is not None]
+        ax[0].loglog([p for p, _ in pts], [e.mean() for _, (e, d, o) in pts], mk + "-", label=f"{kind}, mean")
+        ax[0].loglog([p for p, _ in pts], [e.max() for _, (e, d, o) in pts], mk + ":", label=f"{kind}, max")
+        ax[1].loglog([p for p, _ in pts], [d.mean() for _, (e, d, o) in pts], mk + "-", label=f"{kind}, mean")
+        ax[1].loglog([p for p, _ in pts], [d.max() for _, (e, d, o) in pts], mk + ":", label=f"{kind}, max")
+    ax[0].set_ylabel("|e measured - e|")
+    ax[1].set_ylabel("|contact duration / exact - 1|")
+    for a in ax:
+        a.set_xlabel("steps per collision p")
+        a.set_xticks(list(ps)); a.set_xticklabels([str(p) for p in ps]); a.minorticks_off()
+        a.grid(True, alpha=0.3); a.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(figdir / "accuracy_p.png", dpi=110)
+    plt.close(fig)
+    lines[lines.index("## Steps per collision p: energy, overlap, cost"):
+          lines.index("## Steps per collision p: energy, overlap, cost")] = [
+        "![restitution and contact-duration errors against p](figures/accuracy_p.png)", ""]
+    kept = ""
+    if out.exists():
+        old = out.read_text()
+        if END_MARK in old:
+            kept = old.split(END_MARK, 1)[1]
+    out.write_text("\n".join(lines) + "\n\n" + END_MARK + kept)
+    log(f"wrote {out}")
+
+
+#: docs/accuracy.md below this line is written by hand (the stability section backed by
+#: tests/test_stability.py) and kept as it is when the study regenerates the part above
+END_MARK = "<!-- end of the part generated by tapdem study accuracy -->"

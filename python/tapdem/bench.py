@@ -214,6 +214,51 @@ def compare_lammps(result: dict, repeats: int, log=print) -> dict:
     return out
 
 
+def _rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return float(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def run_scaling(sizes=(1000, 10000, 100000, 1000000), steps: int = 20, log=print) -> list[dict]:
+    """Cost per particle-step and memory per particle against the number of spheres.
+
+    The bed is an FCC packing of the thesis spheres compressed so that every sphere overlaps its
+    12 neighbours by 1e-4 R, in a periodic box as wide as needed (about 6 layers high), with
+    gravity and friction: the thesis contact law on 12 contacts per sphere (a poured bed has
+    about 5), timed over `steps` steps after 20 untimed ones (CPU time of this process).
+    """
+    from .analysis.lattices import lattice
+
+    out = []
+    r = Scene().radius
+    for n_target in sizes:
+        a = 2.0 * r * np.sqrt(2.0) * (1.0 - 1e-4 / 2.0)   # nearest neighbours at 2R (1 - 5e-5)
+        layers = 3                                          # FCC cells in y: 6 layers of spheres
+        side = max(2, int(round(np.sqrt(n_target / (4 * layers)))))
+        pos, box = lattice("fcc", (side, layers, side), a, offset=(0.0, r, 0.0))
+        n = len(pos)
+        scene = Scene().replace(n_particles=n, box=(float(box[0]), 1.0, float(box[2])))
+        rss0 = _rss_mb()
+        sim = Simulation(scene, pos)
+        sim.step(20)
+        t0 = time.process_time()
+        sim.step(steps)
+        cpu = time.process_time() - t0
+        sc = sim.scalars()
+        rss = _rss_mb() - rss0
+        contacts = sc["particle_contacts"] + sc["wall_contacts"]
+        row = {"particles": n, "particle_steps_per_cpu_s": n * steps / cpu,
+               "ns_per_contact_step": cpu / steps / contacts * 1e9, "contacts_per_sphere": 2 * sc["particle_contacts"] / n,
+               "table_pairs_per_sphere": sc["table_pairs"] / n, "mb_per_1000_spheres": 1000 * rss / n}
+        log(f"{n:>8d} spheres: {row['particle_steps_per_cpu_s']:.3e} particle-steps per CPU-second, "
+            f"{row['ns_per_contact_step']:.0f} ns per contact-step, {row['mb_per_1000_spheres']:.2f} MB per 1000 spheres")
+        out.append(row)
+        sim.close()
+    return out
+
+
 def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
     """Append one dated record of a benchmark run to docs/performance.md."""
     m = result["machine"]
@@ -253,6 +298,11 @@ def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
 
 
 def main(args) -> int:
+    if getattr(args, "scaling", False):
+        rows = run_scaling(log=(lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print)
+        if args.json:
+            print(json.dumps({"scaling": rows, "machine": machine_info()}))
+        return 0
     result = run_bench(repeats=args.repeats, full_cycle=not args.no_cycle,
                        log=(lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print)
     if getattr(args, "compare_lammps", False):

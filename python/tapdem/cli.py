@@ -57,6 +57,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.add_argument("--write", metavar="FILE", help="append a dated record to FILE (docs/performance.md)")
     b.add_argument("--no-cycle", action="store_true", help="skip the full tap-cycle measurement")
+    b.add_argument("--scaling", action="store_true",
+                   help="cost per particle-step and memory per sphere from 1e3 to 1e6 spheres (FCC beds)")
     b.add_argument("--compare-lammps", action="store_true",
                    help="also run the same bed in LAMMPS (lmp on PATH) and print the ratios")
     return p

@@ -8,6 +8,7 @@
     tapdem export RUN.h5 [--out DIR] [--format xyz|vtu|all] [--taps T ...] [--no-wrap]
     tapdem plateaus RUN.h5 [--json]
     tapdem order RUN.h5 [--taps T ...] [--json]
+    tapdem study accuracy [--out docs/accuracy.md] [--quick]
     tapdem bench [--repeats N] [--json] [--write docs/performance.md]
 
 Exit status: 0 done; 2 bad input or file; 3 numerical blow-up (the last good checkpoint is kept);
@@ -83,11 +84,19 @@ def _parser() -> argparse.ArgumentParser:
     od.add_argument("file", help="run file (HDF5)")
     od.add_argument("--taps", type=int, nargs="+", metavar="T", help="only these snapshot taps")
     od.add_argument("--json", action="store_true", help="print one JSON object")
+    st = sub.add_parser("study", help="measured speed-accuracy studies (docs/accuracy.md)")
+    st.add_argument("which", choices=("accuracy",), help="the study to run")
+    st.add_argument("--out", default="docs/accuracy.md", help="page to write (default docs/accuracy.md)")
+    st.add_argument("--quick", action="store_true", help="fewer values and steps (minutes, not tens of minutes)")
     b = sub.add_parser("bench", help="particle-steps per second on the settled 3456-sphere thesis bed")
     b.add_argument("--repeats", type=int, default=5, help="timed runs per figure (median reported)")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.add_argument("--write", metavar="FILE", help="append a dated record to FILE (docs/performance.md)")
     b.add_argument("--no-cycle", action="store_true", help="skip the full tap-cycle measurement")
+    b.add_argument("--scaling", action="store_true",
+                   help="cost per particle-step and memory per sphere from 1e3 to 1e6 spheres (FCC beds)")
+    b.add_argument("--compare-lammps", action="store_true",
+                   help="also run the same bed in LAMMPS (lmp on PATH) and print the ratios")
     return p
 
 
@@ -116,6 +125,11 @@ def main(argv=None) -> int:
             return 0
         if args.command == "order":
             return _order(args)
+        if args.command == "study":
+            from .study import write_accuracy_page
+
+            write_accuracy_page(args.out, quick=args.quick, log=lambda m: print(m, file=sys.stderr))
+            return 0
         if args.command == "bench":
             from . import bench
 

@@ -45,6 +45,7 @@ def test_fit_recovers_the_generating_parameters(law):
     nu = relaxation_curve(law, TAPS, NOISE, seed=11, **TRUE[law])
     f = fit_relaxation(TAPS, nu, laws=[law])[law]
     assert f.converged, f.message
+    assert f.unconstrained == ()
     for name, value in TRUE[law].items():
         err = f.stderr[name]
         assert 0 < err < 0.3 * abs(value), (name, err)  # the data constrain every parameter

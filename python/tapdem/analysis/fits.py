@@ -202,6 +202,12 @@ class LawFit:
     def formula(self) -> str:
         return LAWS[self.law].formula
 
+    @property
+    def unconstrained(self) -> tuple[str, ...]:
+        """Parameters whose standard error exceeds their value: the minimum was found, but these
+        data do not pin them down (typically nu_inf of a law that has not yet bent over)."""
+        return tuple(p for p, v in self.params.items() if self.converged and self.stderr[p] > abs(v))
+
     def __call__(self, t) -> np.ndarray:
         """The fitted law at taps ``t`` (NaN if the fit did not converge)."""
         if not self.converged:
@@ -210,7 +216,8 @@ class LawFit:
 
     def to_dict(self) -> dict:
         return {"law": self.law, "formula": self.formula, "converged": self.converged, "message": self.message,
-                "params": dict(self.params), "stderr": dict(self.stderr), "n": self.n, "k": self.k,
+                "params": dict(self.params), "stderr": dict(self.stderr), "unconstrained": list(self.unconstrained),
+                "n": self.n, "k": self.k,
                 "rss": self.rss, "chi2": self.chi2, "chi2_reduced": self.chi2_reduced,
                 "aic": self.aic, "aicc": self.aicc, "bic": self.bic}
 
@@ -278,6 +285,9 @@ class RelaxationFit:
             lines.append(f"  {'':<19s} AIC {f.aic:.2f}  AICc {f.aicc:.2f}  BIC {f.bic:.2f}  "
                          f"d{self.criterion.upper()} {delta[name]:.2f}  chi2/dof {f.chi2_reduced:.3g}  "
                          f"rms residual {math.sqrt(f.rss / f.n):.2e}")
+            if f.unconstrained:
+                lines.append(f"  {'':<19s} not constrained by these data (standard error > value): "
+                             f"{', '.join(f.unconstrained)}")
         if len(self.indistinguishable) > 1:
             lines.append(f"  within 2 of the best (not distinguished by these data): "
                          f"{', '.join(self.indistinguishable)}")

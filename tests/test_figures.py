@@ -138,16 +138,19 @@ def test_projection_draws_every_centre(runs, color):
     box = np.asarray(r.scene.box)
     pos = snap["positions"].copy()
     pos[:, [0, 2]] = np.mod(pos[:, [0, 2]], box[[0, 2]])  # periodic walls: wrapped into the box
-    np.testing.assert_allclose(coll.get_offsets(), pos[:, [2, 1]] / D)
     values = np.ma.filled(coll.get_array().astype(float), np.nan)
+    if color == "structure":  # drawn ordered-last: the file's spheres sorted by structure code
+        bo = BondOrder().compute(snap["positions"], snap["radii"], box, (True, False, True))
+        draw = np.argsort(bo.structure, kind="stable")
+        np.testing.assert_array_equal(values, bo.structure[draw])
+        assert np.all(np.diff(values) >= 0)
+        pos = pos[draw]
+    np.testing.assert_allclose(coll.get_offsets(), pos[:, [2, 1]] / D)
     if color == "local_nu":
         np.testing.assert_array_equal(np.isnan(values), np.isnan(snap["local_nu"]))
         np.testing.assert_allclose(values[np.isfinite(values)], snap["local_nu"][np.isfinite(snap["local_nu"])])
     elif color == "x":
         np.testing.assert_allclose(values, pos[:, 0] / D)
-    else:
-        bo = BondOrder().compute(snap["positions"], snap["radii"], box, (True, False, True))
-        np.testing.assert_array_equal(values, bo.structure)
     assert ax.get_xlabel() == "z / d" and "y / d" in ax.get_ylabel()
 
 

@@ -294,9 +294,15 @@ def plot_projection(run, tap=None, color: str = "local_nu", ax=None, wrap: bool 
 
     ``color``: "local_nu" (the local solids fraction, 0.5 blue to 0.74 yellow as in Fig. 3.5;
     grey where not measured), "x" (depth x/d, Fig. 3.15) or "structure" (the bond-order
-    classification of :mod:`tapdem.analysis.order`). ``wrap`` puts centres back into a periodic box.
+    classification of :mod:`tapdem.analysis.order`; ordered spheres are drawn over the
+    disordered ones, so the collection's order is that of a stable sort by structure code).
+    ``wrap`` puts centres back into a periodic box.
     """
+    import matplotlib
     from matplotlib.collections import EllipseCollection
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    from .analysis.order import STRUCTURES, BondOrder, periodic_axes
 
     r = _run(run)
     tap = _snapshot_tap(r, tap)
@@ -304,36 +310,29 @@ def plot_projection(run, tap=None, color: str = "local_nu", ax=None, wrap: bool 
     d = _diameter(r)
     pos = _wrapped(r, snap["positions"]) if wrap else np.asarray(snap["positions"], dtype=float)
     size = 2.0 * snap["radii"] / d
-    ax = _axes(ax, figsize=(4.6, 6.0))
-    coll = EllipseCollection(size, size, np.zeros_like(size), units="xy", offsets=pos[:, [2, 1]] / d,
-                             offset_transform=ax.transData, edgecolors="k", linewidths=0.2)
-    coll.set_gid("spheres")
     if color == "local_nu":
-        values = np.asarray(snap["local_nu"], dtype=float)
-        import matplotlib
-
-        coll.set_array(np.ma.masked_invalid(values))
-        coll.set_cmap(matplotlib.colormaps["viridis"].with_extremes(bad="#dddddd"))
-        coll.set_clim(*NU_RANGE)
+        values = np.ma.masked_invalid(np.asarray(snap["local_nu"], dtype=float))
+        cmap, norm = matplotlib.colormaps["viridis"].with_extremes(bad="#dddddd"), None
         clabel = r"local solids fraction $\nu_{local}$"
     elif color == "x":
         values = pos[:, 0] / d
-        coll.set_array(values)
-        coll.set_cmap("viridis")
-        clabel = "x / d"
+        cmap, norm, clabel = "viridis", None, "x / d"
     elif color == "structure":
-        from matplotlib.colors import BoundaryNorm, ListedColormap
-
-        from .analysis.order import STRUCTURES, BondOrder, periodic_axes
-
         bo = BondOrder().compute(snap["positions"], snap["radii"], r.scene.box, periodic_axes(r.scene.lateral_walls))
         values = bo.structure.astype(float)
-        coll.set_array(values)
-        coll.set_cmap(ListedColormap(STRUCTURE_COLOURS))
-        coll.set_norm(BoundaryNorm(np.arange(len(STRUCTURES) + 1) - 0.5, len(STRUCTURES)))
+        cmap = ListedColormap(STRUCTURE_COLOURS)
+        norm = BoundaryNorm(np.arange(len(STRUCTURES) + 1) - 0.5, len(STRUCTURES))
         clabel = "structure"
     else:
         raise InputError(f"color must be 'local_nu', 'x' or 'structure', got {color!r}")
+    draw = np.argsort(values, kind="stable") if color == "structure" else np.arange(len(size))
+    ax = _axes(ax, figsize=(4.6, 6.0))
+    coll = EllipseCollection(size[draw], size[draw], np.zeros(len(size)), units="xy", offsets=pos[draw][:, [2, 1]] / d,
+                             offset_transform=ax.transData, edgecolors="k", linewidths=0.2, cmap=cmap, norm=norm)
+    coll.set_gid("spheres")
+    coll.set_array(values[draw])
+    if color == "local_nu":
+        coll.set_clim(*NU_RANGE)
     ax.add_collection(coll)
     cb = ax.figure.colorbar(coll, ax=ax, shrink=0.8)
     cb.set_label(clabel)

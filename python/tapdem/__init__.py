@@ -32,7 +32,7 @@ from .errors import (
 from .scene import Scene
 from .simulation import PourRecord, RelaxPolicy, Simulation, TapRecord
 from .runfile import open_run
-from .experiment import Run, RunInterrupted, RunOptions
+from .experiment import Run, RunInterrupted, RunOptions, gamma_ramp
 
 __version__ = "0.1.0"
 
@@ -46,6 +46,7 @@ __all__ = [
     "RunOptions",
     "RunInterrupted",
     "open_run",
+    "gamma_ramp",
     "TapdemError",
     "InputError",
     "NamelistError",

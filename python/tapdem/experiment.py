@@ -33,7 +33,7 @@ from .runfile import RunWriter, open_run
 from .scene import Scene
 from .simulation import SERIES_DTYPES, RelaxPolicy, Simulation, TapRecord
 
-__all__ = ["Run", "RunInterrupted", "provenance", "snapshot_fields"]
+__all__ = ["Run", "RunInterrupted", "RunOptions", "gamma_ramp", "provenance", "snapshot_fields"]
 
 #: steps per advance() chunk: the granularity of progress and of the signal check
 CHUNK_STEPS = 2000
@@ -92,6 +92,9 @@ class RunOptions:
     checkpoint_every: int = 1
     voronoi: bool = True  #: local nu on snapshots
     bulk_window: int = 10
+    #: a Gamma schedule: ((Gamma, taps), ...) in order, tap 1 onwards; None: constant Gamma.
+    #: Tap k gets the Gamma of the step that covers it; the run cannot go past the last step.
+    gamma_steps: tuple[tuple[float, int], ...] | None = None
 
     def __post_init__(self):
         for name in ("snapshot_every", "checkpoint_every", "bulk_window"):
@@ -104,6 +107,26 @@ class RunOptions:
         if self.gamma is not None and not (isinstance(self.gamma, (int, float)) and math.isfinite(self.gamma)
                                            and self.gamma >= 0):
             raise InputError(f"gamma: must be a finite number >= 0, got {self.gamma!r}")
+        if self.gamma_steps is not None:
+            if self.gamma is not None:
+                raise InputError("gamma_steps: a Gamma schedule and a constant gamma exclude each other; give one")
+            object.__setattr__(self, "gamma_steps", _check_steps(self.gamma_steps))
+
+    @property
+    def schedule_taps(self) -> int | None:
+        """Taps in the Gamma schedule (None without one)."""
+        return None if self.gamma_steps is None else sum(n for _, n in self.gamma_steps)
+
+    def gamma_of_tap(self, tap: int) -> float | None:
+        """Gamma of tap number ``tap`` (1-based): the schedule's, else ``gamma`` (None: the scene's)."""
+        if self.gamma_steps is None:
+            return self.gamma
+        end = 0
+        for g, n in self.gamma_steps:
+            end += n
+            if tap <= end:
+                return g
+        raise InputError(f"taps: the Gamma schedule has {end} taps, tap {tap} is past its end")
 
     def to_json(self) -> dict:
         d = dataclasses.asdict(self)
@@ -114,6 +137,52 @@ class RunOptions:
         d = dict(d)
         d["relax"] = RelaxPolicy(**d["relax"])
         return cls(**d)
+
+
+def _check_steps(steps) -> tuple[tuple[float, int], ...]:
+    """Validated ((Gamma, taps), ...) of a schedule."""
+    try:
+        pairs = [tuple(p) for p in steps]
+    except TypeError:
+        raise InputError(f"gamma_steps: expected ((Gamma, taps), ...), got {steps!r}") from None
+    if not pairs:
+        raise InputError("gamma_steps: the schedule needs at least one (Gamma, taps) step")
+    out = []
+    for k, p in enumerate(pairs):
+        if len(p) != 2:
+            raise InputError(f"gamma_steps[{k}]: expected a (Gamma, taps) pair, got {p!r}")
+        g, n = p
+        if isinstance(g, bool) or not isinstance(g, (int, float, np.integer, np.floating)) or not (
+                math.isfinite(g) and g >= 0):
+            raise InputError(f"gamma_steps[{k}]: Gamma must be a finite number >= 0, got {g!r}")
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise InputError(f"gamma_steps[{k}]: taps must be an integer >= 1, got {n!r}")
+        out.append((float(g), int(n)))
+    return tuple(out)
+
+
+def gamma_ramp(start: float, stop: float, step: float, taps_per_step: int, *, down: bool = True
+               ) -> tuple[tuple[float, int], ...]:
+    """A Gamma ramp for :attr:`RunOptions.gamma_steps`: ``start``, ``start + step``, ... ``stop``,
+    ``taps_per_step`` taps at each, then (``down``) back to ``start`` with the peak tapped once.
+
+    The protocol of the reversible / irreversible branches (Nowak et al. 1997, thesis section 1.2.3):
+    ``gamma_ramp(1, 5, 0.5, 100)`` taps 100 times at 1, 1.5, ... 5, 4.5, ... 1 (17 steps).
+    ``stop < start`` ramps down first.
+    """
+    for name, v in (("start", start), ("stop", stop), ("step", step)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise InputError(f"ramp {name}: must be a finite number >= 0, got {v!r}")
+    if step <= 0:
+        raise InputError(f"ramp step: must be > 0, got {step!r}")
+    n = (abs(stop - start)) / step
+    if abs(n - round(n)) > 1e-9 * max(1.0, n):
+        raise InputError(f"ramp: (stop - start) / step must be a whole number, got ({stop} - {start}) / {step} = {n:g}")
+    sign = 1.0 if stop >= start else -1.0
+    values = [round(start + sign * k * step, 12) for k in range(int(round(n)) + 1)]
+    if down:
+        values += values[-2::-1]
+    return _check_steps([(g, taps_per_step) for g in values])
 
 
 class Run:
@@ -152,6 +221,13 @@ class Run:
         prov = provenance(seed, command)
         prov.update({f"pour_{k}": (int(v) if isinstance(v, bool) else v)
                      for k, v in dataclasses.asdict(pour).items()})
+        return cls._start(sim, path, seed, prov, options, overwrite)
+
+    @classmethod
+    def _start(cls, sim: Simulation, path: str, seed: int, prov: dict, options: RunOptions,
+               overwrite: bool) -> "Run":
+        """Create the run file of a simulation that is ready to tap, with its tap-0 snapshot and checkpoint."""
+        scene = sim.scene
         prov.update({f"option_{k}": str(v) for k, v in options.to_json().items()})
         writer = RunWriter.create(path, namelist=scene.to_namelist_text(), scene_fields=_scene_fields(scene),
                                   provenance=prov, seed=int(seed), series=SERIES_DTYPES,
@@ -180,6 +256,70 @@ class Run:
             raise
         return cls(sim, writer, options)
 
+    @classmethod
+    def branch(cls, source, path, *, gamma: float | None = None, direction: str | None = None,
+               options: RunOptions | None = None, overwrite: bool = False, command: str | None = None) -> "Run":
+        """Start a new run file at ``path`` from the final state of the run ``source``.
+
+        The thesis's Chapter 3 protocol: tap a bed 650 times at Gamma = 3, then tap copies of it
+        at 2.75 and at 3.25. The new run starts from the source's last checkpoint (the state
+        after its last checkpointed tap, exactly: contact histories included), with the source's
+        scene changed to ``gamma`` and ``direction`` where given, and ``options`` (default: the
+        source's, without its Gamma override when ``gamma`` is given).
+
+        The new file counts its own taps from 1 (its tap-0 snapshot is the source's final state;
+        "alternating" taps vertically on the new file's odd taps). The simulated time goes on from
+        the source's. The bulk-movement window restarts, so ``bulk_movement`` is NaN for the
+        first ``bulk_window`` taps of the new file. Its provenance records ``branch_source`` (the
+        source's absolute path), ``branch_source_tap`` and ``branch_source_time``, and copies the
+        source's ``pour_*`` entries (the pour of this realization); its seed is the source's.
+
+        Raises
+        ------
+        tapdem.StateError
+            The source has no checkpoint, or was interrupted in the middle of a tap (resume it
+            first), or ran a Gamma schedule and neither ``gamma`` nor ``options`` is given.
+        """
+        source = os.fspath(source)
+        path = os.fspath(path)
+        if os.path.exists(path) and not overwrite:
+            raise InputError(f"{path}: the run file exists; resume it or pass overwrite")
+        with open_run(source) as src:
+            ck = src.checkpoint()
+            scene = src.scene
+            seed = src.seed
+            src_prov = src.provenance
+        if ck is None:
+            raise StateError(f"{source}: the run file has no checkpoint to branch from")
+        tap, arrays, meta = ck
+        sim_meta = dict(meta["simulation"])
+        if sim_meta.get("cycle"):
+            raise StateError(f"{source}: the run stopped in the middle of tap {tap + 1}; "
+                             f"finish it first (tapdem run --resume {source} --taps 1)")
+        src_options = RunOptions.from_json(meta["options"])
+        if options is None:
+            if gamma is not None:
+                src_options = dataclasses.replace(src_options, gamma=None, gamma_steps=None)
+            elif src_options.gamma_steps is not None:
+                raise StateError(f"{source}: the run followed a Gamma schedule; give the branch a gamma or options")
+            options = src_options
+        elif not isinstance(options, RunOptions):
+            raise InputError(f"options: expected a tapdem.RunOptions, got {type(options).__name__}")
+        changes = {}
+        if gamma is not None:
+            changes["gamma"] = gamma
+        if direction is not None:
+            changes["tap_direction"] = direction
+        scene = scene.replace(**changes) if changes else scene
+        sim_meta.update(taps=0, bulk_window=options.bulk_window)
+        arrays = {k: v for k, v in arrays.items() if k != "python/history"}
+        sim = Simulation.restore(scene, arrays, sim_meta)
+        prov = provenance(seed, command)
+        prov.update({k: v for k, v in src_prov.items() if k.startswith("pour_")})
+        prov.update(branch_source=os.path.abspath(source), branch_source_tap=int(tap),
+                    branch_source_time=float(meta["time"]))
+        return cls._start(sim, path, seed, prov, options, overwrite)
+
     # ------------------------------------------------------------------ the loop
 
     @property
@@ -196,6 +336,11 @@ class Run:
         """
         if isinstance(n_taps, bool) or not isinstance(n_taps, (int, np.integer)) or n_taps < 0:
             raise InputError(f"taps: must be an integer >= 0, got {n_taps!r}")
+        total = self.options.schedule_taps
+        if total is not None:
+            last = self.sim.tap_count + int(n_taps)  # a tap in progress counts among n_taps
+            if last > total:
+                raise InputError(f"taps: the Gamma schedule has {total} taps; {n_taps} more would end at tap {last}")
         records = []
         old = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
         in_main = _is_main_thread()
@@ -207,7 +352,7 @@ class Run:
             while self.n_taps < target:
                 if self.sim.cycle_progress is None:
                     o = self.options
-                    self.sim.begin_tap(o.direction, o.gamma, o.relax)
+                    self.sim.begin_tap(o.direction, o.gamma_of_tap(self.sim.tap_count + 1), o.relax)
                 while not self.sim.advance(CHUNK_STEPS):
                     if self._stop_signal is not None:
                         self._interrupt()

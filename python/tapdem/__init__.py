@@ -18,6 +18,13 @@ The experiment of the thesis, one realization (docs/protocol.md)::
     run = tapdem.Run.create(scene, "run.h5")   # the same, written to HDF5 with checkpoints
     run.run(100)
     tapdem.open_run("run.h5").series["solids_fraction"]
+
+Ensembles of realizations on Dask (docs/ensembles.md)::
+
+    tapdem ensemble inputs/ch4_periodic.in --realizations 5 --taps 100 --out ens --walls periodic solid
+    ens = tapdem.open_ensemble("ens")
+    c = ens["periodic_vertical_G3"]
+    c.mean["solids_fraction"], c.ci95["solids_fraction"], c.count["solids_fraction"]
 """
 
 from .errors import (
@@ -33,6 +40,7 @@ from .scene import Scene
 from .simulation import PourRecord, RelaxPolicy, Simulation, TapRecord
 from .runfile import open_run
 from .experiment import Run, RunInterrupted, RunOptions, gamma_ramp
+from .ensemble import open_ensemble
 
 __version__ = "0.1.0"
 
@@ -46,6 +54,7 @@ __all__ = [
     "RunOptions",
     "RunInterrupted",
     "open_run",
+    "open_ensemble",
     "gamma_ramp",
     "TapdemError",
     "InputError",

@@ -3,10 +3,15 @@
     tapdem run SCENE.in -o RUN.h5 --taps N [--gamma G] [--direction D] [--walls W] [--seed S]
                [--relax fixed|rest] [--snapshot-every K] [--checkpoint-every K] [--msd] [--overwrite]
     tapdem run --resume RUN.h5 --taps M
+    tapdem ensemble SCENE.in --realizations R --taps N --out DIR [--gamma G ...] [--walls W ...]
+               [--direction D ...] [--then-gamma G ... --then-taps M] [--ramp START STOP STEP
+               --taps-per-step K] [--scheduler tcp://HOST:PORT | --workers K]
+    tapdem ensemble --resume DIR  |  tapdem ensemble --stats-only DIR
     tapdem plot RUN.h5 [--out DIR] [--pdf]
     tapdem bench [--repeats N] [--json] [--write docs/performance.md]
 
 Exit status: 0 done; 2 bad input or file; 3 numerical blow-up (the last good checkpoint is kept);
+4 some realizations of an ensemble did not finish (each is named; the statistics cover the rest);
 128 + signal number after SIGTERM or Ctrl-C (a checkpoint was written first).
 """
 
@@ -43,6 +48,39 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--msd", action="store_true", help="accumulate the thesis MSD (as imsd = 1 in the scene)")
     r.add_argument("--overwrite", action="store_true", help="replace an existing run file")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    e = sub.add_parser("ensemble", help="realizations x Gamma values x scene variants on Dask, resumable",
+                       description="Run R realizations (pour seeds S, S+1, ...) of every case (walls x direction "
+                                   "x Gamma, or a Gamma ramp) into DIR, one run file each, on a local Dask "
+                                   "cluster or an existing one, and write the ensemble statistics "
+                                   "DIR/ensemble.h5 (docs/ensembles.md). Running the same command again "
+                                   "skips finished taps and resumes the rest.")
+    e.add_argument("scene", nargs="?", help="namelist file of the base scene")
+    e.add_argument("--out", metavar="DIR", help="ensemble directory")
+    e.add_argument("--resume", metavar="DIR", help="run every case recorded in DIR to its tap count")
+    e.add_argument("--stats-only", metavar="DIR", help="only (re)write DIR/ensemble.h5 from the run files")
+    e.add_argument("--realizations", type=int, metavar="R", help="realizations per case")
+    e.add_argument("--taps", type=int, metavar="N", help="taps per realization (with --ramp: default the whole ramp)")
+    e.add_argument("--gamma", type=float, nargs="+", metavar="G", help="constant tap intensities, one case each")
+    e.add_argument("--walls", nargs="+", choices=("periodic", "solid", "solid-moving"), help="lateral walls, one case each")
+    e.add_argument("--direction", nargs="+", choices=("vertical", "horizontal", "alternating"),
+                   help="tap directions, one case each")
+    e.add_argument("--then-gamma", type=float, nargs="+", metavar="G", default=(),
+                   help="continue each realization after its N taps at each of these Gamma (thesis Chapter 3)")
+    e.add_argument("--then-taps", type=int, metavar="M", help="taps of each continuation")
+    e.add_argument("--ramp", type=float, nargs=3, metavar=("START", "STOP", "STEP"),
+                   help="Gamma ramp from START to STOP and back (Nowak et al.), instead of --gamma")
+    e.add_argument("--taps-per-step", type=int, metavar="K", help="taps at each Gamma of the ramp")
+    e.add_argument("--ramp-up-only", action="store_true", help="ramp from START to STOP only")
+    e.add_argument("--seed", type=int, help="pour seed of the first realization (default: the scene's)")
+    e.add_argument("--relax", choices=("fixed", "rest"), default="fixed", help="relaxation after each tap")
+    e.add_argument("--snapshot-every", type=int, default=10, metavar="K", help="snapshot every K taps (0: none)")
+    e.add_argument("--no-voronoi", action="store_true", help="no local (Voronoi) solids fraction on snapshots")
+    e.add_argument("--msd", action="store_true", help="accumulate the thesis MSD (as imsd = 1 in the scene)")
+    e.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask scheduler's workers")
+    e.add_argument("--workers", type=int, metavar="K", help="worker processes of the local cluster (default: cores)")
+    e.add_argument("--progress-every", type=float, metavar="SECONDS",
+                   help="seconds between progress lines (default 1 on a terminal, 30 otherwise)")
+    e.add_argument("--no-progress", action="store_true", help="no progress lines")
     pl = sub.add_parser("plot", help="figures of a run file (PNG; PDF with --pdf)")
     pl.add_argument("file", help="run file (HDF5)")
     pl.add_argument("--out", metavar="DIR", help="directory for the figures (default: beside the file)")
@@ -61,6 +99,8 @@ def main(argv=None) -> int:
     try:
         if args.command == "run":
             return _run(args, parser)
+        if args.command == "ensemble":
+            return _ensemble(args, parser)
         if args.command == "plot":
             from .figures import write_figures
 
@@ -74,12 +114,16 @@ def main(argv=None) -> int:
                 raise SystemExit("tapdem bench: --repeats must be >= 1")
             return bench.main(args)
     except TapdemError as exc:
+        from .ensemble import EnsembleInterrupted
         from .errors import NumericalError
         from .experiment import RunInterrupted
 
         if isinstance(exc, RunInterrupted):
             print(f"tapdem: {exc}", file=sys.stderr)
             return 128 + exc.signum
+        if isinstance(exc, EnsembleInterrupted):
+            print(f"tapdem: {exc}", file=sys.stderr)
+            return 128 + getattr(exc, "signum", 2)
         print(f"tapdem: error: {exc}", file=sys.stderr)
         return 3 if isinstance(exc, NumericalError) else 2
     return 0
@@ -181,6 +225,85 @@ def _run(args, parser) -> int:
         print(f"{run.writer.path}: taps {start + 1}-{last.tap} done, nu = {last.solids_fraction:.4f}",
               file=sys.stderr)
     return 0
+
+
+def _ensemble(args, parser) -> int:
+    import os
+    import signal
+
+    from . import ensemble as E
+    from .experiment import RunOptions
+    from .scene import Scene
+    from .simulation import RelaxPolicy
+
+    modes = [m for m in ("scene", "resume", "stats_only") if getattr(args, m)]
+    if len(modes) != 1:
+        parser.error("ensemble: give SCENE.in (a new or extended ensemble), --resume DIR or --stats-only DIR")
+    if args.stats_only:
+        path = E.write_statistics(args.stats_only)
+        print(path)
+        return 0
+    command = " ".join(["tapdem"] + sys.argv[1:])
+    if args.resume:
+        given = [f"--{k.replace('_', '-')}" for k in ("out", "realizations", "taps", "gamma", "walls", "direction",
+                                                       "then_taps", "ramp", "taps_per_step", "seed", "msd")
+                 if getattr(args, k) not in (None, False)]
+        if args.then_gamma:
+            given.append("--then-gamma")
+        if given:
+            parser.error(f"--resume runs the ensemble as recorded; not allowed with it: {', '.join(given)}")
+        spec, out = E.manifest_spec(args.resume), args.resume
+    else:
+        if not args.out:
+            parser.error("ensemble: a new ensemble needs --out DIR")
+        if args.realizations is None:
+            parser.error("ensemble: --realizations R is required")
+        scene = Scene.from_namelist(args.scene)
+        if args.msd:
+            scene = scene.replace(msd=True)
+        options = RunOptions(relax=RelaxPolicy(mode=args.relax), snapshot_every=args.snapshot_every,
+                             voronoi=not args.no_voronoi)
+        spec = E.ensemble_spec(scene, realizations=args.realizations, taps=args.taps, gammas=args.gamma,
+                               walls=args.walls, directions=args.direction, seed=args.seed,
+                               then_gammas=args.then_gamma, then_taps=args.then_taps,
+                               ramp=tuple(args.ramp) if args.ramp else None, taps_per_step=args.taps_per_step,
+                               ramp_down=not args.ramp_up_only, options=options)
+        out = args.out
+    every = args.progress_every if args.progress_every is not None else (1.0 if sys.stderr.isatty() else 30.0)
+    if every <= 0:
+        parser.error("--progress-every must be > 0")
+    tty = sys.stderr.isatty()
+
+    def show(p):
+        end = "" if tty and p.done + p.failed < p.realizations else "\n"
+        print(("\r" if tty else "") + f"ensemble {out}: {p.line()}", end=end, file=sys.stderr, flush=True)
+
+    print(f"ensemble {os.path.abspath(out)}: {len(spec.cases)} cases x {len(spec.seeds)} realizations "
+          f"(seeds {spec.seeds[0]}..{spec.seeds[-1]}): {', '.join(c.name for c in spec.cases)}", file=sys.stderr)
+
+    stopped_by = [signal.SIGINT]
+
+    def on_term(signum, frame):
+        stopped_by[0] = signum
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, on_term)
+    try:
+        report = E.run_ensemble(spec, out, scheduler=args.scheduler, workers=args.workers,
+                                progress=None if args.no_progress else show, progress_every=every, command=command)
+    except E.EnsembleInterrupted as exc:
+        exc.signum = int(stopped_by[0])
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    for case, seed, message in report.failures:
+        print(f"tapdem: error: case {case} seed {seed}: {message}", file=sys.stderr)
+    omp = {r["omp_num_threads"] for r in report.results} - {"1"}
+    if omp:
+        print(f"tapdem: warning: some workers ran with OMP_NUM_THREADS={', '.join(map(str, omp))}; "
+              "start workers with OMP_NUM_THREADS=1 and --nthreads 1", file=sys.stderr)
+    print(f"statistics: {report.statistics}", file=sys.stderr)
+    return 0 if not report.failures else 4
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,0 +1,287 @@
+"""Ensembles on Dask: a real scheduler and two workers on loopback, a worker killed mid-ensemble,
+statistics against numpy on the stored per-realization series, resume, branches, bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import t as student_t
+
+import tapdem
+from tapdem.ensemble import write_statistics
+from tapdem.experiment import Run, RunOptions, gamma_ramp
+from tapdem.runfile import open_run
+
+#: 64 spheres in a 4 d x 4 d periodic box, short relaxations: about 0.15 s a tap, 1 s a pour
+SCENE = tapdem.Scene().replace(n_particles=64, box=(0.08, 0.3, 0.08), msd=True, settle_time=1.0,
+                               relaxation_time=0.1, seed=11)
+RAMP = ["--ramp", "2", "3", "1", "--taps-per-step", "3"]      # Gamma 2, 2, 2, 3, 3, 3, 2, 2, 2
+RAMP_GAMMA = [2.0] * 3 + [3.0] * 3 + [2.0] * 3
+N_TAPS = 9
+REALIZATIONS = 4
+CASE = "periodic_vertical_ramp2-3-1x3"
+VOLATILE = {"wall_seconds"}
+
+
+def tapdem_cmd(*args) -> list[str]:
+    return [sys.executable, "-c", "import sys, tapdem.cli; sys.exit(tapdem.cli.main())", *map(str, args)]
+
+
+ENV = dict(os.environ, OMP_NUM_THREADS="1")
+
+
+def cli(*args, timeout=120) -> subprocess.CompletedProcess:
+    return subprocess.run(tapdem_cmd(*args), capture_output=True, text=True, timeout=timeout, env=ENV)
+
+
+@pytest.fixture(scope="module")
+def scene_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("scene") / "small.in"
+    SCENE.to_namelist(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """A Dask scheduler and two single-threaded workers (no nanny: a killed worker stays dead),
+    each its own process on 127.0.0.1; yields (address, {pid: Popen of a worker})."""
+    d = tmp_path_factory.mktemp("dask")
+    sfile = d / "scheduler.json"
+    dask = [sys.executable, "-m", "dask"]
+    procs = [subprocess.Popen(dask + ["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                      "--scheduler-file", str(sfile)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV, cwd=d)]
+    try:
+        t0 = time.monotonic()
+        while not sfile.exists() or not sfile.read_text().strip():
+            assert time.monotonic() - t0 < 60, "the Dask scheduler did not start"
+            time.sleep(0.1)
+        address = json.loads(sfile.read_text())["address"]
+        workers = {}
+        for k in range(2):
+            p = subprocess.Popen(dask + ["worker", "--scheduler-file", str(sfile), "--nthreads", "1", "--no-nanny",
+                                         "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{k}"],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV, cwd=d)
+            procs.append(p)
+            workers[p.pid] = p
+        from distributed import Client
+
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(2, timeout=60)
+        yield address, workers
+    finally:
+        for p in reversed(procs):                  # the workers, then the scheduler
+            if p.poll() is None:
+                p.kill()
+            p.wait(timeout=20)
+
+
+def _n_taps(path: Path) -> int:
+    try:
+        with open_run(path) as r:
+            return r.n_taps
+    except (tapdem.TapdemError, OSError):
+        return -1
+
+
+@pytest.fixture(scope="module")
+def killed_ensemble(cluster, scene_file, tmp_path_factory):
+    """The ramp ensemble over the two workers; one worker SIGKILLed while its realization is mid-run."""
+    from distributed import Client
+
+    address, workers = cluster
+    out = tmp_path_factory.mktemp("ens") / "ramp"
+    proc = subprocess.Popen(tapdem_cmd("ensemble", scene_file, "--realizations", REALIZATIONS, *RAMP, "--out", out,
+                                       "--scheduler", address, "--progress-every", "0.5", "--snapshot-every", 3),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    victim = None
+    with Client(address, timeout="30s") as client:
+        pids = client.run(os.getpid)               # worker address -> pid
+        t0 = time.monotonic()
+        while victim is None:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() - t0 < 60, "no realization was seen mid-run"
+            for addr, keys in client.processing().items():
+                for key in keys:
+                    m = re.match(r"tapdem-(.+)-seed(\d+)-[0-9a-f]+$", str(key))
+                    path = out / "runs" / m.group(1) / f"seed{m.group(2)}.h5"
+                    n = _n_taps(path)
+                    if 1 <= n <= N_TAPS - 4:       # mid-run, with >= 4 taps (0.5 s) to go
+                        victim = (pids[addr], path, n)
+                        break
+                if victim:
+                    break
+            time.sleep(0.02)
+        workers[victim[0]].send_signal(signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=120)
+    return out, proc.returncode, stderr, victim
+
+
+def test_a_worker_killed_mid_ensemble_costs_only_its_unfinished_taps(killed_ensemble):
+    out, code, stderr, (pid, path, done_at_kill) = killed_ensemble
+    assert code == 0, stderr
+    assert "Traceback" not in stderr
+    # every realization intact: all taps, the ramp's Gamma per tap, and a readable final checkpoint
+    for seed in range(SCENE.seed, SCENE.seed + REALIZATIONS):
+        with open_run(out / "runs" / CASE / f"seed{seed}.h5") as r:
+            assert r.n_taps == N_TAPS and r.seed == seed
+            np.testing.assert_array_equal(r.series["tap"], np.arange(1, N_TAPS + 1))
+            np.testing.assert_array_equal(r.series["gamma"], RAMP_GAMMA)
+            assert r.checkpoint()[0] == N_TAPS
+    # the killed realization was resumed from its checkpoint by the other worker, and the taps
+    # it had done were kept: resume is bit for bit, so it equals an uninterrupted run
+    with open_run(path) as r:
+        assert r.resumes == 1
+        seed, series = r.seed, {k: np.array(v) for k, v in r.series.items()}
+    ref = path.parent / "reference.h5"
+    opts = RunOptions(snapshot_every=3, gamma_steps=gamma_ramp(2, 3, 1, 3))
+    with Run.create(SCENE, ref, seed=seed, options=opts) as run:
+        run.run(N_TAPS)
+    with open_run(ref) as r:
+        for name, values in r.series.items():
+            if name not in VOLATILE:
+                np.testing.assert_array_equal(series[name], values, err_msg=name)
+    ref.unlink()
+    # progress for the whole ensemble
+    assert re.search(rf"realizations {REALIZATIONS}/{REALIZATIONS} done, taps {REALIZATIONS * N_TAPS}/"
+                     rf"{REALIZATIONS * N_TAPS}", stderr), stderr
+    assert re.search(r"taps \d+/36, [\d.]+ taps/min, ETA ", stderr), stderr
+
+
+def test_ensemble_statistics_equal_numpy_on_the_stored_series(killed_ensemble):
+    out = killed_ensemble[0]
+    ens = tapdem.open_ensemble(out)
+    assert ens.cases == (CASE,)
+    c = ens[CASE]
+    assert c.gamma is None and c.kind == "schedule"
+    assert c.seeds == tuple(range(SCENE.seed, SCENE.seed + REALIZATIONS))
+    np.testing.assert_array_equal(c.taps, np.arange(1, N_TAPS + 1))
+    np.testing.assert_array_equal(c.mean["gamma"], RAMP_GAMMA)
+    runs = [open_run(p) for p in c.runs]
+    try:
+        assert [r.seed for r in runs] == list(c.seeds)
+        assert set(c.mean) == set(runs[0].series)
+        for obs in ("solids_fraction", "msd_x", "msd_y", "msd_z", "fill_height", "coordination"):
+            v = np.array([r.series[obs] for r in runs])
+            n = len(runs)
+            np.testing.assert_array_equal(c.count[obs], np.full(N_TAPS, n))
+            np.testing.assert_allclose(c.mean[obs], v.mean(axis=0), rtol=1e-13)
+            np.testing.assert_allclose(c.std[obs], v.std(axis=0, ddof=1), rtol=1e-12)
+            np.testing.assert_allclose(c.ci95[obs], student_t.ppf(0.975, n - 1) * v.std(axis=0, ddof=1) / np.sqrt(n),
+                                       rtol=1e-12)
+            np.testing.assert_array_equal(c.values[obs], v)
+        pour = np.array([r.provenance["pour_solids_fraction"] for r in runs])
+        np.testing.assert_array_equal(c.pour["solids_fraction"], pour)
+        # bulk movement needs 10 taps of history: NaN everywhere here, counted as no value
+        assert np.all(c.count["bulk_movement"] == 0) and np.all(np.isnan(c.mean["bulk_movement"]))
+    finally:
+        for r in runs:
+            r.close()
+
+
+def test_statistics_use_only_the_realizations_that_reached_a_tap(killed_ensemble, tmp_path):
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(killed_ensemble[0], out)
+    longer = out / "runs" / CASE / f"seed{SCENE.seed + 1}.h5"
+    shorter = out / "runs" / CASE / f"seed{SCENE.seed + 2}.h5"
+    with Run.resume(longer) as run:
+        run.options = RunOptions(gamma=2.5)                 # 2 taps past the schedule
+        run.run(2)
+    shorter.unlink()                                        # as if it had died after tap 5
+    with Run.create(SCENE, shorter, seed=SCENE.seed + 2,
+                    options=RunOptions(snapshot_every=3, gamma_steps=gamma_ramp(2, 3, 1, 3))) as run:
+        run.run(5)
+    ens = tapdem.open_ensemble(out, refresh=True)
+    c = ens[CASE]
+    np.testing.assert_array_equal(c.taps, np.arange(1, N_TAPS + 3))
+    np.testing.assert_array_equal(c.n_taps, [N_TAPS, N_TAPS + 2, 5, N_TAPS])
+    expect = np.array([4] * 5 + [3] * 4 + [1] * 2)
+    np.testing.assert_array_equal(c.count["solids_fraction"], expect)
+    with open_run(longer) as r:
+        nu_long = np.array(r.series["solids_fraction"])
+    np.testing.assert_array_equal(c.mean["solids_fraction"][N_TAPS:], nu_long[N_TAPS:])
+    assert np.all(np.isnan(c.std["solids_fraction"][N_TAPS:])) and np.all(np.isnan(c.ci95["solids_fraction"][N_TAPS:]))
+    tap7 = np.array([open_run(p).series["solids_fraction"][6] for p in c.runs if open_run(p).n_taps >= 7])
+    assert tap7.size == 3
+    np.testing.assert_allclose(c.mean["solids_fraction"][6], tap7.mean(), rtol=1e-13)
+    np.testing.assert_allclose(c.std["solids_fraction"][6], tap7.std(ddof=1), rtol=1e-12)
+
+
+def test_branches_over_dask_then_a_rerun_skips_every_finished_tap(cluster, scene_file, tmp_path):
+    address, _ = cluster
+    out = tmp_path / "branches"
+    args = ("ensemble", scene_file, "--realizations", 2, "--taps", 3, "--gamma", 3, "--then-gamma", 2, 3.5,
+            "--then-taps", 2, "--out", out, "--no-progress", "--snapshot-every", 0)
+    res = cli(*args, "--scheduler", address)
+    assert res.returncode == 0, res.stderr
+    ens = tapdem.open_ensemble(out)
+    assert ens.cases == ("periodic_vertical_G3", "periodic_vertical_G3_then_G2", "periodic_vertical_G3_then_G3.5")
+    base = ens["periodic_vertical_G3"]
+    for name, g in (("periodic_vertical_G3_then_G2", 2.0), ("periodic_vertical_G3_then_G3.5", 3.5)):
+        c = ens[name]
+        assert c.gamma == g and c.source == base.name and c.source_tap == 3 and c.seeds == base.seeds
+        np.testing.assert_array_equal(c.mean["gamma"], [g, g])
+        np.testing.assert_array_equal(c.pour["solids_fraction"], base.pour["solids_fraction"])
+        for run, src in zip(c.runs, base.runs):
+            with open_run(run) as r:
+                assert r.provenance["branch_source"] == src and r.provenance["branch_source_tap"] == 3
+    # the same command again, on a local cluster this time: nothing to do, no file touched
+    stamp = {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in out.glob("runs/*/*.h5")}
+    res = cli(*args, "--workers", 1)
+    assert res.returncode == 0, res.stderr
+    assert {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in out.glob("runs/*/*.h5")} == stamp
+    # one more realization extends every case, the old ones are kept
+    more = list(args)
+    more[more.index("--realizations") + 1] = 3
+    res = cli(*more, "--scheduler", address)
+    assert res.returncode == 0, res.stderr
+    ens = tapdem.open_ensemble(out)
+    assert all(ens[n].seeds == (11, 12, 13) for n in ens.cases)
+    assert all(p.read_bytes() == b for p, (_, b) in stamp.items())
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--realizations", "0", "--taps", "2"], "realizations: must be an integer >= 1, got 0"),
+    (["--realizations", "2"], "taps: give the number of taps per realization"),
+    (["--realizations", "2", "--taps", "2", "--gamma", "-1"], "gamma: must be finite numbers >= 0"),
+    (["--realizations", "2", "--ramp", "1", "2", "0.5"], "taps_per_step: a ramp needs the number of taps"),
+    (["--realizations", "2", "--ramp", "1", "2", "0.3", "--taps-per-step", "2"], "whole number"),
+    (["--realizations", "2", "--ramp", "1", "2", "0.5", "--taps-per-step", "2", "--gamma", "3"],
+     "a Gamma ramp replaces gammas"),
+    (["--realizations", "2", "--taps", "2", "--then-gamma", "2"], "then_taps: the branches need a number of taps"),
+    (["--realizations", "2", "--taps", "2", "--workers", "0"], "workers: must be an integer >= 1"),
+    (["--realizations", "2", "--taps", "2", "--workers", "1", "--scheduler", "tcp://127.0.0.1:9"],
+     "workers: only for the local cluster"),
+])
+def test_bad_input_is_one_clear_line(args, message, scene_file, tmp_path):
+    res = cli("ensemble", scene_file, "--out", tmp_path / "e", *args, timeout=60)
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    assert message in res.stderr and "Traceback" not in res.stderr
+
+
+def test_a_changed_case_is_refused_and_missing_statistics_are_named(scene_file, tmp_path):
+    out = tmp_path / "e"
+    from tapdem.ensemble import _merge_manifest, ensemble_spec
+
+    _merge_manifest(str(out), ensemble_spec(SCENE, realizations=1, taps=2), "test")
+    res = cli("ensemble", scene_file, "--out", out, "--realizations", 1, "--taps", 2, "--msd", "--relax", "rest")
+    assert res.returncode == 2 and "case periodic_vertical_G3 is already in this ensemble with different options" \
+        in res.stderr, res.stderr
+    with pytest.raises(tapdem.TapdemIOError, match="tapdem ensemble --stats-only"):
+        tapdem.open_ensemble(out)
+    write_statistics(out)                         # no run file yet: an empty case, not an error
+    c = tapdem.open_ensemble(out)["periodic_vertical_G3"]
+    assert c.seeds == () and c.taps.size == 0
+    with pytest.raises(KeyError, match="cases: periodic_vertical_G3"):
+        tapdem.open_ensemble(out)["nope"]

@@ -723,7 +723,8 @@ def write_statistics(out) -> str:
                     groups["std"].create_dataset(obs, data=std)
                     groups["ci95"].create_dataset(obs, data=ci)
                     groups["count"].create_dataset(obs, data=count.astype(np.int64))
-                    groups["values"].create_dataset(obs, data=v)
+                    groups["values"].create_dataset(obs, data=v, **({"compression": "gzip", "shuffle": True}
+                                                                     if v.size else {}))
                 pg = g.create_group("pour", track_order=True)
                 for k in POUR_FIELDS:
                     pg.create_dataset(k, data=np.array([p[k] for p in pours], dtype=np.float64))

@@ -274,7 +274,7 @@ def test_a_changed_case_is_refused_and_missing_statistics_are_named(scene_file, 
     out = tmp_path / "e"
     from tapdem.ensemble import _merge_manifest, ensemble_spec
 
-    _merge_manifest(str(out), ensemble_spec(SCENE, realizations=1, taps=2), "test")
+    _merge_manifest(str(out), [ensemble_spec(SCENE, realizations=1, taps=2)], "test")
     res = cli("ensemble", scene_file, "--out", out, "--realizations", 1, "--taps", 2, "--msd", "--relax", "rest")
     assert res.returncode == 2 and "case periodic_vertical_G3 is already in this ensemble with different options" \
         in res.stderr, res.stderr

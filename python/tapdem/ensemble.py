@@ -299,34 +299,36 @@ def manifest_spec(out) -> EnsembleSpec:
     return EnsembleSpec(cases, tuple(seeds))
 
 
-def _merge_manifest(out: str, spec: EnsembleSpec, command: str) -> dict:
-    """Add ``spec`` to the manifest of ``out`` (creating it); refuse a changed case."""
+def _merge_manifest(out: str, specs: Sequence[EnsembleSpec], command: str, *, write: bool = True) -> dict:
+    """The manifest of ``out`` with ``specs`` added (written unless ``write`` is false); refuse a changed case."""
     path = os.path.join(out, MANIFEST_NAME)
     if os.path.exists(path):
         doc = read_manifest(out)
     else:
         doc = {"schema": SCHEMA_NAME, "version": SCHEMA_VERSION, "cases": {}, "commands": []}
-    for c in spec.cases:
-        old = doc["cases"].get(c.name)
-        if old is not None:
-            prev = CaseSpec.from_json(c.name, old)
-            if prev.identity() != c.identity():
-                what = [k for k in ("namelist", "options", "source", "source_tap")
-                        if prev.identity()[k] != c.identity()[k]]
-                raise InputError(f"{out}: case {c.name} is already in this ensemble with different "
-                                 f"{' and '.join(what)}; use a new --out directory")
-            seeds = sorted(set(old["seeds"]) | set(spec.seeds))
-        else:
-            seeds = sorted(spec.seeds)
-        entry = c.to_json()
-        entry["seeds"] = seeds
-        doc["cases"][c.name] = entry
-    for c in spec.cases:
-        if c.source and c.source not in doc["cases"]:
-            raise InputError(f"case {c.name}: its source case {c.source} is not in the ensemble")
+    for spec in specs:
+        for c in spec.cases:
+            old = doc["cases"].get(c.name)
+            if old is not None:
+                prev = CaseSpec.from_json(c.name, old)
+                if prev.identity() != c.identity():
+                    what = [k for k in ("namelist", "options", "source", "source_tap")
+                            if prev.identity()[k] != c.identity()[k]]
+                    raise InputError(f"{out}: case {c.name} is already in this ensemble with different "
+                                     f"{' and '.join(what)}; use a new --out directory")
+                seeds = sorted(set(old["seeds"]) | set(spec.seeds))
+            else:
+                seeds = sorted(spec.seeds)
+            entry = c.to_json()
+            entry["seeds"] = seeds
+            doc["cases"][c.name] = entry
+        for c in spec.cases:
+            if c.source and c.source not in doc["cases"]:
+                raise InputError(f"case {c.name}: its source case {c.source} is not in the ensemble")
     doc["commands"].append({"command": command, "time": _time.strftime("%Y-%m-%dT%H:%M:%S%z")})
-    os.makedirs(out, exist_ok=True)
-    _write_json_atomic(path, doc)
+    if write:
+        os.makedirs(out, exist_ok=True)
+        _write_json_atomic(path, doc)
     return doc
 
 
@@ -496,10 +498,10 @@ def run_ensemble(spec: EnsembleSpec | Sequence[EnsembleSpec], out, *, scheduler:
         _int_param("workers", workers, 1)
     out = os.path.abspath(os.fspath(out))
     command = command if command is not None else " ".join(sys.argv)
+    _merge_manifest(out, specs, command, write=False)  # refuse a changed case before starting anything
     tasks: list[dict] = []
     seen: dict[str, dict] = {}
     for sp in specs:
-        _merge_manifest(out, sp, command)
         for task in _tasks(sp, out, command):
             if task["path"] in seen:
                 if seen[task["path"]]["taps"] != task["taps"]:
@@ -517,6 +519,7 @@ def run_ensemble(spec: EnsembleSpec | Sequence[EnsembleSpec], out, *, scheduler:
     interrupted = False
     futures = []
     try:
+        _merge_manifest(out, specs, command)
         futures = _submit(client, tasks)
         _watch(futures, tasks, progress, progress_every)
         for task, fut in zip(tasks, futures):

@@ -52,7 +52,7 @@ py.install_sources(
   'python/tapdem/__init__.py', 'python/tapdem/_backend.py', 'python/tapdem/errors.py',
   'python/tapdem/scene.py', 'python/tapdem/simulation.py', 'python/tapdem/cli.py',
   'python/tapdem/bench.py', 'python/tapdem/runfile.py', 'python/tapdem/experiment.py',
-  'python/tapdem/figures.py', 'python/tapdem/ensemble.py',
+  'python/tapdem/figures.py', 'python/tapdem/ensemble.py', 'python/tapdem/reproduce.py',
   subdir: 'tapdem')
 py.install_sources(
   'python/tapdem/analysis/__init__.py', 'python/tapdem/analysis/packing.py',

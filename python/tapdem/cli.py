@@ -81,6 +81,23 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--progress-every", type=float, metavar="SECONDS",
                    help="seconds between progress lines (default 1 on a terminal, 30 otherwise)")
     e.add_argument("--no-progress", action="store_true", help="no progress lines")
+    rp = sub.add_parser("reproduce", help="run a thesis chapter's ensemble and write its page in docs/reproduce",
+                        description="Run the ensemble of a thesis chapter (Ching 2014, Chapters 3-5), skipping "
+                                    "finished realizations, and write docs/reproduce/<chapter>.md with figures: "
+                                    "nu per tap, the MSD table, and the thesis's numbers next to tapdem's.")
+    rp.add_argument("chapter", choices=("chapter3", "chapter4", "chapter5", "all"))
+    rp.add_argument("--reduced", action="store_true",
+                    help="the reduced scale (144 spheres, 3 realizations, 40 taps) instead of the thesis's")
+    rp.add_argument("--out", default="docs/reproduce", metavar="DIR", help="directory of the pages")
+    rp.add_argument("--runs", default="reproduce-runs", metavar="DIR", help="directory of the ensembles")
+    rp.add_argument("--inputs", default="inputs", metavar="DIR", help="directory of the thesis scenes")
+    rp.add_argument("--realizations", type=int, metavar="R", help="override the scale's realizations")
+    rp.add_argument("--taps", type=int, metavar="N", help="override the scale's taps")
+    rp.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask scheduler's workers")
+    rp.add_argument("--workers", type=int, metavar="K", help="worker processes of the local cluster")
+    rp.add_argument("--no-run", action="store_true", help="only write the pages from the ensembles there are")
+    rp.add_argument("--no-pages", action="store_true", help="only run the ensembles")
+    rp.add_argument("--progress-every", type=float, default=30.0, metavar="SECONDS", help="seconds between progress lines")
     pl = sub.add_parser("plot", help="figures of a run file (PNG; PDF with --pdf)")
     pl.add_argument("file", help="run file (HDF5)")
     pl.add_argument("--out", metavar="DIR", help="directory for the figures (default: beside the file)")
@@ -101,6 +118,10 @@ def main(argv=None) -> int:
             return _run(args, parser)
         if args.command == "ensemble":
             return _ensemble(args, parser)
+        if args.command == "reproduce":
+            from . import reproduce
+
+            return reproduce.main(args)
         if args.command == "plot":
             from .figures import write_figures
 

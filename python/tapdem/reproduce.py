@@ -242,6 +242,12 @@ def _rise_taps(mean, nu0, frac=0.9):
     return int(hits[0]) + 1 if hits.size else None
 
 
+def _finals(c) -> str:
+    """Each realization's nu at its last tap, sorted: the mean of a few can hide one ordered bed."""
+    v = [c.values["solids_fraction"][r, int(c.n_taps[r]) - 1] for r in range(len(c.seeds)) if c.n_taps[r] > 0]
+    return ", ".join(f"{x:.4f}" for x in sorted(v))
+
+
 def _first_tap_at(mean, level):
     hits = np.flatnonzero(mean >= level)
     return int(hits[0]) + 1 if hits.size else None
@@ -409,8 +415,8 @@ def _scale_table(scene: Scene, sc: Scale, reduced: bool, key: str, ens, names) -
         f" | {sc.taps}" + (f", then {sc.then_taps} at each new Γ" if sc.then_taps else "") + " |",
         f"| Γ, f, relaxation | {ch.gamma:g}, 15 Hz, tpour = 0.52 s | {scene.gamma:g}, {scene.tap_frequency:g} Hz, "
         f"tpour = {scene.relaxation_time:g} s (fixed) |",
-        f"| cost per tap, one core | {FULL_TAP_SECONDS:.0f} s (docs/performance.md) | "
-        f"{np.nanmedian(cost):.1f} s (median of this page's taps) |",
+        f"| wall time per tap, one process | {FULL_TAP_SECONDS:.0f} s (docs/performance.md) | "
+        f"{np.nanmedian(cost):.1f} s (median of this page's taps, as the run files record them) |",
     ]
     return rows
 
@@ -582,7 +588,8 @@ def _compare_chapter4(ens, names, sc) -> list[str]:
     reach = _first_tap_at(per.mean["solids_fraction"], THESIS["nu_periodic_50"])
     lines.append(f"- **ν after ~50 taps, periodic walls.** Thesis: 0.636 after 50 taps (§6.3). tapdem: "
                  f"{_pm(mp, per.ci95['solids_fraction'][k - 1])} after {k} taps; the ensemble mean "
-                 + (f"first reaches 0.636 at tap {reach}." if reach else f"does not reach 0.636 in {T} taps."))
+                 + (f"first reaches 0.636 at tap {reach}." if reach else f"does not reach 0.636 in {T} taps.")
+                 + f" The realizations at tap {T}: {_finals(per)}.")
     rises = []
     for c in (per, sol, mov):
         m = c.mean["solids_fraction"]
@@ -634,7 +641,10 @@ def _compare_chapter5(ens, names, sc) -> list[str]:
     nus = {c.name: (c.mean["solids_fraction"][-1], c.ci95["solids_fraction"][-1]) for c in (ver, hor, alt)}
     lines.append(f"- **Densification.** Thesis: horizontal-only taps densify more slowly than vertical ones; "
                  f"alternating taps as fast or faster (§6.3). tapdem, ν at tap {T}: "
-                 + "; ".join(f"{n} {_pm(m, ci)}" for n, (m, ci) in nus.items()) + ".")
+                 + "; ".join(f"{n} {_pm(m, ci)}" for n, (m, ci) in nus.items()) + " (in that order: "
+                 + " > ".join(n for n, _ in sorted(nus.items(), key=lambda kv: -kv[1][0])) + "). "
+                 + "The realizations at their last tap: "
+                 + "; ".join(f"{c.name} {_finals(c)}" for c in (ver, hor, alt)) + ".")
     if "periodic_vertical_G3" in ens.cases:
         per = ens["periodic_vertical_G3"]
         rp = _first_tap_at(per.mean["solids_fraction"], 0.636)
@@ -651,8 +661,9 @@ def _compare_chapter3(ens, names, sc) -> list[str]:
     lines = []
     T = len(base.taps)
     lines.append(f"- **The Γ = 3 base.** ν after {T} taps: {_pm(base.mean['solids_fraction'][-1], base.ci95['solids_fraction'][-1])} "
-                 f"(poured {_pm(*_ci(base.pour['solids_fraction'])[:2])}). The thesis shows its 650 taps as a figure "
-                 "only (Fig. 3.2).")
+                 f"(poured {_pm(*_ci(base.pour['solids_fraction'])[:2])}); the realizations: {_finals(base)}. "
+                 "The thesis shows its 650 taps as a figure only (Fig. 3.2); several of its realizations reach "
+                 "an ordered state near 0.70 only after thousands of taps.")
     d = {}
     for c in (lo, hi):
         start = _start_nu(ens, c)

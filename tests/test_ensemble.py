@@ -249,6 +249,15 @@ def test_branches_over_dask_then_a_rerun_skips_every_finished_tap(cluster, scene
     ens = tapdem.open_ensemble(out)
     assert all(ens[n].seeds == (11, 12, 13) for n in ens.cases)
     assert all(p.read_bytes() == b for p, (_, b) in stamp.items())
+    # a lost branch file: --resume runs the ensemble as recorded and branches it again, the same
+    lost = out / "runs" / "periodic_vertical_G3_then_G2" / "seed12.h5"
+    with open_run(lost) as r:
+        before = np.array(r.series["solids_fraction"])
+    lost.unlink()
+    res = cli("ensemble", "--resume", out, "--no-progress", "--scheduler", address)
+    assert res.returncode == 0, res.stderr
+    with open_run(lost) as r:
+        np.testing.assert_array_equal(r.series["solids_fraction"], before)
 
 
 @pytest.mark.parametrize("args, message", [

@@ -273,7 +273,7 @@ def _ensemble(args, parser) -> int:
             given.append("--then-gamma")
         if given:
             parser.error(f"--resume runs the ensemble as recorded; not allowed with it: {', '.join(given)}")
-        spec, out = E.manifest_spec(args.resume), args.resume
+        specs, out = E.manifest_specs(args.resume), args.resume
     else:
         if not args.out:
             parser.error("ensemble: a new ensemble needs --out DIR")
@@ -289,7 +289,7 @@ def _ensemble(args, parser) -> int:
                                then_gammas=args.then_gamma, then_taps=args.then_taps,
                                ramp=tuple(args.ramp) if args.ramp else None, taps_per_step=args.taps_per_step,
                                ramp_down=not args.ramp_up_only, options=options)
-        out = args.out
+        specs, out = [spec], args.out
     every = args.progress_every if args.progress_every is not None else (1.0 if sys.stderr.isatty() else 30.0)
     if every <= 0:
         parser.error("--progress-every must be > 0")
@@ -299,8 +299,9 @@ def _ensemble(args, parser) -> int:
         end = "" if tty and p.done + p.failed < p.realizations else "\n"
         print(("\r" if tty else "") + f"ensemble {out}: {p.line()}", end=end, file=sys.stderr, flush=True)
 
-    print(f"ensemble {os.path.abspath(out)}: {len(spec.cases)} cases x {len(spec.seeds)} realizations "
-          f"(seeds {spec.seeds[0]}..{spec.seeds[-1]}): {', '.join(c.name for c in spec.cases)}", file=sys.stderr)
+    for spec in specs:
+        print(f"ensemble {os.path.abspath(out)}: {', '.join(c.name for c in spec.cases)}: {len(spec.seeds)} "
+              f"realizations, seeds {spec.seeds[0]}..{spec.seeds[-1]}", file=sys.stderr)
 
     stopped_by = [signal.SIGINT]
 
@@ -310,7 +311,7 @@ def _ensemble(args, parser) -> int:
 
     old = signal.signal(signal.SIGTERM, on_term)
     try:
-        report = E.run_ensemble(spec, out, scheduler=args.scheduler, workers=args.workers,
+        report = E.run_ensemble(specs, out, scheduler=args.scheduler, workers=args.workers,
                                 progress=None if args.no_progress else show, progress_every=every, command=command)
     except E.EnsembleInterrupted as exc:
         exc.signum = int(stopped_by[0])

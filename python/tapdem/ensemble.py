@@ -291,12 +291,10 @@ def read_manifest(out) -> dict:
     return doc
 
 
-def manifest_spec(out) -> EnsembleSpec:
-    """The whole ensemble recorded in ``out``: every case with its latest tap count, every seed."""
+def manifest_specs(out) -> list[EnsembleSpec]:
+    """The whole ensemble recorded in ``out``: one spec per case, with its latest tap count and its seeds."""
     doc = read_manifest(out)
-    cases = tuple(CaseSpec.from_json(n, c) for n, c in doc["cases"].items())
-    seeds = sorted({s for c in doc["cases"].values() for s in c["seeds"]})
-    return EnsembleSpec(cases, tuple(seeds))
+    return [EnsembleSpec((CaseSpec.from_json(n, c),), tuple(c["seeds"])) for n, c in doc["cases"].items()]
 
 
 def _merge_manifest(out: str, specs: Sequence[EnsembleSpec], command: str, *, write: bool = True) -> dict:

@@ -582,7 +582,10 @@ def _compare_chapter4(ens, names, sc) -> list[str]:
                  f"{_pm(nu0s[0], nu0s[1])} (thesis {ts[0]:.3f} ± {ts[1]:.3f}). Wall effect periodic − solid: "
                  f"{nu0p[0] - nu0s[0]:.4f} (thesis {tp[0] - ts[0]:.3f})."
                  + (" The solid-moving walls pour the very same beds as the solid ones (the walls move only "
-                    "during taps)." if same else ""))
+                    "during taps)." if same else "")
+                 + " At full scale (3456 spheres, 12 d x 12 d, two seeds each; docs/protocol.md, \"Poured solids "
+                   "fraction, against the thesis\") tapdem pours 0.6153 (periodic) and 0.5878 (solid), a wall "
+                   "effect of 0.0275 against the thesis's 0.028.")
     k = min(50, T)
     mp = per.mean["solids_fraction"][k - 1]
     reach = _first_tap_at(per.mean["solids_fraction"], THESIS["nu_periodic_50"])

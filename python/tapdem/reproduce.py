@@ -181,7 +181,7 @@ def main(args) -> int:
 
 
 #: seconds per tap cycle of the full thesis bed on one core (docs/performance.md, 2026-12-12)
-FULL_TAP_SECONDS = 94.1
+FULL_TAP_SECONDS = 71.8
 
 MSD_SCALE = 1e7  # thesis Tables 4.1 / 5.1: MSD per tap x 1e7 / d
 

@@ -9,8 +9,8 @@ Knobs studied here:
 * the search distance (``search``, the Verlet skin): table rebuilds, pairs in the table and compute
   time during a tap, with an O(N^2) audit at every check that no contact is ever missed.
 
-Not yet measured here (they need ensembles): the difference of ensemble nu after a fixed number of
-taps from the p = 80 ensemble, and ensemble statistics of relaxation until rest against fixed tpour.
+and, on small ensembles (tapdem.ensemble): ensemble nu after a fixed number of taps at each p against
+the p = 80 ensemble, and ensemble nu(tap) and MSD of relaxation until rest against fixed tpour.
 """
 
 from __future__ import annotations
@@ -24,7 +24,8 @@ import numpy as np
 from .scene import Scene
 from .simulation import RelaxPolicy, Simulation
 
-__all__ = ["impact", "energy_drift", "tapped_bed", "search_study", "write_accuracy_page", "P_VALUES"]
+__all__ = ["impact", "energy_drift", "tapped_bed", "search_study", "p_ensemble_study", "relax_ensemble_study",
+           "write_accuracy_page", "P_VALUES"]
 
 #: the steps-per-collision values of the study (the issue's list)
 P_VALUES = (10, 15, 20, 30, 40, 60, 80)
@@ -109,8 +110,8 @@ def energy_drift(p: int, n_steps: int = 20000) -> float | None:
 
 
 def _small_bed(**changes) -> Scene:
-    return Scene().replace(n_particles=144, box=(0.12, 0.6, 0.12), settle_time=1.5, relaxation_time=0.3,
-                           **changes)
+    base = dict(n_particles=144, box=(0.12, 0.6, 0.12), settle_time=1.5, relaxation_time=0.3)
+    return Scene().replace(**{**base, **changes})
 
 
 def tapped_bed(p: int, seed: int = 3, taps: int = 2) -> dict | None:
@@ -155,7 +156,57 @@ def search_study(search: float, seed: int = 3, audit_every: int = 200) -> dict:
             "rebuilds_total": int(rec.table_rebuilds), "rebuilds_before": int(rebuilds0)}
 
 
-def write_accuracy_page(path, quick: bool = False, log=print) -> None:
+def _ensemble(scene: Scene, out: str, realizations: int, taps: int, options=None):
+    from .ensemble import ensemble_spec, open_ensemble, run_ensemble
+
+    spec = ensemble_spec(scene, realizations=realizations, taps=taps, options=options)
+    report = run_ensemble(spec, out, progress_every=1e9)
+    if not report.ok:
+        raise RuntimeError(f"study ensemble {out}: some realizations failed")
+    ens = open_ensemble(out)
+    return ens[ens.cases[0]]
+
+
+def p_ensemble_study(root, ps=(15, 20, 40, 80), realizations: int = 6, taps: int = 10) -> list[dict]:
+    """Ensembles of the 144-sphere bed at each p (seeds 1..R, Gamma = 3, tpour = 0.3 s): nu after
+    `taps` taps against the p = 80 ensemble, with the 95 % CIs, and the compute time per tap."""
+    rows, ref = [], None
+    cases = {p: _ensemble(_small_bed(steps_per_collision=p, seed=1), f"{root}/p{p}", realizations, taps)
+             for p in sorted(ps, reverse=True)}
+    ref = cases[max(ps)]
+    for p in sorted(ps):
+        c = cases[p]
+        nu, ci = c.mean["solids_fraction"][-1], c.ci95["solids_fraction"][-1]
+        nu_ref, ci_ref = ref.mean["solids_fraction"][-1], ref.ci95["solids_fraction"][-1]
+        rows.append({"p": p, "nu": nu, "ci": ci, "diff": nu - nu_ref, "diff_ci": math.hypot(ci, ci_ref),
+                     "seconds_per_tap": float(np.nanmean(c.mean["wall_seconds"])), "n": int(c.count["solids_fraction"][-1])})
+    return rows
+
+
+def relax_ensemble_study(root, realizations: int = 8, taps: int = 15) -> dict:
+    """Fixed tpour (0.52 s) against relaxation until rest (0.52 s the bound), same seeds: ensemble
+    nu(tap) and thesis MSD_y per tap, whether their difference lies within the combined 95 % CI at
+    each tap, and the speed-up in steps and in compute time."""
+    from .experiment import RunOptions
+
+    scene = _small_bed(relaxation_time=0.52, seed=1, msd=True)
+    fixed = _ensemble(scene, f"{root}/fixed", realizations, taps)
+    rest = _ensemble(scene, f"{root}/rest", realizations, taps, options=RunOptions(relax=RelaxPolicy(mode="rest")))
+    out = {"realizations": realizations, "taps": taps}
+    for name in ("solids_fraction", "msd_y"):
+        d = rest.mean[name] - fixed.mean[name]
+        ci = np.hypot(rest.ci95[name], fixed.ci95[name])
+        out[name] = {"within": int(np.sum(np.abs(d) <= ci)), "max_abs_diff": float(np.max(np.abs(d))),
+                     "fixed_last": float(fixed.mean[name][-1]), "rest_last": float(rest.mean[name][-1]),
+                     "fixed_ci_last": float(fixed.ci95[name][-1]), "rest_ci_last": float(rest.ci95[name][-1])}
+    out["steps_ratio"] = float(np.nanmean(fixed.mean["steps"]) / np.nanmean(rest.mean["steps"]))
+    out["seconds_ratio"] = float(np.nanmean(fixed.mean["wall_seconds"]) / np.nanmean(rest.mean["wall_seconds"]))
+    out["rest_fraction"] = float(np.nanmean(rest.mean["at_rest"]))
+    out["relax_time_rest"] = float(np.nanmean(rest.mean["relax_time"]))
+    return out
+
+
+def write_accuracy_page(path, quick: bool = False, log=print, ensembles_dir: str | None = None) -> None:
     """Run the study and write docs/accuracy.md (with its figures beside it in docs/figures/)."""
     from pathlib import Path
 
@@ -181,9 +232,9 @@ def write_accuracy_page(path, quick: bool = False, log=print) -> None:
         + "; regenerate it with that command. Every number is measured by that run, on one core of the "
         "machine it ran on (timings are single runs on a shared machine: compare them within a table).",
         "",
-        "Not measured yet (they need ensembles, the ensembles issue): the difference of ensemble nu after a "
-        "fixed number of taps from the p = 80 ensemble, and ensemble nu(tap) and MSD of relaxation until rest "
-        "against the fixed tpour (a single-realization comparison is in docs/protocol.md).",
+        "The ensemble comparisons (p against p = 80; relaxation until rest against the fixed tpour) use small "
+        "ensembles of a 144-sphere bed: they show the size of the effects at this scale, with their confidence "
+        "intervals, not the thesis bed's.",
         "",
         "## Steps per collision p: impacts",
         "",
@@ -261,6 +312,41 @@ def write_accuracy_page(path, quick: bool = False, log=print) -> None:
     lines[lines.index("## Steps per collision p: energy, overlap, cost"):
           lines.index("## Steps per collision p: energy, overlap, cost")] = [
         "![restitution and contact-duration errors against p](figures/accuracy_p.png)", ""]
+    # ensembles: p against p = 80, and relaxation until rest against fixed tpour
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        root = ensembles_dir or tmp
+        log("ensembles over p ...")
+        prow = p_ensemble_study(root, ps=(20, 80) if quick else (15, 20, 40, 80),
+                                realizations=3 if quick else 6, taps=4 if quick else 10)
+        log("ensembles fixed against rest ...")
+        rel = relax_ensemble_study(root, realizations=3 if quick else 8, taps=4 if quick else 15)
+    lines += ["", "## Steps per collision p: ensembles", "",
+              f"Ensembles of the 144-sphere bed (seeds 1-{prow[0]['n']}, Gamma = 3, tpour = 0.3 s) at each p, on a "
+              "local Dask cluster of two single-process workers: nu after the last tap, and its difference from "
+              "the p = 80 ensemble, each with the half-width of its 95 % confidence interval (Student's t; for the "
+              "difference the two half-widths added in quadrature).", "",
+              "| p | nu after the last tap | difference from p = 80 | compute seconds per tap |",
+              "| --- | --- | --- | --- |"]
+    for r in prow:
+        lines.append(f"| {r['p']} | {r['nu']:.4f} ± {r['ci']:.4f} | {r['diff']:+.4f} ± {r['diff_ci']:.4f} | "
+                     f"{r['seconds_per_tap']:.2f} |")
+    sf, my = rel["solids_fraction"], rel["msd_y"]
+    lines += ["", "## Relaxation until rest against the fixed tpour", "",
+              f"Two ensembles of the 144-sphere bed with the same seeds (1-{rel['realizations']}), "
+              f"{rel['taps']} taps at Gamma = 3: the thesis's fixed tpour = 0.52 s, and relaxation until rest "
+              "(RelaxPolicy(mode='rest'), 0.52 s the bound).", "",
+              "| quantity | fixed | until rest | taps where the difference is within the combined 95 % CI |",
+              "| --- | --- | --- | --- |",
+              f"| nu after the last tap | {sf['fixed_last']:.4f} ± {sf['fixed_ci_last']:.4f} | "
+              f"{sf['rest_last']:.4f} ± {sf['rest_ci_last']:.4f} | {sf['within']} of {rel['taps']} |",
+              f"| thesis MSD_y of the last tap x 1e7 / d | {my['fixed_last'] / 0.02 * 1e7:.2f} ± "
+              f"{my['fixed_ci_last'] / 0.02 * 1e7:.2f} | {my['rest_last'] / 0.02 * 1e7:.2f} ± "
+              f"{my['rest_ci_last'] / 0.02 * 1e7:.2f} | {my['within']} of {rel['taps']} |", "",
+              f"Until rest: {100 * rel['rest_fraction']:.0f} % of the relaxations ended at rest, after "
+              f"{rel['relax_time_rest']:.3f} s on average; {rel['steps_ratio']:.2f} times fewer steps and "
+              f"{rel['seconds_ratio']:.2f} times less compute time per tap than the fixed relaxation."]
     kept = ""
     if out.exists():
         old = out.read_text()

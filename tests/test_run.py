@@ -149,10 +149,14 @@ def test_sigkill_at_a_random_moment_then_resume(reference, scene_file, tmp_path)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
     with open_run(path) as r:                   # readable after the crash
-        done = r.n_taps
+        done = r.n_taps                         # finished taps: every one is intact
         assert 3 <= done < N_TAPS
         same_series(series, r.series, done)
-    res = cli("run", "--resume", path, "--taps", N_TAPS - done, "--no-progress")
+        # a kill between a tap's row and its checkpoint leaves the checkpoint one tap behind: the
+        # resume redoes that tap (the taps since the last checkpoint are what a kill may cost)
+        ck_tap = r.checkpoint()[0]
+        assert done - 1 <= ck_tap <= done
+    res = cli("run", "--resume", path, "--taps", N_TAPS - ck_tap, "--no-progress")
     assert res.returncode == 0, res.stderr
     with open_run(path) as r:
         assert r.n_taps == N_TAPS

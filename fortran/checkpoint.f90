@@ -77,11 +77,17 @@ contains
     real(dp), intent(out) :: hr(6, npr), whr(6, N_WALLS, np)
     xo = x; io = img; vo = v; wo = w; fo = f; to = tq; ro = rad
     fi = first(1:n + 1); pa = partner(1:npairs); hd = h_dir(1:npairs)
+    wl = wall_list; whd = wh_dir
+    call pack_histories(hr, whr)
+  end subroutine get_arrays
+
+  !> The real parts of the pair and wall contact histories, packed as get_arrays documents.
+  subroutine pack_histories(hr, whr)
+    real(dp), intent(out) :: hr(6, npairs), whr(6, N_WALLS, n)
     hr(1, :) = h_dmax(1:npairs); hr(2:4, :) = h_s(:, 1:npairs); hr(5, :) = h_tstar(1:npairs)
     hr(6, :) = h_nold(1:npairs)
-    wl = wall_list; whd = wh_dir
     whr(1, :, :) = wh_dmax; whr(2:4, :, :) = wh_s; whr(5, :, :) = wh_tstar; whr(6, :, :) = wh_nold
-  end subroutine get_arrays
+  end subroutine pack_histories
 
   !> Rebuild the state of scene p from the arrays of get_arrays and the scalars of pack_scalars.
   subroutine restore_state(p, np, npr, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd, rs, is, ierr)
@@ -162,9 +168,7 @@ contains
     if (st /= 0) then
       call set_error(ierr, TAPDEM_ERR_ALLOC, 'checkpoint: cannot allocate buffers'); return
     end if
-    hr(1, :) = h_dmax(1:npairs); hr(2:4, :) = h_s(:, 1:npairs); hr(5, :) = h_tstar(1:npairs)
-    hr(6, :) = h_nold(1:npairs)
-    whr(1, :, :) = wh_dmax; whr(2:4, :, :) = wh_s; whr(5, :, :) = wh_tstar; whr(6, :, :) = wh_nold
+    call pack_histories(hr, whr)
     open(newunit=u, file=path // '.tmp', access='stream', form='unformatted', status='replace', iostat=ios)
     if (ios /= 0) then
       call set_error(ierr, TAPDEM_ERR_IO, 'checkpoint: cannot write ' // path // '.tmp'); return

@@ -40,6 +40,9 @@ program tapdem_sim
   integer(ip) :: ierr, np, tap, dir, done, first_tap
   real(dp), allocatable :: x0(:,:), v0(:,:), r0(:)
   integer(i8) :: c0, c1, crate, nmotion
+  ! the state measured once after the pour and after each tap (measure), for the table and the report
+  real(dp) :: m_nu, m_h, m_ke, m_mo
+  integer(ip) :: m_npc, m_nwc
   logical :: have_restart
 
   nargs = command_argument_count()
@@ -91,6 +94,7 @@ program tapdem_sim
     if (ierr /= TAPDEM_OK) call fail()
     first_tap = cyc_label + 1
     call header()
+    call measure()
     call report('restarted')
   else
     np = n_free(p)
@@ -107,6 +111,7 @@ program tapdem_sim
     if (ierr /= TAPDEM_OK) call fail()
     call write_checkpoint_file(prefix // '.restart', ierr)
     if (ierr /= TAPDEM_OK) call fail()
+    call measure()
     call report('settled')
     first_tap = 1
   end if
@@ -130,6 +135,7 @@ program tapdem_sim
     if (ierr /= TAPDEM_OK) call fail()
     call cycle_advance(huge(1_i8), done, ierr)
     if (ierr /= TAPDEM_OK) call fail()
+    call measure()
     call write_tap_line()
     call write_checkpoint_file(prefix // '.restart', ierr)
     if (ierr /= TAPDEM_OK) call fail()
@@ -189,14 +195,17 @@ contains
     if (ios /= 0) call fail_msg('cannot write ' // name)
   end subroutine open_series
 
+  !> bulk nu and fill height, kinetic energy and contact counts of the current state
+  subroutine measure()
+    call bulk_solids_fraction(0.8_dp, m_nu, m_h)
+    call contact_stats(m_npc, m_nwc, m_mo)
+    m_ke = kinetic_energy()
+  end subroutine measure
+
   subroutine write_tap_line()
-    real(dp) :: nu, h, mo
-    integer(ip) :: npc, nwc
-    call bulk_solids_fraction(0.8_dp, nu, h)
-    call contact_stats(npc, nwc, mo)
     write(utap, '(i7,1x,f12.6,1x,f9.6,1x,es13.6,1x,es13.6,1x,i8,1x,f9.6,1x,i1,1x,es11.4,1x,f7.4)') tap, time, &
-         nu, h, kinetic_energy(), cyc_steps, cyc_relax_steps * dt, merge(1, 0, cyc_at_rest), cyc_max_overlap, &
-         real(2 * npc + nwc, dp) / real(n, dp)
+         m_nu, m_h, m_ke, cyc_steps, cyc_relax_steps * dt, merge(1, 0, cyc_at_rest), cyc_max_overlap, &
+         real(2 * m_npc + m_nwc, dp) / real(n, dp)
     flush(utap)
     if (msd_on) then
       write(umsd, '(e14.8,3(1x,e14.8))') time, msd_sum(1), msd_sum(2), msd_sum(3)
@@ -215,22 +224,19 @@ contains
     end if
   end subroutine header
 
+  !> one progress line of the state last measured
   subroutine report(what)
     character(len=*), intent(in) :: what
     character(len=24) :: label
-    real(dp) :: nu, h, mo
-    integer(ip) :: npc, nwc
     call system_clock(c1)
-    call contact_stats(npc, nwc, mo)
-    call bulk_solids_fraction(0.8_dp, nu, h)
     if (what == 'tap') then
       write(label, '(a,i0)') 'tap ', tap
     else
       label = what
     end if
     write(output_unit, '(2x,a12,a,f10.5,a,i10,a,f8.5,a,es11.4,a,i7,a,es10.3,a,f9.2,a)') adjustl(label), ' t ', time, &
-         ' s  steps ', nstep, '  nu ', nu, '  KE ', kinetic_energy(), ' J  contacts ', npc + nwc, &
-         '  max overlap ', mo, ' m  wall ', real(c1 - c0, dp) / real(crate, dp), ' s'
+         ' s  steps ', nstep, '  nu ', m_nu, '  KE ', m_ke, ' J  contacts ', m_npc + m_nwc, &
+         '  max overlap ', m_mo, ' m  wall ', real(c1 - c0, dp) / real(crate, dp), ' s'
     flush(output_unit)
   end subroutine report
 

@@ -393,7 +393,7 @@ class Run:
     # ------------------------------------------------------------------ storage
 
     def _snapshot(self, tap: int) -> None:
-        st = _backend_state(self.sim)
+        st = self.sim._state()
         arrays = {"positions": st["unwrapped_positions"], "radii": st["radii"], "velocities": st["velocities"]}
         if self.options.voronoi:
             from .analysis.packing import voronoi_solids_fraction
@@ -416,12 +416,6 @@ class Run:
 
     def __exit__(self, *exc):
         self.close()
-
-
-def _backend_state(sim: Simulation) -> dict:
-    from . import _backend
-    sim._live()
-    return _backend.get_state(sim.n_particles)
 
 
 def _expected_steps(sim: Simulation, cp: dict) -> int:

@@ -307,10 +307,10 @@ class Simulation:
         t_relax = self._scene.relaxation_time if relax_time is None else float(relax_time)
         if not (math.isfinite(t_relax) and t_relax >= 0):
             raise InputError(f"relax_time: must be >= 0 s, got {relax_time!r}")
-        if not self._history:
-            self._history.append(self.unwrapped_positions)
-        _backend.msd(enable=1 if self._scene.msd else 0, reset=True)
         start = self.unwrapped_positions
+        if not self._history:
+            self._history.append(start)
+        _backend.msd(enable=1 if self._scene.msd else 0, reset=True)
         rebuilds = _backend.scalars()["table_rebuilds"]
         self._begin_cycle(number, TAP_DIRECTION_CODES[direction], float(g), relax, t_relax)
         self._cycle.update(kind="tap", start=start, rebuilds=rebuilds)
@@ -354,9 +354,9 @@ class Simulation:
         """Measure the finished tap or pour and return its record."""
         self._live()
         cyc = self._cycle
-        if cyc is None or _backend.cycle_state()["phase"] != 3:
+        st = _backend.cycle_state() if cyc is not None else None
+        if st is None or st["phase"] != 3:
             raise StateError("finish: no finished tap or pour; advance() it until it returns True")
-        st = _backend.cycle_state()
         sc = _backend.scalars()
         state = _backend.get_state(self._n)
         from .analysis.packing import bulk_packing

@@ -117,9 +117,11 @@ def _small_bed(**changes) -> Scene:
 def tapped_bed(p: int, seed: int = 3, taps: int = 2) -> dict | None:
     """A 144-sphere bed poured and tapped at Gamma = 3 with steps per collision p: the largest overlap
     seen (fraction of R), nu after the taps, and compute seconds per tap."""
+    from .errors import InputError
+
     try:
         scene = _small_bed(steps_per_collision=p)
-    except Exception:
+    except InputError:                          # p below the stability limit: refused up front
         return None
     sim = Simulation(scene)
     sim.pour(seed=seed)
@@ -137,7 +139,6 @@ def search_study(search: float, seed: int = 3, audit_every: int = 200) -> dict:
     scene = _small_bed(search_distance=search)
     sim = Simulation(scene)
     sim.pour(seed=seed)
-    rebuilds0 = sim.scalars()["table_rebuilds"]
     sim.begin_tap(relax=RelaxPolicy())
     missed, audits, pairs, seconds = 0, 0, [], 0.0
     done = False
@@ -152,8 +153,7 @@ def search_study(search: float, seed: int = 3, audit_every: int = 200) -> dict:
     rec = sim.finish()
     sim.close()
     return {"search": search, "rebuilds": int(rec.table_rebuilds), "pairs": float(np.mean(pairs)),
-            "seconds": seconds, "missed": missed, "audits": audits,
-            "rebuilds_total": int(rec.table_rebuilds), "rebuilds_before": int(rebuilds0)}
+            "seconds": seconds, "missed": missed, "audits": audits}
 
 
 def _ensemble(scene: Scene, out: str, realizations: int, taps: int, options=None):

@@ -13,6 +13,10 @@ endif
 # between its modules (contact kernels, minimum image) instead of assuming they may be interposed.
 # With b_lto (default_options) this inlines across files.
 add_project_arguments('-fno-semantic-interposition', language: 'fortran')
+# Floating-point operations never trap in tapdem (no FP exceptions are enabled), so the compiler
+# may evaluate both sides of a select: this lets gfortran vectorise the pair kernel's branch-free
+# contact laws (fortran/pair_kernel.f90). Rounding is unchanged.
+add_project_arguments('-fno-trapping-math', language: 'fortran')
 
 py = import('python').find_installation(pure: false)
 py_dep = py.dependency()
@@ -33,7 +37,7 @@ omp = dependency('openmp', required: get_option('openmp'))
 # One static library: the whole Fortran core.
 core_sources = files(
   'fortran/kinds.f90', 'fortran/errors.f90', 'fortran/params.f90', 'fortran/namelist_io.f90',
-  'fortran/state.f90', 'fortran/contact_law.f90', 'fortran/neighbours.f90', 'fortran/forces.f90',
+  'fortran/state.f90', 'fortran/contact_law.f90', 'fortran/pair_kernel.f90', 'fortran/neighbours.f90', 'fortran/forces.f90',
   'fortran/boundaries.f90', 'fortran/integ2.f90', 'fortran/observables.f90', 'fortran/protocol.f90',
   'fortran/tapcycle.f90', 'fortran/checkpoint.f90', 'fortran/api.f90')
 core_lib = static_library('tapdemcore', core_sources, dependencies: omp)

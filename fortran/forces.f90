@@ -1,10 +1,12 @@
 !> Force evaluation: the pair loop over the Verlet table and the wall contacts, both calling the
-!> kernels of tapdem_contact_law. Only what the scene needs is evaluated: no tangential law or
+!> kernels of tapdem_contact_law (the reference path) or the fused pair kernel of
+!> tapdem_pair_kernel (the default: the same laws, arranged for speed). Only what the scene needs is evaluated: no tangential law or
 !> torques when every friction coefficient is zero, no lateral walls when they are periodic.
 module tapdem_forces
   use tapdem_kinds, only: dp, ip
   use tapdem_state
   use tapdem_contact_law, only: normal_force, tangential_force
+  use tapdem_pair_kernel, only: pair_forces
   use tapdem_neighbours
   implicit none
   private
@@ -16,14 +18,36 @@ contains
   !> relative velocity into the slip increment (dt during stepping, 0 at setup).
   subroutine compute_forces(slip_dt)
     real(dp), intent(in) :: slip_dt
-    integer(ip) :: i, j, a, k, q
-    real(dp) :: xi(3), ri, d(3), r2, rs, r, delta, nrm(3), fn, fc(3), vc(3), ds(3), s(3), lev(3)
+    integer(ip) :: i, k, q
     logical :: tang
 
     tang = tangential_model()
+    if (fast_kernel .and. allocated(partner)) then
+      call pair_forces(n, npairs, first, partner, x, v, w, rad, f, tq, h_dmax, h_s, h_tstar, h_nold, h_dir, &
+                       box, periodic, k1, unl, slope_mode, slope, kt0, mu, gexp, slip_dt, tang)
+    else
+      call reference_pair_forces(slip_dt, tang)
+    end if
+
+    do k = 1, N_WALLS
+      if (.not. wall_active(k)) cycle
+      do q = 1, wall_count(k)
+        i = wall_list(q, k)
+        call wall_contact(k, i, slip_dt, tang)
+      end do
+    end do
+  end subroutine compute_forces
+
+  !> The pair loop through the scalar kernels of tapdem_contact_law: the reference that
+  !> tapdem_pair_kernel is tested against (api_set_kernel).
+  subroutine reference_pair_forces(slip_dt, tang)
+    real(dp), intent(in) :: slip_dt
+    logical, intent(in) :: tang
+    integer(ip) :: i, j, a
+    real(dp) :: xi(3), ri, d(3), r2, rs, r, delta, nrm(3), fn, fc(3), vc(3), ds(3), s(3), lev(3)
+
     f = 0.0_dp
     if (tang) tq = 0.0_dp
-
     do i = 1, n
       xi = x(:, i)
       ri = rad(i)
@@ -62,15 +86,7 @@ contains
         f(:, j) = f(:, j) - fc
       end do
     end do
-
-    do k = 1, N_WALLS
-      if (.not. wall_active(k)) cycle
-      do q = 1, wall_count(k)
-        i = wall_list(q, k)
-        call wall_contact(k, i, slip_dt, tang)
-      end do
-    end do
-  end subroutine compute_forces
+  end subroutine reference_pair_forces
 
   !> Overlap and normal (particle -> wall) of sphere i with wall k, and the wall's velocity.
   pure subroutine wall_geometry(k, i, delta, nrm, vw)

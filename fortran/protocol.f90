@@ -7,6 +7,7 @@ module tapdem_protocol
   use tapdem_state
   use tapdem_neighbours, only: build_tables, free_tables, allocate_wall_history, wall_active
   use tapdem_forces, only: compute_forces
+  use tapdem_pair_kernel, only: free_scratch
   use tapdem_boundaries, only: wrap_periodic
   implicit none
   private
@@ -82,6 +83,7 @@ contains
     time = 0.0_dp
     nstep = 0
     shortcuts = .true.               ! a new simulation never inherits a testing switch
+    fast_kernel = .true.
     msd_on = p%msd
     msd_sum = 0.0_dp; msd_steps = 0
     floor_u = 0.0_dp; floor_v = 0.0_dp; wall_u = 0.0_dp; wall_v = 0.0_dp; motion = 0
@@ -162,6 +164,7 @@ contains
   subroutine release_simulation()
     if (allocated(x)) deallocate(x, img, v, w, f, tq, rad, inv_mass, inv_inertia, mass)
     call free_tables()
+    call free_scratch()
     n = 0
     initialised = .false.
   end subroutine release_simulation

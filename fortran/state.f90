@@ -41,6 +41,7 @@ module tapdem_state
   logical, save :: tangential_on = .true.          !< some friction coefficient > 0: tangential law + rotation
   logical, save :: shortcuts = .true.              !< false: evaluate the full model even where it is known zero
   logical, save :: msd_on = .false.
+  logical, save :: fast_kernel = .true.            !< false: the reference pair loop (testing switch)
 
   ! ---- boundary: floor and lateral walls as rigid bodies with a prescribed displacement
   real(dp), save :: floor_u(3) = 0.0_dp            !< floor displacement from rest [m]

@@ -146,7 +146,7 @@ def test_relaxation_until_rest_stops_early_and_the_bed_is_really_at_rest(poured)
 def test_tap_record_matches_the_state(poured):
     sim = restored(poured)
     start = sim.unwrapped_positions
-    rec = sim.tap()
+    rec = sim.tap(relax_time=0.5)              # 0.2 s can leave this small bed still bouncing
     end = sim.unwrapped_positions
     d = end - start
     assert [rec.sq_disp_x, rec.sq_disp_y, rec.sq_disp_z] == pytest.approx(np.mean(d * d, axis=0), rel=1e-12)

@@ -210,6 +210,16 @@ def set_shortcuts(enabled: bool) -> None:
     _api.api_set_shortcuts(int(bool(enabled)))
 
 
+def set_kernel(fused: bool) -> None:
+    _api.api_set_kernel(int(bool(fused)))
+
+
+def cbrt(values: np.ndarray) -> np.ndarray:
+    """The pair kernel's cube root (valid on [2**-126, 2**127]), for its test against libm."""
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    return _api.api_cbrt(values)
+
+
 def check_table() -> tuple[int, int]:
     missed, contacts, ierr = _api.api_check_table()
     check(ierr)

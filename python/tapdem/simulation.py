@@ -569,6 +569,14 @@ class Simulation:
         self._live()
         return _backend.check_table()
 
+    def _set_pair_kernel(self, kernel: str) -> None:
+        """Testing aid: ``"fused"`` (the default, fortran/pair_kernel.f90) or ``"reference"`` (the
+        pair loop through the scalar kernels of fortran/contact_law.f90). The same physics."""
+        if kernel not in ("fused", "reference"):
+            raise ValueError(f"pair kernel: must be 'fused' or 'reference', got {kernel!r}")
+        self._live()
+        _backend.set_kernel(kernel == "fused")
+
     def _set_full_model(self, full: bool) -> None:
         """Testing aid: evaluate the full model even where the scene makes it zero."""
         self._live()

@@ -1,0 +1,334 @@
+!> The pair loop over the Verlet table, written for speed (docs/performance.md, "The pair kernel").
+!>
+!> The same physics as tapdem_contact_law's normal_force and tangential_force (PHYSICS.md 1.2,
+!> 2.3), which remain the reference: `tapdem_forces` runs that scalar path when the reference
+!> kernel is selected, and tests/test_kernel.py checks the two against each other. What differs is
+!> only how the arithmetic is arranged:
+!>   - every array is an explicit-shape dummy argument, so the compiler knows they are contiguous
+!>     and distinct and keeps addresses in registers (module allocatables are reloaded through
+!>     their descriptors at every access);
+!>   - both laws are inlined, and the force and torque on the row's sphere accumulate in registers;
+!>   - the magnitude-preserving projection and the force axis share one square root and one
+!>     division (e_S = S_proj/|S_proj|, then S = |S| e_S);
+!>   - after a reversal the stiffness base is exactly 1, so no power is taken;
+!>   - the Coulomb test compares squares and takes a root only when the contact slides;
+!>   - with gamma = 1/3 the power is a cube root evaluated without libm (cbrt_array, within 1 ulp).
+!> These change the last bits of a force, not the model.
+module tapdem_pair_kernel
+  use tapdem_kinds, only: dp, ip, i8
+  use, intrinsic :: iso_fortran_env, only: sp => real32, i4 => int32
+  implicit none
+  private
+  public :: pair_forces, cbrt_array, free_scratch
+
+  integer, parameter :: LB = 32          !< contacts evaluated together in pass 2
+  real(dp), parameter :: CB_LO = 2.0_dp**(-126), CB_HI = 2.0_dp**127   !< the range of cbrt_array
+
+  ! ---- scratch of the pair kernel: the pairs in contact (and their rows), the pairs just separated
+  integer(ip), allocatable, save :: c_pair(:), c_row(:), s_pair(:)
+
+contains
+
+  subroutine ensure_scratch(m)
+    integer(ip), intent(in) :: m
+    if (allocated(c_pair)) then
+      if (size(c_pair) >= m + 1) return
+      deallocate(c_pair, c_row, s_pair)
+    end if
+    allocate(c_pair(m + m / 4 + 1), c_row(m + m / 4 + 1), s_pair(m + m / 4 + 1))
+  end subroutine ensure_scratch
+
+  subroutine free_scratch()
+    if (allocated(c_pair)) deallocate(c_pair, c_row, s_pair)
+  end subroutine free_scratch
+
+  !> Contact forces and torques of every pair in the table (f and tq are overwritten).
+  !> Two passes: the first runs over the whole table and only measures the gaps, listing the
+  !> pairs in contact and those that have just separated without a branch on either; the second
+  !> evaluates both laws over the contact list, with selects where a branch would go either way
+  !> from step to step in a bed at rest (loading or unloading, the slip's sign, a reversal,
+  !> sticking or sliding).
+  subroutine pair_forces(n, m, first, partner, x, v, w, rad, f, tq, hd, hs, ht, hn, hdir, &
+                         box, per, k1, unl, slope_mode, slope, kt0, mu, gexp, slip_dt, tang)
+    integer(ip), intent(in) :: n, m
+    integer(ip), intent(in) :: first(n + 1), partner(m)
+    real(dp), intent(in) :: x(3, n), v(3, n), w(3, n), rad(n)
+    real(dp), intent(out) :: f(3, n)
+    real(dp), intent(inout) :: tq(3, n)
+    real(dp), intent(inout) :: hd(m), hs(3, m), ht(m), hn(m)
+    integer(ip), intent(inout) :: hdir(m)
+    real(dp), intent(in) :: box(3)
+    logical, intent(in) :: per, slope_mode, tang
+    real(dp), intent(in) :: k1, unl, slope, kt0, mu, gexp, slip_dt
+
+    integer(ip) :: a, k, nc, ns
+    real(dp) :: hx, hz, lx, lz
+    logical :: third
+
+    third = gexp == 1.0_dp / 3.0_dp
+    call ensure_scratch(m)
+    lx = box(1); lz = box(3)
+    hx = 0.5_dp * lx; hz = 0.5_dp * lz
+    f = 0.0_dp
+    if (tang) tq = 0.0_dp
+
+    ! ---- pass 1: gaps over the whole table
+    call gap_pass(n, m, first, partner, x, rad, hd, box, per, c_pair, c_row, s_pair, nc, ns)
+
+    ! ---- geometric separation erases the history (D1)
+    do k = 1, ns
+      a = s_pair(k)
+      hd(a) = 0.0_dp; hs(:, a) = 0.0_dp; ht(a) = 0.0_dp; hn(a) = 0.0_dp; hdir(a) = 0
+    end do
+
+    ! ---- pass 2: the laws over the contacts, LB at a time
+    do k = 1, nc, LB
+      call contact_block(k, min(LB, nc - k + 1))
+    end do
+
+  contains
+
+    !> Contacts k0 .. k0+nl-1 of the list. The lanes are independent, so the compiler overlaps
+    !> (and where it can, vectorises) their long chains of roots and divisions; lanes past nl
+    !> repeat the last contact and are not written back.
+    subroutine contact_block(k0, nl)
+      integer(ip), intent(in) :: k0, nl
+      integer(ip) :: l, kk, i, j, a
+      integer(ip) :: ia(LB), ja(LB), aa(LB)
+      real(dp), dimension(LB) :: ri, rj, d1, d2, d3, r, rinv, delta, n1, n2, n3, fn, fu, dm, k2
+      real(dp), dimension(LB) :: vr1, vr2, vr3, wi1, wi2, wi3, wj1, wj2, wj3
+      real(dp), dimension(LB) :: l1, l2, l3, c1, c2, c3, cn, ds1, ds2, ds3, s1, s2, s3, ss, sn
+      real(dp), dimension(LB) :: p1, p2, p3, pp, smag, e1, e2, e3, tst, no, fmax, dsm2, dpar
+      real(dp), dimension(LB) :: q1, q2, q3, denom, base, kt, spar, snew2, sc, dr, dn, hdn
+      real(dp), dimension(LB) :: fc1, fc2, fc3, cb
+      real(dp), dimension(LB) :: ok, uds
+
+      ! ---- gather
+      do l = 1, LB
+        kk = k0 + min(l, nl) - 1
+        a = c_pair(kk); i = c_row(kk); j = partner(a)
+        ia(l) = i; ja(l) = j; aa(l) = a
+        ri(l) = rad(i); rj(l) = rad(j)
+        d1(l) = x(1, j) - x(1, i); d2(l) = x(2, j) - x(2, i); d3(l) = x(3, j) - x(3, i)
+        dm(l) = hd(a)
+      end do
+      if (per) then
+        do l = 1, LB
+          d1(l) = d1(l) - merge(lx, 0.0_dp, d1(l) > hx) + merge(lx, 0.0_dp, d1(l) < -hx)
+          d3(l) = d3(l) - merge(lz, 0.0_dp, d3(l) > hz) + merge(lz, 0.0_dp, d3(l) < -hz)
+        end do
+      end if
+
+      ! ---- Walton-Braun normal force (PHYSICS.md 1.2)
+      do l = 1, LB
+        r(l) = sqrt(d1(l) * d1(l) + d2(l) * d2(l) + d3(l) * d3(l))
+        rinv(l) = 1.0_dp / r(l)
+        delta(l) = (ri(l) + rj(l)) - r(l)
+        n1(l) = d1(l) * rinv(l); n2(l) = d2(l) * rinv(l); n3(l) = d3(l) * rinv(l)
+      end do
+      if (slope_mode) then
+        do l = 1, LB
+          k2(l) = k1 + slope * k1 * dm(l)
+          fu(l) = max(0.0_dp, k2(l) * (delta(l) - dm(l) * (1.0_dp - k1 / k2(l))))
+        end do
+      else
+        do l = 1, LB
+          fu(l) = max(0.0_dp, k1 * (delta(l) - dm(l) * unl) / (1.0_dp - unl))
+        end do
+      end if
+      do l = 1, LB
+        fn(l) = merge(k1 * delta(l), fu(l), delta(l) >= dm(l))
+        hdn(l) = max(delta(l), dm(l))
+        fc1(l) = -fn(l) * n1(l); fc2(l) = -fn(l) * n2(l); fc3(l) = -fn(l) * n3(l)
+      end do
+
+      if (.not. tang) then
+        do l = 1, nl
+          i = ia(l); j = ja(l)
+          hd(aa(l)) = hdn(l)
+          f(1, i) = f(1, i) + fc1(l); f(2, i) = f(2, i) + fc2(l); f(3, i) = f(3, i) + fc3(l)
+          f(1, j) = f(1, j) - fc1(l); f(2, j) = f(2, j) - fc2(l); f(3, j) = f(3, j) - fc3(l)
+        end do
+        return
+      end if
+
+      do l = 1, LB
+        i = ia(l); j = ja(l); a = aa(l)
+        vr1(l) = v(1, j) - v(1, i); vr2(l) = v(2, j) - v(2, i); vr3(l) = v(3, j) - v(3, i)
+        wi1(l) = w(1, i); wi2(l) = w(2, i); wi3(l) = w(3, i)
+        wj1(l) = w(1, j); wj2(l) = w(2, j); wj3(l) = w(3, j)
+        s1(l) = hs(1, a); s2(l) = hs(2, a); s3(l) = hs(3, a)
+        tst(l) = ht(a); no(l) = hn(a); dr(l) = real(hdir(a), dp)
+      end do
+
+      do l = 1, LB
+        ! ---- slip of j's contact point relative to i's, lever arm R (D4; PHYSICS.md 2.3 step 3)
+        l1(l) = rj(l) * wj1(l) + ri(l) * wi1(l)
+        l2(l) = rj(l) * wj2(l) + ri(l) * wi2(l)
+        l3(l) = rj(l) * wj3(l) + ri(l) * wi3(l)
+        c1(l) = vr1(l) - (l2(l) * n3(l) - l3(l) * n2(l))
+        c2(l) = vr2(l) - (l3(l) * n1(l) - l1(l) * n3(l))
+        c3(l) = vr3(l) - (l1(l) * n2(l) - l2(l) * n1(l))
+        cn(l) = c1(l) * n1(l) + c2(l) * n2(l) + c3(l) * n3(l)
+        ds1(l) = (c1(l) - cn(l) * n1(l)) * slip_dt
+        ds2(l) = (c2(l) - cn(l) * n2(l)) * slip_dt
+        ds3(l) = (c3(l) - cn(l) * n3(l)) * slip_dt
+        ! ---- Walton's tangential law (steps 2-8)
+        ! 2. into the tangent plane, magnitude kept: S = |S| e_S with e_S = S_proj/|S_proj|
+        ss(l) = s1(l) * s1(l) + s2(l) * s2(l) + s3(l) * s3(l)
+        sn(l) = s1(l) * n1(l) + s2(l) * n2(l) + s3(l) * n3(l)
+        p1(l) = s1(l) - sn(l) * n1(l); p2(l) = s2(l) - sn(l) * n2(l); p3(l) = s3(l) - sn(l) * n3(l)
+        pp(l) = p1(l) * p1(l) + p2(l) * p2(l) + p3(l) * p3(l)
+        smag(l) = merge(sqrt(ss(l)), 0.0_dp, pp(l) > 0.0_dp)
+        sc(l) = 1.0_dp / sqrt(merge(pp(l), 1.0_dp, pp(l) > 0.0_dp))
+        e1(l) = p1(l) * sc(l); e2(l) = p2(l) * sc(l); e3(l) = p3(l) * sc(l)
+        ! 4. T* follows N (D3)
+        tst(l) = merge(tst(l) * (fn(l) / merge(no(l), 1.0_dp, no(l) > 0.0_dp)), tst(l), no(l) > 0.0_dp)
+        fmax(l) = mu * fn(l)
+        ! 5. no force yet: the slip sets the axis
+        dsm2(l) = ds1(l) * ds1(l) + ds2(l) * ds2(l) + ds3(l) * ds3(l)
+        ! uds = 1: the axis comes from the slip; ok = 1: the contact carries a tangential force
+        ! (nested selects: a vectorisable form of .and. and .or.)
+        uds(l) = merge(0.0_dp, merge(1.0_dp, 0.0_dp, dsm2(l) > 0.0_dp), pp(l) > 0.0_dp)
+        ok(l) = merge(merge(1.0_dp, uds(l), pp(l) > 0.0_dp), 0.0_dp, fn(l) > 0.0_dp)
+        sc(l) = 1.0_dp / sqrt(merge(dsm2(l), 1.0_dp, uds(l) > 0.0_dp))
+        e1(l) = merge(ds1(l) * sc(l), e1(l), uds(l) > 0.0_dp)
+        e2(l) = merge(ds2(l) * sc(l), e2(l), uds(l) > 0.0_dp)
+        e3(l) = merge(ds3(l) * sc(l), e3(l), uds(l) > 0.0_dp)
+        tst(l) = merge(0.0_dp, tst(l), uds(l) > 0.0_dp); dr(l) = merge(0.0_dp, dr(l), uds(l) > 0.0_dp)
+        dpar(l) = ds1(l) * e1(l) + ds2(l) * e2(l) + ds3(l) * e3(l)
+        q1(l) = ds1(l) - dpar(l) * e1(l); q2(l) = ds2(l) - dpar(l) * e2(l); q3(l) = ds3(l) - dpar(l) * e3(l)
+        ! 6. branch; a reversal sets T* = T
+        dn(l) = merge(1.0_dp, merge(-1.0_dp, dr(l), dpar(l) < 0.0_dp), dpar(l) > 0.0_dp)
+        tst(l) = merge(smag(l), tst(l), dr(l) * dn(l) < 0.0_dp)    ! dn = -dr /= 0
+        dr(l) = dn(l)
+        denom(l) = fmax(l) - dn(l) * tst(l)
+        base(l) = 1.0_dp - dn(l) * (smag(l) - tst(l)) / merge(denom(l), 1.0_dp, denom(l) > 0.0_dp)
+      end do
+
+      if (third) then
+        do l = 1, LB
+          cb(l) = min(max(base(l), CB_LO), CB_HI)
+        end do
+        call cbrt_array(LB, cb, kt)
+        do l = 1, LB
+          kt(l) = merge(kt0 * kt(l), 0.0_dp, base(l) > 0.0_dp .and. denom(l) > 0.0_dp)
+        end do
+        do l = 1, LB                             ! bases the cube root does not cover (none seen)
+          if (base(l) > 0.0_dp .and. denom(l) > 0.0_dp .and. (base(l) < CB_LO .or. base(l) > CB_HI)) &
+            kt(l) = kt0 * base(l)**gexp
+        end do
+      else
+        do l = 1, LB
+          kt(l) = merge(kt0 * max(base(l), 0.0_dp)**gexp, 0.0_dp, denom(l) > 0.0_dp)
+        end do
+      end if
+
+      do l = 1, LB
+        ! 7. update; sideways with k_t0
+        spar(l) = smag(l) + kt(l) * dpar(l)
+        s1(l) = spar(l) * e1(l) + kt0 * q1(l)
+        s2(l) = spar(l) * e2(l) + kt0 * q2(l)
+        s3(l) = spar(l) * e3(l) + kt0 * q3(l)
+        tst(l) = merge(-tst(l), tst(l), spar(l) < 0.0_dp)
+        dr(l) = merge(-dr(l), dr(l), spar(l) < 0.0_dp)
+        ! 8. Coulomb limit
+        snew2(l) = s1(l) * s1(l) + s2(l) * s2(l) + s3(l) * s3(l)
+        sc(l) = merge(fmax(l) / sqrt(merge(snew2(l), 1.0_dp, snew2(l) > fmax(l) * fmax(l))), 1.0_dp, &
+                      snew2(l) > fmax(l) * fmax(l))
+        ! a force-separated contact keeps no tangential state (without an axis, ds = 0: T* and
+        ! the branch are left as they were)
+        sc(l) = sc(l) * ok(l)
+        s1(l) = s1(l) * sc(l); s2(l) = s2(l) * sc(l); s3(l) = s3(l) * sc(l)
+        tst(l) = merge(tst(l), 0.0_dp, fn(l) > 0.0_dp); dr(l) = merge(dr(l), 0.0_dp, fn(l) > 0.0_dp)
+        fc1(l) = fc1(l) + s1(l); fc2(l) = fc2(l) + s2(l); fc3(l) = fc3(l) + s3(l)
+        ! tau_i = R_i n x S, tau_j = R_j n x S (step 9)
+        l1(l) = n2(l) * s3(l) - n3(l) * s2(l)
+        l2(l) = n3(l) * s1(l) - n1(l) * s3(l)
+        l3(l) = n1(l) * s2(l) - n2(l) * s1(l)
+      end do
+
+      ! ---- scatter
+      do l = 1, nl
+        i = ia(l); j = ja(l); a = aa(l)
+        hd(a) = hdn(l)
+        hs(1, a) = s1(l); hs(2, a) = s2(l); hs(3, a) = s3(l)
+        ht(a) = tst(l); hdir(a) = nint(dr(l), ip); hn(a) = fn(l)
+        f(1, i) = f(1, i) + fc1(l); f(2, i) = f(2, i) + fc2(l); f(3, i) = f(3, i) + fc3(l)
+        f(1, j) = f(1, j) - fc1(l); f(2, j) = f(2, j) - fc2(l); f(3, j) = f(3, j) - fc3(l)
+        tq(1, i) = tq(1, i) + ri(l) * l1(l); tq(2, i) = tq(2, i) + ri(l) * l2(l); tq(3, i) = tq(3, i) + ri(l) * l3(l)
+        tq(1, j) = tq(1, j) + rj(l) * l1(l); tq(2, j) = tq(2, j) + rj(l) * l2(l); tq(3, j) = tq(3, j) + rj(l) * l3(l)
+      end do
+    end subroutine contact_block
+  end subroutine pair_forces
+
+  !> Pass 1 of pair_forces: the pairs of the table in contact (c_pair, with their rows c_row; nc
+  !> of them) and those that have just separated with a history to erase (s_pair, ns of them).
+  !> Both lists are written without a branch: each pair is stored in the next free slot, which
+  !> advances only if the pair belongs there.
+  subroutine gap_pass(n, m, first, partner, x, rad, hd, box, per, c_pair, c_row, s_pair, nc, ns)
+    integer(ip), intent(in) :: n, m
+    integer(ip), intent(in) :: first(n + 1), partner(m)
+    real(dp), intent(in) :: x(3, n), rad(n), hd(m), box(3)
+    logical, intent(in) :: per
+    integer(ip), intent(inout) :: c_pair(m + 1), c_row(m + 1), s_pair(m + 1)
+    integer(ip), intent(out) :: nc, ns
+    integer(ip) :: i, j, a
+    real(dp) :: xi1, xi2, xi3, ri, d1, d2, d3, r2, rs, hx, hz, lx, lz
+    logical :: touch
+    lx = box(1); lz = box(3)
+    hx = 0.5_dp * lx; hz = 0.5_dp * lz
+    nc = 0; ns = 0
+    do i = 1, n
+      xi1 = x(1, i); xi2 = x(2, i); xi3 = x(3, i)
+      ri = rad(i)
+      do a = first(i), first(i + 1) - 1
+        j = partner(a)
+        d1 = x(1, j) - xi1; d2 = x(2, j) - xi2; d3 = x(3, j) - xi3
+        if (per) then
+          d1 = d1 - merge(lx, 0.0_dp, d1 > hx) + merge(lx, 0.0_dp, d1 < -hx)
+          d3 = d3 - merge(lz, 0.0_dp, d3 > hz) + merge(lz, 0.0_dp, d3 < -hz)
+        end if
+        r2 = d1 * d1 + d2 * d2 + d3 * d3
+        rs = ri + rad(j)
+        touch = r2 < rs * rs
+        c_pair(nc + 1) = a; c_row(nc + 1) = i
+        nc = nc + merge(1, 0, touch)
+        s_pair(ns + 1) = a
+        ns = ns + merge(1, 0, hd(a) /= 0.0_dp) * merge(0, 1, touch)
+      end do
+    end do
+  end subroutine gap_pass
+
+  !> cs = xs**(1/3) for xs in [2**-126, 2**127] (where a single-precision first guess exists),
+  !> without a libm call and without a branch, so that the loop vectorises: a bit-level first
+  !> guess of x**(-1/3) in single precision, two Newton steps with their second-order term for the
+  !> inverse cube root (no division), and one Newton step on the cube root itself. Within 1 ulp of
+  !> the correctly rounded value (tests/test_kernel.py checks it against libm's pow). Outside that
+  !> range the caller uses pow.
+  pure subroutine cbrt_array(m, xs, cs)
+    integer(ip), intent(in) :: m
+    real(dp), intent(in) :: xs(m)
+    real(dp), intent(out) :: cs(m)
+    ! bits(x**(-1/3)) ~ (4/3) bits(1) - bits(x)/3, the constant tuned over the mantissa: within
+    ! 3.4 % of x**(-1/3); each step below cubes the error (2.0e-4, then 3.6e-11); the last step
+    ! on the cube root brings it to rounding.
+    integer(i4), parameter :: MAGIC = 1419915818_i4     ! z'54A2322A'
+    integer(ip) :: l
+    integer(i4) :: b
+    real(dp) :: x, r, h, c
+    do l = 1, m
+      x = xs(l)
+      b = transfer(real(x, sp), b)
+      b = MAGIC - b / 3_i4
+      r = real(transfer(b, 1.0_sp), dp)
+      h = 1.0_dp - x * (r * r * r)
+      r = r + r * h * (1.0_dp / 3.0_dp + h * (2.0_dp / 9.0_dp))
+      h = 1.0_dp - x * (r * r * r)
+      r = r + r * h * (1.0_dp / 3.0_dp + h * (2.0_dp / 9.0_dp))
+      c = x * (r * r)
+      cs(l) = c - (c * c * c - x) * (r * r) * (1.0_dp / 3.0_dp)
+    end do
+  end subroutine cbrt_array
+
+end module tapdem_pair_kernel

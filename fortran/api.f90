@@ -7,12 +7,12 @@ module tapdem_api
   use tapdem_params
   use tapdem_namelist_io
   use tapdem_state, only: prm, initialised, n, x, img, v, w, f, tq, rad, dt, time, nstep, box, msd_on, msd_sum, &
-                          msd_steps, n_rebuilds, shortcuts, fast_kernel, floor_u, wall_u, motion, boundary_work
+                          msd_steps, n_rebuilds, shortcuts, fast_kernel, inner_list, floor_u, wall_u, motion, boundary_work
   use tapdem_neighbours, only: npairs, count_missed_contacts
   use tapdem_integ2, only: integrate
   use tapdem_boundaries, only: start_tap_motion
   use tapdem_contact_law, only: tangential_force
-  use tapdem_pair_kernel, only: cbrt_array
+  use tapdem_pair_kernel, only: cbrt_array, inner_stats
   use tapdem_observables
   use tapdem_protocol
   use tapdem_cycle
@@ -23,7 +23,8 @@ module tapdem_api
   private
   public :: api_parse, api_error_message, api_get_real, api_get_int, api_get_str, api_names, api_time_step, &
             api_stability, api_lattice, api_setup, api_step, api_get_state, api_get_forces, api_scalars, &
-            api_start_tap, api_msd, api_set_shortcuts, api_set_kernel, api_cbrt, api_check_table, &
+            api_start_tap, api_msd, api_set_shortcuts, api_set_kernel, api_set_inner_list, api_inner_list_stats, &
+            api_cbrt, api_check_table, &
             api_tangential_path, api_release, &
             api_num_particles, api_clocks, api_pour, api_cycle_begin, api_cycle_advance, api_cycle_state, &
             api_checkpoint_size, api_checkpoint_get, api_checkpoint_set, api_bulk_solids_fraction
@@ -250,6 +251,20 @@ contains
     integer(ip), intent(in) :: flag
     fast_kernel = flag /= 0
   end subroutine api_set_kernel
+
+  !> Fused kernel only: 1 gaps over the inner list (default), 0 over the whole Verlet table at
+  !> every step. Bit for bit the same forces; tests compare the two.
+  subroutine api_set_inner_list(flag)
+    integer(ip), intent(in) :: flag
+    inner_list = flag /= 0
+  end subroutine api_set_inner_list
+
+  !> The fused kernel's inner list: its length (-1 when none is in use) and the lists made so far.
+  subroutine api_inner_list_stats(length, made)
+    integer(ip), intent(out) :: length
+    integer(i8), intent(out) :: made
+    call inner_stats(length, made)
+  end subroutine api_inner_list_stats
 
   !> x**(1/3) by the pair kernel's cube root, for x in [2**-126, 2**127] (its test against libm).
   subroutine api_cbrt(xs, m, cs)

@@ -12,6 +12,10 @@ module tapdem_forces
   private
   public :: compute_forces, wall_geometry
 
+  !> Inner skin of the pair kernel's inner list, as a fraction of the search distance (0.25: for
+  !> the thesis's 0.4 d that is 0.1 d, LAMMPS's usual skin). docs/performance.md.
+  real(dp), parameter :: INNER_SKIN_FRACTION = 0.25_dp
+
 contains
 
   !> Contact forces and torques at the current positions. `slip_dt` multiplies the half-step
@@ -24,7 +28,8 @@ contains
     tang = tangential_model()
     if (fast_kernel .and. allocated(partner)) then
       call pair_forces(n, npairs, first, partner, x, v, w, rad, f, tq, h_dmax, h_s, h_tstar, h_nold, h_dir, &
-                       box, periodic, k1, unl, slope_mode, slope, kt0, mu, gexp, slip_dt, tang)
+                       box, periodic, k1, unl, slope_mode, slope, kt0, mu, gexp, slip_dt, tang, &
+                       merge(INNER_SKIN_FRACTION * prm%search_distance, 0.0_dp, inner_list))
     else
       call reference_pair_forces(slip_dt, tang)
     end if

@@ -14,6 +14,7 @@ module tapdem_integ2
   use tapdem_state
   use tapdem_neighbours, only: build_tables
   use tapdem_forces, only: compute_forces
+  use tapdem_pair_kernel, only: note_step_displacement
   use tapdem_boundaries, only: advance_boundaries, wrap_periodic
   implicit none
   private
@@ -58,6 +59,7 @@ contains
       call wrap_periodic()
       dmax = max(sqrt(d2max), dbound)
       acc_disp = acc_disp + dmax
+      call note_step_displacement(dmax)
       if (acc_disp > half_search - dmax) then
         call build_tables(ierr)
         if (ierr /= TAPDEM_OK) return

@@ -8,6 +8,7 @@ module tapdem_neighbours
   use tapdem_kinds, only: dp, ip
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_ALLOC, set_error
   use tapdem_state
+  use tapdem_pair_kernel, only: invalidate_inner, inner_pairs
   implicit none
   private
   public :: build_tables, free_tables, min_image, count_missed_contacts, pair_overlap
@@ -229,6 +230,7 @@ contains
     end do
     n_rebuilds = n_rebuilds + 1
     acc_disp = 0.0_dp
+    call invalidate_inner()             ! the pair indices of the inner list are the old table's
   end subroutine build_tables
 
   !> Gap between sphere i and wall k (negative = overlap) [m].
@@ -270,13 +272,22 @@ contains
     end do
   end subroutine neighbour_offsets
 
-  !> O(N^2) check of the tables: contacts (overlap > 0) that the Verlet table or a wall list lacks.
+  !> O(N^2) check of the tables: contacts (overlap > 0) that the Verlet table, the pair kernel's
+  !> inner list (when it is in use) or a wall list lacks.
   subroutine count_missed_contacts(missed, contacts)
     integer(ip), intent(out) :: missed, contacts
-    integer(ip) :: i, j, k, a
+    integer(ip) :: i, j, k, a, q, n_in
+    integer(ip), allocatable :: inner(:)
+    logical, allocatable :: in_inner(:)
     real(dp) :: d(3), r2
     logical :: found
     missed = 0; contacts = 0
+    call inner_pairs(inner, n_in)
+    allocate(in_inner(npairs))
+    in_inner = n_in < 0 .or. .not. (fast_kernel .and. inner_list)
+    do q = 1, max(n_in, 0)
+      in_inner(inner(q)) = .true.
+    end do
     do i = 1, n
       do j = i + 1, n
         d = x(:, j) - x(:, i)
@@ -286,7 +297,7 @@ contains
           contacts = contacts + 1
           found = .false.
           do a = first(i), first(i + 1) - 1
-            if (partner(a) == j) found = .true.
+            if (partner(a) == j) found = in_inner(a)
           end do
           if (.not. found) missed = missed + 1
         end if

@@ -19,7 +19,8 @@ module tapdem_pair_kernel
   use, intrinsic :: iso_fortran_env, only: sp => real32, i4 => int32
   implicit none
   private
-  public :: pair_forces, cbrt_array, free_scratch
+  public :: pair_forces, cbrt_array, free_scratch, invalidate_inner, note_step_displacement, inner_pairs, &
+            inner_stats
 
   integer, parameter :: LB = 32          !< contacts evaluated together in pass 2
   real(dp), parameter :: CB_LO = 2.0_dp**(-126), CB_HI = 2.0_dp**127   !< the range of cbrt_array
@@ -27,20 +28,64 @@ module tapdem_pair_kernel
   ! ---- scratch of the pair kernel: the pairs in contact (and their rows), the pairs just separated
   integer(ip), allocatable, save :: c_pair(:), c_row(:), s_pair(:)
 
+  ! ---- the inner list: the pairs of the Verlet table closer than the inner skin when it was
+  ! made (in table order, with their rows). No pair outside it can touch while the accumulated
+  ! largest displacement since then stays below half the inner skin.
+  integer(ip), allocatable, save :: in_pair(:), in_row(:)
+  integer(ip), save :: n_in = 0
+  logical, save :: inner_valid = .false.
+  real(dp), save :: inner_acc = 0.0_dp        !< sum of the steps' largest displacements since [m]
+  integer(i8), save :: inner_made = 0         !< inner lists made (diagnostic)
+
 contains
 
   subroutine ensure_scratch(m)
     integer(ip), intent(in) :: m
     if (allocated(c_pair)) then
       if (size(c_pair) >= m + 1) return
-      deallocate(c_pair, c_row, s_pair)
+      deallocate(c_pair, c_row, s_pair, in_pair, in_row)
     end if
     allocate(c_pair(m + m / 4 + 1), c_row(m + m / 4 + 1), s_pair(m + m / 4 + 1))
+    allocate(in_pair(m + m / 4 + 1), in_row(m + m / 4 + 1))
+    inner_valid = .false.
   end subroutine ensure_scratch
 
   subroutine free_scratch()
     if (allocated(c_pair)) deallocate(c_pair, c_row, s_pair)
+    if (allocated(in_pair)) deallocate(in_pair, in_row)
+    inner_valid = .false.
   end subroutine free_scratch
+
+  !> The Verlet table or the positions changed other than by a step: remake the inner list.
+  subroutine invalidate_inner()
+    inner_valid = .false.
+  end subroutine invalidate_inner
+
+  !> The largest displacement of a particle or boundary in the step just taken [m].
+  subroutine note_step_displacement(dmax)
+    real(dp), intent(in) :: dmax
+    inner_acc = inner_acc + dmax
+  end subroutine note_step_displacement
+
+  !> Length of the inner list (-1: none in use) and how many lists have been made.
+  subroutine inner_stats(length, made)
+    integer(ip), intent(out) :: length
+    integer(i8), intent(out) :: made
+    length = merge(n_in, -1_ip, inner_valid)
+    made = inner_made
+  end subroutine inner_stats
+
+  !> Pair indices of the inner list (for the audit); n_out = -1 when there is none.
+  subroutine inner_pairs(list, n_out)
+    integer(ip), allocatable, intent(out) :: list(:)
+    integer(ip), intent(out) :: n_out
+    if (.not. inner_valid) then
+      n_out = -1; allocate(list(0)); return
+    end if
+    n_out = n_in
+    allocate(list(n_in))
+    list = in_pair(1:n_in)
+  end subroutine inner_pairs
 
   !> Contact forces and torques of every pair in the table (f and tq are overwritten).
   !> Two passes: the first runs over the whole table and only measures the gaps, listing the
@@ -49,7 +94,7 @@ contains
   !> from step to step in a bed at rest (loading or unloading, the slip's sign, a reversal,
   !> sticking or sliding).
   subroutine pair_forces(n, m, first, partner, x, v, w, rad, f, tq, hd, hs, ht, hn, hdir, &
-                         box, per, k1, unl, slope_mode, slope, kt0, mu, gexp, slip_dt, tang)
+                         box, per, k1, unl, slope_mode, slope, kt0, mu, gexp, slip_dt, tang, skin_in)
     integer(ip), intent(in) :: n, m
     integer(ip), intent(in) :: first(n + 1), partner(m)
     real(dp), intent(in) :: x(3, n), v(3, n), w(3, n), rad(n)
@@ -60,6 +105,7 @@ contains
     real(dp), intent(in) :: box(3)
     logical, intent(in) :: per, slope_mode, tang
     real(dp), intent(in) :: k1, unl, slope, kt0, mu, gexp, slip_dt
+    real(dp), intent(in) :: skin_in       !< inner skin [m]; 0: no inner list
 
     integer(ip) :: a, k, nc, ns
     real(dp) :: hx, hz, lx, lz
@@ -72,8 +118,18 @@ contains
     f = 0.0_dp
     if (tang) tq = 0.0_dp
 
-    ! ---- pass 1: gaps over the whole table
-    call gap_pass(n, m, first, partner, x, rad, hd, box, per, c_pair, c_row, s_pair, nc, ns)
+    ! ---- pass 1: gaps over the inner list, or over the whole table when the inner list is
+    ! remade (then every pair of the table closer than the inner skin goes into it)
+    if (skin_in > 0.0_dp .and. inner_valid .and. inner_acc < 0.5_dp * skin_in) then
+      call gap_pass_inner(n, m, n_in, in_pair, in_row, partner, x, rad, hd, box, per, &
+                          c_pair, c_row, s_pair, nc, ns)
+    else
+      call gap_pass(n, m, first, partner, x, rad, hd, box, per, max(skin_in, 0.0_dp), &
+                    c_pair, c_row, s_pair, nc, ns, in_pair, in_row, n_in)
+      inner_valid = skin_in > 0.0_dp
+      inner_acc = 0.0_dp
+      if (inner_valid) inner_made = inner_made + 1
+    end if
 
     ! ---- geometric separation erases the history (D1)
     do k = 1, ns
@@ -262,23 +318,25 @@ contains
     end subroutine contact_block
   end subroutine pair_forces
 
-  !> Pass 1 of pair_forces: the pairs of the table in contact (c_pair, with their rows c_row; nc
-  !> of them) and those that have just separated with a history to erase (s_pair, ns of them).
-  !> Both lists are written without a branch: each pair is stored in the next free slot, which
-  !> advances only if the pair belongs there.
-  subroutine gap_pass(n, m, first, partner, x, rad, hd, box, per, c_pair, c_row, s_pair, nc, ns)
+  !> Pass 1 of pair_forces over the whole table: the pairs in contact (c_pair, with their rows
+  !> c_row; nc of them), those that have just separated with a history to erase (s_pair, ns of
+  !> them), and the inner list (in_pair, in_row; ni of them: gap below skin_in). The lists are
+  !> written without a branch: each pair is stored in the next free slot, which advances only if
+  !> the pair belongs there.
+  subroutine gap_pass(n, m, first, partner, x, rad, hd, box, per, skin_in, c_pair, c_row, s_pair, nc, ns, &
+                      in_pair, in_row, ni)
     integer(ip), intent(in) :: n, m
     integer(ip), intent(in) :: first(n + 1), partner(m)
-    real(dp), intent(in) :: x(3, n), rad(n), hd(m), box(3)
+    real(dp), intent(in) :: x(3, n), rad(n), hd(m), box(3), skin_in
     logical, intent(in) :: per
-    integer(ip), intent(inout) :: c_pair(m + 1), c_row(m + 1), s_pair(m + 1)
-    integer(ip), intent(out) :: nc, ns
+    integer(ip), intent(inout) :: c_pair(m + 1), c_row(m + 1), s_pair(m + 1), in_pair(m + 1), in_row(m + 1)
+    integer(ip), intent(out) :: nc, ns, ni
     integer(ip) :: i, j, a
-    real(dp) :: xi1, xi2, xi3, ri, d1, d2, d3, r2, rs, hx, hz, lx, lz
+    real(dp) :: xi1, xi2, xi3, ri, d1, d2, d3, r2, rs, ro, hx, hz, lx, lz
     logical :: touch
     lx = box(1); lz = box(3)
     hx = 0.5_dp * lx; hz = 0.5_dp * lz
-    nc = 0; ns = 0
+    nc = 0; ns = 0; ni = 0
     do i = 1, n
       xi1 = x(1, i); xi2 = x(2, i); xi3 = x(3, i)
       ri = rad(i)
@@ -291,14 +349,49 @@ contains
         end if
         r2 = d1 * d1 + d2 * d2 + d3 * d3
         rs = ri + rad(j)
+        ro = rs + skin_in
         touch = r2 < rs * rs
         c_pair(nc + 1) = a; c_row(nc + 1) = i
         nc = nc + merge(1, 0, touch)
         s_pair(ns + 1) = a
         ns = ns + merge(1, 0, hd(a) /= 0.0_dp) * merge(0, 1, touch)
+        in_pair(ni + 1) = a; in_row(ni + 1) = i
+        ni = ni + merge(1, 0, r2 < ro * ro)
       end do
     end do
   end subroutine gap_pass
+
+  !> Pass 1 of pair_forces over the inner list only (see gap_pass).
+  subroutine gap_pass_inner(n, m, ni, in_pair, in_row, partner, x, rad, hd, box, per, c_pair, c_row, s_pair, nc, ns)
+    integer(ip), intent(in) :: n, m, ni
+    integer(ip), intent(in) :: in_pair(ni), in_row(ni), partner(m)
+    real(dp), intent(in) :: x(3, n), rad(n), hd(m), box(3)
+    logical, intent(in) :: per
+    integer(ip), intent(inout) :: c_pair(m + 1), c_row(m + 1), s_pair(m + 1)
+    integer(ip), intent(out) :: nc, ns
+    integer(ip) :: q, i, j, a
+    real(dp) :: d1, d2, d3, r2, rs, hx, hz, lx, lz
+    logical :: touch
+    lx = box(1); lz = box(3)
+    hx = 0.5_dp * lx; hz = 0.5_dp * lz
+    nc = 0; ns = 0
+    do q = 1, ni
+      a = in_pair(q); i = in_row(q)
+      j = partner(a)
+      d1 = x(1, j) - x(1, i); d2 = x(2, j) - x(2, i); d3 = x(3, j) - x(3, i)
+      if (per) then
+        d1 = d1 - merge(lx, 0.0_dp, d1 > hx) + merge(lx, 0.0_dp, d1 < -hx)
+        d3 = d3 - merge(lz, 0.0_dp, d3 > hz) + merge(lz, 0.0_dp, d3 < -hz)
+      end if
+      r2 = d1 * d1 + d2 * d2 + d3 * d3
+      rs = rad(i) + rad(j)
+      touch = r2 < rs * rs
+      c_pair(nc + 1) = a; c_row(nc + 1) = i
+      nc = nc + merge(1, 0, touch)
+      s_pair(ns + 1) = a
+      ns = ns + merge(1, 0, hd(a) /= 0.0_dp) * merge(0, 1, touch)
+    end do
+  end subroutine gap_pass_inner
 
   !> cs = xs**(1/3) for xs in [2**-126, 2**127] (where a single-precision first guess exists),
   !> without a libm call and without a branch, so that the loop vectorises: a bit-level first

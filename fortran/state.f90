@@ -42,6 +42,7 @@ module tapdem_state
   logical, save :: shortcuts = .true.              !< false: evaluate the full model even where it is known zero
   logical, save :: msd_on = .false.
   logical, save :: fast_kernel = .true.            !< false: the reference pair loop (testing switch)
+  logical, save :: inner_list = .true.             !< fused kernel: gaps over the inner list (testing switch)
 
   ! ---- boundary: floor and lateral walls as rigid bodies with a prescribed displacement
   real(dp), save :: floor_u(3) = 0.0_dp            !< floor displacement from rest [m]

@@ -118,3 +118,31 @@ def test_pair_kernel_choice_is_checked():
     with pytest.raises(ValueError, match="pair kernel"):
         sim._set_pair_kernel("fast")
     sim.close()
+
+
+def test_inner_list_changes_no_bit_and_is_used():
+    """The fused kernel measures gaps only over its inner list (pairs of the Verlet table closer
+    than a quarter of the search distance when the list was made) until the accumulated largest
+    displacement reaches half that skin. Against measuring the whole table at every step: the
+    same trajectory bit for bit through a fall, a landing and a tap, with the list remade many
+    times and far shorter than the table."""
+    scene = _scene(gamma=6.0)
+    runs = []
+    for inner in (True, False):
+        made_before = _backend.inner_list_stats()[1]
+        sim = tapdem.Simulation.on_lattice(scene)
+        sim._set_inner_list(inner)
+        sim.step(20000)
+        sim.start_tap("vertical")
+        sim.step(6000)
+        length, made = _backend.inner_list_stats()
+        made -= made_before
+        pairs = sim.scalars()["table_pairs"]
+        runs.append((sim.positions, sim.velocities, sim.angular_velocities, length, made, pairs,
+                     sim.scalars()["table_rebuilds"]))
+        sim.close()
+    (p1, v1, w1, length, made, pairs, rebuilds), (p0, v0, w0, length0, made0, _, _) = runs
+    assert np.array_equal(p1, p0) and np.array_equal(v1, v0) and np.array_equal(w1, w0)
+    assert length0 == -1 and made0 <= 1             # the table-wide run: only at set-up, before the switch
+    assert 0 < length < 0.8 * pairs
+    assert made > 3 * rebuilds                       # remade between table rebuilds too

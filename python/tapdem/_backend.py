@@ -214,6 +214,16 @@ def set_kernel(fused: bool) -> None:
     _api.api_set_kernel(int(bool(fused)))
 
 
+def set_inner_list(enabled: bool) -> None:
+    _api.api_set_inner_list(int(bool(enabled)))
+
+
+def inner_list_stats() -> tuple[int, int]:
+    """(length of the fused kernel's inner list, -1 if none is in use; lists made so far)."""
+    length, made = _api.api_inner_list_stats()
+    return int(length), int(made)
+
+
 def cbrt(values: np.ndarray) -> np.ndarray:
     """The pair kernel's cube root (valid on [2**-126, 2**127]), for its test against libm."""
     values = np.ascontiguousarray(values, dtype=np.float64)

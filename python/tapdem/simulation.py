@@ -577,6 +577,12 @@ class Simulation:
         self._live()
         _backend.set_kernel(kernel == "fused")
 
+    def _set_inner_list(self, enabled: bool) -> None:
+        """Testing aid: the fused kernel measures the gaps of its inner list (default) or of the
+        whole Verlet table at every step. Bit for bit the same."""
+        self._live()
+        _backend.set_inner_list(enabled)
+
     def _set_full_model(self, full: bool) -> None:
         """Testing aid: evaluate the full model even where the scene makes it zero."""
         self._live()

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .scene import Scene
-from .simulation import Simulation
+from .simulation import RelaxPolicy, Simulation
 
 __all__ = ["run_bench", "settled_bed", "machine_info"]
 
@@ -123,8 +123,21 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
         result["taps_per_hour"] = 3600.0 / seconds
         log(f"one thesis tap cycle ({cycle_steps} steps, fixed tpour): {seconds:.1f} s = "
             f"{3600.0 / seconds:.0f} taps per hour")
+        # the same tap relaxed until rest (tpour the bound), rest and fault checks included
+        sim.step(int(0.3 / sim.dt))
+        t0 = time.perf_counter()
+        rec = sim.tap(relax=RelaxPolicy(mode="rest"))
+        seconds = time.perf_counter() - t0
+        result["tap_cycle_rest_seconds"] = seconds
+        result["tap_cycle_rest_relax_time"] = rec.relax_time
+        result["tap_cycle_rest_reached_rest"] = bool(rec.at_rest)
+        result["taps_per_hour_until_rest"] = 3600.0 / seconds
+        log(f"the same tap relaxed until rest: at rest after {rec.relax_time:.3f} s "
+            f"({'reached' if rec.at_rest else 'not reached within tpour'}), {rec.steps} steps, "
+            f"{seconds:.1f} s = {3600.0 / seconds:.0f} taps per hour")
     else:
         result["taps_per_hour"] = None
+        result["taps_per_hour_until_rest"] = None
     result["machine"] = machine_info()
     sim.close()
     return result
@@ -288,6 +301,12 @@ def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
         lines.append(
             f"| one tap cycle ({result['tap_cycle_steps']} steps) | {result['tap_cycle_seconds']:.1f} s "
             f"= {result['taps_per_hour']:.0f} taps/hour | 1 run |"
+        )
+    if result.get("taps_per_hour_until_rest"):
+        reached = "at rest" if result["tap_cycle_rest_reached_rest"] else "rest not reached"
+        lines.append(
+            f"| the same tap relaxed until rest ({reached} after {result['tap_cycle_rest_relax_time']:.3f} s) | "
+            f"{result['tap_cycle_rest_seconds']:.1f} s = {result['taps_per_hour_until_rest']:.0f} taps/hour | 1 run |"
         )
     text = "\n".join(lines) + "\n"
     p = Path(path)

@@ -26,29 +26,15 @@ contains
     integer(i8), intent(in) :: nsteps
     integer(ip), intent(out) :: ierr
     integer(i8) :: s
-    integer(ip) :: i
-    real(dp) :: dx(3), d2, d2max, dmax, dbound, msd_step(3), half_search
+    real(dp) :: d2max, dmax, dbound, msd_step(3), half_search
     logical :: rot
 
     ierr = TAPDEM_OK
     rot = tangential_model()
     half_search = 0.5_dp * prm%search_distance
     do s = 1, nsteps
-      d2max = 0.0_dp
-      msd_step = 0.0_dp
-      do i = 1, n
-        v(:, i) = v(:, i) + (f(:, i) * inv_mass(i) + grav) * dt
-        dx = v(:, i) * dt
-        x(:, i) = x(:, i) + dx
-        d2 = dx(1)**2 + dx(2)**2 + dx(3)**2
-        if (d2 > d2max) d2max = d2
-        if (msd_on) msd_step = msd_step + dx**2
-      end do
-      if (rot) then
-        do i = 1, n
-          w(:, i) = w(:, i) + tq(:, i) * (inv_inertia(i) * dt)
-        end do
-      end if
+      call kick_drift(n, x, v, f, inv_mass, grav, dt, msd_on, d2max, msd_step)
+      if (rot) call kick_spin(n, w, tq, inv_inertia, dt)
       if (msd_on) then
         msd_sum = msd_sum + msd_step / real(n, dp)
         msd_steps = msd_steps + 1
@@ -71,6 +57,52 @@ contains
       end if
     end do
   end subroutine integrate
+
+  !> Steps 1-2 for the positions: kick, drift, the largest squared displacement and the sums of
+  !> the squared displacements (thesis Eq. 2.8; used only when the MSD is on). Explicit-shape
+  !> arrays, so that the loop vectorises.
+  pure subroutine kick_drift(n, x, v, f, inv_mass, grav, dt, msd, d2max, msd_step)
+    integer(ip), intent(in) :: n
+    logical, intent(in) :: msd
+    real(dp), intent(inout) :: x(3, n), v(3, n)
+    real(dp), intent(in) :: f(3, n), inv_mass(n), grav(3), dt
+    real(dp), intent(out) :: d2max, msd_step(3)
+    integer(ip) :: i
+    real(dp) :: v1, v2, v3, dx1, dx2, dx3, d2, m1, m2, m3
+    d2max = 0.0_dp
+    m1 = 0.0_dp; m2 = 0.0_dp; m3 = 0.0_dp
+    do i = 1, n
+      v1 = v(1, i) + (f(1, i) * inv_mass(i) + grav(1)) * dt
+      v2 = v(2, i) + (f(2, i) * inv_mass(i) + grav(2)) * dt
+      v3 = v(3, i) + (f(3, i) * inv_mass(i) + grav(3)) * dt
+      v(1, i) = v1; v(2, i) = v2; v(3, i) = v3
+      dx1 = v1 * dt; dx2 = v2 * dt; dx3 = v3 * dt
+      x(1, i) = x(1, i) + dx1; x(2, i) = x(2, i) + dx2; x(3, i) = x(3, i) + dx3
+      d2 = dx1 * dx1 + dx2 * dx2 + dx3 * dx3
+      d2max = max(d2max, d2)
+    end do
+    ! the MSD sums in a loop of their own: their order of summation is kept (no vectorisation)
+    if (msd) then
+      do i = 1, n
+        dx1 = v(1, i) * dt; dx2 = v(2, i) * dt; dx3 = v(3, i) * dt
+        m1 = m1 + dx1 * dx1; m2 = m2 + dx2 * dx2; m3 = m3 + dx3 * dx3
+      end do
+    end if
+    msd_step = [m1, m2, m3]
+  end subroutine kick_drift
+
+  !> Step 1 for the spins.
+  pure subroutine kick_spin(n, w, tq, inv_inertia, dt)
+    integer(ip), intent(in) :: n
+    real(dp), intent(inout) :: w(3, n)
+    real(dp), intent(in) :: tq(3, n), inv_inertia(n), dt
+    integer(ip) :: i
+    real(dp) :: c
+    do i = 1, n
+      c = inv_inertia(i) * dt
+      w(1, i) = w(1, i) + tq(1, i) * c; w(2, i) = w(2, i) + tq(2, i) * c; w(3, i) = w(3, i) + tq(3, i) * c
+    end do
+  end subroutine kick_spin
 
   !> Name the first particle whose position is no longer finite.
   subroutine report_nan(ierr)

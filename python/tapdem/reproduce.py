@@ -180,8 +180,9 @@ def main(args) -> int:
 # ====================================================================== the numbers
 
 
-#: seconds per tap cycle of the full thesis bed on one core (docs/performance.md, 2026-12-12)
-FULL_TAP_SECONDS = 71.8
+#: seconds per tap cycle of the full thesis bed on one core (docs/performance.md, record of
+#: 2026-12-12 21:40 UTC, fixed tpour)
+FULL_TAP_SECONDS = 28.7
 
 MSD_SCALE = 1e7  # thesis Tables 4.1 / 5.1: MSD per tap x 1e7 / d
 

@@ -1,7 +1,8 @@
-!> Force evaluation: the pair loop over the Verlet table and the wall contacts, both calling the
-!> kernels of tapdem_contact_law (the reference path) or the fused pair kernel of
-!> tapdem_pair_kernel (the default: the same laws, arranged for speed). Only what the scene needs is evaluated: no tangential law or
-!> torques when every friction coefficient is zero, no lateral walls when they are periodic.
+!> Force evaluation: the pairs of the Verlet table, through the fused kernel of tapdem_pair_kernel
+!> (the default: the same laws, arranged for speed) or through the scalar kernels of
+!> tapdem_contact_law (the reference), and the wall contacts through the scalar kernels. Only what
+!> the scene needs is evaluated: no tangential law or torques when every friction coefficient is
+!> zero, no lateral walls when they are periodic.
 module tapdem_forces
   use tapdem_kinds, only: dp, ip
   use tapdem_state

@@ -81,7 +81,7 @@ contains
       d2 = dx1 * dx1 + dx2 * dx2 + dx3 * dx3
       d2max = max(d2max, d2)
     end do
-    ! the MSD sums in a loop of their own: their order of summation is kept (no vectorisation)
+    ! the MSD sums in a loop of their own, which keeps their order of summation
     if (msd) then
       do i = 1, n
         dx1 = v(1, i) * dt; dx2 = v(2, i) * dt; dx3 = v(3, i) * dt

@@ -1,17 +1,20 @@
-!> The pair loop over the Verlet table, written for speed (docs/performance.md, "The pair kernel").
+!> The pair loop over the Verlet table, written for speed (docs/performance.md, "The second speed
+!> step" onwards).
 !>
 !> The same physics as tapdem_contact_law's normal_force and tangential_force (PHYSICS.md 1.2,
 !> 2.3), which remain the reference: `tapdem_forces` runs that scalar path when the reference
 !> kernel is selected, and tests/test_kernel.py checks the two against each other. What differs is
-!> only how the arithmetic is arranged:
+!> only how the work is arranged:
+!>   - pass 1 measures the gaps and lists the contacts and the separations without a branch; it
+!>     runs over an inner list (the table pairs closer than an inner skin), remade over the whole
+!>     table whenever a pair outside it could have closed its gap;
+!>   - pass 2 evaluates both laws over the contact list, 32 contacts at a time, with selects in
+!>     place of the branches that go either way from step to step in a bed at rest, so that
+!>     gfortran vectorises the lanes;
 !>   - every array is an explicit-shape dummy argument, so the compiler knows they are contiguous
-!>     and distinct and keeps addresses in registers (module allocatables are reloaded through
-!>     their descriptors at every access);
-!>   - both laws are inlined, and the force and torque on the row's sphere accumulate in registers;
+!>     and distinct (module allocatables are reloaded through their descriptors at every access);
 !>   - the magnitude-preserving projection and the force axis share one square root and one
-!>     division (e_S = S_proj/|S_proj|, then S = |S| e_S);
-!>   - after a reversal the stiffness base is exactly 1, so no power is taken;
-!>   - the Coulomb test compares squares and takes a root only when the contact slides;
+!>     division (e_S = S_proj/|S_proj|, then S = |S| e_S); the Coulomb test compares squares;
 !>   - with gamma = 1/3 the power is a cube root evaluated without libm (cbrt_array, within 1 ulp).
 !> These change the last bits of a force, not the model.
 module tapdem_pair_kernel
@@ -88,11 +91,11 @@ contains
   end subroutine inner_pairs
 
   !> Contact forces and torques of every pair in the table (f and tq are overwritten).
-  !> Two passes: the first runs over the whole table and only measures the gaps, listing the
-  !> pairs in contact and those that have just separated without a branch on either; the second
-  !> evaluates both laws over the contact list, with selects where a branch would go either way
-  !> from step to step in a bed at rest (loading or unloading, the slip's sign, a reversal,
-  !> sticking or sliding).
+  !> Two passes: the first only measures gaps (over the inner list, or the whole table when that
+  !> list is remade), listing the pairs in contact and those that have just separated without a
+  !> branch on either; the second evaluates both laws over the contact list, with selects where a
+  !> branch would go either way from step to step in a bed at rest (loading or unloading, the
+  !> slip's sign, a reversal, sticking or sliding).
   subroutine pair_forces(n, m, first, partner, x, v, w, rad, f, tq, hd, hs, ht, hn, hdir, &
                          box, per, k1, unl, slope_mode, slope, kt0, mu, gexp, slip_dt, tang, skin_in)
     integer(ip), intent(in) :: n, m

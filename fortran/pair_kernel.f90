@@ -162,14 +162,18 @@ contains
       real(dp), dimension(LB) :: fc1, fc2, fc3, cb
       real(dp), dimension(LB) :: ok, uds
 
-      ! ---- gather
+      ! ---- the lanes' pairs; their data are read in the loops below (the compiler gathers them)
       do l = 1, LB
         kk = k0 + min(l, nl) - 1
-        a = c_pair(kk); i = c_row(kk); j = partner(a)
-        ia(l) = i; ja(l) = j; aa(l) = a
-        ri(l) = rad(i); rj(l) = rad(j)
-        d1(l) = x(1, j) - x(1, i); d2(l) = x(2, j) - x(2, i); d3(l) = x(3, j) - x(3, i)
-        dm(l) = hd(a)
+        aa(l) = c_pair(kk); ia(l) = c_row(kk)
+      end do
+      do l = 1, LB
+        ja(l) = partner(aa(l))
+      end do
+      do l = 1, LB
+        ri(l) = rad(ia(l)); rj(l) = rad(ja(l))
+        d1(l) = x(1, ja(l)) - x(1, ia(l)); d2(l) = x(2, ja(l)) - x(2, ia(l)); d3(l) = x(3, ja(l)) - x(3, ia(l))
+        dm(l) = hd(aa(l))
       end do
       if (per) then
         do l = 1, LB
@@ -212,22 +216,16 @@ contains
       end if
 
       do l = 1, LB
-        i = ia(l); j = ja(l); a = aa(l)
-        vr1(l) = v(1, j) - v(1, i); vr2(l) = v(2, j) - v(2, i); vr3(l) = v(3, j) - v(3, i)
-        wi1(l) = w(1, i); wi2(l) = w(2, i); wi3(l) = w(3, i)
-        wj1(l) = w(1, j); wj2(l) = w(2, j); wj3(l) = w(3, j)
-        s1(l) = hs(1, a); s2(l) = hs(2, a); s3(l) = hs(3, a)
-        tst(l) = ht(a); no(l) = hn(a); dr(l) = real(hdir(a), dp)
-      end do
-
-      do l = 1, LB
         ! ---- slip of j's contact point relative to i's, lever arm R (D4; PHYSICS.md 2.3 step 3)
-        l1(l) = rj(l) * wj1(l) + ri(l) * wi1(l)
-        l2(l) = rj(l) * wj2(l) + ri(l) * wi2(l)
-        l3(l) = rj(l) * wj3(l) + ri(l) * wi3(l)
-        c1(l) = vr1(l) - (l2(l) * n3(l) - l3(l) * n2(l))
-        c2(l) = vr2(l) - (l3(l) * n1(l) - l1(l) * n3(l))
-        c3(l) = vr3(l) - (l1(l) * n2(l) - l2(l) * n1(l))
+        ! (the particles' and the pair's data are read here, not staged: the compiler gathers them)
+        l1(l) = rj(l) * w(1, ja(l)) + ri(l) * w(1, ia(l))
+        l2(l) = rj(l) * w(2, ja(l)) + ri(l) * w(2, ia(l))
+        l3(l) = rj(l) * w(3, ja(l)) + ri(l) * w(3, ia(l))
+        c1(l) = (v(1, ja(l)) - v(1, ia(l))) - (l2(l) * n3(l) - l3(l) * n2(l))
+        c2(l) = (v(2, ja(l)) - v(2, ia(l))) - (l3(l) * n1(l) - l1(l) * n3(l))
+        c3(l) = (v(3, ja(l)) - v(3, ia(l))) - (l1(l) * n2(l) - l2(l) * n1(l))
+        s1(l) = hs(1, aa(l)); s2(l) = hs(2, aa(l)); s3(l) = hs(3, aa(l))
+        tst(l) = ht(aa(l)); no(l) = hn(aa(l)); dr(l) = real(hdir(aa(l)), dp)
         cn(l) = c1(l) * n1(l) + c2(l) * n2(l) + c3(l) * n3(l)
         ds1(l) = (c1(l) - cn(l) * n1(l)) * slip_dt
         ds2(l) = (c2(l) - cn(l) * n2(l)) * slip_dt

@@ -362,7 +362,8 @@ contains
     end do
   end subroutine gap_pass
 
-  !> Pass 1 of pair_forces over the inner list only (see gap_pass).
+  !> Pass 1 of pair_forces over the inner list only (see gap_pass), in chunks: a loop that
+  !> vectorises marks the chunk's contacts and separations, then a short loop lists them.
   subroutine gap_pass_inner(n, m, ni, in_pair, in_row, partner, x, rad, hd, box, per, c_pair, c_row, s_pair, nc, ns)
     integer(ip), intent(in) :: n, m, ni
     integer(ip), intent(in) :: in_pair(ni), in_row(ni), partner(m)
@@ -370,27 +371,42 @@ contains
     logical, intent(in) :: per
     integer(ip), intent(inout) :: c_pair(m + 1), c_row(m + 1), s_pair(m + 1)
     integer(ip), intent(out) :: nc, ns
-    integer(ip) :: q, i, j, a
-    real(dp) :: d1, d2, d3, r2, rs, hx, hz, lx, lz
-    logical :: touch
+    integer, parameter :: CH = 256
+    integer(ip) :: q0, q, l, nq
+    integer(ip) :: tf(CH), sf(CH), jq(CH), iq(CH)
+    real(dp) :: tr(CH)
+    real(dp) :: d1, d2, d3, r2, rs, hx, hz, lx, lz, plx, plz
     lx = box(1); lz = box(3)
     hx = 0.5_dp * lx; hz = 0.5_dp * lz
+    plx = merge(lx, 0.0_dp, per); plz = merge(lz, 0.0_dp, per)   ! no shift without periodic walls
     nc = 0; ns = 0
-    do q = 1, ni
-      a = in_pair(q); i = in_row(q)
-      j = partner(a)
-      d1 = x(1, j) - x(1, i); d2 = x(2, j) - x(2, i); d3 = x(3, j) - x(3, i)
-      if (per) then
-        d1 = d1 - merge(lx, 0.0_dp, d1 > hx) + merge(lx, 0.0_dp, d1 < -hx)
-        d3 = d3 - merge(lz, 0.0_dp, d3 > hz) + merge(lz, 0.0_dp, d3 < -hz)
-      end if
-      r2 = d1 * d1 + d2 * d2 + d3 * d3
-      rs = rad(i) + rad(j)
-      touch = r2 < rs * rs
-      c_pair(nc + 1) = a; c_row(nc + 1) = i
-      nc = nc + merge(1, 0, touch)
-      s_pair(ns + 1) = a
-      ns = ns + merge(1, 0, hd(a) /= 0.0_dp) * merge(0, 1, touch)
+    do q0 = 1, ni, CH
+      nq = min(CH, ni - q0 + 1)
+      do l = 1, nq
+        jq(l) = partner(in_pair(q0 + l - 1))
+      end do
+      do l = 1, nq
+        iq(l) = in_row(q0 + l - 1)
+      end do
+      do l = 1, nq
+        d1 = x(1, jq(l)) - x(1, iq(l)); d2 = x(2, jq(l)) - x(2, iq(l)); d3 = x(3, jq(l)) - x(3, iq(l))
+        d1 = d1 - merge(plx, 0.0_dp, d1 > hx) + merge(plx, 0.0_dp, d1 < -hx)
+        d3 = d3 - merge(plz, 0.0_dp, d3 > hz) + merge(plz, 0.0_dp, d3 < -hz)
+        r2 = d1 * d1 + d2 * d2 + d3 * d3
+        rs = rad(iq(l)) + rad(jq(l))
+        tr(l) = merge(1.0_dp, 0.0_dp, r2 < rs * rs)
+      end do
+      do l = 1, nq
+        tf(l) = int(tr(l), ip)
+        sf(l) = merge(1, 0, hd(in_pair(q0 + l - 1)) /= 0.0_dp) * (1 - tf(l))
+      end do
+      do l = 1, nq
+        q = q0 + l - 1
+        c_pair(nc + 1) = in_pair(q); c_row(nc + 1) = in_row(q)
+        nc = nc + tf(l)
+        s_pair(ns + 1) = in_pair(q)
+        ns = ns + sf(l)
+      end do
     end do
   end subroutine gap_pass_inner
 

@@ -181,8 +181,8 @@ def main(args) -> int:
 
 
 #: seconds per tap cycle of the full thesis bed on one core (docs/performance.md, record of
-#: 2026-12-12 21:40 UTC, fixed tpour)
-FULL_TAP_SECONDS = 28.7
+#: 2026-12-12 22:11 UTC, fixed tpour)
+FULL_TAP_SECONDS = 27.4
 
 MSD_SCALE = 1e7  # thesis Tables 4.1 / 5.1: MSD per tap x 1e7 / d
 

@@ -155,7 +155,6 @@ contains
       integer(ip) :: l, kk, i, j, a
       integer(ip) :: ia(LB), ja(LB), aa(LB)
       real(dp), dimension(LB) :: ri, rj, d1, d2, d3, r, rinv, delta, n1, n2, n3, fn, fu, dm, k2
-      real(dp), dimension(LB) :: vr1, vr2, vr3, wi1, wi2, wi3, wj1, wj2, wj3
       real(dp), dimension(LB) :: l1, l2, l3, c1, c2, c3, cn, ds1, ds2, ds3, s1, s2, s3, ss, sn
       real(dp), dimension(LB) :: p1, p2, p3, pp, smag, e1, e2, e3, tst, no, fmax, dsm2, dpar
       real(dp), dimension(LB) :: q1, q2, q3, denom, base, kt, spar, snew2, sc, dr, dn, hdn

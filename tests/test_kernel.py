@@ -4,7 +4,7 @@ scalar contact laws (fortran/contact_law.f90), and its cube root against libm.
 The fused kernel is the default; the analytic tests of test_contact_law.py run through it. Here it
 must reproduce the reference loop's forces, torques and contact histories from the same state to
 rounding, in every mode the laws have (periodic or solid walls, constant or slope unloading,
-gamma = 1/3 through the cube root or another gamma through pow, a bed at rest or being tapped).
+gamma = 1/3 through the cube root or another gamma through pow, a bed settling or being tapped).
 """
 
 import numpy as np
@@ -21,7 +21,7 @@ def _scene(**kw):
 
 
 CASES = {
-    "periodic, at rest": (dict(), False),
+    "periodic, settling": (dict(), False),
     "periodic, tapped": (dict(), True),
     "solid-moving walls, tapped": (dict(lateral_walls="solid-moving"), True),
     "slope unloading": (dict(slope_mode=True), True),

@@ -111,13 +111,12 @@ contains
     real(dp), intent(in) :: skin_in       !< inner skin [m]; 0: no inner list
 
     integer(ip) :: a, k, nc, ns
-    real(dp) :: hx, hz, lx, lz
+    real(dp) :: lx, lz
     logical :: third
 
     third = gexp == 1.0_dp / 3.0_dp
     call ensure_scratch(m)
-    lx = box(1); lz = box(3)
-    hx = 0.5_dp * lx; hz = 0.5_dp * lz
+    lx = merge(box(1), 0.0_dp, per); lz = merge(box(3), 0.0_dp, per)   ! periods (0: none)
     f = 0.0_dp
     if (tang) tq = 0.0_dp
 
@@ -174,12 +173,9 @@ contains
         d1(l) = x(1, ja(l)) - x(1, ia(l)); d2(l) = x(2, ja(l)) - x(2, ia(l)); d3(l) = x(3, ja(l)) - x(3, ia(l))
         dm(l) = hd(aa(l))
       end do
-      if (per) then
-        do l = 1, LB
-          d1(l) = d1(l) - merge(lx, 0.0_dp, d1(l) > hx) + merge(lx, 0.0_dp, d1(l) < -hx)
-          d3(l) = d3(l) - merge(lz, 0.0_dp, d3(l) > hz) + merge(lz, 0.0_dp, d3(l) < -hz)
-        end do
-      end if
+      do l = 1, LB
+        d1(l) = nearest_image(d1(l), lx); d3(l) = nearest_image(d3(l), lz)
+      end do
 
       ! ---- Walton-Braun normal force (PHYSICS.md 1.2)
       do l = 1, LB
@@ -332,10 +328,9 @@ contains
     integer(ip), intent(inout) :: c_pair(m + 1), c_row(m + 1), s_pair(m + 1), in_pair(m + 1), in_row(m + 1)
     integer(ip), intent(out) :: nc, ns, ni
     integer(ip) :: i, j, a
-    real(dp) :: xi1, xi2, xi3, ri, d1, d2, d3, r2, rs, ro, hx, hz, lx, lz
+    real(dp) :: xi1, xi2, xi3, ri, d1, d2, d3, r2, rs, ro, lx, lz
     logical :: touch
-    lx = box(1); lz = box(3)
-    hx = 0.5_dp * lx; hz = 0.5_dp * lz
+    lx = merge(box(1), 0.0_dp, per); lz = merge(box(3), 0.0_dp, per)   ! periods (0: none)
     nc = 0; ns = 0; ni = 0
     do i = 1, n
       xi1 = x(1, i); xi2 = x(2, i); xi3 = x(3, i)
@@ -343,10 +338,7 @@ contains
       do a = first(i), first(i + 1) - 1
         j = partner(a)
         d1 = x(1, j) - xi1; d2 = x(2, j) - xi2; d3 = x(3, j) - xi3
-        if (per) then
-          d1 = d1 - merge(lx, 0.0_dp, d1 > hx) + merge(lx, 0.0_dp, d1 < -hx)
-          d3 = d3 - merge(lz, 0.0_dp, d3 > hz) + merge(lz, 0.0_dp, d3 < -hz)
-        end if
+        d1 = nearest_image(d1, lx); d3 = nearest_image(d3, lz)
         r2 = d1 * d1 + d2 * d2 + d3 * d3
         rs = ri + rad(j)
         ro = rs + skin_in
@@ -374,10 +366,8 @@ contains
     integer(ip) :: q0, q, l, nq
     integer(ip) :: tf(CH), sf(CH), jq(CH), iq(CH)
     real(dp) :: tr(CH)
-    real(dp) :: d1, d2, d3, r2, rs, hx, hz, lx, lz, plx, plz
-    lx = box(1); lz = box(3)
-    hx = 0.5_dp * lx; hz = 0.5_dp * lz
-    plx = merge(lx, 0.0_dp, per); plz = merge(lz, 0.0_dp, per)   ! no shift without periodic walls
+    real(dp) :: d1, d2, d3, r2, rs, lx, lz
+    lx = merge(box(1), 0.0_dp, per); lz = merge(box(3), 0.0_dp, per)   ! periods (0: none)
     nc = 0; ns = 0
     do q0 = 1, ni, CH
       nq = min(CH, ni - q0 + 1)
@@ -389,8 +379,7 @@ contains
       end do
       do l = 1, nq
         d1 = x(1, jq(l)) - x(1, iq(l)); d2 = x(2, jq(l)) - x(2, iq(l)); d3 = x(3, jq(l)) - x(3, iq(l))
-        d1 = d1 - merge(plx, 0.0_dp, d1 > hx) + merge(plx, 0.0_dp, d1 < -hx)
-        d3 = d3 - merge(plz, 0.0_dp, d3 > hz) + merge(plz, 0.0_dp, d3 < -hz)
+        d1 = nearest_image(d1, lx); d3 = nearest_image(d3, lz)
         r2 = d1 * d1 + d2 * d2 + d3 * d3
         rs = rad(iq(l)) + rad(jq(l))
         tr(l) = merge(1.0_dp, 0.0_dp, r2 < rs * rs)
@@ -408,6 +397,14 @@ contains
       end do
     end do
   end subroutine gap_pass_inner
+
+  !> The separation d along a periodic direction of period l, brought to the nearest image
+  !> (|d| < l: positions are wrapped into the box); l = 0 leaves d as it is. Written with selects,
+  !> so that the loops calling it vectorise.
+  elemental real(dp) function nearest_image(d, l)
+    real(dp), intent(in) :: d, l
+    nearest_image = d - merge(l, 0.0_dp, d > 0.5_dp * l) + merge(l, 0.0_dp, d < -0.5_dp * l)
+  end function nearest_image
 
   !> cs = xs**(1/3) for xs in [2**-126, 2**127] (where a single-precision first guess exists),
   !> without a libm call and without a branch, so that the loop vectorises: a bit-level first

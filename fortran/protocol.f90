@@ -7,7 +7,7 @@ module tapdem_protocol
   use tapdem_state
   use tapdem_neighbours, only: build_tables, free_tables, allocate_wall_history, wall_active
   use tapdem_forces, only: compute_forces
-  use tapdem_pair_kernel, only: free_scratch, invalidate_inner
+  use tapdem_pair_kernel, only: free_scratch
   use tapdem_boundaries, only: wrap_periodic
   implicit none
   private
@@ -85,7 +85,6 @@ contains
     shortcuts = .true.               ! a new simulation never inherits a testing switch
     fast_kernel = .true.
     inner_list = .true.
-    call invalidate_inner()
     msd_on = p%msd
     msd_sum = 0.0_dp; msd_steps = 0
     floor_u = 0.0_dp; floor_v = 0.0_dp; wall_u = 0.0_dp; wall_v = 0.0_dp; motion = 0

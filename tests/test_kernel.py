@@ -30,10 +30,11 @@ CASES = {
 }
 
 
-def _one_step(scene, arrays, meta, kernel):
+def _continue(scene, arrays, meta, kernel, steps=1):
+    """The checkpoint arrays after `steps` steps from (arrays, meta) with the given pair kernel."""
     sim = tapdem.Simulation.restore(scene, arrays, meta)
     sim._set_pair_kernel(kernel)
-    sim.step(1)
+    sim.step(steps)
     out, _ = sim.checkpoint()
     sim.close()
     return out
@@ -50,8 +51,8 @@ def test_fused_kernel_reproduces_the_reference_loop(case):
         sim.step(150)                        # the floor has just struck the bed
     arrays, meta = sim.checkpoint()
     sim.close()
-    fused = _one_step(scene, arrays, meta, "fused")
-    ref = _one_step(scene, arrays, meta, "reference")
+    fused = _continue(scene, arrays, meta, "fused")
+    ref = _continue(scene, arrays, meta, "reference")
 
     hist_f, hist_r = fused["core/pair_history"], ref["core/pair_history"]
     touching = hist_r[0] > 0                 # delta_max > 0: the pair is in contact
@@ -82,14 +83,9 @@ def test_fused_kernel_follows_the_reference_trajectory():
     sim.start_tap("vertical")
     arrays, meta = sim.checkpoint()
     sim.close()
-    pos = {}
-    for kernel in ("fused", "reference"):
-        s = tapdem.Simulation.restore(scene, arrays, meta)
-        s._set_pair_kernel(kernel)
-        s.step(2000)
-        pos[kernel] = s.positions
-        s.close()
-    moved = np.abs(pos["reference"] - arrays["core/positions"].T).max()
+    pos = {kernel: _continue(scene, arrays, meta, kernel, steps=2000)["core/positions"]
+           for kernel in ("fused", "reference")}
+    moved = np.abs(pos["reference"] - arrays["core/positions"]).max()
     assert moved > 1e-4                       # the bed moved by more than the tolerance below
     assert np.abs(pos["fused"] - pos["reference"]).max() < 1e-9
 

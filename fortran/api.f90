@@ -314,16 +314,16 @@ contains
   !> Begin a tap cycle (direction 1 vertical, 2 horizontal) or a settling (direction 0); see
   !> tapdem_cycle for the arguments.
   subroutine api_cycle_begin(label, direction, gamma, mode, t_relax, t_check, rest_ke, rest_speed, rest_needed, &
-                             overlap_limit, ierr)
+                             rest_region, overlap_limit, ierr)
     integer(ip), intent(in) :: label, direction, mode, rest_needed
-    real(dp), intent(in) :: gamma, t_relax, t_check, rest_ke, rest_speed, overlap_limit
+    real(dp), intent(in) :: gamma, t_relax, t_check, rest_ke, rest_speed, rest_region, overlap_limit
     integer(ip), intent(out) :: ierr
     call clear_error()
     if (.not. initialised) then
       call set_error(ierr, TAPDEM_ERR_STATE, 'tap: no simulation is set up'); return
     end if
     call cycle_begin(label, direction, gamma, mode, t_relax, t_check, rest_ke, rest_speed, rest_needed, &
-                     overlap_limit, ierr)
+                     rest_region, overlap_limit, ierr)
   end subroutine api_cycle_begin
 
   !> Advance the cycle in progress by at most max_steps steps; done = 1 once it has finished.

@@ -24,7 +24,8 @@ contains
 
   !> Scalars of the state. Reals: 1 time, 2 dt, 3-5 floor_u, 6-8 floor_v, 9-11 wall_u, 12-14 wall_v,
   !> 15 motion_t0, 16 motion_amp, 17 motion_omega, 18-20 msd_sum, 21 acc_disp, 22 rest_ke,
-  !> 23 rest_speed, 24 overlap_limit, 25 max_overlap, 26 last_ke, 27 last_speed, 28 boundary_work.
+  !> 23 rest_speed, 24 overlap_limit, 25 max_overlap, 26 last_ke, 27 last_speed, 28 boundary_work,
+  !> 29 rest_region (0 in checkpoints written before it existed: read as 1, every sphere).
   !> Integers: 1 format, 2 n, 3 npairs, 4 nstep, 5 motion, 6 msd_steps, 7 msd_on, 8 n_rebuilds,
   !> 9 shortcuts, 10-14 wall_active, 15-19 wall_count, 20 cyc_phase, 21 cyc_mode, 22 cyc_label,
   !> 23 cyc_steps, 24 cyc_relax_steps, 25 cyc_relax_max, 26 cyc_check_steps, 27 cyc_rest_count,
@@ -37,7 +38,7 @@ contains
     rs(1) = time; rs(2) = dt; rs(3:5) = floor_u; rs(6:8) = floor_v; rs(9:11) = wall_u; rs(12:14) = wall_v
     rs(15) = motion_t0; rs(16) = motion_amp; rs(17) = motion_omega; rs(18:20) = msd_sum; rs(21) = acc_disp
     rs(22) = cyc_rest_ke; rs(23) = cyc_rest_speed; rs(24) = cyc_overlap_limit; rs(25) = cyc_max_overlap
-    rs(26) = cyc_last_ke; rs(27) = cyc_last_speed; rs(28) = boundary_work
+    rs(26) = cyc_last_ke; rs(27) = cyc_last_speed; rs(28) = boundary_work; rs(29) = cyc_rest_region
     is(1) = CHECKPOINT_FORMAT; is(2) = n; is(3) = npairs; is(4) = nstep; is(5) = motion; is(6) = msd_steps
     is(7) = merge(1, 0, msd_on); is(8) = n_rebuilds; is(9) = merge(1, 0, shortcuts)
     do k = 1, N_WALLS
@@ -57,6 +58,7 @@ contains
     motion_t0 = rs(15); motion_amp = rs(16); motion_omega = rs(17); msd_sum = rs(18:20); acc_disp = rs(21)
     cyc_rest_ke = rs(22); cyc_rest_speed = rs(23); cyc_overlap_limit = rs(24); cyc_max_overlap = rs(25)
     cyc_last_ke = rs(26); cyc_last_speed = rs(27); boundary_work = rs(28)
+    cyc_rest_region = merge(rs(29), 1.0_dp, rs(29) > 0.0_dp)
     nstep = is(4); motion = int(is(5), ip); msd_steps = is(6); msd_on = is(7) /= 0; n_rebuilds = is(8)
     shortcuts = is(9) /= 0
     do k = 1, N_WALLS

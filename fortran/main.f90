@@ -1,12 +1,14 @@
 !> tapdem-sim: the standalone executable, for batch use without Python.
 !>
-!>   tapdem-sim INPUT [-o PREFIX] [--restart FILE] [--relax fixed|rest] [name=value ...]
+!>   tapdem-sim INPUT [-o PREFIX] [--restart FILE] [--relax fixed|rest] [--rest-region F] [name=value ...]
 !>
 !> Reads a namelist file and applies the overrides (each one a record `&var name=value /` after the
 !> file). Then, the whole protocol: a seeded random pour (seed) settled until at rest, at most t2move
 !> seconds -- or the state of a restart file written by an earlier run -- followed by taps up to
 !> number nrcg (each a half-sine of the floor and a relaxation of tpour, fixed or, with
-!> --relax rest, until at rest), stopping before a tap that would pass tmax.
+!> --relax rest, until at rest), stopping before a tap that would pass tmax. --rest-region F takes
+!> the rest measures over the spheres in the lowest fraction F of the fill height (default 1: all;
+!> 0.8: the bulk measuring region, docs/protocol.md).
 !> Writes, next to PREFIX (default: the input's name without its extension, in the current
 !> directory):
 !>   PREFIX.taps     one line per tap: tap, t, bulk solids fraction, fill height, kinetic energy, ...
@@ -33,10 +35,12 @@ program tapdem_sim
   ! the rest criterion and fault limits of tapdem.RelaxPolicy's defaults (docs/protocol.md)
   real(dp), parameter :: REST_KE = 1.0e-6_dp, REST_SPEED = 0.05_dp, CHECK_EVERY = 0.01_dp, OVERLAP_LIMIT = 0.2_dp
   integer(ip), parameter :: REST_CHECKS = 3
+  real(dp), parameter :: REST_REGION_ALL = 1.0_dp   !< the pour's settling: every sphere at rest
 
   type(params_t) :: p
-  character(len=:), allocatable :: path, overrides, arg, prefix, restart
-  integer :: nargs, k, utap, umsd, relax_mode, nover
+  character(len=:), allocatable :: path, overrides, arg, prefix, restart, val
+  integer :: nargs, k, utap, umsd, relax_mode, nover, ios
+  real(dp) :: rest_region
   integer(ip) :: ierr, np, tap, dir, done, first_tap
   real(dp), allocatable :: x0(:,:), v0(:,:), r0(:)
   integer(i8) :: c0, c1, crate, nmotion
@@ -47,7 +51,7 @@ program tapdem_sim
 
   nargs = command_argument_count()
   if (nargs < 1) call usage()
-  path = ''; prefix = ''; restart = ''; overrides = ''; relax_mode = 0; nover = 0
+  path = ''; prefix = ''; restart = ''; overrides = ''; relax_mode = 0; nover = 0; rest_region = 1.0_dp
   k = 1
   do while (k <= nargs)
     arg = argument(k)
@@ -66,6 +70,14 @@ program tapdem_sim
       case ('rest'); relax_mode = 1
       case default; call fail_msg('option --relax: must be fixed or rest, got "' // argument(k) // '"')
       end select
+    case ('--rest-region')
+      if (k == nargs) call fail_msg('option --rest-region needs a value: a fraction of the fill height in (0, 1]')
+      k = k + 1
+      val = argument(k)
+      read(val, *, iostat=ios) rest_region
+      if (ios /= 0 .or. .not. (rest_region > 0.0_dp .and. rest_region <= 1.0_dp)) &
+        call fail_msg('option --rest-region: must be a number in (0, 1] (a fraction of the fill height), got "' // &
+                      argument(k) // '"')
     case ('-h', '--help')
       call usage()
     case default
@@ -105,7 +117,7 @@ program tapdem_sim
     if (ierr /= TAPDEM_OK) call fail()
     call header()
     call cycle_begin(0, 0, 0.0_dp, 1, min(p%settle_time, p%max_time), CHECK_EVERY, REST_KE, REST_SPEED, &
-                     REST_CHECKS, OVERLAP_LIMIT, ierr)
+                     REST_CHECKS, REST_REGION_ALL, OVERLAP_LIMIT, ierr)
     if (ierr /= TAPDEM_OK) call fail()
     call cycle_advance(huge(1_i8), done, ierr)
     if (ierr /= TAPDEM_OK) call fail()
@@ -131,7 +143,7 @@ program tapdem_sim
     if (dir == TAP_ALTERNATING) dir = merge(TAP_VERTICAL, TAP_HORIZONTAL, mod(tap, 2) == 1)
     msd_sum = 0.0_dp; msd_steps = 0
     call cycle_begin(tap, dir, p%gamma, relax_mode, p%relaxation_time, CHECK_EVERY, REST_KE, REST_SPEED, &
-                     REST_CHECKS, OVERLAP_LIMIT, ierr)
+                     REST_CHECKS, rest_region, OVERLAP_LIMIT, ierr)
     if (ierr /= TAPDEM_OK) call fail()
     call cycle_advance(huge(1_i8), done, ierr)
     if (ierr /= TAPDEM_OK) call fail()
@@ -217,7 +229,10 @@ contains
     write(output_unit, '(a,i0,a,a,a,a,a,f6.3,a,es12.5,a)') '  particles ', n, ', walls ', &
          trim(walls_name(p%lateral_walls)), ', taps ', trim(tapdir_name(p%tap_direction)), ', gamma ', p%gamma, &
          ', dt ', dt, ' s'
-    if (relax_mode == 1) then
+    if (relax_mode == 1 .and. rest_region < 1.0_dp) then
+      write(output_unit, '(a,f5.3,a)') '  relaxation until rest of the lowest ', rest_region, &
+           ' of the fill height (tpour = bound), output ' // prefix // '.*'
+    else if (relax_mode == 1) then
       write(output_unit, '(a)') '  relaxation until rest (tpour = bound), output ' // prefix // '.*'
     else
       write(output_unit, '(a)') '  relaxation fixed tpour, output ' // prefix // '.*'
@@ -242,7 +257,7 @@ contains
 
   subroutine usage()
     write(error_unit, '(a)') 'usage: tapdem-sim INPUT [-o PREFIX] [--restart FILE] [--relax fixed|rest] ' // &
-         '[name=value ...]'
+         '[--rest-region F] [name=value ...]'
     stop 2, quiet=.true.
   end subroutine usage
 

@@ -76,6 +76,7 @@ module tapdem_state
   logical, save :: cyc_at_rest = .false.           !< the rest criterion ended the relaxation
   real(dp), save :: cyc_rest_ke = 0.0_dp           !< rest: KE_trans / sum(m |g| d) below this
   real(dp), save :: cyc_rest_speed = 0.0_dp        !< rest: max |v| / sqrt(|g| d_max) below this
+  real(dp), save :: cyc_rest_region = 1.0_dp       !< rest: measured over the lowest fraction of the fill height
   real(dp), save :: cyc_overlap_limit = 0.2_dp     !< fault: overlap / smaller radius above this
   real(dp), save :: cyc_max_overlap = 0.0_dp       !< largest overlap / smaller radius seen at the checks
   real(dp), save :: cyc_last_ke = 0.0_dp           !< KE_trans / sum(m |g| d) at the last check

@@ -9,7 +9,10 @@
 !> Rest (PHYSICS.md 1.1: a latching-spring bed keeps a small undamped vibration, so zero kinetic
 !> energy is never reached): the translational kinetic energy divided by sum(m |g| d), and the
 !> largest speed divided by sqrt(|g| d_max), are both below their tolerances at `cyc_rest_needed`
-!> consecutive checks.
+!> consecutive checks. Both are taken over the spheres whose centres lie in the lowest
+!> `cyc_rest_region` of the fill height above the floor: 1 (the default) takes every sphere, 0.8
+!> the region where the bulk solids fraction is measured (D9), which leaves out the few spheres
+!> that roll on the free surface long after the packing below has stopped changing.
 module tapdem_cycle
   use tapdem_kinds, only: dp, ip, i8
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, TAPDEM_ERR_STATE, TAPDEM_ERR_NUMERIC, set_error
@@ -30,11 +33,12 @@ contains
   !> Begin a cycle now. direction 1 vertical / 2 horizontal tap of intensity gamma, or 0 for no
   !> boundary motion (settling). mode 0: relax for t_relax; 1: until rest, at most t_relax.
   !> t_check: time between checks [s]; rest_ke, rest_speed: the rest tolerances; rest_needed:
-  !> consecutive checks at rest; overlap_limit: the fault limit on overlap / smaller radius.
+  !> consecutive checks at rest; rest_region: the rest measures cover the spheres in this lowest
+  !> fraction of the fill height (1: all); overlap_limit: the fault limit on overlap / smaller radius.
   subroutine cycle_begin(label, direction, gamma, mode, t_relax, t_check, rest_ke, rest_speed, rest_needed, &
-                         overlap_limit, ierr)
+                         rest_region, overlap_limit, ierr)
     integer(ip), intent(in) :: label, direction, mode, rest_needed
-    real(dp), intent(in) :: gamma, t_relax, t_check, rest_ke, rest_speed, overlap_limit
+    real(dp), intent(in) :: gamma, t_relax, t_check, rest_ke, rest_speed, rest_region, overlap_limit
     integer(ip), intent(out) :: ierr
     ierr = TAPDEM_OK
     if (cyc_phase == PHASE_MOVING .or. cyc_phase == PHASE_RELAXING) then
@@ -53,6 +57,10 @@ contains
     if (.not. (rest_ke > 0.0_dp) .or. .not. (rest_speed > 0.0_dp) .or. rest_needed < 1) then
       call set_error(ierr, TAPDEM_ERR_VALUE, 'rest criterion: rest_ke and rest_speed must be > 0 and ' // &
                      'rest_checks >= 1'); return
+    end if
+    if (.not. (rest_region > 0.0_dp .and. rest_region <= 1.0_dp)) then
+      call set_error(ierr, TAPDEM_ERR_VALUE, 'rest_region: must be in (0, 1] (a fraction of the fill height; ' // &
+                     '1 = every sphere)'); return
     end if
     if (.not. (overlap_limit > 0.0_dp .and. overlap_limit <= 1.0_dp)) then
       call set_error(ierr, TAPDEM_ERR_VALUE, 'overlap_limit: must be in (0, 1] (a fraction of the smaller radius)')
@@ -76,6 +84,7 @@ contains
     cyc_at_rest = .false.
     cyc_rest_ke = rest_ke
     cyc_rest_speed = rest_speed
+    cyc_rest_region = rest_region
     cyc_overlap_limit = overlap_limit
     cyc_max_overlap = 0.0_dp
     cyc_last_ke = 0.0_dp
@@ -137,10 +146,15 @@ contains
   subroutine cycle_check(ierr)
     integer(ip), intent(out) :: ierr
     integer(ip) :: i, a, j, k
-    real(dp) :: vf(3), ke, scale_e, vmax2, dmax, ov
+    real(dp) :: vf(3), ke, scale_e, vmax2, dmax, ov, y_top
+    integer(ip) :: i_top
     character(len=400) :: buf
     ierr = TAPDEM_OK
     ke = 0.0_dp; scale_e = 0.0_dp; vmax2 = 0.0_dp; dmax = 2.0_dp * maxval(rad)
+    ! the rest measures cover the centres up to y_top above the floor (rest_region of the fill
+    ! height), and the sphere whose top sets the fill height, since it sets where nu is measured
+    i_top = maxloc(x(2, :) + rad, 1)
+    y_top = cyc_rest_region * (x(2, i_top) + rad(i_top) - floor_u(2))
     do i = 1, n
       vf = v(:, i) + (f(:, i) * inv_mass(i) + grav) * (0.5_dp * dt)
       if (any(.not. (abs(x(:, i)) < huge(1.0_dp))) .or. any(.not. (abs(vf) < huge(1.0_dp)))) then
@@ -166,9 +180,11 @@ contains
           end if
         end do
       end if
-      ke = ke + 0.5_dp * mass(i) * sum(vf**2)
-      scale_e = scale_e + mass(i) * norm2(grav) * 2.0_dp * rad(i)
-      vmax2 = max(vmax2, sum(vf**2))
+      if (cyc_rest_region >= 1.0_dp .or. x(2, i) - floor_u(2) <= y_top .or. i == i_top) then
+        ke = ke + 0.5_dp * mass(i) * sum(vf**2)
+        scale_e = scale_e + mass(i) * norm2(grav) * 2.0_dp * rad(i)
+        vmax2 = max(vmax2, sum(vf**2))
+      end if
     end do
     ov = 0.0_dp
     do i = 1, n

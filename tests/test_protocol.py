@@ -115,6 +115,17 @@ def test_mid_tap_checkpoint_resumes_bit_for_bit(poured):
     assert np.array_equal(pa, b.unwrapped_positions) and same_record(ra, rb)
 
 
+def test_the_rest_region_is_part_of_a_mid_tap_checkpoint(poured):
+    a = restored(poured)
+    a.begin_tap(gamma=4.0, relax=RelaxPolicy(mode="rest", rest_region=0.8))
+    a.advance(3001)
+    arrays, _ = a.checkpoint()
+    assert arrays["core/real_scalars"][28] == 0.8             # slot 29 (fortran/checkpoint.f90)
+    arrays["core/real_scalars"][28] = 0.0                     # a checkpoint written before the slot existed
+    b = tapdem.Simulation.restore(SCENE, arrays, a.checkpoint()[1])
+    assert b.checkpoint()[0]["core/real_scalars"][28] == 1.0  # reads as every sphere
+
+
 def test_fixed_relaxation_lasts_tpour(poured):
     sim = restored(poured)
     rec = sim.tap()
@@ -141,6 +152,35 @@ def test_relaxation_until_rest_stops_early_and_the_bed_is_really_at_rest(poured)
     assert np.quantile(moved, 0.95) < 1e-4 * D and moved.max() < 0.02 * D
     nu_after = bulk_packing(after, sim.radii, SCENE.box).solids_fraction
     assert nu_after == pytest.approx(rec.solids_fraction, abs=1e-5)
+
+
+def kicked_state_measure(poured, which: str, region: float) -> float:
+    """The poured bed with one sphere given 0.3 m/s sideways, relaxed for one check interval with
+    the rest measures over the lowest `region` of the fill height: the largest speed measured,
+    / sqrt(g d). `which`: "surface", a sphere in the top fifth below the highest one; "top", the
+    sphere whose top sets the fill height."""
+    _, arrays, meta = poured
+    x, r = arrays["core/positions"], arrays["core/radii"]
+    tops = x[1] + r
+    top = int(np.argmax(tops))
+    surface = [i for i in np.argsort(-x[1]) if i != top and x[1, i] > 0.8 * tops.max() + 0.1 * r[i]]
+    assert surface, "the poured bed has spheres in its top fifth"
+    arrays = {k: v.copy() for k, v in arrays.items()}
+    arrays["core/half_step_velocities"][0, surface[0] if which == "surface" else top] = 0.3
+    sim = tapdem.Simulation.restore(SCENE, arrays, meta)
+    _backend.cycle_begin(0, 0, 0.0, 1, 0.5, 0.01, 1e-6, 0.05, 3, region, 0.2)    # settle until at rest
+    _backend.cycle_advance(int(round(0.01 / sim.dt)))                            # the first check
+    return _backend.cycle_state()["rest_speed"]
+
+
+def test_rest_region_leaves_out_the_surface_but_not_the_sphere_setting_the_fill_height(poured):
+    # a sphere moving near the free surface: every sphere's measure sees it (0.3 m/s = 0.68 sqrt(g d),
+    # less what it lost in collisions), the bulk region's only what it passed on to the spheres below
+    whole = kicked_state_measure(poured, "surface", 1.0)
+    bulk = kicked_state_measure(poured, "surface", 0.8)
+    assert whole > 0.3 and bulk < whole / 5
+    # the sphere whose top sets the fill height sets where nu is measured: it always counts
+    assert kicked_state_measure(poured, "top", 0.8) == kicked_state_measure(poured, "top", 1.0) > 0.3
 
 
 def test_tap_record_matches_the_state(poured):
@@ -214,6 +254,9 @@ def test_an_overlap_beyond_the_limit_is_a_fault():
     (dict(check_interval=-1.0), "check_interval: must be a finite number > 0"),
     (dict(rest_checks=0), "rest_checks: must be an integer >= 1"),
     (dict(overlap_limit=2.0), r"overlap_limit: must be in \(0, 1\]"),
+    (dict(rest_region=0.0), r"rest_region: must be in \(0, 1\] \(fraction of the fill height"),
+    (dict(rest_region=1.5), r"rest_region: must be in \(0, 1\]"),
+    (dict(rest_region=True), r"rest_region: must be in \(0, 1\]"),
 ])
 def test_bad_relax_policy(kwargs, message):
     with pytest.raises(tapdem.InputError, match=message):

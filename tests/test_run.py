@@ -233,6 +233,8 @@ def test_relax_rest_is_recorded(scene_file, tmp_path):
     (["run", "{scene}", "-o", "{tmp}/x.h5", "--taps", "1", "--seed", "99999999999"], "seed"),
     (["run", "{scene}", "-o", "{tmp}/x.h5", "--taps", "1", "--snapshot-every", "-1"], "snapshot_every"),
     (["run", "{scene}", "-o", "{tmp}/x.h5", "--taps", "1", "--checkpoint-every", "0"], "checkpoint_every"),
+    (["run", "{scene}", "-o", "{tmp}/x.h5", "--taps", "1", "--relax", "rest", "--rest-region", "0"],
+     "rest_region: must be in (0, 1]"),
     (["run", "--resume", "{tmp}/none.h5", "--taps", "1"], "none.h5"),
     (["run", "--resume", "{scene}", "--taps", "1"], "small.in"),
     (["run", "--resume", "{tmp}/x.h5", "--taps", "1", "--gamma", "3"], "not allowed with it: --gamma"),

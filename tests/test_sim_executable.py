@@ -127,7 +127,8 @@ def test_missing_file(sim, tmp_path):
 def test_no_arguments_prints_usage(sim):
     proc = run(sim)
     assert proc.returncode == 2
-    assert "usage: tapdem-sim INPUT [-o PREFIX] [--restart FILE] [--relax fixed|rest] [name=value ...]" in proc.stderr
+    assert ("usage: tapdem-sim INPUT [-o PREFIX] [--restart FILE] [--relax fixed|rest] [--rest-region F] "
+            "[name=value ...]") in proc.stderr
 
 
 def test_overrides_apply_after_the_file_and_its_finis(sim, tmp_path):
@@ -225,6 +226,10 @@ def test_restart_file_that_is_not_a_checkpoint(sim, tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["--relax", "slow"], 'option --relax: must be fixed or rest, got "slow"'),
+    (["--rest-region", "1.5"], 'option --rest-region: must be a number in (0, 1] (a fraction of the fill height), '
+                               'got "1.5"'),
+    (["--rest-region", "most"], 'option --rest-region: must be a number in (0, 1] (a fraction of the fill height), '
+                                'got "most"'),
     (["--frobnicate"], 'unknown option "--frobnicate"'),
     (["-o"], "option -o needs a value (the output prefix)"),
 ])

@@ -261,10 +261,11 @@ def pour(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def cycle_begin(label: int, direction: int, gamma: float, mode: int, t_relax: float, t_check: float,
-                rest_ke: float, rest_speed: float, rest_needed: int, overlap_limit: float) -> None:
+                rest_ke: float, rest_speed: float, rest_needed: int, rest_region: float,
+                overlap_limit: float) -> None:
     check(_api.api_cycle_begin(int(label), int(direction), float(gamma), int(mode), float(t_relax),
                                float(t_check), float(rest_ke), float(rest_speed), int(rest_needed),
-                               float(overlap_limit)))
+                               float(rest_region), float(overlap_limit)))
 
 
 def cycle_advance(max_steps: int) -> bool:

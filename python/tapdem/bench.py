@@ -123,8 +123,10 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
         result["taps_per_hour"] = 3600.0 / seconds
         log(f"one thesis tap cycle ({cycle_steps} steps, fixed tpour): {seconds:.1f} s = "
             f"{3600.0 / seconds:.0f} taps per hour")
-        # the same tap relaxed until rest (tpour the bound), rest and fault checks included
+        # the next tap relaxed until rest (tpour the bound), rest and fault checks included; then
+        # the same tap, from the same state, relaxed until the bulk is at rest (rest_region = 0.8)
         sim.step(int(0.3 / sim.dt))
+        arrays, meta = sim.checkpoint()
         t0 = time.perf_counter()
         rec = sim.tap(relax=RelaxPolicy(mode="rest"))
         seconds = time.perf_counter() - t0
@@ -132,12 +134,24 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
         result["tap_cycle_rest_relax_time"] = rec.relax_time
         result["tap_cycle_rest_reached_rest"] = bool(rec.at_rest)
         result["taps_per_hour_until_rest"] = 3600.0 / seconds
-        log(f"the same tap relaxed until rest: at rest after {rec.relax_time:.3f} s "
+        log(f"the next tap relaxed until rest: at rest after {rec.relax_time:.3f} s "
+            f"({'reached' if rec.at_rest else 'not reached within tpour'}), {rec.steps} steps, "
+            f"{seconds:.1f} s = {3600.0 / seconds:.0f} taps per hour")
+        sim = Simulation.restore(scene, arrays, meta)
+        t0 = time.perf_counter()
+        rec = sim.tap(relax=RelaxPolicy(mode="rest", rest_region=0.8))
+        seconds = time.perf_counter() - t0
+        result["tap_cycle_bulk_rest_seconds"] = seconds
+        result["tap_cycle_bulk_rest_relax_time"] = rec.relax_time
+        result["tap_cycle_bulk_rest_reached_rest"] = bool(rec.at_rest)
+        result["taps_per_hour_until_bulk_rest"] = 3600.0 / seconds
+        log(f"the same tap relaxed until the bulk is at rest (rest_region = 0.8): after {rec.relax_time:.3f} s "
             f"({'reached' if rec.at_rest else 'not reached within tpour'}), {rec.steps} steps, "
             f"{seconds:.1f} s = {3600.0 / seconds:.0f} taps per hour")
     else:
         result["taps_per_hour"] = None
         result["taps_per_hour_until_rest"] = None
+        result["taps_per_hour_until_bulk_rest"] = None
     result["machine"] = machine_info()
     sim.close()
     return result
@@ -305,8 +319,15 @@ def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
     if result.get("taps_per_hour_until_rest"):
         reached = "at rest" if result["tap_cycle_rest_reached_rest"] else "rest not reached"
         lines.append(
-            f"| the same tap relaxed until rest ({reached} after {result['tap_cycle_rest_relax_time']:.3f} s) | "
+            f"| the next tap relaxed until rest ({reached} after {result['tap_cycle_rest_relax_time']:.3f} s) | "
             f"{result['tap_cycle_rest_seconds']:.1f} s = {result['taps_per_hour_until_rest']:.0f} taps/hour | 1 run |"
+        )
+    if result.get("taps_per_hour_until_bulk_rest"):
+        reached = "at rest" if result["tap_cycle_bulk_rest_reached_rest"] else "rest not reached"
+        lines.append(
+            f"| that tap relaxed until the bulk is at rest, rest_region = 0.8 ({reached} after "
+            f"{result['tap_cycle_bulk_rest_relax_time']:.3f} s) | {result['tap_cycle_bulk_rest_seconds']:.1f} s = "
+            f"{result['taps_per_hour_until_bulk_rest']:.0f} taps/hour | 1 run |"
         )
     text = "\n".join(lines) + "\n"
     p = Path(path)

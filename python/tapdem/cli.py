@@ -47,6 +47,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, help="seed of the random pour (overrides the scene)")
     r.add_argument("--relax", choices=("fixed", "rest"), default="fixed",
                    help="relaxation after each tap: fixed tpour, or until at rest (tpour = bound)")
+    r.add_argument("--rest-region", type=float, default=1.0, metavar="F",
+                   help="with --relax rest: rest measured over the spheres in the lowest fraction F of the "
+                        "fill height (default 1: all; 0.8: the bulk measuring region)")
     r.add_argument("--snapshot-every", type=int, default=10, metavar="K", help="snapshot every K taps (0: none)")
     r.add_argument("--checkpoint-every", type=int, default=1, metavar="K", help="checkpoint every K taps")
     r.add_argument("--no-voronoi", action="store_true", help="no local (Voronoi) solids fraction on snapshots")
@@ -78,6 +81,8 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--ramp-up-only", action="store_true", help="ramp from START to STOP only")
     e.add_argument("--seed", type=int, help="pour seed of the first realization (default: the scene's)")
     e.add_argument("--relax", choices=("fixed", "rest"), default="fixed", help="relaxation after each tap")
+    e.add_argument("--rest-region", type=float, default=1.0, metavar="F",
+                   help="with --relax rest: rest measured over the lowest fraction F of the fill height")
     e.add_argument("--snapshot-every", type=int, default=10, metavar="K", help="snapshot every K taps (0: none)")
     e.add_argument("--no-voronoi", action="store_true", help="no local (Voronoi) solids fraction on snapshots")
     e.add_argument("--msd", action="store_true", help="accumulate the thesis MSD (as imsd = 1 in the scene)")
@@ -347,7 +352,8 @@ def _run(args, parser) -> int:
             changes["msd"] = True
         if changes:
             scene = scene.replace(**changes)
-        options = RunOptions(relax=RelaxPolicy(mode=args.relax), snapshot_every=args.snapshot_every,
+        options = RunOptions(relax=RelaxPolicy(mode=args.relax, rest_region=args.rest_region),
+                             snapshot_every=args.snapshot_every,
                              checkpoint_every=args.checkpoint_every, voronoi=not args.no_voronoi)
         run = Run.create(scene, args.output, options=options, overwrite=args.overwrite,
                          command=" ".join(["tapdem"] + sys.argv[1:]), progress=pour_progress)
@@ -424,8 +430,8 @@ def _ensemble(args, parser) -> int:
         scene = Scene.from_namelist(args.scene)
         if args.msd:
             scene = scene.replace(msd=True)
-        options = RunOptions(relax=RelaxPolicy(mode=args.relax), snapshot_every=args.snapshot_every,
-                             voronoi=not args.no_voronoi)
+        options = RunOptions(relax=RelaxPolicy(mode=args.relax, rest_region=args.rest_region),
+                             snapshot_every=args.snapshot_every, voronoi=not args.no_voronoi)
         spec = E.ensemble_spec(scene, realizations=args.realizations, taps=args.taps, gammas=args.gamma,
                                walls=args.walls, directions=args.direction, seed=args.seed,
                                then_gammas=args.then_gamma, then_taps=args.then_taps,

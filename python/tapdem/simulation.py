@@ -34,8 +34,12 @@ class RelaxPolicy:
     stops as soon as the bed is at rest, with that time as the upper bound. The bed is at rest when,
     at ``rest_checks`` consecutive checks ``check_interval`` apart, the translational kinetic
     energy is below ``rest_ke * sum_i(m_i |g| d_i)`` and the largest sphere speed below
-    ``rest_speed * sqrt(|g| d_max)``. Rotation is left out on purpose: a sphere spinning about its
-    contact normal feels no torque in the thesis model and never stops. Every check also stops
+    ``rest_speed * sqrt(|g| d_max)``. Both are taken over the spheres whose centres lie in the
+    lowest ``rest_region`` of the fill height above the floor (the energy scale too): 1, the
+    default, takes every sphere; 0.8 takes the region where the bulk solids fraction is measured
+    (D9) and leaves out the spheres that roll on the free surface after the packing has stopped
+    changing. Rotation is left out on purpose: a sphere spinning about its contact normal feels no
+    torque in the thesis model and never stops. Every check also stops
     the run with :class:`tapdem.NumericalError` if a position or velocity is not finite, a centre
     is below the floor, outside a solid wall or above ``ycell``, or an overlap exceeds
     ``overlap_limit`` times the smaller radius.
@@ -47,6 +51,7 @@ class RelaxPolicy:
     check_interval: float = 0.01
     rest_checks: int = 3
     overlap_limit: float = 0.2
+    rest_region: float = 1.0
 
     def __post_init__(self):
         if self.mode not in ("fixed", "rest"):
@@ -60,6 +65,10 @@ class RelaxPolicy:
         if not (isinstance(self.overlap_limit, (int, float)) and 0 < self.overlap_limit <= 1):
             raise InputError(f"overlap_limit: must be in (0, 1] (fraction of the smaller radius), "
                              f"got {self.overlap_limit!r}")
+        if not (isinstance(self.rest_region, (int, float)) and not isinstance(self.rest_region, bool)
+                and 0 < self.rest_region <= 1):
+            raise InputError(f"rest_region: must be in (0, 1] (fraction of the fill height; 1 = every sphere), "
+                             f"got {self.rest_region!r}")
 
 
 @dataclass(frozen=True)
@@ -98,8 +107,8 @@ class TapRecord:
     drift_z: float
     bulk_movement: float  #: thesis Eq. 3.1 per tap over the last `bulk_window` taps [m]; NaN before
     kinetic_energy: float  #: [J], translational + rotational, at the end
-    rest_ke: float  #: KE_trans / sum(m |g| d) at the end
-    max_speed: float  #: [m/s] at the end
+    rest_ke: float  #: KE_trans / sum(m |g| d) at the end, over the spheres of the rest region
+    max_speed: float  #: [m/s] at the end, over the spheres of the rest region
     steps: int  #: steps of the whole cycle (motion + relaxation)
     relax_steps: int
     relax_time: float  #: [s]
@@ -320,7 +329,7 @@ class Simulation:
             raise InputError(f"relax: expected a tapdem.RelaxPolicy, got {type(relax).__name__}")
         _backend.cycle_begin(label, direction, gamma, 1 if relax.mode == "rest" else 0, t_relax,
                              relax.check_interval, relax.rest_ke, relax.rest_speed, relax.rest_checks,
-                             relax.overlap_limit)
+                             relax.rest_region, relax.overlap_limit)
         self._cycle = {"label": label, "direction": direction, "gamma": gamma, "mode": relax.mode,
                        "wall_seconds": 0.0}
 

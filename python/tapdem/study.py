@@ -10,7 +10,10 @@ Knobs studied here:
   time during a tap, with an O(N^2) audit at every check that no contact is ever missed.
 
 and, on small ensembles (tapdem.ensemble): ensemble nu after a fixed number of taps at each p against
-the p = 80 ensemble, and ensemble nu(tap) and MSD of relaxation until rest against fixed tpour.
+the p = 80 ensemble, and ensemble nu(tap) and MSD of relaxation until rest against fixed tpour; and,
+on the thesis bed, where relaxation until rest (of every sphere, or of the bulk region only:
+``RelaxPolicy.rest_region``) ends each tap, against the end of the fixed tpour along the same
+trajectory.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from .scene import Scene
 from .simulation import RelaxPolicy, Simulation
 
 __all__ = ["impact", "energy_drift", "tapped_bed", "search_study", "p_ensemble_study", "relax_ensemble_study",
-           "write_accuracy_page", "P_VALUES"]
+           "rest_stop_study", "write_accuracy_page", "P_VALUES"]
 
 #: the steps-per-collision values of the study (the issue's list)
 P_VALUES = (10, 15, 20, 30, 40, 60, 80)
@@ -206,6 +209,60 @@ def relax_ensemble_study(root, realizations: int = 8, taps: int = 15) -> dict:
     return out
 
 
+def rest_stop_study(taps: int = 6, region: float = 0.8, small: bool = False, log=print) -> list[dict]:
+    """Where relaxation until rest ends a tap, and what stopping there leaves out, on the settled
+    thesis bed of tapdem bench (``small``: the 144-sphere bed, for a quick look).
+
+    Each tap starts from the end of the previous tap's full fixed tpour, so the taps follow the
+    thesis protocol. From the same start it is relaxed (a) until every sphere is at rest and
+    (b) until the spheres of the lowest ``region`` of the fill height (and the one setting the fill
+    height) are at rest; (b) then goes on to the end of tpour. Because (b) and the fixed relaxation
+    are one trajectory, the difference of nu between the stop and the end of tpour, and how far the
+    spheres of the measuring region move after the stop, are exactly what that stop leaves out.
+    Compute time is process CPU time.
+    """
+    from .analysis import bulk_packing
+    from .bench import settled_bed
+
+    if small:
+        scene = _small_bed(relaxation_time=0.52)
+        sim = Simulation(scene)
+        sim.pour(seed=3)
+    else:
+        scene = Scene()
+        sim = Simulation(scene, settled_bed(scene, log=log))
+        sim.step(int(round(0.3 / sim.dt)))
+    d = 2.0 * float(np.max(sim.radii))
+    rows = []
+    for k in range(taps):
+        arrays, meta = sim.checkpoint()
+        t0 = time.process_time()
+        rec_all = sim.tap(relax=RelaxPolicy(mode="rest"))
+        cpu_all = time.process_time() - t0
+        sim.close()
+        sim = Simulation.restore(scene, arrays, meta)
+        t0 = time.process_time()
+        rec = sim.tap(relax=RelaxPolicy(mode="rest", rest_region=region))
+        cpu_bulk = time.process_time() - t0
+        stop = sim.unwrapped_positions
+        t1 = time.process_time()
+        sim.step(max(0, int(round((scene.relaxation_time - rec.relax_time) / sim.dt))))
+        cpu_fixed = cpu_bulk + time.process_time() - t1
+        end = sim.unwrapped_positions
+        bp = bulk_packing(end, sim.radii, scene.box)
+        low = stop[:, 1] <= 0.8 * bp.fill_height
+        moved = np.linalg.norm(end - stop, axis=1)[low] / d
+        rows.append({"tap": k + 1, "stop_all": rec_all.relax_time, "rest_all": bool(rec_all.at_rest),
+                     "stop_bulk": rec.relax_time, "rest_bulk": bool(rec.at_rest),
+                     "dnu_all": rec_all.solids_fraction - bp.solids_fraction,
+                     "dnu_bulk": rec.solids_fraction - bp.solids_fraction,
+                     "moved_max": float(moved.max()), "moved_q95": float(np.quantile(moved, 0.95)),
+                     "cpu_fixed": cpu_fixed, "cpu_all": cpu_all, "cpu_bulk": cpu_bulk})
+        log(f"rest stop, tap {k + 1}: every sphere {rec_all.relax_time:.3f} s, bulk {rec.relax_time:.3f} s")
+    sim.close()
+    return rows
+
+
 def write_accuracy_page(path, quick: bool = False, log=print, ensembles_dir: str | None = None) -> None:
     """Run the study and write docs/accuracy.md (with its figures beside it in docs/figures/)."""
     from pathlib import Path
@@ -347,6 +404,36 @@ def write_accuracy_page(path, quick: bool = False, log=print, ensembles_dir: str
               f"Until rest: {100 * rel['rest_fraction']:.0f} % of the relaxations ended at rest, after "
               f"{rel['relax_time_rest']:.3f} s on average; {rel['steps_ratio']:.2f} times fewer steps and "
               f"{rel['seconds_ratio']:.2f} times less compute time per tap than the fixed relaxation."]
+    log("where relaxation until rest stops, thesis bed ...")
+    stops = rest_stop_study(taps=2 if quick else 6, small=quick, log=log)
+    n_bed = 144 if quick else 3456
+    lines += ["", "## Where relaxation until rest ends a tap", "",
+              f"The {n_bed}-sphere {'bed' if quick else 'thesis bed (the settled bed of tapdem bench)'}, "
+              f"{len(stops)} consecutive Gamma = 3 taps, each from the end of the previous tap's full fixed "
+              "tpour = 0.52 s. From the same start each tap is relaxed until every sphere is at rest "
+              "(RelaxPolicy(mode='rest')), and until the bulk is at rest (rest_region = 0.8: the spheres of the "
+              "lowest 0.8 of the fill height, where nu is measured, and the sphere setting the fill height); "
+              "the second then goes on to the end of tpour. The stop and the fixed relaxation are one "
+              "trajectory, so 'nu at the stop - nu at tpour' is exactly what stopping leaves out of the tap. "
+              "Relaxation times are from the end of the floor's motion; compute time is CPU time of one "
+              "tap cycle.", "",
+              "| tap | every sphere: stop [s] | nu at stop - nu at tpour | bulk: stop [s] | nu at stop - nu at "
+              "tpour | largest move after the bulk stop (d), measuring region | CPU s: fixed / every sphere / "
+              "bulk |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in stops:
+        lines.append(f"| {r['tap']} | {r['stop_all']:.3f}{'' if r['rest_all'] else ' (bound)'} | "
+                     f"{r['dnu_all']:+.1e} | {r['stop_bulk']:.3f}{'' if r['rest_bulk'] else ' (bound)'} | "
+                     f"{r['dnu_bulk']:+.1e} | {r['moved_max']:.3f} | {r['cpu_fixed']:.1f} / {r['cpu_all']:.1f} / "
+                     f"{r['cpu_bulk']:.1f} |")
+    cf, ca, cb = (sum(r[k] for r in stops) for k in ("cpu_fixed", "cpu_all", "cpu_bulk"))
+    lines += ["", f"Taps per hour of CPU time over these taps: {3600 * len(stops) / cf:.0f} fixed, "
+              f"{3600 * len(stops) / ca:.0f} until every sphere is at rest (x{cf / ca:.2f}), "
+              f"{3600 * len(stops) / cb:.0f} until the bulk is at rest (x{cf / cb:.2f}). The largest |nu at stop "
+              f"- nu at tpour| is {max(abs(r['dnu_all']) for r in stops):.1e} (every sphere) and "
+              f"{max(abs(r['dnu_bulk']) for r in stops):.1e} (bulk). Whether the later taps' statistics "
+              "change (the next tap starts from a bed that has not finished its tpour) is the ensemble "
+              "question of the section above, answered there for relaxation until every sphere is at rest "
+              "on the 144-sphere bed only."]
     kept = ""
     if out.exists():
         old = out.read_text()

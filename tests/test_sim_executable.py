@@ -188,6 +188,15 @@ def test_demo_runs_the_protocol_and_reports_each_tap(demo_run):
     assert np.all(table[:, 7] == 0)
 
 
+def test_relaxation_until_the_bulk_is_at_rest(sim, tmp_path):
+    out = tmp_path / "bulk"
+    proc = run(sim, DEMO, "nrcg=1", "tpour=0.6", "--relax", "rest", "--rest-region", "0.8", "-o", out, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "relaxation until rest of the lowest 0.800 of the fill height (tpour = bound)" in proc.stdout
+    row = taps_table(out.with_suffix(".taps"))[0]
+    assert row[7] == 1 and row[6] < 0.6                    # at rest before the bound
+
+
 def test_zmsd_has_the_thesis_columns(demo_run):
     out, prefix = demo_run
     lines = prefix.with_suffix(".zmsd").read_text().splitlines()

@@ -186,15 +186,23 @@ def p_ensemble_study(root, ps=(15, 20, 40, 80), realizations: int = 6, taps: int
     return rows
 
 
-def relax_ensemble_study(root, realizations: int = 8, taps: int = 15) -> dict:
-    """Fixed tpour (0.52 s) against relaxation until rest (0.52 s the bound), same seeds: ensemble
-    nu(tap) and thesis MSD_y per tap, whether their difference lies within the combined 95 % CI at
-    each tap, and the speed-up in steps and in compute time."""
+#: the deeper bed of the bulk-rest ensembles: a quarter of the thesis bed's cross-section (6 d x 6 d),
+#: its depth (864 = 3456 / 4 spheres), so that it has a free surface with spheres rolling on it
+MID_BED = dict(n_particles=864, box=(0.12, 0.96, 0.12), settle_time=1.5, relaxation_time=0.52)
+
+
+def relax_ensemble_study(root, realizations: int = 8, taps: int = 15, scene: Scene | None = None,
+                         policy: RelaxPolicy | None = None, name: str = "rest") -> dict:
+    """Fixed tpour (0.52 s) against relaxation until rest (0.52 s the bound; ``policy``, by default
+    every sphere at rest), same seeds: ensemble nu(tap) and thesis MSD_y per tap, whether their
+    difference lies within the combined 95 % CI at each tap, and the speed-up in steps and in
+    compute time. ``scene``: by default the 144-sphere bed."""
     from .experiment import RunOptions
 
-    scene = _small_bed(relaxation_time=0.52, seed=1, msd=True)
-    fixed = _ensemble(scene, f"{root}/fixed", realizations, taps)
-    rest = _ensemble(scene, f"{root}/rest", realizations, taps, options=RunOptions(relax=RelaxPolicy(mode="rest")))
+    scene = _small_bed(relaxation_time=0.52, seed=1, msd=True) if scene is None else scene
+    policy = RelaxPolicy(mode="rest") if policy is None else policy
+    fixed = _ensemble(scene, f"{root}/fixed-{name}", realizations, taps)
+    rest = _ensemble(scene, f"{root}/{name}", realizations, taps, options=RunOptions(relax=policy))
     out = {"realizations": realizations, "taps": taps}
     for name in ("solids_fraction", "msd_y"):
         d = rest.mean[name] - fixed.mean[name]
@@ -290,8 +298,8 @@ def write_accuracy_page(path, quick: bool = False, log=print, ensembles_dir: str
         "machine it ran on (timings are single runs on a shared machine: compare them within a table).",
         "",
         "The ensemble comparisons (p against p = 80; relaxation until rest against the fixed tpour) use small "
-        "ensembles of a 144-sphere bed: they show the size of the effects at this scale, with their confidence "
-        "intervals, not the thesis bed's.",
+        "ensembles of a 144-sphere bed (an 864-sphere bed for relaxation until the bulk is at rest): they show "
+        "the size of the effects at this scale, with their confidence intervals, not the thesis bed's.",
         "",
         "## Steps per collision p: impacts",
         "",
@@ -379,6 +387,10 @@ def write_accuracy_page(path, quick: bool = False, log=print, ensembles_dir: str
                                 realizations=3 if quick else 6, taps=4 if quick else 10)
         log("ensembles fixed against rest ...")
         rel = relax_ensemble_study(root, realizations=3 if quick else 8, taps=4 if quick else 15)
+        log("ensembles fixed against bulk rest, 864 spheres ...")
+        mid = Scene().replace(**MID_BED, seed=1, msd=True)
+        bulk = relax_ensemble_study(root, realizations=2 if quick else 8, taps=3 if quick else 12, scene=mid,
+                                    policy=RelaxPolicy(mode="rest", rest_region=0.8), name="bulk")
     lines += ["", "## Steps per collision p: ensembles", "",
               f"Ensembles of the 144-sphere bed (seeds 1-{prow[0]['n']}, Gamma = 3, tpour = 0.3 s) at each p, on a "
               "local Dask cluster of two single-process workers: nu after the last tap, and its difference from "
@@ -404,6 +416,22 @@ def write_accuracy_page(path, quick: bool = False, log=print, ensembles_dir: str
               f"Until rest: {100 * rel['rest_fraction']:.0f} % of the relaxations ended at rest, after "
               f"{rel['relax_time_rest']:.3f} s on average; {rel['steps_ratio']:.2f} times fewer steps and "
               f"{rel['seconds_ratio']:.2f} times less compute time per tap than the fixed relaxation."]
+    sf, my = bulk["solids_fraction"], bulk["msd_y"]
+    lines += ["", "The same comparison for relaxation until the bulk is at rest (RelaxPolicy(mode='rest', "
+              "rest_region=0.8): the spheres of the lowest 0.8 of the fill height and the sphere setting it; "
+              "docs/protocol.md), on a bed with the thesis bed's depth and a quarter of its cross-section "
+              f"(864 spheres, 6 d x 6 d, periodic), seeds 1-{bulk['realizations']}, {bulk['taps']} taps at "
+              "Gamma = 3. On the 144-sphere bed the two rest criteria stop at the same step.", "",
+              "| quantity | fixed | until the bulk is at rest | taps where the difference is within the combined "
+              "95 % CI |", "| --- | --- | --- | --- |",
+              f"| nu after the last tap | {sf['fixed_last']:.4f} ± {sf['fixed_ci_last']:.4f} | "
+              f"{sf['rest_last']:.4f} ± {sf['rest_ci_last']:.4f} | {sf['within']} of {bulk['taps']} |",
+              f"| thesis MSD_y of the last tap x 1e7 / d | {my['fixed_last'] / 0.02 * 1e7:.2f} ± "
+              f"{my['fixed_ci_last'] / 0.02 * 1e7:.2f} | {my['rest_last'] / 0.02 * 1e7:.2f} ± "
+              f"{my['rest_ci_last'] / 0.02 * 1e7:.2f} | {my['within']} of {bulk['taps']} |", "",
+              f"Until the bulk is at rest: {100 * bulk['rest_fraction']:.0f} % of the relaxations ended at rest, "
+              f"after {bulk['relax_time_rest']:.3f} s on average; {bulk['steps_ratio']:.2f} times fewer steps and "
+              f"{bulk['seconds_ratio']:.2f} times less compute time per tap than the fixed relaxation."]
     log("where relaxation until rest stops, thesis bed ...")
     stops = rest_stop_study(taps=2 if quick else 6, small=quick, log=log)
     n_bed = 144 if quick else 3456
@@ -432,8 +460,7 @@ def write_accuracy_page(path, quick: bool = False, log=print, ensembles_dir: str
               f"- nu at tpour| is {max(abs(r['dnu_all']) for r in stops):.1e} (every sphere) and "
               f"{max(abs(r['dnu_bulk']) for r in stops):.1e} (bulk). Whether the later taps' statistics "
               "change (the next tap starts from a bed that has not finished its tpour) is the ensemble "
-              "question of the section above, answered there for relaxation until every sphere is at rest "
-              "on the 144-sphere bed only."]
+              "question of the section above, answered there on smaller beds (144 and 864 spheres)."]
     kept = ""
     if out.exists():
         old = out.read_text()

@@ -127,27 +127,19 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
         # the same tap, from the same state, relaxed until the bulk is at rest (rest_region = 0.8)
         sim.step(int(0.3 / sim.dt))
         arrays, meta = sim.checkpoint()
-        t0 = time.perf_counter()
-        rec = sim.tap(relax=RelaxPolicy(mode="rest"))
-        seconds = time.perf_counter() - t0
-        result["tap_cycle_rest_seconds"] = seconds
-        result["tap_cycle_rest_relax_time"] = rec.relax_time
-        result["tap_cycle_rest_reached_rest"] = bool(rec.at_rest)
-        result["taps_per_hour_until_rest"] = 3600.0 / seconds
-        log(f"the next tap relaxed until rest: at rest after {rec.relax_time:.3f} s "
-            f"({'reached' if rec.at_rest else 'not reached within tpour'}), {rec.steps} steps, "
-            f"{seconds:.1f} s = {3600.0 / seconds:.0f} taps per hour")
-        sim = Simulation.restore(scene, arrays, meta)
-        t0 = time.perf_counter()
-        rec = sim.tap(relax=RelaxPolicy(mode="rest", rest_region=0.8))
-        seconds = time.perf_counter() - t0
-        result["tap_cycle_bulk_rest_seconds"] = seconds
-        result["tap_cycle_bulk_rest_relax_time"] = rec.relax_time
-        result["tap_cycle_bulk_rest_reached_rest"] = bool(rec.at_rest)
-        result["taps_per_hour_until_bulk_rest"] = 3600.0 / seconds
-        log(f"the same tap relaxed until the bulk is at rest (rest_region = 0.8): after {rec.relax_time:.3f} s "
-            f"({'reached' if rec.at_rest else 'not reached within tpour'}), {rec.steps} steps, "
-            f"{seconds:.1f} s = {3600.0 / seconds:.0f} taps per hour")
+        for key, what, policy in (("rest", "the next tap relaxed until rest", RelaxPolicy(mode="rest")),
+                                  ("bulk_rest", "the same tap relaxed until the bulk is at rest (rest_region = 0.8)",
+                                   RelaxPolicy(mode="rest", rest_region=0.8))):
+            sim = Simulation.restore(scene, arrays, meta)
+            t0 = time.perf_counter()
+            rec = sim.tap(relax=policy)
+            seconds = time.perf_counter() - t0
+            result[f"tap_cycle_{key}_seconds"] = seconds
+            result[f"tap_cycle_{key}_relax_time"] = rec.relax_time
+            result[f"tap_cycle_{key}_reached_rest"] = bool(rec.at_rest)
+            result[f"taps_per_hour_until_{key}"] = 3600.0 / seconds
+            log(f"{what}: after {rec.relax_time:.3f} s ({'at rest' if rec.at_rest else 'not at rest within tpour'}), "
+                f"{rec.steps} steps, {seconds:.1f} s = {3600.0 / seconds:.0f} taps per hour")
     else:
         result["taps_per_hour"] = None
         result["taps_per_hour_until_rest"] = None

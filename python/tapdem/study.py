@@ -204,12 +204,12 @@ def relax_ensemble_study(root, realizations: int = 8, taps: int = 15, scene: Sce
     fixed = _ensemble(scene, f"{root}/fixed-{name}", realizations, taps)
     rest = _ensemble(scene, f"{root}/{name}", realizations, taps, options=RunOptions(relax=policy))
     out = {"realizations": realizations, "taps": taps}
-    for name in ("solids_fraction", "msd_y"):
-        d = rest.mean[name] - fixed.mean[name]
-        ci = np.hypot(rest.ci95[name], fixed.ci95[name])
-        out[name] = {"within": int(np.sum(np.abs(d) <= ci)), "max_abs_diff": float(np.max(np.abs(d))),
-                     "fixed_last": float(fixed.mean[name][-1]), "rest_last": float(rest.mean[name][-1]),
-                     "fixed_ci_last": float(fixed.ci95[name][-1]), "rest_ci_last": float(rest.ci95[name][-1])}
+    for q in ("solids_fraction", "msd_y"):
+        d = rest.mean[q] - fixed.mean[q]
+        ci = np.hypot(rest.ci95[q], fixed.ci95[q])
+        out[q] = {"within": int(np.sum(np.abs(d) <= ci)), "max_abs_diff": float(np.max(np.abs(d))),
+                  "fixed_last": float(fixed.mean[q][-1]), "rest_last": float(rest.mean[q][-1]),
+                  "fixed_ci_last": float(fixed.ci95[q][-1]), "rest_ci_last": float(rest.ci95[q][-1])}
     out["steps_ratio"] = float(np.nanmean(fixed.mean["steps"]) / np.nanmean(rest.mean["steps"]))
     out["seconds_ratio"] = float(np.nanmean(fixed.mean["wall_seconds"]) / np.nanmean(rest.mean["wall_seconds"]))
     out["rest_fraction"] = float(np.nanmean(rest.mean["at_rest"]))

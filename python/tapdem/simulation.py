@@ -108,7 +108,7 @@ class TapRecord:
     bulk_movement: float  #: thesis Eq. 3.1 per tap over the last `bulk_window` taps [m]; NaN before
     kinetic_energy: float  #: [J], translational + rotational, at the end
     rest_ke: float  #: KE_trans / sum(m |g| d) at the end, over the spheres of the rest region
-    max_speed: float  #: [m/s] at the end, over the spheres of the rest region
+    max_speed: float  #: [m/s] at the end, largest over every sphere
     steps: int  #: steps of the whole cycle (motion + relaxation)
     relax_steps: int
     relax_time: float  #: [s]

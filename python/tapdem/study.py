@@ -264,8 +264,7 @@ def rest_stop_study(taps: int = 6, region: float = 0.8, small: bool = False, log
                      "stop_bulk": rec.relax_time, "rest_bulk": bool(rec.at_rest),
                      "dnu_all": rec_all.solids_fraction - bp.solids_fraction,
                      "dnu_bulk": rec.solids_fraction - bp.solids_fraction,
-                     "moved_max": float(moved.max()), "moved_q95": float(np.quantile(moved, 0.95)),
-                     "cpu_fixed": cpu_fixed, "cpu_all": cpu_all, "cpu_bulk": cpu_bulk})
+                     "moved_max": float(moved.max()), "cpu_fixed": cpu_fixed, "cpu_all": cpu_all, "cpu_bulk": cpu_bulk})
         log(f"rest stop, tap {k + 1}: every sphere {rec_all.relax_time:.3f} s, bulk {rec.relax_time:.3f} s")
     sim.close()
     return rows

@@ -95,10 +95,12 @@ contains
     end if
     if (dir /= 0 .and. d /= dir) tstar = smag
     dir = d
-    ! Walton's stiffness k_t = k_t0 [1 - d (T - T*)/(mu N - d T*)]^gamma  (thesis Eq. 2.5)
+    ! Walton's stiffness k_t = k_t0 [1 - d (T - T*)/(mu N - d T*)]^gamma  (thesis Eq. 2.5), its base
+    ! clipped to [0, 1] (D3): above 1 when a rising N has carried T* past T, and then k_t > k_t0
+    ! would let a closed cycle of N and slip return more work than it took
     denom = fmax - real(d, dp) * tstar
     if (denom > 0.0_dp) then
-      base = 1.0_dp - real(d, dp) * (smag - tstar) / denom
+      base = min(1.0_dp - real(d, dp) * (smag - tstar) / denom, 1.0_dp)
       kt = kt0 * max(base, 0.0_dp)**gexp
     else
       kt = 0.0_dp

@@ -255,7 +255,8 @@ contains
         tst(l) = merge(smag(l), tst(l), dr(l) * dn(l) < 0.0_dp)    ! dn = -dr /= 0
         dr(l) = dn(l)
         denom(l) = fmax(l) - dn(l) * tst(l)
-        base(l) = 1.0_dp - dn(l) * (smag(l) - tst(l)) / merge(denom(l), 1.0_dp, denom(l) > 0.0_dp)
+        ! the base clipped to at most 1 (D3: k_t <= k_t0); below 0 is cut off by the selects below
+        base(l) = min(1.0_dp - dn(l) * (smag(l) - tst(l)) / merge(denom(l), 1.0_dp, denom(l) > 0.0_dp), 1.0_dp)
       end do
 
       if (third) then

@@ -45,7 +45,7 @@ def test_fused_kernel_reproduces_the_reference_loop(case):
     changes, tap = CASES[case]
     scene = _scene(**changes)
     sim = tapdem.Simulation.on_lattice(scene)
-    sim.step(40000)                          # 0.27 s: poured from the lattice and settling
+    sim.step(80000)                          # 0.54 s: fallen from the lattice, 440 contacts, settling
     if tap:
         sim.start_tap("vertical")
         sim.step(150)                        # the floor has just struck the bed
@@ -79,7 +79,7 @@ def test_fused_kernel_follows_the_reference_trajectory():
     differences of single forces do not grow into a different motion this early."""
     scene = _scene()
     sim = tapdem.Simulation.on_lattice(scene)
-    sim.step(40000)                          # 0.27 s: poured from the lattice and settling
+    sim.step(80000)                          # 0.54 s: fallen from the lattice, 440 contacts, settling
     sim.start_tap("vertical")
     arrays, meta = sim.checkpoint()
     sim.close()

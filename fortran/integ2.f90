@@ -104,7 +104,8 @@ contains
     end do
   end subroutine kick_spin
 
-  !> Name the first particle whose position is no longer finite.
+  !> Name the first particle whose position, or whose displacement in the last step, is no longer
+  !> finite (a finite position can still have moved by more than sqrt(huge) in one step).
   subroutine report_nan(ierr)
     integer(ip), intent(out) :: ierr
     integer(ip) :: i
@@ -113,6 +114,11 @@ contains
     do i = 1, n
       if (any(.not. (abs(x(:, i)) < huge(1.0_dp)))) then
         write(buf, '(a,i0,a)') 'numerical blow-up: particle ', i - 1, ' has a NaN or infinite position'
+        exit
+      end if
+      if (.not. (sum((v(:, i) * dt)**2) < huge(1.0_dp))) then
+        write(buf, '(a,i0,a,es10.3e3,a)') 'numerical blow-up: particle ', i - 1, ' moved by ', &
+             norm2(v(:, i)) * dt, ' m in one step'
         exit
       end if
     end do

@@ -217,18 +217,20 @@ contains
   contains
     subroutine fault(what)
       character(len=*), intent(in) :: what
-      call set_error(ierr, TAPDEM_ERR_NUMERIC, trim(where_prefix()) // ' (step ' // trim(itoa(nstep)) // &
+      call set_error(ierr, TAPDEM_ERR_NUMERIC, trim(where_prefix(0_i8)) // ' (step ' // trim(itoa(nstep)) // &
                      ', t = ' // trim(rtoa(time)) // ' s): ' // what)
     end subroutine fault
   end subroutine cycle_check
 
-  !> "tap 12, step 345 of the tap" or "settling, step 345"
-  function where_prefix() result(s)
+  !> "tap 12, step 345 of the tap" or "settling, step 345": step cyc_steps + ahead of the cycle
+  !> (a check follows its step, ahead = 0; the integrator fails inside the next one, ahead = 1)
+  function where_prefix(ahead) result(s)
+    integer(i8), intent(in) :: ahead
     character(len=120) :: s
     if (cyc_label > 0) then
-      write(s, '(a,i0,a,i0,a)') 'numerical blow-up in tap ', cyc_label, ', step ', cyc_steps, ' of the tap'
+      write(s, '(a,i0,a,i0,a)') 'numerical blow-up in tap ', cyc_label, ', step ', cyc_steps + ahead, ' of the tap'
     else
-      write(s, '(a,i0)') 'numerical blow-up while settling, step ', cyc_steps
+      write(s, '(a,i0)') 'numerical blow-up while settling, step ', cyc_steps + ahead
     end if
   end function where_prefix
 
@@ -241,7 +243,7 @@ contains
     old = last_error()
     if (index(old, 'numerical blow-up: ') == 1) old = old(20:)
     code = ierr
-    call set_error(ierr, code, trim(where_prefix()) // ' (step ' // trim(itoa(nstep)) // '): ' // trim(old))
+    call set_error(ierr, code, trim(where_prefix(1_i8)) // ' (step ' // trim(itoa(nstep)) // '): ' // trim(old))
   end subroutine add_where
 
   function itoa(k) result(s)

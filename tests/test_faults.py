@@ -1,0 +1,130 @@
+"""The fault checks (docs/protocol.md, "Faults"), each branch reached by a real state: a sphere
+launched at the floor or a wall, a NaN or an overflowing velocity put into a checkpoint that is
+then restored. Each stops the tap with tapdem.NumericalError naming the tap, the step and the
+particle, and the process lives on (the next simulation in it runs normally).
+
+The branch that ends a sphere above ycell and the one for an overlap between two spheres are in
+tests/test_protocol.py."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+import tapdem
+from tapdem import _backend
+from tapdem.simulation import RelaxPolicy
+
+ONE = tapdem.Scene().replace(n_particles=1, box=(0.12, 0.4, 0.12))
+R = ONE.radius
+EVERY_STEP = RelaxPolicy(check_interval=1e-9)   # a check after every step
+#: a speed that crosses more than a radius in one step (dt = 6.7e-6 s): no contact force can stop it
+FAST = 2000.0
+PREFIX = r"numerical blow-up in tap 1, step {step} of the tap \(step {total}, t = [-+.\dE]+ s\): "
+
+
+def tapped_until_fault(sim: tapdem.Simulation, relax: RelaxPolicy = EVERY_STEP) -> str:
+    sim.begin_tap(relax=relax, relax_time=0.01)
+    with pytest.raises(tapdem.NumericalError) as info:
+        sim.advance(10**6)
+    return str(info.value)
+
+
+def the_process_lives_on() -> None:
+    """After a fault, a new simulation in the same process sets up and settles a sphere."""
+    sim = tapdem.Simulation(ONE, [[0.06, 2 * R, 0.06]])
+    sim.step(2000)
+    assert 0.99 * R < sim.positions[0, 1] < 2 * R
+
+
+def test_a_sphere_shot_through_the_floor():
+    sim = tapdem.Simulation(ONE, [[0.06, 1.05 * R, 0.06]], velocities=[[0.0, -FAST, 0.0]])
+    msg = tapped_until_fault(sim)
+    assert msg.startswith("numerical blow-up in tap 1, step 1 of the tap (step 1, t = 6.69689E-06 s): "
+                          "particle 0 fell through the floor (centre at y = "), msg
+    y = float(msg.split("y = ")[1].split(" m")[0])
+    assert y == pytest.approx(1.05 * R - FAST * sim.dt, rel=1e-4)   # one drift of 2000 m/s from y = 1.05 R
+    the_process_lives_on()
+
+
+@pytest.mark.parametrize("start, velocity, coordinate", [
+    ((1.05 * R, 0.05, 0.06), (-FAST, 0.0, 0.0), 0),            # out through x = 0
+    ((0.06, 0.05, 0.12 - 1.05 * R), (0.0, 0.0, FAST), 2),       # out through z = zcell
+])
+def test_a_sphere_shot_through_a_solid_wall(start, velocity, coordinate):
+    sim = tapdem.Simulation(ONE.replace(lateral_walls="solid"), [start], velocities=[velocity])
+    msg = tapped_until_fault(sim)
+    found = re.match(PREFIX.format(step=1, total=1) +
+                     rf"particle 0 went through a solid wall \(coordinate {coordinate} = *([-+.\dE]+) m\)$", msg)
+    assert found, msg
+    assert float(found.group(1)) == pytest.approx(start[coordinate] + velocity[coordinate] * sim.dt, rel=1e-4)
+    the_process_lives_on()
+
+
+def test_periodic_walls_let_the_same_sphere_through():
+    """The same shot with periodic walls is no fault: the sphere wraps around (and the floor holds)."""
+    sim = tapdem.Simulation(ONE, [(1.05 * R, 0.05, 0.06)], velocities=[(-FAST, 0.0, 0.0)])
+    sim.begin_tap(relax=EVERY_STEP, relax_time=0.0)
+    while not sim.advance(1000):
+        pass
+    assert 0 <= sim.positions[0, 0] < 0.12 and sim.images[0, 0] < -5
+
+
+def test_a_sphere_driven_too_deep_into_the_floor():
+    """20 m/s onto the floor: the floor stops it at delta_max = v0 sqrt(m/k1b) = 0.084 R (model.md
+    sec. 2), beyond a limit of 0.05 R; at the thesis limit 0.2 R the same impact is no fault."""
+    start, v0 = [[0.06, 1.05 * R, 0.06]], [[0.0, -20.0, 0.0]]
+    sim = tapdem.Simulation(ONE, start, velocities=v0)
+    msg = tapped_until_fault(sim, RelaxPolicy(check_interval=1e-9, overlap_limit=0.05))
+    assert "particle 0 overlaps the floor by 0.05" in msg and msg.endswith("of its radius (limit 0.050)"), msg
+    m = 4 / 3 * np.pi * R**3 * ONE.density
+    assert 20.0 * np.sqrt(m / ONE.wall_normal_stiffness) / R == pytest.approx(0.084, abs=0.001)
+    sim = tapdem.Simulation(ONE, start, velocities=v0)
+    sim.begin_tap(relax=EVERY_STEP, relax_time=0.01)
+    assert not sim.advance(300)                  # through the impact (about 20 steps) without a fault
+    assert 0.07 < _backend.cycle_state()["max_overlap"] < 0.09
+    assert sim.velocities[0, 1] > 0              # on its way up again
+
+
+def restored_with(edit) -> tapdem.Simulation:
+    """Two touching spheres stepped a little, checkpointed, the checkpoint edited, restored."""
+    scene = ONE.replace(n_particles=2)
+    sim = tapdem.Simulation(scene, [[0.03, 1.05 * R, 0.06], [0.03 + 2.05 * R, 1.05 * R, 0.06]])
+    sim.step(10)
+    arrays, meta = sim.checkpoint()
+    arrays = {k: np.array(v) for k, v in arrays.items()}
+    edit(arrays)
+    return tapdem.Simulation.restore(scene, arrays, meta)
+
+
+@pytest.mark.parametrize("array", ["positions", "half_step_velocities"])
+def test_a_nan_in_a_restored_checkpoint(array):
+    def edit(a):
+        a["core/" + array][1, 1] = np.nan               # the y of sphere 1 (arrays are (3, N))
+    msg = tapped_until_fault(restored_with(edit))
+    assert msg == ("numerical blow-up in tap 1, step 1 of the tap (step 11, t = 7.36658E-05 s): "
+                   "particle 1 has a NaN or infinite position or velocity"), msg
+    the_process_lives_on()
+
+
+def test_an_infinite_velocity_stops_the_integrator_in_the_same_step():
+    def edit(a):
+        a["core/half_step_velocities"][1, 1] = np.inf      # sphere 1 upwards
+    msg = tapped_until_fault(restored_with(edit), RelaxPolicy())   # no check due: the integrator's own
+    assert msg == ("numerical blow-up in tap 1, step 1 of the tap (step 11): "
+                   "particle 1 has a NaN or infinite position"), msg
+    with pytest.raises(tapdem.NumericalError, match=r"^numerical blow-up: particle 1 has a NaN or infinite position$"):
+        restored_with(edit).step(5)
+    the_process_lives_on()
+
+
+def test_a_step_longer_than_sqrt_huge_is_named():
+    """1e300 m/s: the new position (7e294 m) is finite, its square is not."""
+    def edit(a):
+        a["core/half_step_velocities"][2, 0] = -1e300     # sphere 0 along -z
+    msg = tapped_until_fault(restored_with(edit), RelaxPolicy())
+    assert msg == ("numerical blow-up in tap 1, step 1 of the tap (step 11): "
+                   "particle 0 moved by 6.697E+294 m in one step"), msg
+    the_process_lives_on()

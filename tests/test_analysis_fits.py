@@ -5,6 +5,8 @@ errors, and `tapdem fit` on a run file."""
 from __future__ import annotations
 
 import json
+import math
+
 import numpy as np
 import pytest
 
@@ -38,6 +40,41 @@ def test_laws_start_at_nu0_and_knight_has_the_corrected_sign():
     t = 7.0
     expected = k["nu_inf"] - (k["nu_inf"] - k["nu_0"]) / (1 + k["beta"] * np.log(1 + t / k["tau"]))
     assert LAWS["knight"].evaluate(t, **k) == pytest.approx(expected, rel=1e-14)
+
+
+def _linz_by_hand(t, nu_inf, nu_0, C, D):
+    # psi(t + 1 + D) - psi(1 + D) = sum_{k=1}^{t} 1/(k + D) for an integer t (digamma recurrence)
+    return nu_inf + (nu_0 - nu_inf) / (1 + C * D * sum(1 / (k + D) for k in range(1, int(t) + 1)))
+
+
+#: each law written out from its paper (thesis Sec. 1.2.2), scalar math only: not through LAWS
+BY_HAND = {
+    "knight": lambda t, nu_inf, nu_0, beta, tau: nu_inf - (nu_inf - nu_0) / (1 + beta * math.log(1 + t / tau)),
+    "kww": lambda t, nu_inf, nu_0, tau, beta: nu_inf - (nu_inf - nu_0) * math.exp(-((t / tau) ** beta)),
+    "linz": _linz_by_hand,
+    "double_exponential": lambda t, nu_inf, A1, tau1, A2, tau2:
+        nu_inf - A1 * math.exp(-t / tau1) - A2 * math.exp(-t / tau2),
+    "power": lambda t, nu_inf, nu_0, tau, alpha: nu_inf - (nu_inf - nu_0) * (1 + t / tau) ** (-alpha),
+}
+
+
+@pytest.mark.parametrize("law", list(TRUE))
+def test_laws_equal_their_closed_forms_written_out(law):
+    t = np.array([0.0, 1.0, 2.0, 7.0, 50.0, 333.0])
+    expected = [BY_HAND[law](float(ti), **TRUE[law]) for ti in t]
+    np.testing.assert_allclose(LAWS[law].evaluate(t, **TRUE[law]), expected, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("law", list(TRUE))
+def test_fit_recovers_the_parameters_of_data_made_by_the_closed_form(law):
+    rng = np.random.default_rng(17)
+    nu = np.array([BY_HAND[law](float(t), **TRUE[law]) for t in TAPS]) + rng.normal(0, NOISE, TAPS.size)
+    f = fit_relaxation(TAPS, nu, laws=[law])[law]
+    assert f.converged, f.message
+    for name, value in TRUE[law].items():
+        assert 0 < f.stderr[name] < 0.3 * abs(value), (name, f.stderr[name])     # the data pin it down
+        assert abs(f.params[name] - value) < 4 * f.stderr[name], (name, f.params[name], value, f.stderr[name])
+    assert np.sqrt(f.rss / f.n) == pytest.approx(NOISE, rel=0.15)
 
 
 @pytest.mark.parametrize("law", list(TRUE))

@@ -142,14 +142,19 @@ def test_relaxation_until_rest_stops_early_and_the_bed_is_really_at_rest(poured)
     assert rec.at_rest == 1 and rec.relax_time < 1.0
     assert 0 < rec.rest_ke < policy.rest_ke            # never exactly zero (PHYSICS.md 1.1)
     assert rec.max_speed < policy.rest_speed * np.sqrt(9.81 * D)
-    # "at rest" means the packing no longer changes: in 0.3 s more nu changes by < 1e-5 and 95 % of
-    # the spheres move less than 1e-4 d. A few loose spheres on the floor keep rolling at ~1 mm/s
-    # (the model has no rolling resistance) and move by < 2 % of d.
+    # "at rest" means the packing no longer changes: in 0.3 s more nu changes by < 1e-5 and no
+    # sphere held by 3 or more contacts moves by 1e-4 d (measured: 2e-5 d). A sphere with fewer is
+    # not locked in: alone on the floor (1 contact) or in the groove between two spheres (2) it
+    # keeps rolling at ~1 mm/s, since the model has no rolling resistance (measured with seed 11:
+    # 4 such spheres, the farthest 0.04 d in 0.3 s). They are left out explicitly, few and slow.
     before = sim.unwrapped_positions
+    held = contacts_per_sphere(sim.positions, sim.radii) >= 3
     sim.step(int(0.3 / sim.dt))
     after = sim.unwrapped_positions
     moved = np.linalg.norm(after - before, axis=1)
-    assert np.quantile(moved, 0.95) < 1e-4 * D and moved.max() < 0.02 * D
+    assert np.sum(~held) <= 8
+    assert moved[held].max() < 1e-4 * D and np.quantile(moved, 0.95) < 1e-4 * D
+    assert moved.max() < 0.2 * D
     nu_after = bulk_packing(after, sim.radii, SCENE.box).solids_fraction
     assert nu_after == pytest.approx(rec.solids_fraction, abs=1e-5)
 
@@ -196,13 +201,65 @@ def test_tap_record_matches_the_state(poured):
     # the thesis MSD (sum of squared per-step displacements) is at most the squared path length;
     # during a vertical tap the y component dominates
     assert rec.msd_y > 5 * max(rec.msd_x, rec.msd_z)
-    bp = bulk_packing(end, sim.radii, SCENE.box)
-    assert rec.solids_fraction == bp.solids_fraction and rec.fill_height == bp.fill_height
-    s = sim.scalars()
-    assert rec.coordination == pytest.approx((2 * s["particle_contacts"] + s["wall_contacts"]) / 144)
+    assert rec.fill_height == pytest.approx(np.max(end[:, 1] + sim.radii), rel=1e-15)
+    assert rec.coordination == contacts_per_sphere(sim.positions, sim.radii).mean()
     assert 3.0 < rec.coordination < 8.0
     assert 0 < rec.max_overlap < 0.05 and rec.table_rebuilds > 0
-    assert rec.kinetic_energy == pytest.approx(s["kinetic_energy"])
+
+
+def contacts_per_sphere(pos, radii, box=SCENE.box) -> np.ndarray:
+    """Contacts of each sphere counted from the positions alone: the spheres it overlaps (nearest
+    periodic image in x and z) and the floor y = 0 (the bed at rest after a tap)."""
+    d = pos[:, None, :] - pos[None, :, :]
+    for k in (0, 2):
+        d[..., k] -= box[k] * np.round(d[..., k] / box[k])
+    overlap = radii[:, None] + radii[None, :] - np.sqrt((d * d).sum(-1))
+    np.fill_diagonal(overlap, -1.0)
+    return (overlap > 0).sum(axis=1) + (pos[:, 1] < radii)
+
+
+def slab_volume_by_quadrature(y, r, top) -> float:
+    """Volume of a sphere of centre height y and radius r between the floor and the plane y = top,
+    as the integral of its cross-sections pi (r^2 - (s - y)^2) (scipy's adaptive quadrature)."""
+    from scipy.integrate import quad
+
+    lo, hi = max(0.0, y - r), min(top, y + r)
+    return quad(lambda s: np.pi * (r * r - (s - y) ** 2), lo, hi, epsabs=0, epsrel=1e-13)[0] if hi > lo else 0.0
+
+
+def test_tap_record_fields_equal_an_independent_computation(poured):
+    """Each field of the record against its definition, computed here from the state: the thesis MSD
+    (Eq. 2.8) from the positions of every step, the coordination from the overlaps, the kinetic
+    energy from the velocities and spins, the bulk solids fraction (D9) by quadrature."""
+    sim = restored(poured)
+    sim.begin_tap(gamma=0.8, relax_time=0.05)                  # below 1 g: the bed rides the floor
+    path = [sim.unwrapped_positions]
+    while not sim.advance(1):
+        path.append(sim.unwrapped_positions)
+    path.append(sim.unwrapped_positions)
+    rec = sim.finish()
+    steps = np.diff(np.array(path), axis=0)                     # per-step displacements (steps, N, 3)
+    assert len(steps) == rec.steps
+    msd = np.sum(np.mean(steps**2, axis=1), axis=0)             # running sum of the mean squared step
+    np.testing.assert_allclose([rec.msd_x, rec.msd_y, rec.msd_z], msd, rtol=1e-9)
+    assert msd[1] > 5 * max(msd[0], msd[2])                     # a vertical tap
+    # coordination: both partners of a pair count it, the floor counts once
+    pos, radii = sim.positions, sim.radii
+    assert rec.coordination == contacts_per_sphere(pos, radii).mean() > 3.0
+    # kinetic energy, translational + rotational, I = 2/5 m R^2
+    m = SCENE.density * 4 / 3 * np.pi * radii**3
+    v, w = sim.velocities, sim.angular_velocities
+    translational = 0.5 * np.sum(m * np.sum(v * v, axis=1))
+    rotational = 0.5 * np.sum(0.4 * m * radii**2 * np.sum(w * w, axis=1))
+    assert rotational > 1e-3 * translational                    # the spins matter at this precision
+    assert rec.kinetic_energy == pytest.approx(translational + rotational, rel=1e-12)
+    # bulk solids fraction: the sphere volume in the lowest 80 % of the fill height over the box's
+    unwrapped = path[-1]
+    top = 0.8 * np.max(unwrapped[:, 1] + radii)
+    volume = sum(slab_volume_by_quadrature(y, r, top) for y, r in zip(unwrapped[:, 1], radii))
+    cut = np.sum(np.abs(unwrapped[:, 1] - top) < radii)
+    assert cut > 5                                               # spheres cut by the plane are there
+    assert rec.solids_fraction == pytest.approx(volume / (SCENE.box[0] * SCENE.box[2] * top), rel=1e-12)
 
 
 def test_alternating_taps_and_bulk_movement_window(poured):

@@ -25,19 +25,20 @@ RTOL = 1e-9
 
 @pytest.mark.parametrize("name", sorted(generate.CASES))
 def test_reference_run(name, tmp_path):
+    guards = f"reference run {name!r}, which guards {generate.CASES[name]['guards']}"
     stored = json.loads((HERE / f"{name}.json").read_text())
-    assert stored["namelist"] == generate.scene_of(name).to_namelist_text(), "the case changed: regenerate"
+    assert stored["namelist"] == generate.scene_of(name).to_namelist_text(), f"the case changed: regenerate ({guards})"
     new = generate.run_case(name, tmp_path)
     for key, ref in stored["pour"].items():
-        assert new["pour"][key] == pytest.approx(ref, rel=RTOL), f"pour {key}"
-    assert set(new["series"]) == set(stored["series"])
+        assert new["pour"][key] == pytest.approx(ref, rel=RTOL), f"pour {key}: {guards}"
+    assert set(new["series"]) == set(stored["series"]), guards
     for key, ref in stored["series"].items():
         got = np.asarray(new["series"][key])
         ref = np.asarray(ref, dtype=got.dtype)
         if np.issubdtype(got.dtype, np.integer):
-            np.testing.assert_array_equal(got, ref, err_msg=key)
+            np.testing.assert_array_equal(got, ref, err_msg=f"{key}: {guards}")
         else:
-            np.testing.assert_allclose(got, ref, rtol=RTOL, atol=0, equal_nan=True, err_msg=key)
+            np.testing.assert_allclose(got, ref, rtol=RTOL, atol=0, equal_nan=True, err_msg=f"{key}: {guards}")
 
 
 def test_references_are_physical():

@@ -26,16 +26,26 @@ HERE = Path(__file__).resolve().parent
 BASE = tapdem.Scene().replace(n_particles=144, box=(0.12, 0.4, 0.12), msd=True, settle_time=1.5,
                               relaxation_time=0.25, seed=21)
 
-#: name -> (scene changes, taps)
+#: name -> the scene's changes, the taps, and what the case guards (shown when it fails)
 CASES = {
-    "periodic_vertical": (dict(lateral_walls="periodic", tap_direction="vertical"), 3),
-    "solid_horizontal": (dict(lateral_walls="solid", tap_direction="horizontal"), 3),
-    "solid_moving_alternating": (dict(lateral_walls="solid-moving", tap_direction="alternating"), 3),
+    "periodic_vertical": dict(
+        scene=dict(lateral_walls="periodic", tap_direction="vertical"), taps=3,
+        guards="the seeded pour and its rest criterion; vertical half-sine taps of the floor; periodic "
+               "x and z (wrap, image counters, unwrapped MSD and drift); the pair law with friction in "
+               "the fused kernel; the Verlet table and its rebuilds across periodic images"),
+    "solid_horizontal": dict(
+        scene=dict(lateral_walls="solid", tap_direction="horizontal"), taps=3,
+        guards="the four solid lateral walls (wall lists, wall contact histories, fmub and skn1b); "
+               "horizontal taps, which move the floor and the walls in x (D7)"),
+    "solid_moving_alternating": dict(
+        scene=dict(lateral_walls="solid-moving", tap_direction="alternating"), taps=3,
+        guards="solid walls moving with the floor in vertical taps (their velocity in the slip "
+               "increment); the alternating tap direction, vertical on odd and horizontal on even taps"),
 }
 
 
 def scene_of(name: str) -> tapdem.Scene:
-    return BASE.replace(**CASES[name][0])
+    return BASE.replace(**CASES[name]["scene"])
 
 
 def run_case(name: str, workdir: Path) -> dict:
@@ -43,7 +53,7 @@ def run_case(name: str, workdir: Path) -> dict:
     scene = scene_of(name)
     path = workdir / f"{name}.h5"
     with Run.create(scene, path, options=RunOptions(snapshot_every=0, voronoi=False), overwrite=True) as run:
-        run.run(CASES[name][1])
+        run.run(CASES[name]["taps"])
     with open_run(path) as r:
         series = {k: np.asarray(v).tolist() for k, v in r.series.items() if k != "wall_seconds"}
         pour = {k[5:]: v for k, v in r.provenance.items() if k.startswith("pour_") and k != "pour_wall_seconds"}

@@ -4,12 +4,10 @@ numerical faults that keep the last good checkpoint, and every bad-input path of
 from __future__ import annotations
 
 import os
-import random
 import re
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -118,75 +116,88 @@ def test_run_file_contents(reference):
             r.snapshot(7)
 
 
-def wait_for_taps(path: Path, n: int, proc: subprocess.Popen, timeout=120.0) -> int:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        assert proc.poll() is None, proc.communicate()
-        if path.exists():
-            try:
-                with open_run(path) as r:
-                    if r.n_taps >= n:
-                        return r.n_taps
-            except tapdem.TapdemError:
-                pass                      # the file is being created
-        time.sleep(0.05)
-    raise AssertionError(f"{path} did not reach {n} taps in {timeout} s")
+#: run by the subprocesses that stop themselves: tapdem's command line, with a signal sent to
+#: itself at a given moment (no wall clock): "tap K C", after the C-th chunk of steps of tap K
+#: (mid-tap); "row K", right after tap K's row is written, before its checkpoint
+SELF_SIGNAL = """
+import os, signal, sys
+import tapdem.cli
+from tapdem.runfile import RunWriter
+from tapdem.simulation import Simulation
+signame, where, tap, chunk = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+del sys.argv[1:5]
+state = {"tap": 0, "chunks": 0}
+def fire():
+    os.kill(os.getpid(), getattr(signal, signame))
+begin, advance, append = Simulation.begin_tap, Simulation.advance, RunWriter.append_tap
+def begin_tap(self, *a, **k):
+    state["tap"], state["chunks"] = self.tap_count + 1, 0
+    return begin(self, *a, **k)
+def advance_(self, *a, **k):
+    done = advance(self, *a, **k)
+    state["chunks"] += 1
+    if where == "tap" and state["tap"] == tap and state["chunks"] == chunk:
+        assert not done, "the tap is shorter than that"
+        fire()
+    return done
+def append_tap(self, row):
+    append(self, row)
+    if where == "row" and row["tap"] == tap:
+        fire()
+Simulation.begin_tap, Simulation.advance, RunWriter.append_tap = begin_tap, advance_, append_tap
+sys.exit(tapdem.cli.main())
+"""
 
 
-def start_run(scene_file, path) -> subprocess.Popen:
+def run_stopping_itself(scene_file, path, signame: str, where: str, tap: int, chunk: int = 0):
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    return subprocess.Popen(tapdem_cmd("run", scene_file, "-o", path, "--taps", N_TAPS, "--snapshot-every", 5,
-                                       "--no-progress"),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    args = ["run", scene_file, "-o", path, "--taps", N_TAPS, "--snapshot-every", 5, "--no-progress"]
+    return subprocess.run([sys.executable, "-c", SELF_SIGNAL, signame, where, str(tap), str(chunk), *map(str, args)],
+                          capture_output=True, text=True, env=env, timeout=600)
 
 
-def test_sigkill_at_a_random_moment_then_resume(reference, scene_file, tmp_path):
-    series, arrays, _ = reference
-    path = tmp_path / "killed.h5"
-    proc = start_run(scene_file, path)
-    wait_for_taps(path, 3, proc)
-    time.sleep(random.uniform(0.0, 0.5))        # anywhere in a tap, a snapshot or a checkpoint
-    proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=30)
-    with open_run(path) as r:                   # readable after the crash
-        done = r.n_taps                         # finished taps: every one is intact
-        assert 3 <= done < N_TAPS
-        same_series(series, r.series, done)
-        # a kill between a tap's row and its checkpoint leaves the checkpoint one tap behind: the
-        # resume redoes that tap (the taps since the last checkpoint are what a kill may cost)
-        ck_tap = r.checkpoint()[0]
-        assert done - 1 <= ck_tap <= done
-    res = cli("run", "--resume", path, "--taps", N_TAPS - ck_tap, "--no-progress")
+def assert_resumes_to_tap_10(path, checkpoint_tap, series, ref_path) -> None:
+    """`tapdem run --resume` from the checkpoint to tap 10 gives the uninterrupted run bit for bit:
+    the series and the snapshot of tap 10."""
+    res = cli("run", "--resume", path, "--taps", 10 - checkpoint_tap, "--no-progress")
     assert res.returncode == 0, res.stderr
-    with open_run(path) as r:
-        assert r.n_taps == N_TAPS
-        same_series(series, r.series, N_TAPS)
-    pos, img, _ = final_positions(path)
-    np.testing.assert_array_equal(pos, arrays["core/positions"])
+    with open_run(path) as r, open_run(ref_path) as ref:
+        assert r.n_taps == 10
+        same_series(series, r.series, 10)
+        np.testing.assert_array_equal(r.snapshot(10)["positions"], ref.snapshot(10)["positions"])
+
+
+@pytest.mark.parametrize("where, tap, chunk, taps_done, checkpoint_tap", [
+    ("tap", 4, 7, 3, 3),        # in the middle of tap 4 (a tap is about 14 chunks of 2000 steps)
+    ("row", 5, 0, 5, 4),        # tap 5 is in the file, its checkpoint is not: the resume redoes it
+])
+def test_sigkill_at_a_seeded_moment_then_resume(where, tap, chunk, taps_done, checkpoint_tap, reference,
+                                                scene_file, tmp_path):
+    series, _, ref_path = reference
+    path = tmp_path / "killed.h5"
+    res = run_stopping_itself(scene_file, path, "SIGKILL", where, tap, chunk)
+    assert res.returncode == -signal.SIGKILL, res.stderr
+    with open_run(path) as r:                   # readable after the crash
+        assert r.n_taps == taps_done            # finished taps: every one is intact
+        same_series(series, r.series, taps_done)
+        # the taps since the last checkpoint are what a kill may cost
+        assert r.checkpoint()[0] == checkpoint_tap
+    assert_resumes_to_tap_10(path, checkpoint_tap, series, ref_path)
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_sigterm_and_ctrl_c_checkpoint_mid_tap_and_exit_cleanly(signum, reference, scene_file, tmp_path):
-    series, arrays, _ = reference
+    series, _, ref_path = reference
     path = tmp_path / "stopped.h5"
-    proc = start_run(scene_file, path)
-    wait_for_taps(path, 2, proc)
-    time.sleep(0.2)
-    proc.send_signal(signum)
-    out, err = proc.communicate(timeout=60)
-    assert proc.returncode == 128 + signum, err
-    assert f"interrupted by {signal.Signals(signum).name}: checkpoint written" in err
-    assert "Traceback" not in err
+    res = run_stopping_itself(scene_file, path, signal.Signals(signum).name, "tap", 3, 5)   # mid tap 3
+    assert res.returncode == 128 + signum, res.stderr
+    assert f"interrupted by {signal.Signals(signum).name}: checkpoint written" in res.stderr
+    assert "Traceback" not in res.stderr
     with open_run(path) as r:
-        done = r.n_taps
+        assert r.n_taps == 2
         ck_tap, _, meta = r.checkpoint()
-        assert ck_tap == done
-    res = cli("run", "--resume", path, "--taps", N_TAPS - done, "--no-progress")
-    assert res.returncode == 0, res.stderr
-    with open_run(path) as r:
-        same_series(series, r.series, N_TAPS)
-    pos, _, _ = final_positions(path)
-    np.testing.assert_array_equal(pos, arrays["core/positions"])
+        assert ck_tap == 2 and meta["simulation"]["cycle"]["label"] == 3     # taken in the middle of tap 3
+    assert_resumes_to_tap_10(path, 2, series, ref_path)
 
 
 def test_a_blow_up_names_the_tap_and_keeps_the_last_good_checkpoint(scene_file, tmp_path):

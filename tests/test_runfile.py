@@ -12,7 +12,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 import zlib
 from pathlib import Path
 
@@ -534,11 +533,12 @@ def check_run(path, *, check_checkpoint=True) -> int:
 
 
 def test_reader_while_another_process_writes(tmp_path, script):
+    """Readers of a file another process has open for writing: at every 50th tap the writer stops
+    until the reader has checked the file (no race on the wall clock decides what is seen)."""
     path = tmp_path / "live.h5"
     writer = script(
         "writer.py",
         """
-        import time
         with make_writer(path) as w:
             w.append_tap(row(1))
             print("ready", flush=True)
@@ -546,24 +546,25 @@ def test_reader_while_another_process_writes(tmp_path, script):
                 w.append_tap(row(tap))
                 if tap % 50 == 0:
                     w.write_snapshot(tap, snapshot(tap))
-                time.sleep(0.001)
+                    print("at", tap, flush=True)
+                    assert sys.stdin.readline() == "go\\n"
         """,
     )
-    proc = start(writer, str(path))
+    proc = subprocess.Popen([sys.executable, str(writer), str(path)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     try:
         wait_ready(proc)
-        follower = open_run(path)
-        last = seen_live = 0
-        while proc.poll() is None:
-            n = check_run(path, check_checkpoint=False)
-            assert n >= last
-            last = n
-            seen_live += 1
+        follower = open_run(path)            # one handle kept open across the writer's appends
+        for tap in range(50, 400, 50):
+            assert proc.stdout.readline() == f"at {tap}\n", proc.stderr.read()
+            assert proc.poll() is None       # the writer has the file open
+            assert check_run(path, check_checkpoint=False) == tap
             follower.refresh()
-            assert follower.n_taps >= n
-            np.testing.assert_array_equal(follower.series["tap"], np.arange(1, follower.n_taps + 1))
+            assert follower.n_taps == tap
+            np.testing.assert_array_equal(follower.series["tap"], np.arange(1, tap + 1))
+            proc.stdin.write("go\n")
+            proc.stdin.flush()
         assert proc.wait() == 0, proc.stderr.read()
-        assert seen_live >= 3  # the reads really overlapped the writing
         follower.refresh()
         assert follower.n_taps == 399
         follower.close()
@@ -574,7 +575,25 @@ def test_reader_while_another_process_writes(tmp_path, script):
 
 
 KILL_WRITER = """
+    import inspect
+    import h5py
     from tapdem.errors import TapdemIOError
+    # the writer SIGKILLs itself just before its kill_at-th HDF5 operation (a dataset write or
+    # resize, an attribute write, a flush), first saying in which RunWriter method it dies
+    kill_at, ops = int(sys.argv[2]), [0]
+    def counted(real):
+        def op(*a, **k):
+            ops[0] += 1
+            if ops[0] == kill_at:
+                methods = [f.function for f in inspect.stack() if f.function in RUNWRITER_METHODS]
+                print("dying in", methods[0] if methods else "?", flush=True)
+                os.kill(os.getpid(), signal.SIGKILL)
+            return real(*a, **k)
+        return op
+    RUNWRITER_METHODS = {"append_tap", "write_snapshot", "write_checkpoint", "_commit_now", "resume", "create"}
+    for cls, name in ((h5py.Dataset, "__setitem__"), (h5py.Dataset, "resize"),
+                      (h5py.AttributeManager, "__setitem__"), (h5py.File, "flush")):
+        setattr(cls, name, counted(getattr(cls, name)))
     try:
         w = RunWriter.resume(path)
         print("ready resumed", flush=True)
@@ -593,27 +612,32 @@ KILL_WRITER = """
     """
 
 
-def test_sigkill_at_random_moments(tmp_path, script):
-    """A real SIGKILL of a busy writer, five times; each new writer resumes the file the last one left."""
+def test_sigkill_at_seeded_moments(tmp_path, script):
+    """A real SIGKILL of a busy writer, five times, each just before a seeded HDF5 operation (in a
+    row, a snapshot, a checkpoint or a commit); each new writer resumes the file the last one left."""
     path = tmp_path / "crash.h5"
     writer = script("writer.py", KILL_WRITER)
-    rng = np.random.default_rng()
+    kill_at = np.random.default_rng(2026).integers(200, 2000, size=5)
     ck_before = 0
-    for trial in range(5):
-        proc = start(writer, str(path))
+    places = set()
+    for trial, k in enumerate(kill_at):
+        proc = start(writer, str(path), str(k))
         try:
-            line = proc.stdout.readline()
-            assert line.strip() == ("ready resumed" if trial else "ready created"), line + proc.stderr.read()
-            time.sleep(float(rng.uniform(0.05, 0.5)))
+            out, err = proc.communicate(timeout=300)   # it dies by itself
         finally:
-            os.kill(proc.pid, signal.SIGKILL)
-            proc.wait()
-        assert proc.returncode == -signal.SIGKILL
+            if proc.poll() is None:
+                proc.kill()
+        assert proc.returncode == -signal.SIGKILL, err
+        lines = out.splitlines()
+        assert lines[0] == ("ready resumed" if trial else "ready created"), out + err
+        assert lines[-1].startswith("dying in "), out + err
+        places.add(lines[-1].split()[-1])
         n = check_run(path)
         with open_run(path) as run:
             ck_tap = run.checkpoint()[0]
         assert ck_before <= ck_tap <= n  # a committed checkpoint is never lost
         ck_before = ck_tap
+    assert len(places) >= 2, places     # the seeds put the kills in different parts of the writer
     # resume in this process and carry on
     with RunWriter.resume(path) as w:
         assert w.n_taps == ck_tap

@@ -50,34 +50,69 @@ def scene_file(tmp_path_factory) -> Path:
     return path
 
 
+#: loaded by each Dask worker (--preload): once the test arms it, the first worker to reach the
+#: first chunk of steps of tap KILL_TAP of a realization SIGKILLs itself, after leaving the run
+#: file's path in the victim file (created exclusively: one kill in all)
+KILL_PRELOAD = """
+import json, os, signal
+import tapdem.ensemble
+from tapdem.simulation import Simulation
+ARM, VICTIM, KILL_TAP = {arm!r}, {victim!r}, {kill_tap}
+current = {{}}
+def _run_realization(task, real=tapdem.ensemble._run_realization):
+    current["path"] = task["path"]
+    return real(task)
+def _advance(self, *a, real=Simulation.advance, **k):
+    done = real(self, *a, **k)
+    if self.tap_count + 1 == KILL_TAP and self.cycle_progress is not None and os.path.exists(ARM):
+        try:
+            fd = os.open(VICTIM, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            return done
+        os.write(fd, json.dumps({{"pid": os.getpid(), "path": current["path"]}}).encode())
+        os.close(fd)
+        os.kill(os.getpid(), signal.SIGKILL)
+    return done
+if not hasattr(tapdem.ensemble, "_test_kill_installed"):   # dask may load a preload twice
+    tapdem.ensemble._test_kill_installed = True
+    tapdem.ensemble._run_realization, Simulation.advance = _run_realization, _advance
+"""
+KILL_TAP = 5
+
+
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
     """A Dask scheduler and two single-threaded workers (no nanny: a killed worker stays dead),
-    each its own process on 127.0.0.1; yields (address, {pid: Popen of a worker})."""
+    each its own process on 127.0.0.1; yields (address, {pid: Popen of a worker}, kill switch):
+    the kill switch (ARM, VICTIM) of KILL_PRELOAD."""
     d = tmp_path_factory.mktemp("dask")
     sfile = d / "scheduler.json"
+    arm, victim = d / "arm", d / "victim.json"
+    preload = d / "kill_preload.py"
+    preload.write_text(KILL_PRELOAD.format(arm=str(arm), victim=str(victim), kill_tap=KILL_TAP))
     dask = [sys.executable, "-m", "dask"]
     procs = [subprocess.Popen(dask + ["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
                                       "--scheduler-file", str(sfile)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV, cwd=d)]
     try:
         t0 = time.monotonic()
-        while not sfile.exists() or not sfile.read_text().strip():
-            assert time.monotonic() - t0 < 60, "the Dask scheduler did not start"
+        while not sfile.exists() or not sfile.read_text().strip():   # an event, with a generous guard
+            assert time.monotonic() - t0 < 120, "the Dask scheduler did not start"
             time.sleep(0.1)
         address = json.loads(sfile.read_text())["address"]
         workers = {}
         for k in range(2):
             p = subprocess.Popen(dask + ["worker", "--scheduler-file", str(sfile), "--nthreads", "1", "--no-nanny",
-                                         "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{k}"],
+                                         "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{k}",
+                                         "--preload", str(preload)],
                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV, cwd=d)
             procs.append(p)
             workers[p.pid] = p
         from distributed import Client
 
         with Client(address, timeout="30s") as client:
-            client.wait_for_workers(2, timeout=60)
-        yield address, workers
+            client.wait_for_workers(2, timeout=120)
+        yield address, workers, (arm, victim)
     finally:
         for p in reversed(procs):                  # the workers, then the scheduler
             if p.poll() is None:
@@ -95,39 +130,24 @@ def _n_taps(path: Path) -> int:
 
 @pytest.fixture(scope="module")
 def killed_ensemble(cluster, scene_file, tmp_path_factory):
-    """The ramp ensemble over the two workers; one worker SIGKILLed while its realization is mid-run."""
-    from distributed import Client
-
-    address, workers = cluster
+    """The ramp ensemble over the two workers; the first worker to begin tap KILL_TAP of a
+    realization SIGKILLs itself there (KILL_PRELOAD): (out, exit status, stderr, victim)."""
+    address, workers, (arm, victim_file) = cluster
     out = tmp_path_factory.mktemp("ens") / "ramp"
-    proc = subprocess.Popen(tapdem_cmd("ensemble", scene_file, "--realizations", REALIZATIONS, *RAMP, "--out", out,
-                                       "--scheduler", address, "--progress-every", "0.5", "--snapshot-every", 3),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
-    victim = None
-    with Client(address, timeout="30s") as client:
-        pids = client.run(os.getpid)               # worker address -> pid
-        t0 = time.monotonic()
-        while victim is None:
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() - t0 < 60, "no realization was seen mid-run"
-            for addr, keys in client.processing().items():
-                for key in keys:
-                    m = re.match(r"tapdem-(.+)-seed(\d+)-[0-9a-f]+$", str(key))
-                    path = out / "runs" / m.group(1) / f"seed{m.group(2)}.h5"
-                    n = _n_taps(path)
-                    if 1 <= n <= N_TAPS - 4:       # mid-run, with >= 4 taps (0.5 s) to go
-                        victim = (pids[addr], path, n)
-                        break
-                if victim:
-                    break
-            time.sleep(0.02)
-        workers[victim[0]].send_signal(signal.SIGKILL)
-    stdout, stderr = proc.communicate(timeout=120)
-    return out, proc.returncode, stderr, victim
+    arm.touch()
+    try:
+        res = subprocess.run(tapdem_cmd("ensemble", scene_file, "--realizations", REALIZATIONS, *RAMP, "--out", out,
+                                        "--scheduler", address, "--progress-every", "0.5", "--snapshot-every", 3),
+                             capture_output=True, text=True, env=ENV, timeout=600)
+    finally:
+        arm.unlink()
+    victim = json.loads(victim_file.read_text())
+    assert workers[victim["pid"]].wait(timeout=60) == -signal.SIGKILL
+    return out, res.returncode, res.stderr, (victim["pid"], Path(victim["path"]), KILL_TAP - 1)
 
 
 def test_a_worker_killed_mid_ensemble_costs_only_its_unfinished_taps(killed_ensemble):
-    out, code, stderr, (pid, path, done_at_kill) = killed_ensemble
+    out, code, stderr, (pid, path, _) = killed_ensemble
     assert code == 0, stderr
     assert "Traceback" not in stderr
     # every realization intact: all taps, the ramp's Gamma per tap, and a readable final checkpoint
@@ -219,7 +239,7 @@ def test_statistics_use_only_the_realizations_that_reached_a_tap(killed_ensemble
 
 
 def test_branches_over_dask_then_a_rerun_skips_every_finished_tap(cluster, scene_file, tmp_path):
-    address, _ = cluster
+    address, _, _ = cluster
     out = tmp_path / "branches"
     args = ("ensemble", scene_file, "--realizations", 2, "--taps", 3, "--gamma", 3, "--then-gamma", 2, 3.5,
             "--then-taps", 2, "--out", out, "--no-progress", "--snapshot-every", 0)

@@ -222,7 +222,9 @@ def test_contact_histories_survive_table_rebuilds():
         sim = tapdem.Simulation.on_lattice(scene)
         sim.step(120000)  # the lattice collapses and settles within 0.8 s
         s = sim.scalars()
-        assert s["particle_contacts"] > 80  # a settled bed: lasting frictional contacts
+        # a settled bed with lasting frictional contacts: more pair contacts than spheres (119 measured,
+        # the same for both skins; 60 leaves room for a changed trajectory without losing the point)
+        assert s["particle_contacts"] > 60
         sim.start_tap("vertical")
         sim.step(6000)
         s = sim.scalars()

@@ -8,7 +8,8 @@ module tapdem_api
   use tapdem_namelist_io
   use tapdem_state, only: prm, initialised, n, x, img, v, w, f, tq, rad, dt, time, nstep, box, msd_on, msd_sum, &
                           msd_steps, n_rebuilds, shortcuts, fast_kernel, inner_list, floor_u, wall_u, motion, boundary_work
-  use tapdem_neighbours, only: npairs, count_missed_contacts
+  use tapdem_neighbours, only: npairs, count_missed_contacts, build_tables
+  use tapdem_forces, only: compute_forces
   use tapdem_integ2, only: integrate
   use tapdem_boundaries, only: start_tap_motion
   use tapdem_contact_law, only: tangential_force
@@ -25,7 +26,7 @@ module tapdem_api
             api_stability, api_lattice, api_setup, api_step, api_get_state, api_get_forces, api_scalars, &
             api_start_tap, api_msd, api_set_shortcuts, api_set_kernel, api_set_inner_list, api_inner_list_stats, &
             api_cbrt, api_check_table, &
-            api_tangential_path, api_release, &
+            api_tangential_path, api_contact_path, api_release, &
             api_num_particles, api_clocks, api_pour, api_cycle_begin, api_cycle_advance, api_cycle_state, &
             api_checkpoint_size, api_checkpoint_get, api_checkpoint_set, api_bulk_solids_fraction
 
@@ -300,6 +301,33 @@ contains
       s_out(:, k) = s
     end do
   end subroutine api_tangential_path
+
+  !> Drive the simulation's own force evaluation (compute_forces: the selected pair kernel and the
+  !> wall contacts, with their history bookkeeping) along a prescribed path: at every point k the
+  !> positions, half-step velocities and spins are set to xs(:,:,k), vs(:,:,k), ws(:,:,k), the
+  !> tables are rebuilt (histories carried) and the forces evaluated with slip dt; returns the
+  !> forces and torques at every point. The clocks do not advance. For the contact-law tests.
+  subroutine api_contact_path(np, m, xs, vs, ws, fo, to, ierr)
+    integer(ip), intent(in) :: np, m
+    real(dp), intent(in) :: xs(3, np, m), vs(3, np, m), ws(3, np, m)
+    real(dp), intent(out) :: fo(3, np, m), to(3, np, m)
+    integer(ip), intent(out) :: ierr
+    integer(ip) :: k
+    call clear_error()
+    fo = 0.0_dp; to = 0.0_dp
+    if (.not. initialised .or. np /= n) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'contact_path: no simulation of this size is set up'); return
+    end if
+    ierr = TAPDEM_OK
+    do k = 1, m
+      x = xs(:, :, k); v = vs(:, :, k); w = ws(:, :, k)
+      call build_tables(ierr)
+      if (ierr /= TAPDEM_OK) return
+      call compute_forces(dt)
+      fo(:, :, k) = f
+      to(:, :, k) = tq
+    end do
+  end subroutine api_contact_path
 
   !> The start of a seeded random pour for the parsed scene: positions (3,np), velocities, radii.
   subroutine api_pour(np, xo, vo, ro, seed, ierr)

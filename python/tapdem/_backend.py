@@ -246,6 +246,17 @@ def tangential_path(ds, fn, mu: float, kt0: float, gexp: float) -> np.ndarray:
     return np.array(s_out.T)
 
 
+def contact_path(xs, vs, ws) -> tuple[np.ndarray, np.ndarray]:
+    """Set positions, half-step velocities and spins to xs[k], vs[k], ws[k] (each (m, n, 3)) and
+    evaluate the live simulation's forces at each k; returns forces and torques, (m, n, 3) each."""
+    arrs = [np.ascontiguousarray(np.asarray(a, dtype=np.float64)) for a in (xs, vs, ws)]
+    if arrs[0].ndim != 3 or arrs[0].shape[2] != 3 or any(a.shape != arrs[0].shape for a in arrs):
+        raise InputError("contact_path: xs, vs and ws must all be (m, n, 3)")
+    fo, to, ierr = _api.api_contact_path(*(a.T for a in arrs))
+    check(ierr)
+    return np.array(fo.T), np.array(to.T)
+
+
 def release() -> None:
     _api.api_release()
 

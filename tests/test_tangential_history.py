@@ -1,0 +1,193 @@
+"""Walton's tangential law through reversals, changes of N and turns of the contact plane
+(docs/model.md §3, decisions D3 and D4), driven by the simulation's own force evaluation with
+both pair kernels.
+
+The expected curves are the exact integrals of dT/ds = k_t0 [1 - d (T - T*)/(mu N - d T*)]^gamma at
+constant N (docs/model.md §3.1), written out below for any starting point (T, T*) of a branch:
+Mindlin's loading curve, the Masing curve after a reversal, general gamma, with the base clipped
+to 1 (D3 amended) and the Coulomb limit.
+"""
+
+import numpy as np
+import pytest
+
+from contact_scenes import C0, KERNELS, R, drive, pair_path, pair_sim, scene
+
+D = 1.0e-5  # normal overlap [m]: N = k1 D = 2.8 N on first loading
+
+
+def branch(t0, tstar, mun, d, s, kt0, gamma):
+    """T after a slip s >= 0 in direction d (+1/-1) from T = t0 with turning point tstar, constant
+    mu N: linear with k_t0 while the base would exceed 1, then
+    u^(1-gamma) = u0^(1-gamma) - (1-gamma) k_t0 s/(mu N - d T*),  T = T* + d (mu N - d T*)(1 - u),
+    until u = 0 (sliding at T = d mu N)."""
+    s = np.asarray(s, dtype=float)
+    denom = mun - d * tstar
+    u0 = 1.0 - d * (t0 - tstar) / denom
+    s_lin = max(d * (tstar - t0), 0.0) / kt0 if u0 > 1 else 0.0
+    linear = t0 + d * kt0 * s
+    a = 1.0 - gamma
+    u = np.maximum(min(u0, 1.0) ** a - a * kt0 * np.maximum(s - s_lin, 0.0) / denom, 0.0) ** (1.0 / a)
+    curve = tstar + d * denom * (1.0 - u)
+    return np.where(s < s_lin, linear, curve)
+
+
+def tangential(f):
+    """(N, T): the normal force on sphere 1 along n = +x and the tangential spring force S along +y
+    (the friction force on sphere 1 is -S)."""
+    return f[:, 1, 0], -f[:, 1, 1]
+
+
+def legs_path(legs, n_steps):
+    """Slip increments along y for legs of signed slip lengths; returns (slip (m, 3), leg index)."""
+    ds = np.concatenate([np.full(n_steps, length / n_steps) for length in legs])
+    slip = np.zeros((ds.size, 3))
+    slip[:, 1] = ds
+    return slip, np.repeat(np.arange(len(legs)), n_steps)
+
+
+@pytest.mark.parametrize("gamma", [1.0 / 3.0, 0.45])
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_branches_at_constant_normal_force(kernel, gamma):
+    """Mindlin loading, a reversal (Masing), a second reversal whose T* is the last turning point
+    (not the largest |T| so far), a reversal through T = 0 into reverse sliding, and a reversal
+    after sliding (T* = -mu N, k_t = k_t0 again) into forward sliding: every leg on its closed form."""
+    sc = scene(tangential_exponent=gamma)
+    kt0 = sc.tangential_stiffness_ratio * sc.normal_stiffness
+    mun = sc.friction * sc.normal_stiffness * D
+    s_star = mun / ((1 - gamma) * kt0)                    # full sliding of the first loading
+    legs = [0.7 * s_star, -0.5 * s_star, 0.3 * s_star, -3.0 * s_star, 3.5 * s_star]
+    n_steps = 1500
+    slip, leg = legs_path(legs, n_steps)
+    f, _ = pair_path(kernel, sc, np.full(leg.size, D), slip)
+    n_force, t = tangential(f)
+    assert np.all(n_force == pytest.approx(mun / sc.friction, rel=1e-12))
+    t_start, tstar = 0.0, 0.0
+    turning = []
+    for g, length in enumerate(legs):
+        sel = leg == g
+        d = 1 if length > 0 else -1
+        s = np.cumsum(np.abs(slip[sel, 1]))
+        expected = branch(t_start, tstar, mun, d, s, kt0, gamma)
+        np.testing.assert_allclose(t[sel], expected, rtol=0, atol=2e-3 * mun, err_msg=f"leg {g}")
+        t_start = tstar = t[sel][-1]                    # a reversal makes the current T the turning point
+        turning.append(t_start)
+    # the setup the legs were chosen for: leg 2 turns back below leg 0's turning point, leg 3
+    # crosses zero into sliding, leg 4 slides forward again
+    assert 0 < turning[1] < turning[2] < turning[0] < mun
+    assert turning[3] == pytest.approx(-mun, rel=1e-12) and turning[4] == pytest.approx(mun, rel=1e-12)
+    # the first leg against the closed form from the virgin contact, T* = 0
+    assert turning[0] == pytest.approx(branch(0.0, 0.0, mun, 1, 0.7 * s_star, kt0, gamma), rel=2e-3)
+
+
+@pytest.mark.parametrize("ratio", [1.6, 0.6])
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_turning_point_scales_with_normal_force_after_a_reversal(kernel, ratio):
+    """D3: after a reversal at T1 under N1, N changes to N2 with no slip; T is kept (not scaled),
+    T* becomes T1 N2/N1, and the unloading continues on the branch of (T, T1 N2/N1) under mu N2.
+    With N2 < N1 the scaled T* lies below T: the base is clipped to 1 and the law is linear with k_t0
+    until T reaches T*, then Masing."""
+    sc = scene()
+    k1, e = sc.normal_stiffness, sc.restitution
+    kt0 = sc.tangential_stiffness_ratio * k1
+    mu = sc.friction
+    # N1 on the K2 line below a first loading to 2 D, so that N can go up and down reversibly
+    d0 = 2 * D * (1 - e**2)
+    delta1 = d0 + 0.8 * (2 * D - d0)
+    delta2 = d0 + ratio * 0.8 * (2 * D - d0) if ratio < 1 else 2 * D * ratio
+    n1 = k1 / e**2 * (delta1 - d0)
+    s_star = 1.5 * mu * n1 / kt0
+    m_load, m_back, m_after = 1000, 50, 1500
+    overlap = np.concatenate([np.linspace(0, 2 * D, 20), np.full(m_load + m_back, delta1),
+                              [delta2], np.full(m_after, delta2)])
+    slip = np.zeros((overlap.size, 3))
+    k0 = 20
+    slip[k0:k0 + m_load, 1] = 0.4 * s_star / m_load
+    slip[k0 + m_load:k0 + m_load + m_back, 1] = -0.05 * s_star / m_back
+    k_change = k0 + m_load + m_back
+    slip[k_change + 1:, 1] = -2.0 * s_star / m_after
+    f, _ = pair_path(kernel, sc, overlap, slip)
+    n_force, t = tangential(f)
+    assert n_force[k_change - 1] == pytest.approx(n1, rel=1e-9)
+    n2 = n_force[k_change]
+    assert n2 == pytest.approx(ratio * n1 if ratio < 1 else k1 * delta2, rel=1e-9)
+    t1 = t[k0 + m_load - 1]                               # the turning point
+    t_c = t[k_change - 1]
+    assert 0 < t_c < t1 < mu * min(n1, n2), "setup: a partial reversal, not at the Coulomb limit"
+    assert t[k_change] == pytest.approx(t_c, rel=1e-12), "T itself is not scaled when N changes (D3)"
+    s = np.cumsum(-slip[k_change + 1:, 1])
+    expected = branch(t_c, t1 * n2 / n1, mu * n2, -1, s, kt0, 1.0 / 3.0)
+    np.testing.assert_allclose(t[k_change + 1:], expected, rtol=0, atol=2e-3 * mu * n2)
+    # what an unscaled T* would give differs by far more than the tolerance
+    unscaled = branch(t_c, t1, mu * n2, -1, s, kt0, 1.0 / 3.0)
+    assert np.abs(unscaled - expected).max() > 0.02 * mu * n2
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_stored_force_is_carried_into_the_new_tangent_plane(kernel):
+    """D4: when the contact normal turns (the pair rotates by theta about z, no slip), the stored
+    force is projected into the new tangent plane with its magnitude kept: the friction force is
+    perpendicular to the new normal, as large as before, the normal force is unchanged, and the
+    torques are R n x S on both spheres."""
+    sc = scene()
+    kt0 = sc.tangential_stiffness_ratio * sc.normal_stiffness
+    sim = pair_sim(kernel, sc)
+    m_load = 200
+    angles = np.radians([10.0, 25.0, 40.0])
+    xs = np.tile(C0, (m_load + angles.size, 2, 1))
+    vs = np.zeros_like(xs)
+    # load the contact under N = k1 D along y to half the sliding slip ...
+    xs[:m_load, 1, 0] += 2 * R - D
+    vs[:m_load, 1, 1] = 0.5 * 1.5 * sc.friction * sc.normal_stiffness * D / kt0 / m_load / sim.dt
+    # ... then turn it about z, step by step, without slip
+    nrms = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=1)
+    xs[m_load:, 1] += (2 * R - D) * nrms
+    f, tq = drive(sim, xs, vs)
+    s_before = -f[m_load - 1, 1, 1]
+    fn = f[m_load - 1, 1, 0]
+    assert 0.4 * sc.friction * fn < s_before < sc.friction * fn, "setup: a loaded contact, not sliding"
+    for k, (theta, nrm) in enumerate(zip(angles, nrms)):
+        fj = f[m_load + k, 1]
+        along = fj @ nrm
+        tang = fj - along * nrm
+        assert along == pytest.approx(fn, rel=1e-9), "the stored force must leave the normal direction"
+        assert np.linalg.norm(tang) == pytest.approx(s_before, rel=1e-9), "its magnitude must be kept"
+        # S = |S| (-sin, cos, 0); the friction force on sphere 1 is -S
+        assert tang == pytest.approx(-s_before * np.array([-np.sin(theta), np.cos(theta), 0.0]), abs=1e-9 * fn)
+        for i in range(2):
+            assert tq[m_load + k, i] == pytest.approx([0.0, 0.0, R * s_before], abs=1e-9 * R * fn)
+
+
+def random_cycles(rng, n_cycles, s_ref, n_steps):
+    """Overlaps and slips of random closed cycles of N and slip on the K2 line of a first loading
+    to 2 D (N reversible there): raise N, slip, lower N to where it was, slip back."""
+    overlap = [np.linspace(0, 2 * D, 20)]
+    slip = [np.zeros(20)]
+    for _ in range(n_cycles):
+        lo, hi = np.sort(rng.uniform(1.0 * D, 2.0 * D, 2))
+        a = rng.choice([-1, 1]) * rng.uniform(0.1, 1.5) * s_ref
+        overlap += [[lo, hi], np.full(n_steps, hi), [lo], np.full(n_steps, lo)]
+        slip += [[0.0, 0.0], np.full(n_steps, a / n_steps), [0.0], np.full(n_steps, -a / n_steps)]
+    return np.concatenate(overlap), np.concatenate(slip)
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_closed_cycles_of_normal_force_and_slip_are_passive(kernel):
+    """D3 amended: with the base of Walton's power clipped to 1 (k_t <= k_t0), no closed cycle of N
+    and slip returns more work than it took. From the virgin contact the work done on the tangential
+    spring, W = sum S.ds (trapezoidal in S, exact for a linear spring), is never negative over 60
+    random cycles (raise N, slip, lower N, slip back). Without the clip, the scaled T* passes T when
+    N rises and the spring, stiffer than k_t0, returns more than it stored."""
+    sc = scene()
+    kt0 = sc.tangential_stiffness_ratio * sc.normal_stiffness
+    s_ref = 1.5 * sc.friction * sc.normal_stiffness * D / kt0
+    rng = np.random.default_rng(12)
+    overlap, ds = random_cycles(rng, 60, s_ref, 100)
+    slip = np.zeros((ds.size, 3))
+    slip[:, 1] = ds
+    f, _ = pair_path(kernel, sc, overlap, slip)
+    _, t = tangential(f)
+    work = np.cumsum(0.5 * (t + np.concatenate([[0.0], t[:-1]])) * ds)
+    scale = (sc.friction * sc.normal_stiffness * D) ** 2 / kt0      # (mu N)^2 / k_t0 [J]
+    assert np.abs(t).max() > 0.5 * sc.friction * sc.normal_stiffness * D, "setup: the cycles load the spring"
+    assert work.min() >= -1e-9 * scale

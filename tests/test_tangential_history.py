@@ -159,35 +159,59 @@ def test_stored_force_is_carried_into_the_new_tangent_plane(kernel):
 
 
 def random_cycles(rng, n_cycles, s_ref, n_steps):
-    """Overlaps and slips of random closed cycles of N and slip on the K2 line of a first loading
-    to 2 D (N reversible there): raise N, slip, lower N to where it was, slip back."""
-    overlap = [np.linspace(0, 2 * D, 20)]
-    slip = [np.zeros(20)]
+    """Overlaps and slips of random cycles of N and slip, each on a new contact (the spheres
+    separate between cycles, erasing the history). Each contact is loaded to 2 D and unloaded to
+    delta_lo on the K2 line (N reversible between delta_0 and 2 D), then: slip forward s1, back s2
+    (a turning point T* > 0), forward s3, then the cycle of D3: raise N by r, slip s4, lower N to
+    where it was, slip back s4 (the slips drawn in units of s_ref). Returns the overlaps and the slip
+    increments along y [m]."""
+    e = 0.8
+    d0 = 2 * D * (1 - e**2)
+    overlap, slip = [], []
     for _ in range(n_cycles):
-        lo, hi = np.sort(rng.uniform(1.0 * D, 2.0 * D, 2))
-        a = rng.choice([-1, 1]) * rng.uniform(0.1, 1.5) * s_ref
-        overlap += [[lo, hi], np.full(n_steps, hi), [lo], np.full(n_steps, lo)]
-        slip += [[0.0, 0.0], np.full(n_steps, a / n_steps), [0.0], np.full(n_steps, -a / n_steps)]
+        s1, s2, s3, s4 = (rng.uniform(0.2, 0.9), rng.uniform(0.05, 0.4), rng.uniform(0.0, 0.2),
+                          rng.uniform(0.05, 1.0))
+        r = rng.uniform(1.1, 3.0)
+        lo = d0 + (2 * D - d0) / r
+        legs = [(np.linspace(-0.5 * D, 2 * D, 10), 0.0), ([lo], 0.0), (np.full(n_steps, lo), s1),
+                (np.full(n_steps, lo), -s2), (np.full(n_steps, lo), s3), ([2 * D], 0.0),
+                (np.full(n_steps, 2 * D), s4), ([lo], 0.0), (np.full(n_steps, lo), -s4)]
+        for ov, length in legs:
+            ov = np.asarray(ov, dtype=float)
+            overlap.append(ov)
+            slip.append(np.full(ov.size, length * s_ref / ov.size))
     return np.concatenate(overlap), np.concatenate(slip)
 
 
 @pytest.mark.parametrize("kernel", KERNELS)
-def test_closed_cycles_of_normal_force_and_slip_are_passive(kernel):
-    """D3 amended: with the base of Walton's power clipped to 1 (k_t <= k_t0), no closed cycle of N
-    and slip returns more work than it took. From the virgin contact the work done on the tangential
-    spring, W = sum S.ds (trapezoidal in S, exact for a linear spring), is never negative over 60
-    random cycles (raise N, slip, lower N, slip back). Without the clip, the scaled T* passes T when
-    N rises and the spring, stiffer than k_t0, returns more than it stored."""
+def test_spring_is_never_stiffer_than_kt0(kernel):
+    """D3 amended, over 40 random contacts driven through cycles of N and slip (random_cycles):
+    the base of Walton's power is clipped to 1, so the tangential force never changes by more
+    than k_t0 |ds| in a step (without the clip it does as soon as a rising N has carried the scaled
+    T* past T on its branch: k_t > k_t0), and without slip |T| never grows.
+
+    Not asserted: that every closed cycle of N and slip returns no more work (sum S.ds) than it
+    took. Walton's law with a constant k_t0 does not have that property, with or without
+    the clip: from a new contact, raising N threefold, slipping a = 0.3 s* (s* = 3 mu N_lo/(2 k_t0)),
+    lowering N and slipping back returns 1.7e-4 (mu N_lo)^2/k_t0 more than it took (measured with
+    both kernels). To leading order in a, W = k_t0^2 a^3 [2/(9 mu N_hi) - 1/(9 (mu N_lo + T))]: the
+    loading under the higher N softens more slowly than the Masing unloading under the lower N,
+    and W < 0 once mu N_hi > 2 (mu N_lo + T)."""
     sc = scene()
     kt0 = sc.tangential_stiffness_ratio * sc.normal_stiffness
+    assert sc.restitution == 0.8                        # random_cycles' K2 line
     s_ref = 1.5 * sc.friction * sc.normal_stiffness * D / kt0
     rng = np.random.default_rng(12)
-    overlap, ds = random_cycles(rng, 60, s_ref, 100)
+    overlap, ds = random_cycles(rng, 40, s_ref, 80)
     slip = np.zeros((ds.size, 3))
     slip[:, 1] = ds
     f, _ = pair_path(kernel, sc, overlap, slip)
     _, t = tangential(f)
-    work = np.cumsum(0.5 * (t + np.concatenate([[0.0], t[:-1]])) * ds)
-    scale = (sc.friction * sc.normal_stiffness * D) ** 2 / kt0      # (mu N)^2 / k_t0 [J]
-    assert np.abs(t).max() > 0.5 * sc.friction * sc.normal_stiffness * D, "setup: the cycles load the spring"
-    assert work.min() >= -1e-9 * scale
+    mun = sc.friction * sc.normal_stiffness * D
+    assert np.abs(t).max() > 0.5 * mun, "setup: the cycles load the spring"
+    t_before = np.concatenate([[0.0], t[:-1]])
+    sliding = ds != 0
+    step = np.abs(t - t_before)
+    assert np.all(step[sliding] <= kt0 * np.abs(ds[sliding]) * (1 + 1e-9) + 1e-12 * mun), "k_t > k_t0"
+    # without slip (N changes, separations) |T| can only fall: the Coulomb limit, the erasure
+    assert np.all(np.abs(t[~sliding]) <= np.abs(t_before[~sliding]) + 1e-12 * mun)

@@ -194,7 +194,7 @@ def test_spring_is_never_stiffer_than_kt0(kernel):
     took. Walton's law with a constant k_t0 does not have that property, with or without
     the clip: from a new contact, raising N threefold, slipping a = 0.3 s* (s* = 3 mu N_lo/(2 k_t0)),
     lowering N and slipping back returns 1.7e-4 (mu N_lo)^2/k_t0 more than it took (measured with
-    both kernels). To leading order in a, W = k_t0^2 a^3 [2/(9 mu N_hi) - 1/(9 (mu N_lo + T))]: the
+    both kernels). To leading order in a, W = (k_t0^2 a^3/18) [2/(mu N_hi) - 1/(mu N_lo + T)]: the
     loading under the higher N softens more slowly than the Masing unloading under the lower N,
     and W < 0 once mu N_hi > 2 (mu N_lo + T)."""
     sc = scene()

@@ -111,22 +111,37 @@ def wall_contact_time(sc):
 def test_horizontal_tap_drags_a_resting_sphere_by_friction():
     """A horizontal tap moves the floor along x at v_amp cos(2 pi f t): the floor slides under a
     sphere resting on it, whose contact point is dragged by fmub m g: v_x = fmub g t and
-    w_z = 5 fmub g t/(2R), until the slip closes (about 11 ms here); checked at 2 and 5 ms."""
+    w_z = 5 fmub g t/(2R) (checked at 2 and 5 ms), until the contact point, at 3.5 fmub g t, has
+    caught up with the floor: v_amp cos(2 pi f t1) = 3.5 fmub g t1. The floor then decelerates faster
+    than friction can follow, the slip reverses, and v_x is largest, fmub g t1, at t1."""
     sc = scene(n_particles=1, gravity=(0.0, -G, 0.0))
     sim = tapdem.Simulation(sc, resting_on_floor(sc))
     sim.step(200)
     sim.start_tap("horizontal")
-    steps = 0
-    for t in (0.002, 0.005):
-        n = round(t / sim.dt) - steps
-        sim.step(n)
-        steps += n
-        t = steps * sim.dt
-        v_exp, w_exp = sliding_response(sc, np.array([0.0, -1.0, 0.0]), [1.0, 0.0, 0.0], t)
-        # the slip is still open: v_amp cos(wt) > 3.5 fmub g t
-        assert v_amp(sc) * math.cos(2 * math.pi * sc.tap_frequency * t) > 1.5 * 3.5 * sc.wall_friction * G * t
-        np.testing.assert_allclose(sim.velocities[0], v_exp, rtol=0, atol=2e-2 * abs(v_exp[0]))
-        np.testing.assert_allclose(sim.angular_velocities[0], w_exp, rtol=0, atol=2e-2 * np.abs(w_exp).max())
+    dt = sim.dt
+    omega = 2 * math.pi * sc.tap_frequency
+    a_cp = 3.5 * sc.wall_friction * G                      # the contact point's acceleration
+    vx, wz = [], []
+    for _ in range(round(0.02 / dt)):
+        sim.step(1)
+        vx.append(sim.velocities[0, 0])
+        wz.append(sim.angular_velocities[0, 2])
+    vx, wz = np.array(vx), np.array(wz)
+    t = dt * np.arange(1, vx.size + 1)
+    for tk in (0.002, 0.005):
+        k = round(tk / dt) - 1
+        v_exp, w_exp = sliding_response(sc, np.array([0.0, -1.0, 0.0]), [1.0, 0.0, 0.0], t[k])
+        assert v_amp(sc) * math.cos(omega * t[k]) > 1.5 * a_cp * t[k], "setup: the slip is still open"
+        assert vx[k] == pytest.approx(v_exp[0], rel=2e-2)
+        assert wz[k] == pytest.approx(w_exp[2], rel=2e-2)
+    lo, hi = 0.0, 0.5 / sc.tap_frequency                   # t1 by bisection
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if v_amp(sc) * math.cos(omega * mid) > a_cp * mid else (lo, mid)
+    t1 = 0.5 * (lo + hi)
+    k = int(np.argmax(vx))
+    assert t[k] == pytest.approx(t1, rel=2e-2)
+    assert vx[k] == pytest.approx(sc.wall_friction * G * t1, rel=2e-2)
 
 
 def pressed_against(sc, wall):

@@ -144,9 +144,23 @@ def test_horizontal_tap_drags_a_resting_sphere_by_friction():
     assert vx[k] == pytest.approx(sc.wall_friction * G * t1, rel=2e-2)
 
 
-def pressed_against(sc, wall):
-    """A sphere held against `wall` by gravity G toward it, at its static overlap, away from the floor."""
-    return [against(wall, sc.mass() * G / sc.wall_normal_stiffness)]
+def tap_pressed_sphere(wall, walls, direction, duration=0.005):
+    """A sphere held against `wall` by gravity G toward it (at its static overlap, away from the
+    floor), `duration` [s] into a tap in `direction`: (scene, simulation, time since the start)."""
+    sc = scene(n_particles=1, gravity=tuple(G * outward(wall)), lateral_walls=walls)
+    sim = tapdem.Simulation(sc, [against(wall, sc.mass() * G / sc.wall_normal_stiffness)])
+    sim.step(200)
+    sim.start_tap(direction)
+    n = round(duration / sim.dt)
+    sim.step(n)
+    return sc, sim, n * sim.dt
+
+
+def assert_dragged(sc, sim, wall, direction, t):
+    """The sphere of tap_pressed_sphere has the velocity and spin of sliding_response."""
+    v_exp, w_exp = sliding_response(sc, outward(wall), direction, t)
+    np.testing.assert_allclose(sim.velocities[0], v_exp, rtol=0, atol=2e-2 * np.abs(v_exp).max())
+    np.testing.assert_allclose(sim.angular_velocities[0], w_exp, rtol=0, atol=2e-2 * np.abs(w_exp).max())
 
 
 @pytest.mark.parametrize("wall", sorted(WALLS))
@@ -155,19 +169,11 @@ def test_vertical_tap_moves_solid_moving_walls(wall, walls):
     """In a vertical tap solid-moving walls move with the floor (in y, v_amp cos(2 pi f t)): a
     sphere pressed against one by gravity toward it is dragged up by fmub m g (v_y = fmub g t and
     the spin of sliding_response, at 5 ms). Still solid walls leave it where it is."""
-    out = outward(wall)
-    sc = scene(n_particles=1, gravity=tuple(G * out), lateral_walls=walls)
-    sim = tapdem.Simulation(sc, pressed_against(sc, wall))
-    sim.step(200)
-    sim.start_tap("vertical")
-    n = round(0.005 / sim.dt)
-    sim.step(n)
+    sc, sim, t = tap_pressed_sphere(wall, walls, "vertical")
     if walls == "solid":
         assert np.abs(sim.velocities[0, 1:]).max() < 1e-9 and np.abs(sim.angular_velocities[0]).max() < 1e-9
         return
-    v_exp, w_exp = sliding_response(sc, out, [0.0, 1.0, 0.0], n * sim.dt)
-    np.testing.assert_allclose(sim.velocities[0], v_exp, rtol=0, atol=2e-2 * v_exp[1])
-    np.testing.assert_allclose(sim.angular_velocities[0], w_exp, rtol=0, atol=2e-2 * np.abs(w_exp).max())
+    assert_dragged(sc, sim, wall, [0.0, 1.0, 0.0], t)
 
 
 @pytest.mark.parametrize("walls", ["solid-moving", "solid"])
@@ -176,18 +182,9 @@ def test_horizontal_tap_moves_the_solid_walls_with_the_floor(wall, walls):
     """In a horizontal tap the solid walls of either kind move along x with the floor: a sphere
     pressed against z = 0 or z = L is dragged along x by fmub m g; one pressed against x = 0 is
     struck by the wall at v_amp and leaves at (1 + e_b) v_amp, then decelerated by its weight."""
-    out = outward(wall)
-    sc = scene(n_particles=1, gravity=tuple(G * out), lateral_walls=walls)
-    sim = tapdem.Simulation(sc, pressed_against(sc, wall))
-    sim.step(200)
-    sim.start_tap("horizontal")
-    n = round(0.005 / sim.dt)
-    sim.step(n)
-    t = n * sim.dt
+    sc, sim, t = tap_pressed_sphere(wall, walls, "horizontal")
     if wall == "x=0":
         v_x = (1 + sc.wall_restitution) * v_amp(sc) - G * (t - wall_contact_time(sc))
         assert sim.velocities[0, 0] == pytest.approx(v_x, abs=1e-3 * v_amp(sc))
         return
-    v_exp, w_exp = sliding_response(sc, out, [1.0, 0.0, 0.0], t)
-    np.testing.assert_allclose(sim.velocities[0], v_exp, rtol=0, atol=2e-2 * v_exp[0])
-    np.testing.assert_allclose(sim.angular_velocities[0], w_exp, rtol=0, atol=2e-2 * np.abs(w_exp).max())
+    assert_dragged(sc, sim, wall, [1.0, 0.0, 0.0], t)

@@ -1,6 +1,6 @@
-"""Friction and spin in impacts: the oblique-impact checks of the DEM literature (Maw, Barber &
-Fawcett 1976; Walton 1993; Chung & Ooi 2011, Granular Matter 13, 643, tests 5-7), for the floor
-and for pairs, with both pair kernels.
+"""Friction and spin in impacts, after the oblique-impact checks of the DEM literature (Maw, Barber
+& Fawcett 1976; Walton 1993; Chung & Ooi 2011, Granular Matter 13, 643), for the floor and for
+pairs, with both pair kernels.
 
 In the gross-sliding regime the friction impulse is mu times the normal impulse J_n = m* (1 + e) v_n
 and lies along the contact-point slip, whose direction does not change during the impact (the
@@ -19,7 +19,7 @@ import tapdem
 from contact_scenes import C0, KERNELS, R, scene
 
 
-def impact(sim, v_n, contact_time, margin=3.0):
+def impact(sim, contact_time, margin=3.0):
     """Step through one impact (contact duration contact_time) and return the final velocities
     and spins, (n, 3) each."""
     sim.step(int(margin * contact_time / sim.dt) + 5)
@@ -61,7 +61,7 @@ def run_pair(kernel, sc, radii, v, w, v_n):
     sim = tapdem.Simulation(sc, pos, v, w, radii=list(radii))
     sim._set_pair_kernel(kernel)
     masses = [sc.density * 4 / 3 * math.pi * r**3 for r in radii]
-    return impact(sim, v_n, pair_contact_time(sc, masses)), masses
+    return impact(sim, pair_contact_time(sc, masses)), masses
 
 
 # ----------------------------------------------------------------------------- the floor
@@ -79,7 +79,7 @@ def test_oblique_floor_impact_in_gross_sliding(tan_theta):
     assert tan_theta > 1.2 * 3.5 * mub * (1 + eb), "setup: gross sliding throughout"
     sim = tapdem.Simulation(sc, [[0.05, R + 0.3 * v_n * sc.dt, 0.05]], [[v_t, -v_n, 0.0]])
     tc = 0.5 * math.pi * (1 + eb) * math.sqrt(sc.mass() / sc.wall_normal_stiffness)
-    v, w = impact(sim, v_n, tc)
+    v, w = impact(sim, tc)
     dv_t = mub * (1 + eb) * v_n
     assert v[0, 1] == pytest.approx(eb * v_n, rel=5e-3)
     assert v_t - v[0, 0] == pytest.approx(dv_t, rel=1e-2)
@@ -100,7 +100,7 @@ def test_spinning_sphere_dropped_on_the_floor(spin):
     assert abs(R * w0) > 1.5 * 3.5 * dv, "setup: gross sliding throughout"
     sim = tapdem.Simulation(sc, [[0.05, R + 0.3 * v_n * sc.dt, 0.05]], [[0.0, -v_n, 0.0]], [[0.0, 0.0, w0]])
     tc = 0.5 * math.pi * (1 + eb) * math.sqrt(sc.mass() / sc.wall_normal_stiffness)
-    v, w = impact(sim, v_n, tc)
+    v, w = impact(sim, tc)
     # contact-point velocity v_x + R w_z = R w0: friction along -sign(w0) x
     assert v[0, 0] == pytest.approx(-spin * dv, rel=1e-2)
     assert w[0, 2] - w0 == pytest.approx(-spin * 5 * dv / (2 * R), rel=1e-2)

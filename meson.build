@@ -34,13 +34,21 @@ fortranobject_dep = declare_dependency(link_with: fortranobject_lib, include_dir
 
 omp = dependency('openmp', required: get_option('openmp'))
 
+# The table of scene parameters (python/tapdem/_parameters.py) generates the Fortran side of every
+# parameter: params_t, the namelist group and its defaults, the known names, the getters
+# (param_table.f90) and the simple range checks of validate_params (param_checks.inc).
+param_table = custom_target('param_table',
+  input: ['tools/gen_param_table.py', 'python/tapdem/_parameters.py'],
+  output: ['param_table.f90', 'param_checks.inc'],
+  command: [py, '@INPUT0@', '@INPUT1@', '@OUTDIR@'])
+
 # One static library: the whole Fortran core.
 core_sources = files(
   'fortran/kinds.f90', 'fortran/errors.f90', 'fortran/params.f90', 'fortran/namelist_io.f90',
   'fortran/state.f90', 'fortran/contact_law.f90', 'fortran/pair_kernel.f90', 'fortran/neighbours.f90', 'fortran/forces.f90',
   'fortran/boundaries.f90', 'fortran/integ2.f90', 'fortran/observables.f90', 'fortran/protocol.f90',
   'fortran/tapcycle.f90', 'fortran/checkpoint.f90', 'fortran/api.f90')
-core_lib = static_library('tapdemcore', core_sources, dependencies: omp)
+core_lib = static_library('tapdemcore', core_sources, param_table, dependencies: omp)
 core_dep = declare_dependency(link_with: core_lib, dependencies: omp)
 
 # The f2py extension tapdem._core, generated from the thin API module only.
@@ -62,7 +70,7 @@ py.install_sources(
   'python/tapdem/scene.py', 'python/tapdem/simulation.py', 'python/tapdem/cli.py',
   'python/tapdem/bench.py', 'python/tapdem/runfile.py', 'python/tapdem/experiment.py',
   'python/tapdem/figures.py', 'python/tapdem/export.py', 'python/tapdem/study.py',
-  'python/tapdem/ensemble.py', 'python/tapdem/reproduce.py',
+  'python/tapdem/ensemble.py', 'python/tapdem/reproduce.py', 'python/tapdem/_parameters.py',
   subdir: 'tapdem')
 py.install_sources(
   'python/tapdem/analysis/__init__.py', 'python/tapdem/analysis/packing.py',

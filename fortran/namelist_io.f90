@@ -2,46 +2,31 @@
 !> (thesis Appendix B). Every variable of the thesis file is known; the ones tapdem does not use
 !> are accepted and reported as ignored. tapdem's own additions (walls, tapdir, gamma, ...) use the
 !> same record syntax. Errors name the line and the variable; nothing here stops the process.
+!> The known names, their kinds and roles, the legacy variables of the namelist group with their
+!> defaults and the direct copies into params_t come from the table of scene parameters
+!> (python/tapdem/_parameters.py, generated into tapdem_param_table); this module reads the text,
+!> checks each value's kind, and resolves what the table marks as derived.
 module tapdem_namelist_io
   use tapdem_kinds, only: dp, ip
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_PARSE, TAPDEM_ERR_VALUE, TAPDEM_ERR_IO, set_error, last_error, &
                            MSG_LEN
   use tapdem_params
+  use tapdem_param_table
   implicit none
   private
   public :: parse_namelist_text, read_namelist_file, param_real, param_int, param_str, known_names, &
             ignored_present
 
-  integer, parameter :: NAME_LEN = 8
-  !> name, kind (i integer, r real, s string), role (u used, x tapdem extension, g ignored, z ignored but must be 0)
-  integer, parameter :: N_KNOWN = 83
-  character(len=NAME_LEN), parameter :: KNOWN(N_KNOWN) = [character(len=NAME_LEN) :: &
-    'np', 'ntcol', 'nrcg', 'number', 'nxby0', 'nzby0', 'nxby1', 'nzby1', 'nxbz0', 'nybz0', 'nxbz1', &
-    'nybz1', 'nybx0', 'nzbx0', 'nybx1', 'nzbx1', 'nfix', 'nzcyl', 'nycyl', &
-    'dt', 'search', 'ycell', 'xyrat', 'zyrat', 'skn1', 'elast', 'slope', 'ratk', 'fmu', 'fmub', 'power', &
-    'rmassz', 'gravx', 'gravy', 'gravz', 'skn1b', 'elastb', 'slopeb', 'vamp', 'frq', 'tbump', 'tpour', &
-    'tmax', 't2move', 'radius', 'finis', &
-    'bdry', 'ncmax', 'nout', 'nczero', 'nvel', 'nyzone', 'mzcell', 'nycell', 'itervm', 'icoord', 'itty', &
-    'ixyz', 'istart', 'dtout', 'dtdump', 'tzero', 'vseed', 'tstart', 'draddt', &
-    'vave', 'vxzero', 'vyzero', 'vzzero', 'vxby0', 'vxby1', 'vyby0', 'vyby1', 'vyfloor', &
-    'walls', 'tapdir', 'gamma', 'islope', 'imsd', 'seed', 'xcell', 'zcell', 'rho']
-  character(len=1), parameter :: KIND_OF(N_KNOWN) = [character(len=1) :: &
-    'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', &
-    'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', &
-    'r', 'r', 'r', 'r', 'r', 'r', 'r', &
-    'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'i', 'r', 'r', 'r', 'r', 'r', 'r', &
-    'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', 'r', &
-    's', 's', 'r', 'i', 'i', 'i', 'r', 'r', 'r']
-  character(len=1), parameter :: ROLE(N_KNOWN) = [character(len=1) :: &
-    'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', &
-    'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', 'u', &
-    'u', 'u', 'u', 'u', 'u', 'u', 'u', &
-    'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', 'g', &
-    'z', 'z', 'z', 'z', 'z', 'z', 'z', 'z', 'z', &
-    'x', 'x', 'x', 'x', 'x', 'x', 'x', 'x', 'x']
-
-  integer, save :: given_line(N_KNOWN) = 0     !< line of the last assignment to each name (0 = not given)
+  ! ---- the state of the text being read (one text at a time)
+  integer(ip), save :: st = TAPDEM_OK           !< status of the text being read
+  integer, save :: given_line(N_KNOWN) = 0      !< line of the last assignment to each name (0 = not given;
+                                                !< < 0: an override)
+  integer, save :: group_line(MAX_GROUPS, 2) = 0   !< like given_line, per group index: 1 number(k), 2 radius(k)
   character(len=MSG_LEN), save :: ignored_list = ''
+  character(len=16), save :: where_ = 'line'     !< 'line' (the file) or 'override'
+  logical, save :: in_record = .false., done = .false.
+  integer, save :: rec_line = 0
+  character(len=:), allocatable, save :: rec
 
 contains
 
@@ -98,515 +83,411 @@ contains
     character(len=*), intent(in), optional :: overrides   !< extra records applied after the file
     type(params_t), intent(out) :: p
     integer(ip), intent(out) :: ierr
-
-    ! ---- the namelist group: legacy names of the thesis code, then tapdem's additions
-    integer :: np, ntcol, nrcg, number(MAX_GROUPS), nxby0, nzby0, nxby1, nzby1, nxbz0, nybz0, nxbz1, nybz1, &
-               nybx0, nzbx0, nybx1, nzbx1, nfix, nzcyl, nycyl
-    real(dp) :: dt, search, ycell, xyrat, zyrat, skn1, elast, slope, ratk, fmu, fmub, power, rmassz, gravx, &
-                gravy, gravz, skn1b, elastb, slopeb, vamp, frq, tbump, tpour, tmax, t2move, radius(MAX_GROUPS), &
-                finis
-    integer :: bdry, ncmax, nout, nczero, nvel, nyzone, mzcell, nycell, itervm, icoord, itty, ixyz, istart
-    real(dp) :: dtout, dtdump, tzero, vseed, tstart, draddt, vave, vxzero, vyzero, vzzero, vxby0, vxby1, &
-                vyby0, vyby1, vyfloor
-    character(len=32) :: walls, tapdir
-    real(dp) :: gamma, xcell, zcell, rho
-    integer :: islope, imsd, seed
-    namelist /var/ np, ntcol, nrcg, number, nxby0, nzby0, nxby1, nzby1, nxbz0, nybz0, nxbz1, nybz1, &
-                   nybx0, nzbx0, nybx1, nzbx1, nfix, nzcyl, nycyl, &
-                   dt, search, ycell, xyrat, zyrat, skn1, elast, slope, ratk, fmu, fmub, power, rmassz, gravx, &
-                   gravy, gravz, skn1b, elastb, slopeb, vamp, frq, tbump, tpour, tmax, t2move, radius, finis, &
-                   bdry, ncmax, nout, nczero, nvel, nyzone, mzcell, nycell, itervm, icoord, itty, ixyz, istart, &
-                   dtout, dtdump, tzero, vseed, tstart, draddt, vave, vxzero, vyzero, vzzero, vxby0, vxby1, &
-                   vyby0, vyby1, vyfloor, walls, tapdir, gamma, islope, imsd, seed, xcell, zcell, rho
-
-    type(params_t) :: d
-    integer :: pos, lineno, line_start, rec_line, nb, acc, g, ios
-    integer :: group_line(MAX_GROUPS, 2)   !< like given_line, per group index: 1 number(k), 2 radius(k)
-    character(len=:), allocatable :: line, rec
-    character(len=512) :: iom
-    character(len=MSG_LEN) :: buf
-    logical :: in_record, done
-    character(len=16) :: where_
-
-    ierr = TAPDEM_OK
-    given_line = 0
-    ignored_list = ''
-    group_line = 0
-
-    ! ---- defaults: the params_t defaults expressed in legacy variables
-    np = -1
-    ntcol = d%steps_per_collision; nrcg = d%n_taps
-    number = 0; number(1) = d%group_count(1)
-    radius = 0.0_dp; radius(1) = d%group_radius(1)
-    nxby0 = 0; nzby0 = 0; nxby1 = 0; nzby1 = 0; nxbz0 = 0; nybz0 = 0; nxbz1 = 0; nybz1 = 0
-    nybx0 = 0; nzbx0 = 0; nybx1 = 0; nzbx1 = 0; nfix = 0; nzcyl = 0; nycyl = 0
-    dt = d%time_step; search = d%search_distance; ycell = d%box(2)
-    xyrat = d%box(1) / d%box(2); zyrat = d%box(3) / d%box(2)
-    skn1 = d%normal_stiffness; elast = d%restitution; slope = d%unloading_slope
-    ratk = d%tangential_stiffness_ratio; fmu = d%friction; fmub = d%wall_friction; power = d%tangential_exponent
-    rmassz = d%density * 4.0_dp/3.0_dp * PI
-    gravx = d%gravity(1); gravy = d%gravity(2); gravz = d%gravity(3)
-    skn1b = d%wall_normal_stiffness; elastb = d%wall_restitution; slopeb = d%wall_unloading_slope
-    vamp = 0.0_dp; frq = d%tap_frequency; tbump = 0.0_dp; tpour = d%relaxation_time
-    tmax = d%max_time; t2move = d%settle_time; finis = 0.0_dp
-    bdry = 0; ncmax = 0; nout = 0; nczero = 0; nvel = 0; nyzone = 0; mzcell = 0; nycell = 0; itervm = 0
-    icoord = 0; itty = 0; ixyz = 0; istart = 0
-    dtout = 0.0_dp; dtdump = 0.0_dp; tzero = 0.0_dp; vseed = 0.0_dp; tstart = 0.0_dp; draddt = 0.0_dp
-    vave = 0.0_dp; vxzero = 0.0_dp; vyzero = 0.0_dp; vzzero = 0.0_dp; vxby0 = 0.0_dp; vxby1 = 0.0_dp
-    vyby0 = 0.0_dp; vyby1 = 0.0_dp; vyfloor = 0.0_dp
-    walls = walls_name(d%lateral_walls); tapdir = tapdir_name(d%tap_direction)
-    gamma = d%gamma; xcell = d%box(1); zcell = d%box(3); rho = d%density
-    islope = 0; imsd = merge(1, 0, d%msd); seed = d%seed
-
-    ! ---- records, line by line; the overrides come after the file (and after its finis)
-    done = .false.
-    where_ = 'line'
+    st = TAPDEM_OK
+    given_line = 0; group_line = 0; ignored_list = ''
+    call set_legacy_defaults()
+    ! records, line by line; the overrides come after the file (and after its finis)
+    done = .false.; where_ = 'line'
     call take_text(text, 2)
-    if (ierr /= TAPDEM_OK) return
-    if (present(overrides)) then
-      done = .false.
-      where_ = 'override'
+    if (st == TAPDEM_OK .and. present(overrides)) then
+      done = .false.; where_ = 'override'
       call take_text(overrides, 0)
-      if (ierr /= TAPDEM_OK) return
+    end if
+    if (st == TAPDEM_OK) call resolve(p)
+    ierr = st
+  end subroutine parse_namelist_text
+
+  !> Feed the lines of t to take_line, skipping the first `ntitle` lines.
+  subroutine take_text(t, ntitle)
+    character(len=*), intent(in) :: t
+    integer, intent(in) :: ntitle
+    integer :: pos, lineno, line_start
+    character(len=:), allocatable :: line
+    character(len=MSG_LEN) :: buf
+    pos = 1; lineno = 0; in_record = .false.
+    rec = ''; rec_line = 0
+    do while (pos <= len(t) .and. .not. done)
+      line_start = pos
+      do while (pos <= len(t))
+        if (t(pos:pos) == achar(10)) exit
+        pos = pos + 1
+      end do
+      line = t(line_start:pos-1)
+      pos = pos + 1
+      lineno = lineno + 1
+      if (len(line) > 0) then
+        if (line(len(line):len(line)) == achar(13)) line = line(1:len(line)-1)
+      end if
+      if (lineno <= ntitle) cycle                  ! the two free-text title lines
+      call take_line(line, lineno)
+      if (st /= TAPDEM_OK) return
+    end do
+    if (in_record) then
+      write(buf, '(a,i0,a)') trim(where_) // ' ', rec_line, ': record is not closed by "/"'
+      call set_error(st, TAPDEM_ERR_PARSE, trim(buf)); return
+    end if
+  end subroutine take_text
+
+  subroutine take_line(ln, lno)
+    character(len=*), intent(in) :: ln
+    integer, intent(in) :: lno
+    character(len=:), allocatable :: s
+    integer :: slash
+    character(len=MSG_LEN) :: buf
+    s = trim(adjustl(ln))
+    if (.not. in_record) then
+      if (len(s) == 0) return
+      if (s(1:1) == '!' .or. s(1:1) == '#') return
+      if (s(1:1) /= '&') then
+        write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': expected a record "&var name = value /", got "', &
+             trim(s(1:min(len(s), 60))), '"'
+        call set_error(st, TAPDEM_ERR_PARSE, trim(buf)); return
+      end if
+      if (len(s) < 4) then
+        write(buf, '(a,i0,a)') trim(where_) // ' ', lno, ': only the group &var is known'
+        call set_error(st, TAPDEM_ERR_PARSE, trim(buf)); return
+      end if
+      if (lower(s(2:4)) /= 'var' .or. (len(s) > 4 .and. is_ident_char(s(5:5)))) then
+        write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': unknown group "', trim(s(1:min(len(s), 20))), &
+             '"; only &var is known'
+        call set_error(st, TAPDEM_ERR_PARSE, trim(buf)); return
+      end if
+      in_record = .true.; rec_line = lno
+      s = s(5:)
+      rec = ''
+    end if
+    if (in_record .and. rec_line /= lno .and. len(s) > 0) then
+      if (s(1:1) == '&') then
+        write(buf, '(a,i0,a,a,i0)') trim(where_) // ' ', rec_line, ': record is not closed by "/" before ', &
+             'the next record starts on line ', lno
+        call set_error(st, TAPDEM_ERR_PARSE, trim(buf)); return
+      end if
+    end if
+    slash = find_unquoted(s, '/')
+    if (slash == 0) then
+      rec = rec // ' ' // s
+      return
+    end if
+    rec = rec // ' ' // s(1:slash-1)
+    in_record = .false.
+    call take_record(rec, rec_line)
+  end subroutine take_line
+
+  !> One record body (between "&var" and "/"): check names and value types, then let the Fortran
+  !> namelist reader assign them.
+  subroutine take_record(body, lno)
+    character(len=*), intent(in) :: body
+    integer, intent(in) :: lno
+    integer :: eqs(64), neq, i, k, j, nstart(64), nend(64), idx(64), kn
+    character(len=NAME_LEN) :: nm
+    character(len=:), allocatable :: val, recbuf
+    character(len=MSG_LEN) :: buf
+    character(len=512) :: iom
+    integer :: ios
+    neq = 0
+    i = 1
+    do while (i <= len(body))
+      if (body(i:i) == "'" .or. body(i:i) == '"') then
+        i = skip_quote(body, i)
+      else if (body(i:i) == '=') then
+        if (neq == size(eqs)) then
+          write(buf, '(a,i0,a)') trim(where_) // ' ', lno, ': too many assignments in one record'
+          call set_error(st, TAPDEM_ERR_PARSE, trim(buf)); return
+        end if
+        neq = neq + 1; eqs(neq) = i
+      end if
+      i = i + 1
+    end do
+    if (neq == 0) then
+      if (len_trim(body) == 0) return
+      write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': no "name = value" in record "', trim(adjustl(body)), '"'
+      call set_error(st, TAPDEM_ERR_PARSE, trim(buf)); return
+    end if
+    do k = 1, neq
+      call name_before(body, eqs(k), nstart(k), nend(k), nm, idx(k), lno, where_, st)
+      if (st /= TAPDEM_OK) return
+      kn = find_known(nm)
+      if (kn == 0) then
+        write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': unknown variable "', trim(nm), &
+             '" (docs/inputs.md lists every known name)'
+        call set_error(st, TAPDEM_ERR_PARSE, trim(buf)); return
+      end if
+      if (idx(k) /= 0) then
+        if (KNOWN(kn) /= 'number' .and. KNOWN(kn) /= 'radius') then
+          write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': "', trim(nm), '" is a scalar and takes no index'
+          call set_error(st, TAPDEM_ERR_PARSE, trim(buf)); return
+        end if
+        if (idx(k) < 1 .or. idx(k) > MAX_GROUPS) then
+          write(buf, '(a,i0,a,a,a,i0,a,i0)') trim(where_) // ' ', lno, ': ', trim(nm), '(', idx(k), &
+               '): group index must be in 1..', MAX_GROUPS
+          call set_error(st, TAPDEM_ERR_PARSE, trim(buf)); return
+        end if
+      end if
+      given_line(kn) = merge(lno, -lno, where_ == 'line')
+      if (where_ == 'override') call drop_file_partner(KNOWN(kn))
+      if (KNOWN(kn) == 'number' .or. KNOWN(kn) == 'radius') then
+        j = merge(1, 2, KNOWN(kn) == 'number')
+        if (idx(k) /= 0) then
+          group_line(idx(k), j) = given_line(kn)
+        else
+          group_line(:, j) = given_line(kn)          ! whole-array assignment
+        end if
+      end if
+      if (ROLE(kn) == 'g' .or. ROLE(kn) == 'z') then
+        if (index(' ' // trim(ignored_list) // ' ', ' ' // trim(KNOWN(kn)) // ' ') == 0) &
+          ignored_list = trim(ignored_list) // ' ' // trim(KNOWN(kn))
+      end if
+    end do
+    ! value of assignment k runs from eqs(k)+1 to the start of the next name
+    do k = 1, neq
+      if (k < neq) then
+        j = nstart(k+1) - 1
+      else
+        j = len(body)
+      end if
+      val = trim(adjustl(body(eqs(k)+1:j)))
+      do while (len(val) > 0)
+        if (val(len(val):len(val)) /= ',') exit
+        val = trim(val(1:len(val)-1))
+      end do
+      kn = find_known(lower(body(nstart(k):nend(k))))
+      call check_value(KNOWN(kn), KIND_OF(kn), val, lno)
+      if (st /= TAPDEM_OK) return
+    end do
+    recbuf = '&var ' // body // ' /'
+    read(recbuf, nml=var, iostat=ios, iomsg=iom)
+    if (ios /= 0) then
+      write(buf, '(a,i0,a,a)') trim(where_) // ' ', lno, ': cannot read this record: ', trim(iom)
+      call set_error(st, TAPDEM_ERR_PARSE, trim(buf)); return
+    end if
+    if (given_line(find_known('finis')) == lno .and. where_ == 'line' .and. finis /= 0.0_dp) done = .true.
+  end subroutine take_record
+
+
+
+  subroutine check_value(nm, knd, val, lno)
+    character(len=*), intent(in) :: nm, knd, val
+    integer, intent(in) :: lno
+    logical :: ok
+    character(len=16) :: what
+    character(len=MSG_LEN) :: buf
+    select case (knd)
+    case ('i')
+      ok = is_integer_list(val); what = 'an integer'
+    case ('r')
+      ok = is_real_list(val); what = 'a number'
+    case default
+      ok = len(val) >= 2
+      if (ok) ok = (val(1:1) == "'" .and. val(len(val):len(val)) == "'") .or. &
+                   (val(1:1) == '"' .and. val(len(val):len(val)) == '"')
+      what = 'a quoted string'
+    end select
+    if (.not. ok) then
+      write(buf, '(a,i0,a,a,a,a,a,a,a)') trim(where_) // ' ', lno, ': ', trim(nm), ' must be ', trim(what), ', got "', &
+           val, '"'
+      call set_error(st, TAPDEM_ERR_PARSE, trim(buf))
+    end if
+  end subroutine check_value
+
+  !> The legacy variables into the scene p: the direct values by the table, the derived ones
+  !> (groups, exclusive pairs, vamp, tbump) here; then the scene is validated.
+  subroutine resolve(p)
+    type(params_t), intent(inout) :: p
+    integer :: kk, nb, acc, g
+    character(len=NAME_LEN) :: bad
+    character(len=MSG_LEN) :: buf
+    ! unsupported legacy features must be off
+    call first_nonzero(bad, buf)
+    if (len_trim(bad) > 0) then
+      call set_error(st, TAPDEM_ERR_VALUE, with_line(trim(buf), bad)); return
     end if
 
-    ! ---- resolve legacy variables into the scene
-    call resolve()
+    ! particle groups: the first groups hold the free particles, the last nb are legacy boundary particles
+    nb = nxby0*nzby0 + nxby1*nzby1 + nxbz0*nybz0 + nxbz1*nybz1 + nybx0*nzbx0 + nybx1*nzbx1
+    if (np < 0) np = sum(number)
+    if (any(number < 0)) then
+      call set_error(st, TAPDEM_ERR_VALUE, with_line('number(k) (n_particles, extra_groups): group counts ' // &
+           'must be >= 0', 'number'))
+      return
+    end if
+    ! group 1 is always free (validate_params then reports a count < 1 by its name)
+    acc = number(1); g = 1
+    do kk = 2, MAX_GROUPS
+      if (acc >= np - nb) exit
+      acc = acc + number(kk); g = kk
+    end do
+    if (acc /= np - nb .or. sum(number) /= np) then
+      write(buf, '(a,i0,a,i0,a,i0,a)') 'np = ', np, ' must equal the free particles (the first groups number(k)) ' // &
+           'plus the nb = ', nb, ' legacy boundary particles (nxby0*nzby0 + ...); the groups sum to ', &
+           sum(number), ' and no leading groups add up to np - nb'
+      call set_error(st, TAPDEM_ERR_VALUE, with_line(trim(buf), 'np')); return
+    end if
+    p%n_groups = g
+    p%group_count = 0; p%group_radius = 0.0_dp
+    p%group_count(1:g) = number(1:g)
+    p%group_radius(1:g) = radius(1:g)
 
-  contains
-
-    !> Feed the lines of t to take_line, skipping the first `ntitle` lines.
-    subroutine take_text(t, ntitle)
-      character(len=*), intent(in) :: t
-      integer, intent(in) :: ntitle
-      pos = 1; lineno = 0; in_record = .false.
-      rec = ''; rec_line = 0
-      do while (pos <= len(t) .and. .not. done)
-        line_start = pos
-        do while (pos <= len(t))
-          if (t(pos:pos) == achar(10)) exit
-          pos = pos + 1
-        end do
-        line = t(line_start:pos-1)
-        pos = pos + 1
-        lineno = lineno + 1
-        if (len(line) > 0) then
-          if (line(len(line):len(line)) == achar(13)) line = line(1:len(line)-1)
-        end if
-        if (lineno <= ntitle) cycle                  ! the two free-text title lines
-        call take_line(line, lineno)
-        if (ierr /= TAPDEM_OK) return
-      end do
-      if (in_record) then
-        write(buf, '(a,i0,a)') trim(where_) // ' ', rec_line, ': record is not closed by "/"'
-        call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
-      end if
-    end subroutine take_text
-
-    subroutine take_line(ln, lno)
-      character(len=*), intent(in) :: ln
-      integer, intent(in) :: lno
-      character(len=:), allocatable :: s
-      integer :: slash
-      s = trim(adjustl(ln))
-      if (.not. in_record) then
-        if (len(s) == 0) return
-        if (s(1:1) == '!' .or. s(1:1) == '#') return
-        if (s(1:1) /= '&') then
-          write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': expected a record "&var name = value /", got "', &
-               trim(s(1:min(len(s), 60))), '"'
-          call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
-        end if
-        if (len(s) < 4) then
-          write(buf, '(a,i0,a)') trim(where_) // ' ', lno, ': only the group &var is known'
-          call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
-        end if
-        if (lower(s(2:4)) /= 'var' .or. (len(s) > 4 .and. is_ident_char(s(5:5)))) then
-          write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': unknown group "', trim(s(1:min(len(s), 20))), &
-               '"; only &var is known'
-          call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
-        end if
-        in_record = .true.; rec_line = lno
-        s = s(5:)
-        rec = ''
-      end if
-      if (in_record .and. rec_line /= lno .and. len(s) > 0) then
-        if (s(1:1) == '&') then
-          write(buf, '(a,i0,a,a,i0)') trim(where_) // ' ', rec_line, ': record is not closed by "/" before ', &
-               'the next record starts on line ', lno
-          call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
-        end if
-      end if
-      slash = find_unquoted(s, '/')
-      if (slash == 0) then
-        rec = rec // ' ' // s
+    call exclusive('xcell', 'xyrat'); call exclusive('zcell', 'zyrat')
+    call exclusive('rho', 'rmassz'); call exclusive('gamma', 'vamp')
+    if (st /= TAPDEM_OK) return
+    call copy_direct_values(p)
+    p%box(1) = merge(xcell, xyrat*ycell, given('xcell'))
+    p%box(3) = merge(zcell, zyrat*ycell, given('zcell'))
+    p%density = merge(rho, rmassz / (4.0_dp/3.0_dp*PI), given('rho') .or. .not. given('rmassz'))
+    if (given('vamp')) then
+      if (.not. (frq > 0.0_dp) .or. norm2(p%gravity) <= 0.0_dp) then
+        call set_error(st, TAPDEM_ERR_VALUE, with_line('vamp: converting vamp to gamma = vamp*2*pi*frq/|g| ' // &
+             'needs frq > 0 and nonzero gravity', 'vamp'))
         return
       end if
-      rec = rec // ' ' // s(1:slash-1)
-      in_record = .false.
-      call take_record(rec, rec_line)
-    end subroutine take_line
+      p%gamma = vamp * 2.0_dp * PI * frq / norm2(p%gravity)
+    else
+      p%gamma = gamma
+    end if
+    if (given('tbump')) then
+      p%tap_duration = tbump
+    else if (frq > 0.0_dp) then
+      p%tap_duration = 0.5_dp / frq
+    else
+      p%tap_duration = 0.0_dp
+    end if
+    call convert_choices(p, bad, buf)
+    if (len_trim(bad) > 0) then
+      call set_error(st, TAPDEM_ERR_VALUE, with_line(trim(buf), bad)); return
+    end if
 
-    !> One record body (between "&var" and "/"): check names and value types, then let the Fortran
-    !> namelist reader assign them.
-    subroutine take_record(body, lno)
-      character(len=*), intent(in) :: body
-      integer, intent(in) :: lno
-      integer :: eqs(64), neq, i, k, j, nstart(64), nend(64), idx(64), kn
-      character(len=NAME_LEN) :: nm
-      character(len=:), allocatable :: val, recbuf
-      neq = 0
-      i = 1
-      do while (i <= len(body))
-        if (body(i:i) == "'" .or. body(i:i) == '"') then
-          i = skip_quote(body, i)
-        else if (body(i:i) == '=') then
-          if (neq == size(eqs)) then
-            write(buf, '(a,i0,a)') trim(where_) // ' ', lno, ': too many assignments in one record'
-            call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
-          end if
-          neq = neq + 1; eqs(neq) = i
-        end if
-        i = i + 1
-      end do
-      if (neq == 0) then
-        if (len_trim(body) == 0) return
-        write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': no "name = value" in record "', trim(adjustl(body)), '"'
-        call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
+    call validate_params(p, st)
+    if (st /= TAPDEM_OK) call add_line_of_culprit()
+  end subroutine resolve
+
+  !> Append the line where the parameter named in the validation message was set.
+  subroutine add_line_of_culprit()
+    character(len=MSG_LEN) :: m
+    integer :: i1, i2, kk, ig, ios2, l
+    m = last_error()
+    if (m(1:6) == 'box[0]') then
+      call append_line_of(m, 'xcell', 'xyrat'); return
+    else if (m(1:6) == 'box[2]') then
+      call append_line_of(m, 'zcell', 'zyrat'); return
+    else if (m(1:6) == 'box[1]') then
+      call append_line_of(m, 'ycell', 'ycell'); return
+    end if
+    i1 = index(m, '(')
+    if (i1 == 0) return
+    i2 = i1 + 1
+    do while (i2 <= len_trim(m))
+      if (.not. is_ident_char(m(i2:i2))) exit
+      i2 = i2 + 1
+    end do
+    kk = find_known(lower(m(i1+1:i2-1)))
+    if (kk == 0) return
+    if (KNOWN(kk) == 'number' .or. KNOWN(kk) == 'radius') then
+      ! "radius(k)": the line of that group; "number(k)" (all groups): the line of group 1
+      ig = 1
+      if (m(i2:i2) == '(') then
+        read(m(i2+1:index(m(i2:), ')')+i2-2), *, iostat=ios2) ig
+        if (ios2 /= 0 .or. ig < 1 .or. ig > MAX_GROUPS) ig = 1
       end if
-      do k = 1, neq
-        call name_before(body, eqs(k), nstart(k), nend(k), nm, idx(k), lno, where_, ierr)
-        if (ierr /= TAPDEM_OK) return
-        kn = find_known(nm)
-        if (kn == 0) then
-          write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': unknown variable "', trim(nm), &
-               '" (docs/inputs.md lists every known name)'
-          call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
-        end if
-        if (idx(k) /= 0) then
-          if (KNOWN(kn) /= 'number' .and. KNOWN(kn) /= 'radius') then
-            write(buf, '(a,i0,a,a,a)') trim(where_) // ' ', lno, ': "', trim(nm), '" is a scalar and takes no index'
-            call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
-          end if
-          if (idx(k) < 1 .or. idx(k) > MAX_GROUPS) then
-            write(buf, '(a,i0,a,a,a,i0,a,i0)') trim(where_) // ' ', lno, ': ', trim(nm), '(', idx(k), &
-                 '): group index must be in 1..', MAX_GROUPS
-            call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
-          end if
-        end if
-        given_line(kn) = merge(lno, -lno, where_ == 'line')
-        if (where_ == 'override') call drop_file_partner(KNOWN(kn))
-        if (KNOWN(kn) == 'number' .or. KNOWN(kn) == 'radius') then
-          j = merge(1, 2, KNOWN(kn) == 'number')
-          if (idx(k) /= 0) then
-            group_line(idx(k), j) = given_line(kn)
-          else
-            group_line(:, j) = given_line(kn)          ! whole-array assignment
-          end if
-        end if
-        if (ROLE(kn) == 'g' .or. ROLE(kn) == 'z') then
-          if (index(' ' // trim(ignored_list) // ' ', ' ' // trim(KNOWN(kn)) // ' ') == 0) &
-            ignored_list = trim(ignored_list) // ' ' // trim(KNOWN(kn))
-        end if
-      end do
-      ! value of assignment k runs from eqs(k)+1 to the start of the next name
-      do k = 1, neq
-        if (k < neq) then
-          j = nstart(k+1) - 1
-        else
-          j = len(body)
-        end if
-        val = trim(adjustl(body(eqs(k)+1:j)))
-        do while (len(val) > 0)
-          if (val(len(val):len(val)) /= ',') exit
-          val = trim(val(1:len(val)-1))
-        end do
-        kn = find_known(lower(body(nstart(k):nend(k))))
-        call check_value(KNOWN(kn), KIND_OF(kn), val, lno)
-        if (ierr /= TAPDEM_OK) return
-      end do
-      recbuf = '&var ' // body // ' /'
-      read(recbuf, nml=var, iostat=ios, iomsg=iom)
-      if (ios /= 0) then
-        write(buf, '(a,i0,a,a)') trim(where_) // ' ', lno, ': cannot read this record: ', trim(iom)
-        call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf)); return
-      end if
-      if (given_line(find_known('finis')) == lno .and. where_ == 'line' .and. finis /= 0.0_dp) done = .true.
-    end subroutine take_record
-
-
-
-    subroutine check_value(nm, knd, val, lno)
-      character(len=*), intent(in) :: nm, knd, val
-      integer, intent(in) :: lno
-      logical :: ok
-      character(len=16) :: what
-      select case (knd)
-      case ('i')
-        ok = is_integer_list(val); what = 'an integer'
-      case ('r')
-        ok = is_real_list(val); what = 'a number'
-      case default
-        ok = len(val) >= 2
-        if (ok) ok = (val(1:1) == "'" .and. val(len(val):len(val)) == "'") .or. &
-                     (val(1:1) == '"' .and. val(len(val):len(val)) == '"')
-        what = 'a quoted string'
-      end select
-      if (.not. ok) then
-        write(buf, '(a,i0,a,a,a,a,a,a,a)') trim(where_) // ' ', lno, ': ', trim(nm), ' must be ', trim(what), ', got "', &
-             val, '"'
-        call set_error(ierr, TAPDEM_ERR_PARSE, trim(buf))
-      end if
-    end subroutine check_value
-
-    subroutine resolve()
-      integer :: kk
-      character(len=:), allocatable :: s
-      ! unsupported legacy features must be off
-      call must_be_zero_i('nfix', nfix, 'fixed particles are not supported')
-      call must_be_zero_i('nzcyl', nzcyl, 'fixed cylinders are not supported')
-      call must_be_zero_i('nycyl', nycyl, 'fixed cylinders are not supported')
-      call must_be_zero_r('vave', vave, 'a random initial velocity spread is not supported')
-      call must_be_zero_r('vxzero', vxzero, 'a mean initial velocity is not supported')
-      call must_be_zero_r('vyzero', vyzero, 'a mean initial velocity is not supported')
-      call must_be_zero_r('vzzero', vzzero, 'a mean initial velocity is not supported')
-      call must_be_zero_r('vxby0', vxby0, 'steady boundary velocities are not supported')
-      call must_be_zero_r('vxby1', vxby1, 'steady boundary velocities are not supported')
-      call must_be_zero_r('vyby0', vyby0, 'steady boundary velocities are not supported')
-      call must_be_zero_r('vyby1', vyby1, 'steady boundary velocities are not supported')
-      call must_be_zero_r('vyfloor', vyfloor, 'a steadily moving floor is not supported')
-      if (ierr /= TAPDEM_OK) return
-
-      ! particle groups: the first groups hold the free particles, the last nb are legacy boundary particles
-      nb = nxby0*nzby0 + nxby1*nzby1 + nxbz0*nybz0 + nxbz1*nybz1 + nybx0*nzbx0 + nybx1*nzbx1
-      if (np < 0) np = sum(number) 
-      if (any(number < 0)) then
-        call set_error(ierr, TAPDEM_ERR_VALUE, with_line('number(k) (n_particles, extra_groups): group counts ' // &
-             'must be >= 0', 'number'))
-        return
-      end if
-      ! group 1 is always free (validate_params then reports a count < 1 by its name)
-      acc = number(1); g = 1
-      do kk = 2, MAX_GROUPS
-        if (acc >= np - nb) exit
-        acc = acc + number(kk); g = kk
-      end do
-      if (acc /= np - nb .or. sum(number) /= np) then
-        write(buf, '(a,i0,a,i0,a,i0,a)') 'np = ', np, ' must equal the free particles (the first groups number(k)) ' // &
-             'plus the nb = ', nb, ' legacy boundary particles (nxby0*nzby0 + ...); the groups sum to ', &
-             sum(number), ' and no leading groups add up to np - nb'
-        call set_error(ierr, TAPDEM_ERR_VALUE, with_line(trim(buf), 'np')); return
-      end if
-      p%n_groups = g
-      p%group_count = 0; p%group_radius = 0.0_dp
-      p%group_count(1:g) = number(1:g)
-      p%group_radius(1:g) = radius(1:g)
-
-      call exclusive('xcell', 'xyrat'); call exclusive('zcell', 'zyrat')
-      call exclusive('rho', 'rmassz'); call exclusive('gamma', 'vamp')
-      if (ierr /= TAPDEM_OK) return
-      p%box(2) = ycell
-      p%box(1) = merge(xcell, xyrat*ycell, given('xcell'))
-      p%box(3) = merge(zcell, zyrat*ycell, given('zcell'))
-      p%density = merge(rho, rmassz / (4.0_dp/3.0_dp*PI), given('rho') .or. .not. given('rmassz'))
-      p%gravity = [gravx, gravy, gravz]
-      p%tap_frequency = frq
-      if (given('vamp')) then
-        if (.not. (frq > 0.0_dp) .or. norm2(p%gravity) <= 0.0_dp) then
-          call set_error(ierr, TAPDEM_ERR_VALUE, with_line('vamp: converting vamp to gamma = vamp*2*pi*frq/|g| ' // &
-               'needs frq > 0 and nonzero gravity', 'vamp'))
-          return
-        end if
-        p%gamma = vamp * 2.0_dp * PI * frq / norm2(p%gravity)
-      else
-        p%gamma = gamma
-      end if
-      if (given('tbump')) then
-        p%tap_duration = tbump
-      else if (frq > 0.0_dp) then
-        p%tap_duration = 0.5_dp / frq
-      else
-        p%tap_duration = 0.0_dp
-      end if
-      p%normal_stiffness = skn1; p%restitution = elast; p%unloading_slope = slope
-      p%tangential_stiffness_ratio = ratk; p%tangential_exponent = power; p%friction = fmu
-      p%wall_normal_stiffness = skn1b; p%wall_restitution = elastb; p%wall_unloading_slope = slopeb
-      p%wall_friction = fmub
-      p%steps_per_collision = ntcol; p%time_step = dt; p%search_distance = search
-      p%relaxation_time = tpour; p%n_taps = nrcg; p%max_time = tmax; p%settle_time = t2move; p%seed = seed
-
-      s = lower(trim(adjustl(walls)))
-      select case (s)
-      case ('periodic'); p%lateral_walls = WALLS_PERIODIC
-      case ('solid'); p%lateral_walls = WALLS_SOLID
-      case ('solid-moving'); p%lateral_walls = WALLS_SOLID_MOVING
-      case default
-        call set_error(ierr, TAPDEM_ERR_VALUE, with_line("lateral_walls (walls): must be 'periodic', 'solid' " // &
-             "or 'solid-moving', got '" // s // "'", 'walls')); return
-      end select
-      s = lower(trim(adjustl(tapdir)))
-      select case (s)
-      case ('vertical'); p%tap_direction = TAP_VERTICAL
-      case ('horizontal'); p%tap_direction = TAP_HORIZONTAL
-      case ('alternating'); p%tap_direction = TAP_ALTERNATING
-      case default
-        call set_error(ierr, TAPDEM_ERR_VALUE, with_line("tap_direction (tapdir): must be 'vertical', " // &
-             "'horizontal' or 'alternating', got '" // s // "'", 'tapdir')); return
-      end select
-      if (islope /= 0 .and. islope /= 1) then
-        call set_error(ierr, TAPDEM_ERR_VALUE, with_line('slope_mode (islope): must be 0 (k2 = k1/e^2) or ' // &
-             '1 (k2 = k1 + slope*Fmax)', 'islope')); return
-      end if
-      if (imsd /= 0 .and. imsd /= 1) then
-        call set_error(ierr, TAPDEM_ERR_VALUE, with_line('msd (imsd): must be 0 or 1', 'imsd')); return
-      end if
-      p%slope_mode = islope == 1
-      p%msd = imsd == 1
-
-      call validate_params(p, ierr)
-      if (ierr /= TAPDEM_OK) call add_line_of_culprit()
-    end subroutine resolve
-
-    !> Append the line where the parameter named in the validation message was set.
-    subroutine add_line_of_culprit()
-      character(len=MSG_LEN) :: m
-      integer :: i1, i2, kk, ig, ios2, l
-      m = last_error()
-      if (m(1:6) == 'box[0]') then
-        call append_line_of(m, 'xcell', 'xyrat'); return
-      else if (m(1:6) == 'box[2]') then
-        call append_line_of(m, 'zcell', 'zyrat'); return
-      else if (m(1:6) == 'box[1]') then
-        call append_line_of(m, 'ycell', 'ycell'); return
-      end if
-      i1 = index(m, '(')
-      if (i1 == 0) return
-      i2 = i1 + 1
-      do while (i2 <= len_trim(m))
-        if (.not. is_ident_char(m(i2:i2))) exit
-        i2 = i2 + 1
-      end do
-      kk = find_known(lower(m(i1+1:i2-1)))
-      if (kk == 0) return
-      if (KNOWN(kk) == 'number' .or. KNOWN(kk) == 'radius') then
-        ! "radius(k)": the line of that group; "number(k)" (all groups): the line of group 1
-        ig = 1
-        if (m(i2:i2) == '(') then
-          read(m(i2+1:index(m(i2:), ')')+i2-2), *, iostat=ios2) ig
-          if (ios2 /= 0 .or. ig < 1 .or. ig > MAX_GROUPS) ig = 1
-        end if
-        l = group_line(ig, merge(1, 2, KNOWN(kk) == 'number'))
-        if (l /= 0) then
-          call append_line_no(m, l); return
-        end if
-      end if
-      select case (KNOWN(kk))
-      case ('rho'); call append_line_of(m, 'rho', 'rmassz')     ! "density (rho, or rmassz ...)"
-      case ('gamma'); call append_line_of(m, 'gamma', 'vamp')   ! "gamma (gamma, or vamp ...)"
-      case default; call append_line_of(m, KNOWN(kk), KNOWN(kk))
-      end select
-    end subroutine add_line_of_culprit
-
-    subroutine append_line_of(m, n1, n2)
-      character(len=*), intent(in) :: m, n1, n2
-      integer :: l
-      l = given_line(find_known(n1))
-      if (l == 0) l = given_line(find_known(n2))
-      call append_line_no(m, l)
-    end subroutine append_line_of
-
-    subroutine append_line_no(m, l)
-      character(len=*), intent(in) :: m
-      integer, intent(in) :: l
-      integer(ip) :: code
+      l = group_line(ig, merge(1, 2, KNOWN(kk) == 'number'))
       if (l /= 0) then
-        if (l > 0) then
-          write(buf, '(a,a,i0,a)') trim(m), ' (line ', l, ')'
-        else
-          write(buf, '(a,a,i0,a)') trim(m), ' (override ', -l, ')'
-        end if
-        code = ierr
-        call set_error(ierr, code, trim(buf))
+        call append_line_no(m, l); return
       end if
-    end subroutine append_line_no
+    end if
+    select case (KNOWN(kk))
+    case ('rho'); call append_line_of(m, 'rho', 'rmassz')     ! "density (rho, or rmassz ...)"
+    case ('gamma'); call append_line_of(m, 'gamma', 'vamp')   ! "gamma (gamma, or vamp ...)"
+    case default; call append_line_of(m, KNOWN(kk), KNOWN(kk))
+    end select
+  end subroutine add_line_of_culprit
 
-    function with_line(m, nm) result(r)
-      character(len=*), intent(in) :: m, nm
-      character(len=MSG_LEN) :: r
-      integer :: l
-      l = given_line(find_known(nm))
+  subroutine append_line_of(m, n1, n2)
+    character(len=*), intent(in) :: m, n1, n2
+    integer :: l
+    l = given_line(find_known(n1))
+    if (l == 0) l = given_line(find_known(n2))
+    call append_line_no(m, l)
+  end subroutine append_line_of
+
+  subroutine append_line_no(m, l)
+    character(len=*), intent(in) :: m
+    integer, intent(in) :: l
+    integer(ip) :: code
+    character(len=MSG_LEN) :: buf
+    if (l /= 0) then
       if (l > 0) then
-        write(r, '(a,i0,a,a)') 'line ', l, ': ', m
-      else if (l < 0) then
-        write(r, '(a,i0,a,a)') 'override ', -l, ': ', m
+        write(buf, '(a,a,i0,a)') trim(m), ' (line ', l, ')'
       else
-        r = m
+        write(buf, '(a,a,i0,a)') trim(m), ' (override ', -l, ')'
       end if
-    end function with_line
+      code = st
+      call set_error(st, code, trim(buf))
+    end if
+  end subroutine append_line_no
 
-    logical function given(nm)
-      character(len=*), intent(in) :: nm
-      given = given_line(find_known(nm)) /= 0
-    end function given
+  function with_line(m, nm) result(r)
+    character(len=*), intent(in) :: m, nm
+    character(len=MSG_LEN) :: r
+    integer :: l
+    l = given_line(find_known(nm))
+    if (l > 0) then
+      write(r, '(a,i0,a,a)') 'line ', l, ': ', m
+    else if (l < 0) then
+      write(r, '(a,i0,a,a)') 'override ', -l, ': ', m
+    else
+      r = m
+    end if
+  end function with_line
 
-    subroutine exclusive(a, b)
-      character(len=*), intent(in) :: a, b
-      integer :: la, lb
-      if (ierr /= TAPDEM_OK) return
-      if (given(a) .and. given(b)) then
-        la = given_line(find_known(a)); lb = given_line(find_known(b))
-        write(buf, '(a,a,a,a,a,a,a,a,a)') 'give either ', a, ' (', trim(source_of(la)), ') or ', b, ' (', &
-             trim(source_of(lb)), '), not both'
-        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf))
-      end if
-    end subroutine exclusive
+  logical function given(nm)
+    character(len=*), intent(in) :: nm
+    given = given_line(find_known(nm)) /= 0
+  end function given
 
-    !> "line N" for a line of the file (l > 0), "override N" for a command-line override (l < 0).
-    function source_of(l) result(r)
-      integer, intent(in) :: l
-      character(len=32) :: r
-      if (l >= 0) then
-        write(r, '(a,i0)') 'line ', l
-      else
-        write(r, '(a,i0)') 'override ', -l
-      end if
-    end function source_of
+  subroutine exclusive(a, b)
+    character(len=*), intent(in) :: a, b
+    integer :: la, lb
+    character(len=MSG_LEN) :: buf
+    if (st /= TAPDEM_OK) return
+    if (given(a) .and. given(b)) then
+      la = given_line(find_known(a)); lb = given_line(find_known(b))
+      write(buf, '(a,a,a,a,a,a,a,a,a)') 'give either ', a, ' (', trim(source_of(la)), ') or ', b, ' (', &
+           trim(source_of(lb)), '), not both'
+      call set_error(st, TAPDEM_ERR_VALUE, trim(buf))
+    end if
+  end subroutine exclusive
 
-    !> An override of one name of an exclusive pair replaces the other name's value from the file
-    !> (e.g. gamma=3 on a file that gives vamp).
-    subroutine drop_file_partner(nm)
-      character(len=*), intent(in) :: nm
-      character(len=NAME_LEN) :: partner
-      integer :: kp
-      select case (trim(nm))
-      case ('xcell'); partner = 'xyrat'
-      case ('xyrat'); partner = 'xcell'
-      case ('zcell'); partner = 'zyrat'
-      case ('zyrat'); partner = 'zcell'
-      case ('rho'); partner = 'rmassz'
-      case ('rmassz'); partner = 'rho'
-      case ('gamma'); partner = 'vamp'
-      case ('vamp'); partner = 'gamma'
-      case default; return
-      end select
-      kp = find_known(partner)
-      if (given_line(kp) > 0) given_line(kp) = 0
-    end subroutine drop_file_partner
+  !> "line N" for a line of the file (l > 0), "override N" for a command-line override (l < 0).
+  function source_of(l) result(r)
+    integer, intent(in) :: l
+    character(len=32) :: r
+    if (l >= 0) then
+      write(r, '(a,i0)') 'line ', l
+    else
+      write(r, '(a,i0)') 'override ', -l
+    end if
+  end function source_of
 
-    subroutine must_be_zero_i(nm, v, why)
-      character(len=*), intent(in) :: nm, why
-      integer, intent(in) :: v
-      if (ierr /= TAPDEM_OK) return
-      if (v /= 0) call set_error(ierr, TAPDEM_ERR_VALUE, with_line(nm // ' must be 0: ' // why // ' by tapdem', nm))
-    end subroutine must_be_zero_i
+  !> An override of one name of an exclusive pair replaces the other name's value from the file
+  !> (e.g. gamma=3 on a file that gives vamp).
+  subroutine drop_file_partner(nm)
+    character(len=*), intent(in) :: nm
+    character(len=NAME_LEN) :: partner
+    integer :: kp
+    select case (trim(nm))
+    case ('xcell'); partner = 'xyrat'
+    case ('xyrat'); partner = 'xcell'
+    case ('zcell'); partner = 'zyrat'
+    case ('zyrat'); partner = 'zcell'
+    case ('rho'); partner = 'rmassz'
+    case ('rmassz'); partner = 'rho'
+    case ('gamma'); partner = 'vamp'
+    case ('vamp'); partner = 'gamma'
+    case default; return
+    end select
+    kp = find_known(partner)
+    if (given_line(kp) > 0) given_line(kp) = 0
+  end subroutine drop_file_partner
 
-    subroutine must_be_zero_r(nm, v, why)
-      character(len=*), intent(in) :: nm, why
-      real(dp), intent(in) :: v
-      if (ierr /= TAPDEM_OK) return
-      if (v /= 0.0_dp) call set_error(ierr, TAPDEM_ERR_VALUE, with_line(nm // ' must be 0: ' // why // ' by tapdem', nm))
-    end subroutine must_be_zero_r
-  end subroutine parse_namelist_text
 
   !> The variable name (and optional index) just before the '=' at position ieq of a record body.
   subroutine name_before(body, ieq, ns, ne, nm, ix, lno, where_, ierr)
@@ -682,39 +563,14 @@ contains
     logical, intent(out) :: ok
     ok = .true.
     select case (lower(trim(name)))
-    case ('xcell'); v = p%box(1)
-    case ('ycell'); v = p%box(2)
-    case ('zcell'); v = p%box(3)
-    case ('gravx'); v = p%gravity(1)
-    case ('gravy'); v = p%gravity(2)
-    case ('gravz'); v = p%gravity(3)
-    case ('rho'); v = p%density
     case ('rmassz'); v = p%density * 4.0_dp/3.0_dp*PI
-    case ('skn1'); v = p%normal_stiffness
-    case ('elast'); v = p%restitution
-    case ('slope'); v = p%unloading_slope
-    case ('ratk'); v = p%tangential_stiffness_ratio
-    case ('power'); v = p%tangential_exponent
-    case ('fmu'); v = p%friction
-    case ('skn1b'); v = p%wall_normal_stiffness
-    case ('elastb'); v = p%wall_restitution
-    case ('slopeb'); v = p%wall_unloading_slope
-    case ('fmub'); v = p%wall_friction
-    case ('dt'); v = p%time_step
-    case ('search'); v = p%search_distance
-    case ('gamma'); v = p%gamma
     case ('vamp'); v = p%gamma * norm2(p%gravity) / (2.0_dp*PI*p%tap_frequency)
-    case ('frq'); v = p%tap_frequency
-    case ('tbump'); v = p%tap_duration
-    case ('tpour'); v = p%relaxation_time
-    case ('tmax'); v = p%max_time
-    case ('t2move'); v = p%settle_time
     case ('radius')
       ok = k >= 1 .and. k <= p%n_groups
       v = 0.0_dp
       if (ok) v = p%group_radius(k)
     case default
-      ok = .false.; v = 0.0_dp
+      call table_real(p, lower(trim(name)), v, ok)
     end select
   end subroutine param_real
 
@@ -728,17 +584,12 @@ contains
     select case (lower(trim(name)))
     case ('np'); v = n_free(p)
     case ('ngroups'); v = p%n_groups
-    case ('ntcol'); v = p%steps_per_collision
-    case ('nrcg'); v = p%n_taps
-    case ('seed'); v = p%seed
-    case ('islope'); v = merge(1, 0, p%slope_mode)
-    case ('imsd'); v = merge(1, 0, p%msd)
     case ('number')
       ok = k >= 1 .and. k <= p%n_groups
       v = 0
       if (ok) v = p%group_count(k)
     case default
-      ok = .false.; v = 0
+      call table_int(p, lower(trim(name)), v, ok)
     end select
   end subroutine param_int
 
@@ -747,27 +598,10 @@ contains
     character(len=*), intent(in) :: name
     character(len=*), intent(out) :: v
     logical, intent(out) :: ok
-    ok = .true.
-    select case (lower(trim(name)))
-    case ('walls'); v = walls_name(p%lateral_walls)
-    case ('tapdir'); v = tapdir_name(p%tap_direction)
-    case default
-      ok = .false.; v = ''
-    end select
+    call table_str(p, lower(trim(name)), v, ok)
   end subroutine param_str
 
   ! ------------------------------------------------------------------ small text helpers
-
-  pure function lower(s) result(r)
-    character(len=*), intent(in) :: s
-    character(len=len(s)) :: r
-    integer :: i, c
-    r = s
-    do i = 1, len(s)
-      c = iachar(s(i:i))
-      if (c >= iachar('A') .and. c <= iachar('Z')) r(i:i) = achar(c + 32)
-    end do
-  end function lower
 
   pure logical function is_ident_char(c)
     character(len=1), intent(in) :: c

@@ -1,9 +1,13 @@
-!> Every input parameter of a tapdem scene, with its unit, and the rules that make a scene valid.
-!> Components carry the descriptive names of the Python `Scene`; the legacy namelist names of the
-!> thesis code are mapped onto them in tapdem_namelist_io (docs/inputs.md has the table).
+!> The rules that make a scene valid, the time step and the stability rule. The scene itself,
+!> `params_t` (every parameter under the descriptive name of the Python `Scene`, with its unit and
+!> default), is generated from the table of scene parameters (python/tapdem/_parameters.py) into
+!> tapdem_param_table and re-exported here; so are the simple range checks of the table, included
+!> below (param_checks.inc). docs/inputs.md has the table.
 module tapdem_params
   use tapdem_kinds, only: dp, ip
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, set_error
+  use tapdem_param_table, only: params_t, MAX_GROUPS, WALLS_PERIODIC, WALLS_SOLID, WALLS_SOLID_MOVING, &
+                                TAP_VERTICAL, TAP_HORIZONTAL, TAP_ALTERNATING, walls_name, tapdir_name
   implicit none
   private
   public :: params_t, MAX_GROUPS, PI
@@ -13,53 +17,10 @@ module tapdem_params
   public :: walls_name, tapdir_name, STABILITY_LIMIT
 
   real(dp), parameter :: PI = 3.14159265358979323846_dp
-  integer, parameter :: MAX_GROUPS = 8          !< particle groups number(k), radius(k)
-
-  integer(ip), parameter :: WALLS_PERIODIC = 0      !< lateral walls periodic in x and z
-  integer(ip), parameter :: WALLS_SOLID = 1         !< solid lateral walls that stay still in vertical taps
-  integer(ip), parameter :: WALLS_SOLID_MOVING = 2  !< solid lateral walls that move with the floor
-  integer(ip), parameter :: TAP_VERTICAL = 1
-  integer(ip), parameter :: TAP_HORIZONTAL = 2
-  integer(ip), parameter :: TAP_ALTERNATING = 3
 
   !> Leapfrog is stable for omega*dt < 2 on one contact; z = 12 contacts raise the highest
   !> frequency by up to sqrt(z/2) (PHYSICS.md 3.3), so the accepted limit is 2/sqrt(6).
   real(dp), parameter :: STABILITY_LIMIT = 0.81649658092772603_dp
-
-  !> One scene. Defaults are the thesis values (Appendix B) with Gamma = 3 and periodic walls.
-  type :: params_t
-    integer(ip) :: n_groups = 1                        !< free-particle groups
-    integer(ip) :: group_count(MAX_GROUPS) = [3456, 0, 0, 0, 0, 0, 0, 0]    !< spheres per group
-    real(dp) :: group_radius(MAX_GROUPS) = [0.01_dp, 0.0_dp, 0.0_dp, 0.0_dp, 0.0_dp, 0.0_dp, 0.0_dp, 0.0_dp]  !< [m]
-    real(dp) :: box(3) = [0.24_dp, 0.96_dp, 0.24_dp]   !< xcell, ycell, zcell [m]
-    integer(ip) :: lateral_walls = WALLS_PERIODIC
-    real(dp) :: gravity(3) = [0.0_dp, -9.81_dp, 0.0_dp]  !< [m/s^2]
-    real(dp) :: density = 1200.0_dp                    !< [kg/m^3]
-    real(dp) :: normal_stiffness = 2.8e5_dp            !< k1, particle-particle [N/m]
-    real(dp) :: restitution = 0.9_dp                   !< e, particle-particle
-    real(dp) :: unloading_slope = 1.0e5_dp             !< S of k2 = k1 + S*Fmax [1/m] (slope mode)
-    logical :: slope_mode = .false.                    !< D2: off = constant k2 = k1/e^2
-    real(dp) :: tangential_stiffness_ratio = 0.8_dp    !< k_t0 / k1
-    real(dp) :: tangential_exponent = 1.0_dp/3.0_dp    !< gamma of Walton's law
-    real(dp) :: friction = 0.1_dp                      !< mu, particle-particle
-    real(dp) :: wall_normal_stiffness = 2.8e6_dp       !< k1 of walls and floor [N/m]
-    real(dp) :: wall_restitution = 0.9_dp
-    real(dp) :: wall_unloading_slope = 1.0e5_dp        !< [1/m]
-    real(dp) :: wall_friction = 0.3_dp
-    integer(ip) :: steps_per_collision = 40            !< p of thesis Eq. 2.10
-    real(dp) :: time_step = 0.0_dp                     !< [s]; 0 = from Eq. 2.10
-    real(dp) :: search_distance = 0.008_dp             !< Verlet skin [m]
-    real(dp) :: gamma = 3.0_dp                         !< tap intensity Gamma = A (2 pi f)^2 / g
-    real(dp) :: tap_frequency = 15.0_dp                !< f [Hz]
-    real(dp) :: tap_duration = 1.0_dp/30.0_dp          !< tbump = 1/(2f) [s]
-    real(dp) :: relaxation_time = 0.52_dp              !< tpour [s]
-    integer(ip) :: tap_direction = TAP_VERTICAL
-    integer(ip) :: n_taps = 100                        !< nrcg
-    real(dp) :: max_time = 4800.0_dp                   !< tmax [s]
-    real(dp) :: settle_time = 0.5_dp                   !< t2move [s]
-    integer(ip) :: seed = 1
-    logical :: msd = .false.                           !< accumulate the thesis MSD sums (only when asked)
-  end type params_t
 
 contains
 
@@ -122,28 +83,6 @@ contains
     end if
   end subroutine stiffest_omega_dt
 
-  function walls_name(code) result(s)
-    integer(ip), intent(in) :: code
-    character(len=16) :: s
-    select case (code)
-    case (WALLS_PERIODIC); s = 'periodic'
-    case (WALLS_SOLID); s = 'solid'
-    case (WALLS_SOLID_MOVING); s = 'solid-moving'
-    case default; s = '?'
-    end select
-  end function walls_name
-
-  function tapdir_name(code) result(s)
-    integer(ip), intent(in) :: code
-    character(len=16) :: s
-    select case (code)
-    case (TAP_VERTICAL); s = 'vertical'
-    case (TAP_HORIZONTAL); s = 'horizontal'
-    case (TAP_ALTERNATING); s = 'alternating'
-    case default; s = '?'
-    end select
-  end function tapdir_name
-
   !> Check a scene; on failure the message names the parameter (Python name and legacy name),
   !> the allowed range and the value found.
   subroutine validate_params(p, ierr)
@@ -180,11 +119,9 @@ contains
         call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
       end if
     end do
+    ! the simple rules of the table (> 0, >= 0, in (0, 1], ...), in table order
+    include 'param_checks.inc'
     rmax = max_radius(p)
-    call positive(p%box(2), 'box[1] (ycell)', 'm'); if (ierr /= 0) return
-    call positive(p%box(1), 'box[0] (xcell = xyrat*ycell)', 'm'); if (ierr /= 0) return
-    call positive(p%box(3), 'box[2] (zcell = zyrat*ycell)', 'm'); if (ierr /= 0) return
-    call positive(p%search_distance, 'search_distance (search)', 'm'); if (ierr /= 0) return
     do k = 1, 3, 2
       if (p%box(k) < 4.0_dp * rmax) then
         write(buf, '(a,i0,a,a,a,es12.5,a,es12.5,a)') 'box[', k-1, '] (', merge('xcell = xyrat*ycell', &
@@ -204,11 +141,6 @@ contains
            4.0_dp*rmax, ' m, got ', p%box(2), ' m'
       call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
     end if
-    call positive(p%density, 'density (rho, or rmassz = mass of a unit sphere)', 'kg/m^3'); if (ierr /= 0) return
-    call positive(p%normal_stiffness, 'normal_stiffness (skn1)', 'N/m'); if (ierr /= 0) return
-    call positive(p%wall_normal_stiffness, 'wall_normal_stiffness (skn1b)', 'N/m'); if (ierr /= 0) return
-    call unit_interval(p%restitution, 'restitution (elast)'); if (ierr /= 0) return
-    call unit_interval(p%wall_restitution, 'wall_restitution (elastb)'); if (ierr /= 0) return
     if (p%slope_mode) then
       call positive(p%unloading_slope, 'unloading_slope (slope) in slope mode', '1/m'); if (ierr /= 0) return
       call positive(p%wall_unloading_slope, 'wall_unloading_slope (slopeb) in slope mode', '1/m'); if (ierr /= 0) return
@@ -216,23 +148,12 @@ contains
       call nonnegative(p%unloading_slope, 'unloading_slope (slope)', '1/m'); if (ierr /= 0) return
       call nonnegative(p%wall_unloading_slope, 'wall_unloading_slope (slopeb)', '1/m'); if (ierr /= 0) return
     end if
-    call nonnegative(p%friction, 'friction (fmu)', ''); if (ierr /= 0) return
-    call nonnegative(p%wall_friction, 'wall_friction (fmub)', ''); if (ierr /= 0) return
     if (p%friction > 0.0_dp .or. p%wall_friction > 0.0_dp) then
       call positive(p%tangential_stiffness_ratio, 'tangential_stiffness_ratio (ratk) with friction > 0', '')
       if (ierr /= 0) return
     else
       call nonnegative(p%tangential_stiffness_ratio, 'tangential_stiffness_ratio (ratk)', ''); if (ierr /= 0) return
     end if
-    if (.not. (p%tangential_exponent >= 0.0_dp .and. p%tangential_exponent < 1.0_dp)) then
-      write(buf, '(a,es12.5)') 'tangential_exponent (power): must be in [0, 1), got ', p%tangential_exponent
-      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
-    end if
-    if (p%steps_per_collision < 1) then
-      write(buf, '(a,i0)') 'steps_per_collision (ntcol): must be >= 1, got ', p%steps_per_collision
-      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
-    end if
-    call nonnegative(p%time_step, 'time_step (dt; 0 = from thesis Eq. 2.10)', 's'); if (ierr /= 0) return
     call stiffest_omega_dt(p, wdt, which)
     if (wdt > STABILITY_LIMIT) then
       pmin = real(p%steps_per_collision, dp) * wdt / STABILITY_LIMIT
@@ -246,20 +167,11 @@ contains
       end if
       call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
     end if
-    call nonnegative(p%gamma, 'gamma (gamma, or vamp = Gamma*g/(2*pi*frq))', ''); if (ierr /= 0) return
-    call positive(p%tap_frequency, 'tap_frequency (frq)', 'Hz'); if (ierr /= 0) return
     if (abs(p%tap_duration - 0.5_dp/p%tap_frequency) > 1.0e-3_dp * 0.5_dp/p%tap_frequency) then
       write(buf, '(a,es14.7,a,es14.7,a)') 'tap_duration (tbump): must equal 1/(2*frq) = ', 0.5_dp/p%tap_frequency, &
            ' s within 0.1% (the tap is one half-sine), got ', p%tap_duration, ' s'
       call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
     end if
-    call nonnegative(p%relaxation_time, 'relaxation_time (tpour)', 's'); if (ierr /= 0) return
-    if (p%n_taps < 0) then
-      write(buf, '(a,i0)') 'n_taps (nrcg): must be >= 0, got ', p%n_taps
-      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
-    end if
-    call positive(p%max_time, 'max_time (tmax)', 's'); if (ierr /= 0) return
-    call nonnegative(p%settle_time, 'settle_time (t2move)', 's'); if (ierr /= 0) return
     vol = 0.0_dp
     do k = 1, p%n_groups
       vol = vol + p%group_count(k) * 4.0_dp/3.0_dp * PI * p%group_radius(k)**3
@@ -290,6 +202,25 @@ contains
         call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf))
       end if
     end subroutine nonnegative
+
+    subroutine below_one(x, what)
+      real(dp), intent(in) :: x
+      character(len=*), intent(in) :: what
+      if (.not. (x >= 0.0_dp .and. x < 1.0_dp)) then
+        write(buf, '(a,a,es12.5)') what, ': must be in [0, 1), got ', x
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf))
+      end if
+    end subroutine below_one
+
+    subroutine at_least(iv, lo, what)
+      integer(ip), intent(in) :: iv
+      integer, intent(in) :: lo
+      character(len=*), intent(in) :: what
+      if (iv < lo) then
+        write(buf, '(a,a,i0,a,i0)') what, ': must be >= ', lo, ', got ', iv
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf))
+      end if
+    end subroutine at_least
 
     subroutine unit_interval(x, what)
       real(dp), intent(in) :: x

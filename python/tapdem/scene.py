@@ -27,12 +27,21 @@ from dataclasses import dataclass, field
 from typing import Iterable
 
 from . import _backend
+from . import _parameters as _table
 from .errors import InputError
 
 __all__ = ["Scene", "FIELDS", "LATERAL_WALLS", "TAP_DIRECTIONS"]
 
-LATERAL_WALLS = ("periodic", "solid", "solid-moving")
-TAP_DIRECTIONS = ("vertical", "horizontal", "alternating")
+
+
+def _choices(legacy: str) -> tuple[str, ...]:
+    return tuple(word for word, _, _ in _table.row(legacy).choices)
+
+
+#: the words of the string fields, in the order of their core codes (the table's choices)
+LATERAL_WALLS = _choices("walls")
+TAP_DIRECTIONS = _choices("tapdir")
+_CHOICES = {"lateral_walls": LATERAL_WALLS, "tap_direction": TAP_DIRECTIONS}
 
 
 @dataclass(frozen=True)
@@ -46,38 +55,27 @@ class _Field:
     doc: str
 
 
-#: Every Scene field except the particle groups, in namelist order.
-FIELDS: tuple[_Field, ...] = (
-    _Field("box", ("xcell", "ycell", "zcell"), "r", "m", "box extents x, y (vertical), z"),
-    _Field("lateral_walls", ("walls",), "s", "", "periodic | solid | solid-moving"),
-    _Field("gravity", ("gravx", "gravy", "gravz"), "r", "m/s^2", "gravitational acceleration"),
-    _Field("density", ("rho",), "r", "kg/m^3", "sphere density (legacy: rmassz = density*4*pi/3)"),
-    _Field("normal_stiffness", ("skn1",), "r", "N/m", "loading stiffness k1, particle-particle"),
-    _Field("restitution", ("elast",), "r", "", "coefficient of restitution e, particle-particle"),
-    _Field("unloading_slope", ("slope",), "r", "1/m", "S of k2 = k1 + S*Fmax (slope mode only)"),
-    _Field("slope_mode", ("islope",), "b", "", "unloading k2 = k1 + S*Fmax instead of k1/e^2"),
-    _Field("tangential_stiffness_ratio", ("ratk",), "r", "", "k_t0 / k1"),
-    _Field("tangential_exponent", ("power",), "r", "", "exponent of Walton's tangential stiffness"),
-    _Field("friction", ("fmu",), "r", "", "friction coefficient, particle-particle"),
-    _Field("wall_normal_stiffness", ("skn1b",), "r", "N/m", "loading stiffness k1 of walls and floor"),
-    _Field("wall_restitution", ("elastb",), "r", "", "coefficient of restitution against walls and floor"),
-    _Field("wall_unloading_slope", ("slopeb",), "r", "1/m", "S of walls and floor (slope mode only)"),
-    _Field("wall_friction", ("fmub",), "r", "", "friction coefficient against walls and floor"),
-    _Field("steps_per_collision", ("ntcol",), "i", "", "p of thesis Eq. 2.10"),
-    _Field("time_step", ("dt",), "r", "s", "time step; 0 = pi*e*sqrt(m/(2*k1))/p"),
-    _Field("search_distance", ("search",), "r", "m", "Verlet-table skin"),
-    _Field("gamma", ("gamma",), "r", "", "tap intensity Gamma (legacy: vamp = Gamma*g/(2*pi*frq))"),
-    _Field("tap_frequency", ("frq",), "r", "Hz", "frequency f of the half-sine tap"),
-    _Field("tap_duration", ("tbump",), "r", "s", "duration of one tap, 1/(2f)"),
-    _Field("relaxation_time", ("tpour",), "r", "s", "relaxation between taps"),
-    _Field("tap_direction", ("tapdir",), "s", "", "vertical | horizontal | alternating"),
-    _Field("n_taps", ("nrcg",), "i", "", "number of taps"),
-    _Field("max_time", ("tmax",), "r", "s", "upper bound on simulated time (tapdem-sim)"),
-    _Field("settle_time", ("t2move",), "r", "s", "settling time before the first tap (tapdem-sim)"),
-    _Field("seed", ("seed",), "i", "", "random seed of the initial configuration"),
-    _Field("msd", ("imsd",), "b", "", "accumulate the thesis MSD sums (Eq. 2.8)"),
-)
+def _fields_of_table() -> tuple[tuple[_Field, ...], list[tuple]]:
+    """FIELDS and the dataclass field specs (name, type, default) of the Scene, from the table."""
+    fields, specs = [], []
+    types = {"r": float, "i": int, "s": str, "b": bool}
+    for name, rows in _table.scene_fields():
+        p = rows[0]
+        if len(rows) > 1:
+            specs.append((name, tuple[float, float, float], field(default=tuple(r.default for r in rows))))
+        else:
+            specs.append((name, types[p.kind], field(default=p.default)))
+        if p.group:
+            if p.legacy == "number":  # the groups k >= 2 of number(k) and radius(k)
+                specs.append(("extra_groups", tuple[tuple[int, float], ...], field(default=())))
+            continue
+        doc = next(r.comment for r in rows if r.comment)
+        fields.append(_Field(name, tuple(r.legacy for r in rows), p.kind, p.unit, doc))
+    return tuple(fields), specs
 
+
+#: Every Scene field except the particle groups, in namelist order (from the table of parameters).
+FIELDS, _SPECS = _fields_of_table()
 _FIELD_BY_NAME = {f.name: f for f in FIELDS}
 
 
@@ -113,46 +111,22 @@ def _fmt_real(x: float) -> str:
     return repr(float(x))
 
 
+#: the fields of Scene, generated from the table of parameters (tapdem/_parameters.py)
+_SceneFields = dataclasses.make_dataclass("_SceneFields", _SPECS, frozen=True)
+
+
 @dataclass(frozen=True)
-class Scene:
+class Scene(_SceneFields):
     """One tapdem scene: box, walls, contact law, time step and tap protocol (SI units).
 
-    The defaults are the thesis values of Appendix B with periodic walls and Gamma = 3.
-    Invalid values raise :class:`tapdem.InputError` naming the field, its legacy name and the
-    allowed range. Use :meth:`replace` for a modified copy.
+    The fields, their defaults and their legacy names come from the table of scene parameters
+    (``tapdem._parameters``; docs/inputs.md has it in full). The defaults are the thesis values of
+    Appendix B with periodic walls and Gamma = 3. Invalid values raise :class:`tapdem.InputError`
+    naming the field, its legacy name and the allowed range. Use :meth:`replace` for a modified
+    copy. ``radius`` and ``n_particles`` are group 1; ``extra_groups`` holds groups 2.. as
+    ``(count, radius)`` pairs.
     """
 
-    box: tuple[float, float, float] = (0.24, 0.96, 0.24)
-    lateral_walls: str = "periodic"
-    gravity: tuple[float, float, float] = (0.0, -9.81, 0.0)
-    radius: float = 0.01
-    n_particles: int = 3456
-    extra_groups: tuple[tuple[int, float], ...] = ()
-    density: float = 1200.0
-    normal_stiffness: float = 2.8e5
-    restitution: float = 0.9
-    unloading_slope: float = 1.0e5
-    slope_mode: bool = False
-    tangential_stiffness_ratio: float = 0.8
-    tangential_exponent: float = 1.0 / 3.0
-    friction: float = 0.1
-    wall_normal_stiffness: float = 2.8e6
-    wall_restitution: float = 0.9
-    wall_unloading_slope: float = 1.0e5
-    wall_friction: float = 0.3
-    steps_per_collision: int = 40
-    time_step: float = 0.0
-    search_distance: float = 0.008
-    gamma: float = 3.0
-    tap_frequency: float = 15.0
-    tap_duration: float = 1.0 / 30.0
-    relaxation_time: float = 0.52
-    tap_direction: str = "vertical"
-    n_taps: int = 100
-    max_time: float = 4800.0
-    settle_time: float = 0.5
-    seed: int = 1
-    msd: bool = False
     #: ignored legacy names that the namelist file this scene came from assigned (not compared)
     ignored: tuple[str, ...] = field(default=(), compare=False, repr=False)
 
@@ -180,7 +154,7 @@ class Scene:
                     raise InputError(f"{f.name}: expected True or False, got {value!r}")
                 set_(f.name, bool(value))
             else:
-                allowed = LATERAL_WALLS if f.name == "lateral_walls" else TAP_DIRECTIONS
+                allowed = _CHOICES[f.name]
                 if value not in allowed:
                     raise InputError(
                         f"{f.name} ({f.legacy[0]}): must be one of {', '.join(map(repr, allowed))}, got {value!r}"

@@ -17,13 +17,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _backend
+from . import _parameters as _table
 from .errors import InputError, StateError
 from .scene import Scene
 
 __all__ = ["Simulation", "TAP_DIRECTION_CODES", "RelaxPolicy", "TapRecord", "PourRecord"]
 
-#: tap direction name -> core code (fortran/params.f90)
-TAP_DIRECTION_CODES = {"vertical": 1, "horizontal": 2}
+#: tap direction name -> core code, from the table of parameters (the choices of tapdir, whose
+#: Fortran constants TAP_VERTICAL and TAP_HORIZONTAL are generated from the same rows)
+TAP_DIRECTION_CODES = {word: code for word, _, code in _table.row("tapdir").choices if word != "alternating"}
 
 
 @dataclass(frozen=True)

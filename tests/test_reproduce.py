@@ -1,80 +1,330 @@
-"""The reproduce pages: every number in a page's tables is the ensemble's, read from the run files."""
+"""The reproduce pages: specs of the beds, the verdicts, the kept compact state and pages from it alone."""
 
 from __future__ import annotations
 
+import json
 import os
 import re
+import shutil
 from pathlib import Path
+from types import SimpleNamespace
 
+import h5py
 import numpy as np
 import pytest
 
 import tapdem
-from tapdem.ensemble import ensemble_spec, run_ensemble
-from tapdem.reproduce import CHAPTERS, Scale, THESIS, chapter_specs, write_page
+from tapdem import cli
+from tapdem.ensemble import (compact_ensemble, compact_run, ensemble_spec, open_ensemble, portable_text,
+                             run_ensemble, statistics)
+from tapdem.errors import InputError
+from tapdem.experiment import Run
+from tapdem.reproduce import (AGREES, CHAPTERS, DISAGREES, NOT_RESOLVED, THESIS, Scale, _row_nu_at, _row_slower,
+                              _rows_nu0, _seed_from_kept, bed_specs, chapter_specs, verdict_interval, verdict_sign,
+                              verdict_value, write_page)
 from tapdem.runfile import open_run
 
 INPUTS = str(Path(__file__).resolve().parents[1] / "inputs")
-#: 64 spheres, short pour and relaxations: the page is what is tested here, not the physics
+#: 64 spheres, short pour and relaxations: the machinery is what is tested here, not the physics
 SCENE = tapdem.Scene().replace(n_particles=64, box=(0.08, 0.3, 0.08), msd=True, settle_time=0.5,
                                relaxation_time=0.05, seed=21)
 
 
-@pytest.fixture(scope="module")
-def chapter4(tmp_path_factory):
-    """A tiny Chapter 4 ensemble (3 wall types x 2 realizations x 2 taps) on an in-process cluster."""
+def _client():
     from distributed import Client, LocalCluster
 
-    out = tmp_path_factory.mktemp("ch4") / "runs"
-    spec = ensemble_spec(SCENE, realizations=2, taps=2, walls=CHAPTERS["chapter4"].walls)
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as cluster, \
-            Client(cluster) as client:
-        report = run_ensemble(spec, out, client=client)
+    cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0")
+    return cluster, Client(cluster)
+
+
+@pytest.fixture(scope="module")
+def chapter4(tmp_path_factory):
+    """A tiny Chapter 4 ensemble (3 wall types x 2 realizations x 3 taps), run with an absolute path in
+    its command, and its compact copy."""
+    root = tmp_path_factory.mktemp("ch4")
+    work = root / "work" / "chapter4"
+    spec = ensemble_spec(SCENE, realizations=2, taps=3, walls=CHAPTERS["chapter4"].walls)
+    cluster, client = _client()
+    with cluster, client:
+        report = run_ensemble(spec, work, client=client, command=f"tapdem reproduce chapter4 --runs {root}/work")
     assert report.ok, report.failures
-    pages = tmp_path_factory.mktemp("pages")
-    page = write_page("chapter4", tapdem.open_ensemble(out), spec, Scale(2, 2), reduced=True, out=str(pages),
-                      runs=str(out))
-    return out, page
+    kept = root / "kept" / "chapter4"
+    sizes = compact_ensemble(work, kept)
+    return SimpleNamespace(root=root, work=work, kept=kept, spec=spec, sizes=sizes)
 
 
-def test_the_msd_table_and_nu_table_hold_the_run_files_numbers(chapter4):
-    out, page = chapter4
-    text = open(page, encoding="utf-8").read()
-    d = 2 * SCENE.radius
-    for walls in CHAPTERS["chapter4"].walls:
-        runs = sorted((out / "runs" / f"{walls}_vertical_G3").glob("seed*.h5"))
-        assert len(runs) == 2
-        per_run = []
-        nu3 = []
-        for p in runs:
-            with open_run(p) as r:
-                per_run.append([np.mean(r.series[f"msd_{a}"]) / d * 1e7 for a in "xyz"])
-                nu3.append(r.series["solids_fraction"][1])
-        m = np.mean(per_run, axis=0)
-        row = re.search(rf"^\| Γ = 3 \| vertical \| {re.escape(walls)} \| (.+) \| 2 \|$", text, re.M)
-        assert row, walls
-        cells = [c.split(" ± ")[0] for c in row.group(1).split(" | ")]
-        assert cells == [f"{v:.2f}" for v in m] + [f"{np.sqrt(np.sum(m * m)):.2f}"]
-        # and the thesis's row beside it, as printed in Table 4.1
-        key = {"periodic": "periodic_vertical", "solid": "solid_vertical", "solid-moving": "solid-moving_vertical"}
-        t = THESIS["msd"][key[walls]]
-        assert f"| thesis | vertical | {walls} | {t[0]:.2f} | {t[1]:.2f} | {t[2]:.2f} | {t[3]:.2f} | 5 |" in text
-        nu_row = re.search(rf"^\| {re.escape(walls)}_vertical_G3 \| [^|]+ \| ([0-9.]+) ± ", text, re.M)
-        assert nu_row and nu_row.group(1) == f"{np.mean(nu3):.4f}"
-    for png in ("chapter4_nu.png", "chapter4_msd.png"):
-        assert f"({png})" in text and os.path.getsize(os.path.join(os.path.dirname(page), png)) > 10_000
+# ---------------------------------------------------------------------- the beds
 
 
-def test_reduced_and_full_scales_are_the_documented_ones():
-    spec, sc, scene = chapter_specs("chapter3", reduced=True, inputs=INPUTS)
+def test_bed_thesis_is_the_full_scale_chapter_at_this_machines_realizations_and_taps():
+    # the running thesis-bed ensembles were made by chapter_specs(..., reduced=False) with overrides
+    for key in CHAPTERS:
+        specs, sc, scene = bed_specs(key, "thesis", inputs=INPUTS, realizations=4, taps=20)
+        full, _, _ = chapter_specs(key, reduced=False, inputs=INPUTS, realizations=4, taps=20,
+                                   then_taps=sc.then_taps)
+        assert specs[0] == full  # names, seeds, namelists, options, taps: all of it
+        assert scene.total_particles == 3456 and scene.box == (0.24, 0.96, 0.24)
+        assert full.seeds == (1, 2, 3, 4)
+        text = tapdem.Scene.from_namelist(os.path.join(INPUTS, CHAPTERS[key].input)).to_namelist_text()
+        base = tapdem.Scene.from_namelist_text(text)
+        for c in full.cases:
+            expect = base.replace(lateral_walls=c.walls, tap_direction=c.direction, gamma=c.gamma)
+            assert c.namelist == expect.to_namelist_text(), c.name
+    specs, sc, _ = bed_specs("chapter4", "thesis", inputs=INPUTS)
+    assert sc == CHAPTERS["chapter4"].thesis == Scale(4, 60) and len(specs) == 1
+    assert [c.name for c in specs[0].cases] == ["periodic_vertical_G3", "solid_vertical_G3",
+                                                "solid-moving_vertical_G3"]
+    assert all(c.options == tapdem.RunOptions() for c in specs[0].cases)
+    specs, sc, _ = bed_specs("chapter5", "thesis", inputs=INPUTS)
+    assert [c.name for c in specs[0].cases] == ["solid_vertical_G3", "solid_horizontal_G3", "solid_alternating_G3"]
+    assert specs[0].seeds == (1, 2, 3, 4) and {c.taps for c in specs[0].cases} == {60}
+    specs, sc, _ = bed_specs("chapter3", "thesis", inputs=INPUTS)
+    base, sweep = specs
+    assert [(c.name, c.taps, c.source_tap) for c in base.cases] == [
+        ("periodic_vertical_G3", 60, None), ("periodic_vertical_G3_then_G2.75", 60, 60),
+        ("periodic_vertical_G3_then_G3.25", 60, 60)]
+    assert base.seeds == (1, 2, 3)
+    assert [(c.name, c.taps) for c in sweep.cases] == [("periodic_vertical_G2", 60), ("periodic_vertical_G4", 60),
+                                                       ("periodic_vertical_G5", 60)]
+    assert sweep.seeds == (1, 2)
+    # --then-taps lengthens the branches only; the branch point stays
+    specs, _, _ = bed_specs("chapter3", "thesis", inputs=INPUTS, then_taps=300)
+    assert [(c.taps, c.source_tap) for c in specs[0].cases[1:]] == [(300, 60), (300, 60)]
+    with pytest.raises(InputError, match="then_taps"):
+        bed_specs("chapter4", "thesis", inputs=INPUTS, then_taps=10)
+
+
+def test_bed_small_is_reduced_and_shares_one_scene():
+    specs, sc, scene = bed_specs("chapter3", "small", inputs=INPUTS)
     assert scene.total_particles == 144 and scene.box == (0.12, 0.4, 0.12) and scene.msd
-    assert [c.name for c in spec.cases] == ["periodic_vertical_G3", "periodic_vertical_G3_then_G2.75",
-                                            "periodic_vertical_G3_then_G3.25"]
-    assert spec.cases[1].source_tap == sc.taps == 40 and spec.cases[1].taps == 20 and len(spec.seeds) == 3
-    spec, sc, scene = chapter_specs("chapter4", reduced=False, inputs=INPUTS)
-    assert scene.total_particles == 3456 and scene.box == (0.24, 0.96, 0.24)
-    assert sc == Scale(5, 3000) and [c.walls for c in spec.cases] == ["periodic", "solid", "solid-moving"]
-    # the reduced chapters share one scene, so that they can share realizations
-    texts = {chapter_specs(k, reduced=True, inputs=INPUTS)[0].case("solid_vertical_G3").namelist
+    assert len(specs) == 1 and specs[0] == chapter_specs("chapter3", reduced=True, inputs=INPUTS)[0]
+    assert specs[0].cases[1].source_tap == sc.taps == 40 and specs[0].cases[1].taps == 20
+    texts = {bed_specs(k, "small", inputs=INPUTS)[0][0].case("solid_vertical_G3").namelist
              for k in ("chapter4", "chapter5")}
     assert len(texts) == 1
+
+
+def test_reduced_is_an_alias_of_bed_small_and_conflicts_are_refused(tmp_path, capsys):
+    from tapdem.reproduce import _bed
+
+    parse = cli._parser().parse_args
+    assert _bed(parse(["reproduce", "chapter4", "--reduced"])) == "small"
+    assert _bed(parse(["reproduce", "chapter4"])) == "thesis"
+    assert _bed(parse(["reproduce", "chapter4", "--bed", "small"])) == "small"
+    with pytest.raises(InputError, match="--reduced"):
+        _bed(parse(["reproduce", "chapter4", "--reduced", "--bed", "thesis"]))
+    assert cli.main(["reproduce", "chapter4", "--reduced", "--keep", "--runs", str(tmp_path)]) != 0
+    assert "--keep" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------- verdicts
+
+
+def test_verdict_value_reaches_each_verdict():
+    assert verdict_value(0.617, 0.6175, 0.0010, tol=0.001, resolution=0.005)[0] == AGREES
+    # outside the CI widened by the thesis's own +-: disagrees, however few realizations
+    assert verdict_value(0.617, 0.6120, 0.0020, tol=0.001, resolution=0.005)[0] == DISAGREES
+    # inside, but the CI is wider than the resolution: nothing is told
+    assert verdict_value(0.617, 0.6150, 0.0200, tol=0.001, resolution=0.005)[0] == NOT_RESOLVED
+    # the thesis's +- counts: 0.0015 off with a CI of 0.0006 agrees only thanks to tol
+    assert verdict_value(0.617, 0.6185, 0.0006, tol=0.001, resolution=0.005)[0] == AGREES
+    assert verdict_value(0.617, 0.6185, 0.0006, tol=0.0, resolution=0.005)[0] == DISAGREES
+    # too few taps or no CI: not resolved, whatever the numbers
+    kind, why = verdict_value(0.636, 0.636, 0.001, resolution=0.005, taps=20, taps_needed=50)
+    assert kind == NOT_RESOLVED and "20 of the 50" in why
+    assert verdict_value(0.636, 0.636, np.nan, resolution=0.005)[0] == NOT_RESOLVED
+
+
+def test_verdict_sign_and_interval_reach_each_verdict():
+    assert verdict_sign(0.3, 0.1)[0] == AGREES
+    assert verdict_sign(-0.3, 0.1)[0] == DISAGREES
+    assert verdict_sign(0.05, 0.1)[0] == NOT_RESOLVED
+    assert verdict_sign(0.3, 0.1, taps=5, taps_needed=10)[0] == NOT_RESOLVED
+    # "as fast or faster": a small difference either way with a narrow CI agrees
+    assert verdict_sign(-0.02, 0.05, claim=">=", resolution=0.1)[0] == AGREES
+    assert verdict_sign(-0.2, 0.05, claim=">=", resolution=0.1)[0] == DISAGREES
+    assert verdict_sign(0.0, 0.3, claim=">=", resolution=0.1)[0] == NOT_RESOLVED
+    assert verdict_interval(4.0, 3.5, 4.4, tol=1.0, resolution=1.0)[0] == AGREES
+    assert verdict_interval(4.0, 6.0, np.inf, tol=1.0, resolution=1.0)[0] == DISAGREES
+    assert verdict_interval(4.0, 1.0, np.inf, tol=1.0, resolution=1.0)[0] == NOT_RESOLVED
+    assert verdict_interval(4.0, 1.0, 9.0, tol=1.0, resolution=1.0)[0] == NOT_RESOLVED
+
+
+def _case(pour, nu, seeds=None):
+    """A synthetic ensemble case: pours (R,) and nu (R, T) per realization, statistics as ensemble.h5's."""
+    nu = np.asarray(nu, dtype=float)
+    mean, std, ci, count = statistics(nu)
+    return SimpleNamespace(pour={"solids_fraction": np.asarray(pour, dtype=float)}, values={"solids_fraction": nu},
+                           mean={"solids_fraction": mean}, ci95={"solids_fraction": ci},
+                           seeds=tuple(seeds or range(1, len(nu) + 1)), n_taps=np.full(len(nu), nu.shape[1]),
+                           source=None)
+
+
+def test_rows_of_synthetic_ensembles_reach_each_verdict():
+    rng = np.random.default_rng(5)
+    # poured nu0: four realizations around the thesis's 0.617, spread 0.0005
+    pour = 0.617 + rng.normal(0, 0.0005, 4)
+    assert _rows_nu0(_case(pour, np.zeros((4, 1))), "periodic").verdict[0] == AGREES
+    assert _rows_nu0(_case(pour - 0.01, np.zeros((4, 1))), "periodic").verdict[0] == DISAGREES
+    assert _rows_nu0(_case([0.60, 0.63], np.zeros((2, 1))), "periodic").verdict[0] == NOT_RESOLVED
+    # nu after 50 taps: 60 taps reaching 0.636, or 0.645; only 20 taps done
+    taps = np.arange(1, 61)
+    curve = 0.617 + 0.019 * (1 - np.exp(-taps / 12.0)) / (1 - np.exp(-50 / 12.0))
+    good = _case(pour, curve + rng.normal(0, 2e-4, (4, 60)))
+    assert abs(good.mean["solids_fraction"][49] - 0.636) < 1e-3
+    assert _row_nu_at(good, 50, THESIS["nu_periodic_50"], "nu50").verdict[0] == AGREES
+    high = _case(pour, curve + 0.009 + rng.normal(0, 2e-4, (4, 60)))
+    assert _row_nu_at(high, 50, THESIS["nu_periodic_50"], "nu50").verdict[0] == DISAGREES
+    short = _case(pour, (curve + rng.normal(0, 2e-4, (4, 60)))[:, :20])
+    row = _row_nu_at(short, 50, THESIS["nu_periodic_50"], "nu50")
+    assert row.verdict[0] == NOT_RESOLVED and row.taps == "20 of 50"
+    # the slower rise: solid walls make half the way to 0.636 that periodic walls make, or the same
+    solid_pour = 0.589 + rng.normal(0, 0.0005, 4)
+    slow = _case(solid_pour, solid_pour[:, None] + 0.5 * (curve - 0.617) / 0.019 * (0.636 - solid_pour[:, None]))
+    assert _row_slower(good, slow, "rise").verdict[0] == AGREES
+    assert _row_slower(slow, good, "rise").verdict[0] == DISAGREES
+    same = _case(solid_pour, solid_pour[:, None] + (curve - 0.617) / 0.019 * (0.636 - solid_pour[:, None])
+                 + rng.normal(0, 0.003, (4, 60)))
+    assert _row_slower(good, same, "rise").verdict[0] == NOT_RESOLVED
+
+
+# ---------------------------------------------------------------------- compact state
+
+
+def _series(path):
+    with open_run(path) as r:
+        return {k: np.array(v) for k, v in r.series.items() if k != "wall_seconds"}
+
+
+def test_a_compact_run_resumes_bit_for_bit(tmp_path):
+    opts = tapdem.RunOptions(bulk_window=2)  # so that the bulk movement is there by tap 3
+    straight = tmp_path / "straight.h5"
+    with Run.create(SCENE, straight, seed=3, options=opts) as run:
+        run.run(4)
+    half = tmp_path / "half.h5"
+    with Run.create(SCENE, half, seed=3, options=opts) as run:
+        run.run(2)
+    compact, light = tmp_path / "kept" / "half.h5", tmp_path / "kept" / "light.h5"
+    size = compact_run(half, compact)
+    assert size == os.path.getsize(compact) < os.path.getsize(half)
+    assert compact_run(half, light, history=False) < size
+    with open_run(compact) as r, open_run(half) as h:
+        assert r.n_taps == 2 and len(r.snapshot_taps) == 0 and len(h.snapshot_taps) == 1
+        assert r.namelist == h.namelist and r.seed == h.seed
+        (tc, sc, mc), (th, sh, mh) = r.checkpoint(), h.checkpoint()
+        assert tc == th == 2 and mc == mh and sc.keys() == sh.keys()
+        assert all(np.array_equal(sc[k], sh[k]) for k in sc)
+    for path in (compact, light, half):
+        with Run.resume(path) as run:
+            run.run(2)
+    a, b, c = _series(straight), _series(compact), _series(light)
+    assert a.keys() == b.keys() == c.keys() and np.isfinite(a["bulk_movement"][2:]).all()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+        if k != "bulk_movement":
+            np.testing.assert_array_equal(a[k], c[k], err_msg=k)
+    # without the history the bulk-movement window starts again at the resume: NaN at tap 3 only
+    assert np.isnan(c["bulk_movement"][2]) and c["bulk_movement"][3] == a["bulk_movement"][3]
+    # the state after the resumed taps is the one that resuming the full file gives (every array;
+    # the unused columns of core/wall_list are not set by the core, so a straight run may differ there)
+    with open_run(half) as h, open_run(compact) as c:
+        (th, hs, _), (tc, cs, _) = h.checkpoint(), c.checkpoint()
+        assert th == tc == 4 and hs.keys() == cs.keys()
+        assert all(np.array_equal(hs[k], cs[k]) for k in hs)
+
+
+def _strings(path):
+    """Every string stored in an HDF5 file (attributes, string datasets, checkpoint layouts)."""
+    out = []
+
+    def visit(name, obj):
+        out.extend(str(v) for v in obj.attrs.values())
+        if isinstance(obj, h5py.Dataset):
+            if obj.dtype.kind in "OSU":
+                out.append(str(obj[()]))
+            elif name.endswith("layout") and obj.size:
+                out.append(obj[()].tobytes().decode("utf-8", "replace"))
+
+    with h5py.File(path, "r") as f:
+        out.extend(str(v) for v in f.attrs.values())
+        f.visititems(visit)
+    return out
+
+
+def test_nothing_kept_names_a_path_of_the_machine(tmp_path):
+    work = tmp_path / "work"
+    spec = ensemble_spec(SCENE.replace(msd=False), realizations=1, taps=2, then_gammas=(3.25,), then_taps=1)
+    cluster, client = _client()
+    with cluster, client:
+        assert run_ensemble(spec, work, client=client, command=f"tapdem ensemble {tmp_path}/x.in --out {work}").ok
+    with open_run(work / "runs" / "periodic_vertical_G3_then_G3.25" / "seed21.h5") as r:
+        assert r.provenance["branch_source"].startswith(str(tmp_path))  # what is not to be kept
+    kept = tmp_path / "kept"
+    sizes = compact_ensemble(work, kept)
+    assert sorted(sizes) == ["runs/periodic_vertical_G3/seed21.h5", "runs/periodic_vertical_G3_then_G3.25/seed21.h5"]
+    texts = [(kept / "ensemble.json").read_text()]
+    for p in kept.rglob("*.h5"):
+        texts += _strings(p)
+    root = str(tmp_path)
+    assert texts and not [t for t in texts if root in t or "/tmp" in t]
+    doc = json.loads(texts[0])
+    assert doc["commands"][-1]["command"] == f"tapdem ensemble x.in --out {os.path.relpath(work, work)}"
+    # ... and what was made relative reads: the branch's source, the runs of the statistics
+    with open_run(kept / "runs" / "periodic_vertical_G3_then_G3.25" / "seed21.h5") as r:
+        assert r.provenance["branch_source"] == "runs/periodic_vertical_G3/seed21.h5"
+        assert os.path.exists(kept / r.provenance["branch_source"])
+    ens = open_ensemble(kept)
+    assert all(os.path.exists(p) for c in ens for p in c.runs)
+    assert portable_text("a tcp://10.0.0.1:8786 b/c /x/y/z.in", start="/x") == "a tcp://10.0.0.1:8786 b/c y/z.in"
+
+
+def test_a_working_directory_seeded_from_the_kept_state_continues_it(chapter4, tmp_path):
+    work = tmp_path / "chapter4"
+    copied = _seed_from_kept(str(chapter4.kept), str(work), [chapter4.spec])
+    assert len(copied) == 6 and (work / "ensemble.json").exists()
+    longer = ensemble_spec(SCENE, realizations=2, taps=4, walls=CHAPTERS["chapter4"].walls)
+    cluster, client = _client()
+    with cluster, client:
+        report = run_ensemble(longer, work, client=client)
+    assert report.ok and {r["how"] for r in report.results} == {"resumed"}
+    for rel in chapter4.sizes:
+        kept, full, new = _series(chapter4.kept / rel), _series(chapter4.work / rel), _series(work / rel)
+        for k in kept:
+            np.testing.assert_array_equal(kept[k], full[k])
+            np.testing.assert_array_equal(new[k][:3], full[k], err_msg=k)
+        assert len(new["tap"]) == 4
+
+
+def test_no_run_writes_the_page_from_the_kept_state_alone(chapter4, tmp_path, monkeypatch):
+    clone = tmp_path / "clone"
+    shutil.copytree(chapter4.kept, clone / "reproduce" / "chapter4")
+    monkeypatch.chdir(clone)
+    assert cli.main(["reproduce", "chapter4", "--bed", "thesis", "--no-run", "--inputs", INPUTS,
+                     "--out", "pages", "--runs", "nowhere"]) == 0
+    assert not (clone / "nowhere").exists()
+    text = (clone / "pages" / "chapter4.md").read_text(encoding="utf-8")
+    assert "`reproduce/chapter4`" in text and str(tmp_path) not in text
+    for png in ("chapter4_nu.png", "chapter4_msd.png"):
+        assert f"({png})" in text and (clone / "pages" / png).stat().st_size > 10_000
+    # the table's numbers are the run files'
+    d = 2 * SCENE.radius
+    rows = [line for line in text.splitlines() if line.startswith("| ") and line.count("|") == 7]
+    assert rows[0].startswith("| quantity | thesis | tapdem")
+    for walls in CHAPTERS["chapter4"].walls:
+        runs = sorted((chapter4.work / "runs" / f"{walls}_vertical_G3").glob("seed*.h5"))
+        msd_y = []
+        for p in runs:
+            with open_run(p) as r:
+                msd_y.append(np.mean(r.series["msd_y"]) / d * 1e7)
+        row = [r for r in rows if r.startswith(f"| MSD_y per tap × 10⁷/d, {walls} walls")]
+        assert len(row) == 1 and row[0].split(" | ")[2].split(" ± ")[0] == f"{np.mean(msd_y):.2f}"
+        assert re.search(r"\*\*(agrees|disagrees|not resolved)\*\*", row[0])
+    pours = []
+    for p in sorted((chapter4.work / "runs" / "periodic_vertical_G3").glob("seed*.h5")):
+        with open_run(p) as r:
+            pours.append(r.provenance["pour_solids_fraction"])
+    nu0 = [r for r in rows if r.startswith("| poured ν₀, periodic walls")][0]
+    assert nu0.split(" | ")[2].split(" ± ")[0] == f"{np.mean(pours):.4f}"
+    # nu after 50 taps with 3 taps done is not resolved, whatever the numbers
+    nu50 = [r for r in rows if r.startswith("| ν after 50 taps")][0]
+    assert "| 3 of 50 |" in nu50 and "**not resolved** (3 of the 50 taps it needs)" in nu50

@@ -93,19 +93,35 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--no-progress", action="store_true", help="no progress lines")
     rp = sub.add_parser("reproduce", help="run a thesis chapter's ensemble and write its page in docs/reproduce",
                         description="Run the ensemble of a thesis chapter (Ching 2014, Chapters 3-5), skipping "
-                                    "finished realizations, and write docs/reproduce/<chapter>.md with figures: "
-                                    "nu per tap, the MSD table, and the thesis's numbers next to tapdem's.")
+                                    "finished realizations and resuming kept ones, and write its page: "
+                                    "docs/reproduce/<chapter>.md (the thesis bed) or docs/reproduce/small/ "
+                                    "(the small bed), with figures and one table of the thesis's numbers "
+                                    "against tapdem's, each with a verdict (docs/reproduce/README.md).")
     rp.add_argument("chapter", choices=("chapter3", "chapter4", "chapter5", "all"))
-    rp.add_argument("--reduced", action="store_true",
-                    help="the reduced scale (144 spheres, 3 realizations, 40 taps) instead of the thesis's")
-    rp.add_argument("--out", default="docs/reproduce", metavar="DIR", help="directory of the pages")
-    rp.add_argument("--runs", default="reproduce-runs", metavar="DIR", help="directory of the ensembles")
+    rp.add_argument("--bed", choices=("thesis", "small"),
+                    help="thesis (default): 3456 spheres, 12 d x 12 d, 4 realizations x 60 taps (Chapter 3: "
+                         "3 x 60, then 60 per branch; nu(Gamma) at 2, 4, 5 with 2 each); small: 144 spheres, "
+                         "6 d x 6 d, 3 x 40, a quick check")
+    rp.add_argument("--reduced", action="store_true", help="the same as --bed small")
+    rp.add_argument("--out", metavar="DIR", help="directory of the pages (default: docs/reproduce, "
+                                                 "docs/reproduce/small for --bed small)")
+    rp.add_argument("--runs", default="reproduce-runs", metavar="DIR",
+                    help="working directory of the ensembles (full run files with snapshots)")
+    rp.add_argument("--kept", default="reproduce", metavar="DIR",
+                    help="the compact thesis-bed ensembles the repository keeps (<DIR>/<chapter>)")
+    rp.add_argument("--keep", action="store_true",
+                    help="after running, compact each thesis-bed ensemble into --kept and write the pages from it")
+    rp.add_argument("--no-history", action="store_true",
+                    help="with --keep: leave the bulk-movement window out of the kept checkpoints (about half "
+                         "the size; bulk_movement restarts its 10-tap window after a resume)")
     rp.add_argument("--inputs", default="inputs", metavar="DIR", help="directory of the thesis scenes")
     rp.add_argument("--realizations", type=int, metavar="R", help="override the scale's realizations")
-    rp.add_argument("--taps", type=int, metavar="N", help="override the scale's taps")
+    rp.add_argument("--taps", type=int, metavar="N", help="override the scale's taps (Chapter 3: the branch point)")
+    rp.add_argument("--then-taps", type=int, metavar="N", help="Chapter 3: override the taps of each branch")
     rp.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask scheduler's workers")
     rp.add_argument("--workers", type=int, metavar="K", help="worker processes of the local cluster")
-    rp.add_argument("--no-run", action="store_true", help="only write the pages from the ensembles there are")
+    rp.add_argument("--no-run", action="store_true",
+                    help="only write the pages: from --kept (thesis bed) when it is there, else from --runs")
     rp.add_argument("--no-pages", action="store_true", help="only run the ensembles")
     rp.add_argument("--progress-every", type=float, default=30.0, metavar="SECONDS", help="seconds between progress lines")
     pl = sub.add_parser("plot", help="the thesis figure set of a run file or ensemble (PNG; PDF with --pdf)",

@@ -6,6 +6,11 @@ An ensemble is a directory (schema in ``docs/ensembles.md``)::
     DIR/runs/<case>/seed<S>.h5        one run file per realization (docs/outputs.md)
     DIR/ensemble.h5                   per case and per tap: mean, std, ci95, count of every series
 
+:func:`compact_ensemble` copies an ensemble directory into a compact one that a repository can
+keep: the same manifest and statistics, every run file with its per-tap series and its last
+checkpoint but no snapshots, compressed, and no path of the machine it ran on. A compact run
+file is a run file: :func:`run_ensemble` resumes it like any other.
+
 :func:`run_ensemble` runs every (case, seed) that is not finished as one Dask task. A task
 creates its run file (a pour, or a branch from another case's run) or resumes it from its last
 checkpoint, taps it to the case's tap count and returns a small summary. The Fortran core holds
@@ -26,10 +31,12 @@ import dataclasses
 import json
 import math
 import os
+import re
 import socket
 import sys
 import threading
 import time as _time
+import zlib
 from dataclasses import dataclass
 from typing import Callable, Mapping, Sequence
 
@@ -54,6 +61,10 @@ __all__ = [
     "statistics",
     "MANIFEST_NAME",
     "STATISTICS_NAME",
+    "compact_run",
+    "compact_ensemble",
+    "portable_path",
+    "portable_text",
 ]
 
 MANIFEST_NAME = "ensemble.json"
@@ -846,3 +857,138 @@ def open_ensemble(path, *, refresh: bool = False) -> Ensemble:
     if refresh:
         write_statistics(directory)
     return Ensemble(os.path.join(os.path.abspath(directory), STATISTICS_NAME))
+
+
+# ====================================================================== compact copies (kept in a repository)
+
+#: an absolute path inside a text: a "/" that starts a word (not "tcp://...", not "a/b")
+_ABSOLUTE = re.compile(r"(?<![\w.~:/-])(/[^\s'\":,;]+)")
+_COMPACT_GZIP = 9
+
+
+def portable_path(path, start=None) -> str:
+    """``path`` relative to ``start`` (default the working directory) when it lies inside it, else its last component."""
+    start = os.path.abspath(os.getcwd() if start is None else os.fspath(start))
+    p = os.path.abspath(os.fspath(path))
+    rel = os.path.relpath(p, start)
+    if rel != os.pardir and not rel.startswith(os.pardir + os.sep):
+        return rel
+    return os.path.basename(p.rstrip(os.sep)) or "."
+
+
+def portable_text(text: str, start=None) -> str:
+    """``text`` with every absolute path in it made :func:`portable_path` (commands, provenance)."""
+    return _ABSOLUTE.sub(lambda m: portable_path(m.group(1), start), text)
+
+
+def compact_run(src, dst, *, root=None, history: bool = True) -> int:
+    """Write the compact copy of the run file ``src`` to ``dst`` (atomically); returns its size in bytes.
+
+    The copy is a run file (docs/outputs.md) with the series of the taps up to the last checkpoint,
+    that checkpoint, and no snapshots; series and checkpoint are gzip-compressed. Strings of the
+    provenance (the command line, a branch's source) are made :func:`portable_text` relative to
+    ``root`` (default: the directory of ``src``). Resuming it continues bit for bit from the
+    checkpoint, like resuming ``src`` (:meth:`tapdem.Run.resume`); snapshots start again from there.
+
+    ``history=False`` leaves out the positions of the last ``bulk_window`` taps that the checkpoint
+    keeps for the bulk movement (Eq. 3.1): about half of a 3456-sphere file. The motion still
+    continues bit for bit; ``bulk_movement`` is NaN for the first ``bulk_window`` taps after the
+    resume, as after a branch.
+    """
+    import h5py
+
+    from . import runfile as rf
+
+    src, dst = os.fspath(src), os.fspath(dst)
+    root = os.path.dirname(os.path.abspath(src)) if root is None else os.fspath(root)
+    f = rf._open_h5_read(src)
+    try:
+        rf._check_schema(f, src)
+        commit = rf._read_commit(f, src)
+        if commit.slot < 0:
+            raise TapdemIOError(f"{src}: the run has no checkpoint, so it has no compact form")
+        layout = rf._Layout.read(f, src)
+        prov = {k: portable_text(v, root) if isinstance(v, str) else v for k, v in layout.provenance.items()}
+        layout = dataclasses.replace(layout, provenance=prov)
+        new = commit._replace(seq=1, n_rows=commit.ckpt_tap, n_snapshots=0, slot=0)
+        series = {name: rf._read_prefix(f["series"][name], new.n_rows, src) for name in layout.series}
+        g = f[f"checkpoint/{rf._SLOTS[commit.slot]}"]
+        buffers = {name: rf._read_prefix(g[name], n, src) for name, n in
+                   (("real", commit.real_len), ("int", commit.int_len), ("layout", commit.layout_len))}
+        if not history:
+            state = rf.unpack_state(buffers["real"], buffers["int"], buffers["layout"])
+            state.pop("python/history", None)
+            real, integer, doc = rf.pack_state(state, rf.unpack_meta(buffers["layout"]))
+            buffers = {"real": real, "int": integer, "layout": np.frombuffer(doc, dtype=np.uint8)}
+            new = new._replace(real_len=real.size, int_len=integer.size, layout_len=len(doc),
+                               layout_crc=zlib.crc32(doc))
+    finally:
+        f.close()
+    os.makedirs(os.path.dirname(os.path.abspath(dst)), exist_ok=True)
+    tmp = f"{dst}.compact-tmp{os.getpid()}"
+    out = rf._build_skeleton(tmp, layout)
+    try:
+        packed = {"compression": "gzip", "compression_opts": _COMPACT_GZIP, "maxshape": (None,)}
+        for name, data in series.items():
+            del out["series"][name]
+            out["series"].create_dataset(name, data=data, chunks=(rf._SERIES_CHUNK,), shuffle=True, **packed)
+        slot = out["checkpoint/a"]
+        for name, data in buffers.items():  # no byte shuffle here: it loses on the sparse contact histories
+            del slot[name]
+            slot.create_dataset(name, data=data, chunks=(rf._LAYOUT_CHUNK if name == "layout" else rf._BUFFER_CHUNK,),
+                                **packed)
+        slot["length"][...] = np.array([new.ckpt_tap, new.real_len, new.int_len, new.layout_len], dtype="<i8")
+        out["commit"][new.seq % 2] = new.encode()
+        rf._read_checkpoint(out, new, dst)  # the copy checks out before it replaces anything
+        out.swmr_mode = True
+        out.flush()
+        out.close()
+        os.replace(tmp, dst)
+    except BaseException:
+        out.close()
+        rf._remove(tmp)
+        raise
+    return os.path.getsize(dst)
+
+
+def compact_ensemble(src, dst, *, history: bool = True) -> dict[str, int]:
+    """Copy the ensemble directory ``src`` into the compact ensemble directory ``dst``; returns
+    ``{run file relative to dst: size in bytes}`` of the run files written.
+
+    ``dst`` gets the manifest (recorded commands made :func:`portable_text`, relative to ``src``),
+    every run file of ``src`` as :func:`compact_run`, and statistics written from them
+    (:func:`write_statistics`); ``history`` as for :func:`compact_run`. What ``dst`` had is kept where ``src`` has nothing newer: its cases,
+    seeds and commands are merged with ``src``'s, and a run file of ``dst`` with more taps than
+    ``src``'s is left as it is.
+    """
+    src = os.path.abspath(os.fspath(src))
+    dst = os.path.abspath(os.fspath(dst))
+    if src == dst:
+        raise InputError(f"{src}: compacting an ensemble into itself; give another directory")
+    doc = read_manifest(src)
+    old = read_manifest(dst) if os.path.exists(os.path.join(dst, MANIFEST_NAME)) else None
+    commands = [{**c, "command": portable_text(c["command"], src)} for c in doc["commands"]]
+    merged = {"schema": SCHEMA_NAME, "version": SCHEMA_VERSION, "cases": {}, "commands": []}
+    if old is not None:
+        merged["cases"].update(old["cases"])
+        merged["commands"] = [c for c in old["commands"] if c not in commands]
+    for name, case in doc["cases"].items():
+        seeds = sorted(set(case["seeds"]) | set(merged["cases"].get(name, {}).get("seeds", ())))
+        merged["cases"][name] = {**case, "seeds": seeds}
+    merged["commands"] = sorted(merged["commands"] + commands, key=lambda c: c.get("time", ""))
+    sizes = {}
+    for name, case in doc["cases"].items():
+        for seed in case["seeds"]:
+            path = _run_path(src, name, seed)
+            if not os.path.exists(path):
+                continue
+            target = _run_path(dst, name, seed)
+            if os.path.exists(target):
+                with open_run(target) as a, open_run(path) as b:
+                    if a.n_taps > b.n_taps:
+                        continue  # the kept run is ahead (extended elsewhere)
+            sizes[os.path.relpath(target, dst)] = compact_run(path, target, root=src, history=history)
+    os.makedirs(dst, exist_ok=True)
+    _write_json_atomic(os.path.join(dst, MANIFEST_NAME), merged)
+    write_statistics(dst)
+    return sizes

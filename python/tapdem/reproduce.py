@@ -1,21 +1,27 @@
 """The thesis's case studies (Ching 2014, Chapters 3, 4 and 5) run by tapdem, and their pages.
 
-``tapdem reproduce chapter4 --reduced`` runs the chapter's ensemble (skipping what is finished)
-and writes ``docs/reproduce/chapter4.md`` with its figures: the protocol, the commands, nu against
-tap number (each realization and the ensemble mean with its 95 % confidence interval), the MSD per
-tap table in the form of thesis Tables 4.1 and 5.1, and the thesis's numbers next to tapdem's.
+``tapdem reproduce chapter4 --bed thesis`` runs the chapter's ensemble on the thesis's own bed
+(skipping what is finished) and writes ``docs/reproduce/chapter4.md`` with its figures: the
+protocol, what this ensemble reduced against the thesis, ONE table of the thesis's quantities
+with tapdem's value, its 95 % confidence interval and a verdict computed from the numbers
+(:func:`verdict_value`, :func:`verdict_sign`, :func:`verdict_interval`), and the commands.
 
-Two scales are defined for every chapter:
+Beds and scales of every chapter:
 
-* ``full``: the thesis's bed (3456 spheres, 12 d x 12 d, periodic or solid walls), its number of
-  realizations and of taps;
-* ``reduced``: what fits a 2-core machine in about 25 minutes for all three chapters: a 144-sphere
-  bed (6 d x 6 d, about 4 layers), 3 realizations, 40 taps (Chapter 3: then 20 taps at each new
-  Gamma). In the reduced scale the three chapters share one ensemble directory: Chapter 3's
-  Gamma = 3 base is Chapter 4's periodic case, Chapter 5's vertical case is Chapter 4's solid case.
+* ``--bed thesis``: the thesis's bed (``inputs/ch*.in``: 3456 spheres, 12 d x 12 d, its contact
+  law and protocol) at the scale this 2-core machine allows (:attr:`Chapter.thesis`: 4
+  realizations x 60 taps; Chapter 3: 3 x 60, then 60 per branch, and nu after 60 taps at Gamma =
+  2, 4, 5 with 2 realizations). ``--realizations``/``--taps``/``--then-taps`` scale it up, to the
+  thesis's own numbers (:attr:`Chapter.full`) on a cluster. One ensemble directory per chapter.
+* ``--bed small`` (alias ``--reduced``): a 144-sphere bed (6 d x 6 d, about 4 layers), 3
+  realizations, 40 taps: a quick check of the machinery, not of the thesis's numbers. Its pages go
+  to ``docs/reproduce/small/``; its three chapters share one ensemble directory.
 
-``--realizations`` and ``--taps`` override a scale, so the pages can be regenerated larger with a
-faster core. Every number on a page is read from the ensemble that the page names.
+What the repository keeps of a thesis-bed ensemble (``reproduce/<chapter>/``, written by
+``--keep``, :func:`tapdem.ensemble.compact_ensemble`): the manifest, the statistics and every run
+file compacted (per-tap series and the last checkpoint, no snapshots, compressed), with no path of
+the machine it ran on. ``--no-run`` rewrites a page from that alone; a run seeds its working
+directory from it, so a later ``--taps 300`` continues the kept runs instead of starting again.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import shutil
 import sys
 from dataclasses import dataclass
 
@@ -32,10 +39,16 @@ from .errors import InputError
 from .experiment import RunOptions
 from .scene import Scene
 
-__all__ = ["CHAPTERS", "THESIS", "chapter_specs", "write_page", "main"]
+__all__ = ["CHAPTERS", "THESIS", "BEDS", "chapter_specs", "bed_specs", "write_page", "verdict_value",
+           "verdict_sign", "verdict_interval", "main"]
 
-#: the reduced bed: 144 spheres of d = 2 cm in a 6 d x 6 d box, 0.4 m tall (4 layers of spheres)
+#: the small bed: 144 spheres of d = 2 cm in a 6 d x 6 d box, 0.4 m tall (4 layers of spheres)
 REDUCED_BED = {"n_particles": 144, "box": (0.12, 0.4, 0.12)}
+
+BEDS = ("thesis", "small")
+
+#: where the repository keeps the compact thesis-bed ensembles (one directory per chapter)
+KEPT_DIR = "reproduce"
 
 
 @dataclass(frozen=True)
@@ -43,31 +56,35 @@ class Scale:
     realizations: int
     taps: int
     then_taps: int | None = None
+    sweep_realizations: int | None = None  #: Chapter 3: realizations per Gamma of the nu(Gamma) sweep
 
 
 @dataclass(frozen=True)
 class Chapter:
     key: str
     title: str
-    input: str  #: the scene file under inputs/ (full scale)
+    input: str  #: the scene file under inputs/ (the thesis bed)
     walls: tuple[str, ...]
     directions: tuple[str, ...]
     gamma: float
     then_gammas: tuple[float, ...]
-    full: Scale
-    reduced: Scale
+    full: Scale  #: the thesis's own realizations and taps
+    reduced: Scale  #: the small bed
+    thesis: Scale  #: the thesis bed at what this machine allows (the default of --bed thesis)
+    sweep_gammas: tuple[float, ...] = ()  #: thesis bed: nu after N taps at these Gammas too (Fig. 3.1)
 
 
 CHAPTERS = {
     "chapter3": Chapter("chapter3", "Chapter 3: relaxation case studies (Gamma = 3, then 2.75 and 3.25)",
                         "ch3_gamma3.in", ("periodic",), ("vertical",), 3.0, (2.75, 3.25),
-                        full=Scale(25, 650, 6000), reduced=Scale(3, 40, 20)),
+                        full=Scale(25, 650, 6000, 25), reduced=Scale(3, 40, 20), thesis=Scale(3, 60, 60, 2),
+                        sweep_gammas=(2.0, 4.0, 5.0)),
     "chapter4": Chapter("chapter4", "Chapter 4: solid vs. periodic walls", "ch4_periodic.in",
                         ("periodic", "solid", "solid-moving"), ("vertical",), 3.0, (),
-                        full=Scale(5, 3000), reduced=Scale(3, 40)),
+                        full=Scale(5, 3000), reduced=Scale(3, 40), thesis=Scale(4, 60)),
     "chapter5": Chapter("chapter5", "Chapter 5: horizontal vs. vertical tapping", "ch5_vertical.in",
                         ("solid",), ("vertical", "horizontal", "alternating"), 3.0, (),
-                        full=Scale(5, 1000), reduced=Scale(3, 40)),
+                        full=Scale(5, 1000), reduced=Scale(3, 40), thesis=Scale(4, 60)),
 }
 
 #: the thesis's numbers that the pages compare with (section or table of Ching 2014)
@@ -75,6 +92,10 @@ THESIS = {
     "nu0": {"periodic": (0.617, 0.001), "solid": (0.589, 0.001)},  # poured nu, Chapter 4 (docs/protocol.md)
     "nu_periodic_50": 0.636,  # section 6.3: "reached a solids fraction of 0.636 in 50 taps"
     "alternating_taps_to_0636": 200,  # section 6.3: the alternating ensemble takes 200 taps
+    "alternating_over_periodic": 4.0,  # section 6.3: "4 times as long"
+    "alternating_total_less": 0.38,  # section 5.2: "38% less total mean squared displacement"
+    "branch_taps": 6000,  # section 3.2: the branches were tapped at least 6000 taps
+    "fig31_taps": 650,  # Figure 3.1: nu after 650 taps against Gamma
     # Table 4.1 and Table 5.1: ensemble average of the MSD per tap x 1e7 / d: (x, y, z, total)
     "msd": {
         "periodic_vertical": (0.66, 26.58, 0.68, 26.60),
@@ -86,13 +107,19 @@ THESIS = {
     },
 }
 
+#: the random close packed level the thesis's rises head for (section 6.3: 0.636 in 50 taps)
+RCP = 0.636
 
-def _scale(ch: Chapter, reduced: bool, realizations: int | None, taps: int | None) -> Scale:
-    s = ch.reduced if reduced else ch.full
-    if realizations is not None:
-        s = dataclasses.replace(s, realizations=realizations)
-    if taps is not None:
-        s = dataclasses.replace(s, taps=taps)
+
+def _override(s: Scale, realizations, taps, then_taps) -> Scale:
+    for name, v in (("realizations", realizations), ("taps", taps), ("then_taps", then_taps)):
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise InputError(f"{name}: must be an integer >= 1, got {v!r}")
+        if name == "then_taps" and s.then_taps is None:
+            raise InputError("then_taps: only Chapter 3 has branches (--then-taps)")
+        s = dataclasses.replace(s, **{name: v})
     return s
 
 
@@ -105,17 +132,49 @@ def chapter_scene(ch: Chapter, reduced: bool, inputs: str) -> Scene:
 
 
 def chapter_specs(key: str, *, reduced: bool, inputs: str = "inputs", realizations: int | None = None,
-                  taps: int | None = None):
-    """(EnsembleSpec, Scale, Scene) of a chapter."""
+                  taps: int | None = None, then_taps: int | None = None, scale: Scale | None = None):
+    """(EnsembleSpec, Scale, Scene) of a chapter's main cases: the thesis's (``reduced=False``) or
+    the small bed's scale (or ``scale``), with ``realizations``/``taps``/``then_taps`` overriding it."""
     from .ensemble import ensemble_spec
 
-    ch = CHAPTERS[key]
-    sc = _scale(ch, reduced, realizations, taps)
+    ch = _chapter(key)
+    sc = _override(scale or (ch.reduced if reduced else ch.full), realizations, taps, then_taps)
     scene = chapter_scene(ch, reduced, inputs)
     spec = ensemble_spec(scene, realizations=sc.realizations, taps=sc.taps, gammas=(ch.gamma,), walls=ch.walls,
                          directions=ch.directions, then_gammas=ch.then_gammas, then_taps=sc.then_taps,
                          options=RunOptions())
     return spec, sc, scene
+
+
+def bed_specs(key: str, bed: str, *, inputs: str = "inputs", realizations: int | None = None,
+              taps: int | None = None, then_taps: int | None = None):
+    """([EnsembleSpec, ...], Scale, Scene) of ``tapdem reproduce KEY --bed BED``.
+
+    The first spec is :func:`chapter_specs` (for the thesis bed: its full-scale cases, seeds and
+    namelists at :attr:`Chapter.thesis`'s realizations and taps, or the overrides). Chapter 3 on
+    the thesis bed adds the nu(Gamma) sweep: the main case at each of ``sweep_gammas`` with
+    ``sweep_realizations`` realizations and as many taps as the Gamma = 3 base.
+    """
+    from .ensemble import ensemble_spec
+
+    if bed not in BEDS:
+        raise InputError(f"bed: must be one of {', '.join(BEDS)}, got {bed!r}")
+    ch = _chapter(key)
+    small = bed == "small"
+    spec, sc, scene = chapter_specs(key, reduced=small, inputs=inputs, realizations=realizations, taps=taps,
+                                    then_taps=then_taps, scale=ch.reduced if small else ch.thesis)
+    specs = [spec]
+    if not small and ch.sweep_gammas:
+        specs.append(ensemble_spec(scene, realizations=sc.sweep_realizations, taps=sc.taps, gammas=ch.sweep_gammas,
+                                   walls=ch.walls, directions=ch.directions, options=RunOptions()))
+    return specs, sc, scene
+
+
+def _chapter(key: str) -> Chapter:
+    try:
+        return CHAPTERS[key]
+    except KeyError:
+        raise InputError(f"chapter: must be one of {', '.join(CHAPTERS)}, got {key!r}") from None
 
 
 def runs_dir(runs: str, key: str, reduced: bool) -> str:
@@ -134,47 +193,125 @@ def ensemble_command(key: str, sc: Scale, scene_path: str, out: str) -> str:
 # ====================================================================== the command
 
 
-def main(args) -> int:
-    from .ensemble import open_ensemble, run_ensemble
+def _bed(args) -> str:
+    if args.reduced and args.bed == "thesis":
+        raise InputError("--reduced is --bed small; give one of them")
+    return "small" if args.reduced else (args.bed or "thesis")
 
-    keys = list(CHAPTERS) if args.chapter == "all" else [args.chapter]
-    reduced = args.reduced
+
+def _seed_from_kept(kept: str, work: str, specs) -> list[str]:
+    """Copy into ``work`` every compact run file of ``kept`` that ``work`` lacks (and the manifest),
+    so that the run resumes the kept runs; returns the copied run files."""
+    from .ensemble import MANIFEST_NAME, RUNS_DIR
+
+    if not os.path.isfile(os.path.join(kept, MANIFEST_NAME)):
+        return []
+    os.makedirs(work, exist_ok=True)
+    if not os.path.exists(os.path.join(work, MANIFEST_NAME)):
+        shutil.copyfile(os.path.join(kept, MANIFEST_NAME), os.path.join(work, MANIFEST_NAME))
+    copied = []
+    for spec in specs:
+        for c in spec.cases:
+            for seed in spec.seeds:
+                rel = os.path.join(RUNS_DIR, c.name, f"seed{seed}.h5")
+                src, dst = os.path.join(kept, rel), os.path.join(work, rel)
+                if os.path.exists(src) and not os.path.exists(dst):
+                    os.makedirs(os.path.dirname(dst), exist_ok=True)
+                    shutil.copyfile(src, dst)
+                    copied.append(dst)
+    return copied
+
+
+def main(args) -> int:
+    from .ensemble import MANIFEST_NAME, compact_ensemble, open_ensemble, run_ensemble
+
+    bed = _bed(args)
+    small = bed == "small"
+    if args.no_history and not args.keep:
+        raise InputError("--no-history: only with --keep")
+    if args.keep and small:
+        raise InputError("--keep: only the thesis bed's ensembles are kept (--bed thesis)")
+    if args.keep and args.no_run and not all(os.path.isdir(runs_dir(args.runs, k, small)) for k in _keys(args)):
+        raise InputError(f"--keep --no-run: no ensemble under {args.runs} to keep (--runs)")
+    keys = _keys(args)
+    pages = args.out or (os.path.join("docs", "reproduce", "small") if small else os.path.join("docs", "reproduce"))
     by_dir: dict[str, list] = {}
+    kept_of: dict[str, str] = {}
     plans = {}
     for key in keys:
-        spec, sc, scene = chapter_specs(key, reduced=reduced, inputs=args.inputs, realizations=args.realizations,
-                                        taps=args.taps)
-        out = runs_dir(args.runs, key, reduced)
-        by_dir.setdefault(out, []).append(spec)
-        plans[key] = (spec, sc, scene, out)
+        specs, sc, scene = bed_specs(key, bed, inputs=args.inputs, realizations=args.realizations, taps=args.taps,
+                                     then_taps=args.then_taps)
+        work = runs_dir(args.runs, key, small)
+        kept = os.path.join(args.kept, key)
+        by_dir.setdefault(work, []).extend(specs)
+        kept_of[work] = kept
+        plans[key] = (specs, sc, scene, work, kept)
     failed = False
     if not args.no_run:
-        for out, specs in by_dir.items():
-            os.makedirs(out, exist_ok=True)
-            if reduced:  # the reduced base scene, for the equivalent tapdem ensemble command
-                plans[keys[0]][2].to_namelist(os.path.join(out, "reduced.in"),
-                                              title=("tapdem reduced bed for docs/reproduce: 144 spheres, 6 d x 6 d",
-                                                     ""))
-            every = args.progress_every
+        for work, specs in by_dir.items():
+            os.makedirs(work, exist_ok=True)
+            if small:  # the small base scene, for the equivalent tapdem ensemble command
+                plans[keys[0]][2].to_namelist(os.path.join(work, "reduced.in"),
+                                              title=("tapdem small bed for docs/reproduce/small: 144 spheres, "
+                                                     "6 d x 6 d", ""))
+            else:
+                for path in _seed_from_kept(kept_of[work], work, specs):
+                    print(f"reproduce: resuming the kept run {path}", file=sys.stderr)
 
-            def show(p, out=out):
+            def show(p, out=work):
                 print(f"reproduce {out}: {p.line()}", file=sys.stderr, flush=True)
 
-            report = run_ensemble(specs, out, scheduler=args.scheduler, workers=args.workers,
-                                  progress=show, progress_every=every,
+            report = run_ensemble(specs, work, scheduler=args.scheduler, workers=args.workers,
+                                  progress=show, progress_every=args.progress_every,
                                   command=" ".join(["tapdem"] + sys.argv[1:]))
             for case, seed, message in report.failures:
                 print(f"tapdem: error: case {case} seed {seed}: {message}", file=sys.stderr)
             failed = failed or bool(report.failures)
+    if args.keep:
+        for key in keys:
+            specs, sc, scene, work, kept = plans[key]
+            sizes = compact_ensemble(work, kept, history=not args.no_history)
+            print(f"kept {work} in {kept}: {len(sizes)} run files, {sum(sizes.values()) / 1e6:.1f} MB",
+                  file=sys.stderr)
     if args.no_pages:
         return 4 if failed else 0
-    os.makedirs(args.out, exist_ok=True)
+    os.makedirs(pages, exist_ok=True)
+    ensembles = {}
     for key in keys:
-        spec, sc, scene, out = plans[key]
-        ens = open_ensemble(out, refresh=args.no_run)
-        path = write_page(key, ens, spec, sc, reduced=reduced, out=args.out, runs=out, runs_root=args.runs)
+        specs, sc, scene, work, kept = plans[key]
+        from_kept = not small and (args.keep or args.no_run) and os.path.isfile(os.path.join(kept, MANIFEST_NAME))
+        source = kept if from_kept else work
+        ensembles[key] = (open_ensemble(source, refresh=args.no_run and not from_kept), source)
+    for key in keys:
+        specs, sc, scene, work, kept = plans[key]
+        ens, source = ensembles[key]
+        others = {k: e for k, (e, _) in ensembles.items() if k != key}
+        if key == "chapter5" and "chapter4" not in others and not small:
+            others.update(_other_ensemble("chapter4", args, from_kept=source == kept))
+        path = write_page(key, ens, specs, sc, bed=bed, out=pages, source=source, others=others)
         print(path)
     return 4 if failed else 0
+
+
+def _keys(args) -> list[str]:
+    return list(CHAPTERS) if args.chapter == "all" else [args.chapter]
+
+
+def _other_ensemble(key: str, args, *, from_kept: bool) -> dict:
+    """The ensemble of another chapter (Chapter 5's page compares with Chapter 4's periodic case), if there."""
+    from .ensemble import STATISTICS_NAME, open_ensemble
+
+    where = os.path.join(args.kept, key) if from_kept else runs_dir(args.runs, key, False)
+    if not os.path.isfile(os.path.join(where, STATISTICS_NAME)):
+        return {}
+    return {key: open_ensemble(where)}
+
+
+def _portable(path: str) -> str:
+    """``path`` as a page shows it: relative to the working directory (the repository root)."""
+    from .ensemble import portable_path
+
+    return portable_path(path)
 
 
 # ====================================================================== the numbers
@@ -200,15 +337,10 @@ def _ci(values):
     from .ensemble import statistics
 
     v = np.asarray(values, dtype=np.float64).reshape(-1, 1)
+    if not v.size:
+        return np.nan, np.nan, 0
     m, sd, ci, n = statistics(v)
     return float(m[0]), float(ci[0]), int(n[0])
-
-
-def _nu_rows(c):
-    """nu per realization with the pour at tap 0: (taps, values (R, T + 1))."""
-    taps = np.concatenate([[0], c.taps])
-    v = np.column_stack([c.pour["solids_fraction"], c.values["solids_fraction"]]) if len(c.seeds) else np.zeros((0, 1))
-    return taps, v
 
 
 def _start_nu(ens, c):
@@ -234,24 +366,244 @@ def _msd_last(c, last=10):
     return np.array(out).reshape(-1, 3)
 
 
-def _rise_taps(mean, nu0, frac=0.9):
-    """First tap at which the ensemble mean has made ``frac`` of its rise from nu0 to its last value."""
-    rise = mean[-1] - nu0
-    if not np.isfinite(rise) or rise <= 0:
-        return None
-    hits = np.flatnonzero(mean - nu0 >= frac * rise)
-    return int(hits[0]) + 1 if hits.size else None
-
-
 def _finals(c) -> str:
     """Each realization's nu at its last tap, sorted: the mean of a few can hide one ordered bed."""
     v = [c.values["solids_fraction"][r, int(c.n_taps[r]) - 1] for r in range(len(c.seeds)) if c.n_taps[r] > 0]
     return ", ".join(f"{x:.4f}" for x in sorted(v))
 
 
-def _first_tap_at(mean, level):
-    hits = np.flatnonzero(mean >= level)
+def _common_taps(*cases) -> int:
+    """The taps that every realization of every case has reached."""
+    return int(min((int(np.min(c.n_taps)) if len(c.n_taps) else 0) for c in cases))
+
+
+def _first_tap(curve, level):
+    hits = np.flatnonzero(np.asarray(curve) >= level)
     return int(hits[0]) + 1 if hits.size else None
+
+
+# ====================================================================== verdicts
+
+AGREES, DISAGREES, NOT_RESOLVED = "agrees", "disagrees", "not resolved"
+
+
+def _short(n_done, n_needed):
+    if n_needed is not None and n_done < n_needed:
+        return NOT_RESOLVED, f"{n_done} of the {n_needed} taps it needs"
+    return None
+
+
+def verdict_value(thesis: float, mean: float, ci: float, *, tol: float = 0.0, resolution: float,
+                  taps: int | None = None, taps_needed: int | None = None) -> tuple[str, str]:
+    """(verdict, reason) of a tapdem value ``mean ± ci`` (95 % CI) against the thesis's ``thesis ± tol``.
+
+    *not resolved*: fewer taps than the quantity needs, no CI (fewer than 2 realizations), or the
+    thesis value inside a CI wider than ``resolution``; *agrees*: ``|mean - thesis| <= ci + tol`` with
+    ``ci <= resolution``; *disagrees*: ``|mean - thesis| > ci + tol`` (the CI and the thesis's own ±
+    exclude each other).
+    """
+    short = _short(taps, taps_needed) if taps is not None else None
+    if short:
+        return short
+    if not (np.isfinite(mean) and np.isfinite(ci)):
+        return NOT_RESOLVED, "no confidence interval (fewer than 2 realizations)"
+    gap = abs(mean - thesis)
+    if gap > ci + tol:
+        return DISAGREES, f"off by {gap:.3g}, CI ± {ci:.2g}" + (f", thesis ± {tol:g}" if tol else "")
+    if ci > resolution:
+        return NOT_RESOLVED, f"CI ± {ci:.2g} wider than {resolution:g}"
+    return AGREES, ""
+
+
+def verdict_sign(mean: float, ci: float, *, claim: str = ">", resolution: float | None = None,
+                 taps: int | None = None, taps_needed: int | None = None) -> tuple[str, str]:
+    """(verdict, reason) of the thesis's claim that a difference is ``> 0`` (or ``>= 0``, "as fast or
+    faster") against tapdem's ``mean ± ci``.
+
+    ``>``: agrees when the whole CI is above 0, disagrees when it is below, else not resolved.
+    ``>=``: disagrees when the whole CI is below 0, agrees when the CI is no wider than
+    ``resolution`` and its lower end not below ``-resolution``, else not resolved.
+    """
+    if claim not in (">", ">="):
+        raise InputError(f"claim: must be '>' or '>=', got {claim!r}")
+    short = _short(taps, taps_needed) if taps is not None else None
+    if short:
+        return short
+    if not (np.isfinite(mean) and np.isfinite(ci)):
+        return NOT_RESOLVED, "no confidence interval (fewer than 2 realizations)"
+    lo, hi = mean - ci, mean + ci
+    if hi < 0:
+        return DISAGREES, "the whole CI is below 0"
+    if claim == ">":
+        return (AGREES, "") if lo > 0 else (NOT_RESOLVED, "the CI includes 0")
+    if ci <= resolution and lo >= -resolution:
+        return AGREES, ""
+    return NOT_RESOLVED, f"the CI reaches {lo:.2g}"
+
+
+def verdict_interval(thesis: float, lo: float, hi: float, *, tol: float, resolution: float) -> tuple[str, str]:
+    """(verdict, reason) of a tapdem interval ``[lo, hi]`` (``hi`` may be inf: not reached yet)
+    against ``thesis ± tol``: disagrees when they do not overlap, agrees when they do and the
+    interval is no wider than ``2 * resolution``, else not resolved."""
+    if hi < thesis - tol or lo > thesis + tol:
+        return DISAGREES, f"[{lo:.3g}, {hi:.3g}] outside {thesis:g} ± {tol:g}"
+    if not np.isfinite(hi):
+        return NOT_RESOLVED, "not reached within the taps run"
+    if hi - lo > 2 * resolution:
+        return NOT_RESOLVED, f"[{lo:.3g}, {hi:.3g}] wider than ± {resolution:g}"
+    return AGREES, ""
+
+
+@dataclass
+class Row:
+    """One row of a page's table."""
+
+    quantity: str
+    thesis: str
+    value: str
+    realizations: str
+    taps: str
+    verdict: tuple[str, str]
+
+    def cells(self) -> str:
+        kind, why = self.verdict
+        v = f"**{kind}**" + (f" ({why})" if why else "")
+        return f"| {self.quantity} | {self.thesis} | {self.value} | {self.realizations} | {self.taps} | {v} |"
+
+
+TABLE_HEAD = ["| quantity | thesis | tapdem ± 95 % CI | realizations | taps | verdict |",
+              "| --- | --- | --- | --- | --- | --- |"]
+
+#: resolutions: the CI half-width below which an agreement counts (in the quantity's unit)
+NU_RESOLUTION = 0.005
+RISE_RESOLUTION = 0.1
+MSD_RELATIVE_RESOLUTION = 0.1  #: of the thesis's value
+RATIO_RESOLUTION = 0.1
+
+
+def _rows_nu0(c, walls: str) -> Row:
+    t, tol = THESIS["nu0"][walls]
+    m, ci, n = _ci(c.pour["solids_fraction"])
+    return Row(f"poured ν₀, {walls} walls", f"{t:.3f} ± {tol:.3f}", _pm(m, ci), str(n), "pour",
+               verdict_value(t, m, ci, tol=tol, resolution=NU_RESOLUTION))
+
+
+def _row_nu_at(c, tap: int, thesis: float, what: str) -> Row:
+    T = _common_taps(c)
+    k = min(tap, T)
+    m, ci = (c.mean["solids_fraction"][k - 1], c.ci95["solids_fraction"][k - 1]) if k else (np.nan, np.nan)
+    return Row(what, f"{thesis:.3f}", _pm(m, ci) + (f" (at tap {k}; realizations: {_finals(c)})" if k else ""),
+               str(len(c.seeds)), f"{k} of {tap}",
+               verdict_value(thesis, m, ci, tol=0.0005, resolution=NU_RESOLUTION, taps=T, taps_needed=tap))
+
+
+def _progress(c, tap: int, start=None) -> np.ndarray:
+    """Per realization, the fraction of the way from its start (default the pour) to RCP made by ``tap``."""
+    nu0 = c.pour["solids_fraction"] if start is None else start
+    v = c.values["solids_fraction"][:, tap - 1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(RCP > nu0, (v - nu0) / (RCP - nu0), np.nan)
+
+
+def _diff(a: np.ndarray, b: np.ndarray, paired: bool):
+    """mean ± CI of a - b: per realization when paired (same pours), else the two CIs in quadrature."""
+    if paired:
+        m, ci, _ = _ci(a - b)
+        return m, ci
+    (ma, ca, _), (mb, cb, _) = _ci(a), _ci(b)
+    return ma - mb, math.hypot(ca, cb)
+
+
+def _same_pours(a, b) -> bool:
+    return a.seeds == b.seeds and np.array_equal(a.pour["solids_fraction"], b.pour["solids_fraction"])
+
+
+def _row_slower(fast, slow, what: str, tap_at: int = 50) -> Row:
+    """The thesis's claim that ``slow`` rises more slowly than ``fast``: at a stated tap, the
+    difference of the fractions of the way from the pour to RCP (0.636)."""
+    T = _common_taps(fast, slow)
+    k = min(tap_at, T)
+    paired = _same_pours(fast, slow)
+    if k >= 1:
+        m, ci = _diff(_progress(fast, k), _progress(slow, k), paired)
+        mf, ms = np.nanmean(_progress(fast, k)), np.nanmean(_progress(slow, k))
+        value = f"{_pm(m, ci, 2)} ({mf:.2f} − {ms:.2f}" + (", paired by pour" if paired else "") + ")"
+    else:
+        m = ci = np.nan
+        value = "n/a"
+    return Row(what, "> 0 (§4.2, §6.3)", value, f"{len(fast.seeds)} + {len(slow.seeds)}", f"at tap {k}",
+               verdict_sign(m, ci, claim=">", taps=T, taps_needed=10))
+
+
+def _last10(*cases) -> str:
+    T = _common_taps(*cases)
+    return f"{max(1, T - 9)}–{T} of each (thesis: its last 10)"
+
+
+def _msd_rows(c, thesis_row, label: str) -> list[Row]:
+    """Thesis MSD per tap (Table 4.1 / 5.1) x 1e7 / d, each realization's last 10 taps, then the realizations."""
+    m = _msd_last(c)
+    taps = _last10(c)
+    rows = []
+    means = []
+    for j, ax in enumerate("xyz"):
+        mean, ci, n = _ci(m[:, j])
+        means.append(mean)
+        t = thesis_row[j]
+        rows.append(Row(f"MSD_{ax} per tap × 10⁷/d, {label}", f"{t:.2f}", _pm(mean, ci, 2), str(n), taps,
+                        verdict_value(t, mean, ci, tol=0.005, resolution=MSD_RELATIVE_RESOLUTION * t)))
+    total = float(np.sqrt(np.sum(np.square(means))))
+    _, tci, n = _ci(np.sqrt(np.sum(m * m, axis=1)))
+    t = thesis_row[3]
+    rows.append(Row(f"MSD total per tap × 10⁷/d, {label}", f"{t:.2f}", _pm(total, tci, 2), str(n), taps,
+                    verdict_value(t, total, tci, tol=0.005, resolution=MSD_RELATIVE_RESOLUTION * t)))
+    return rows
+
+
+def _msd_mean(c, j):
+    """mean, CI of component j (0..2 = x, y, z; 3 = total) of the MSD per tap over the realizations."""
+    m = _msd_last(c)
+    v = np.sqrt(np.sum(m * m, axis=1)) if j == 3 else m[:, j]
+    mean, ci, _ = _ci(v)
+    return mean, ci
+
+
+def _ratio(a, b):
+    """a/b of two (mean, ci) with the CI propagated to first order."""
+    (ma, ca), (mb, cb) = a, b
+    r = ma / mb
+    return r, abs(r) * math.sqrt((ca / ma) ** 2 + (cb / mb) ** 2)
+
+
+def _row_ratio(what, thesis_text, thesis, a, b, ca, cb, taps) -> Row:
+    r, ci = _ratio(a, b)
+    return Row(what, thesis_text, _pm(r, ci, 2), f"{len(ca.seeds)} + {len(cb.seeds)}", taps,
+               verdict_value(thesis, r, ci, tol=0.005, resolution=RATIO_RESOLUTION))
+
+
+def _passage(c, level: float, offset: int = 0):
+    """(tap, earliest, latest) at which the ensemble mean (its CI band's top, its bottom) first reaches ``level``."""
+    m, ci = c.mean["solids_fraction"], c.ci95["solids_fraction"]
+    ci = np.where(np.isfinite(ci), ci, np.inf)
+    return tuple(None if t is None else t + offset for t in
+                 (_first_tap(m, level), _first_tap(m + ci, level), _first_tap(m - ci, level)))
+
+
+def _row_taps_ratio(per, alt) -> Row:
+    """Thesis §6.3: the alternating ensemble takes 4 times the taps of the periodic one to reach 0.636."""
+    tp, tp_lo, tp_hi = _passage(per, RCP)
+    ta, ta_lo, ta_hi = _passage(alt, RCP)
+    Tp, Ta = len(per.taps), len(alt.taps)
+    inf = math.inf
+    lo = (ta_lo or Ta + 1) / (tp_hi or inf) if tp_lo else 0.0
+    hi = (ta_hi or inf) / tp_lo if tp_lo else inf
+    value = ("periodic " + (f"tap {tp} ({tp_lo}–{tp_hi or f'>{Tp}'})" if tp else f"not within {Tp} taps")
+             + ", alternating " + (f"tap {ta} ({ta_lo}–{ta_hi or f'>{Ta}'})" if ta else f"not within {Ta} taps")
+             + (f": ratio {ta / tp:.2f}" if ta and tp else "") + f", band [{lo:.2g}, {hi:.2g}]")
+    t = THESIS["alternating_over_periodic"]
+    return Row("taps to reach ν = 0.636, alternating (Ch. 5) ÷ periodic vertical (Ch. 4)",
+               f"about {t:g} (200 ÷ 50, §6.3)", value, f"{len(alt.seeds)} + {len(per.seeds)}",
+               f"{Ta} and {Tp}", verdict_interval(t, lo, hi, tol=1.0, resolution=1.0))
 
 
 # ====================================================================== figures
@@ -340,186 +692,332 @@ def figure_msd(ens, names, path, title):
     return path
 
 
+def figure_nu_gamma(sweep, path, title):
+    """nu after the taps every realization reached against Gamma: each realization and the mean ± 95 % CI."""
+    plt = _plt()
+    N = min(int(np.min(c.n_taps)) for _, c in sweep)
+    fig, ax = plt.subplots(figsize=(4.8, 3.6))
+    g = np.array([gg for gg, _ in sweep])
+    stats = [_ci(c.values["solids_fraction"][:, N - 1]) for _, c in sweep]
+    for gg, c in sweep:
+        v = c.values["solids_fraction"][:, N - 1]
+        ax.plot(np.full(v.shape, gg), v, "o", color="0.6", markersize=3)
+    ax.errorbar(g, [s[0] for s in stats], yerr=[s[1] if np.isfinite(s[1]) else 0 for s in stats], fmt="s-",
+                capsize=3, label=f"mean after {N} taps, 95 % CI")
+    ax.set_xlabel(r"tap intensity $\Gamma$")
+    ax.set_ylabel(rf"bulk solids fraction $\nu$ after {N} taps")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# ====================================================================== the rows of each chapter
+
+
+def _rows_chapter4(ens, names, others) -> list[Row]:
+    per, sol, mov = (ens[n] for n in names)
+    rows = [_rows_nu0(per, "periodic"), _rows_nu0(sol, "solid"),
+            _row_nu_at(per, 50, THESIS["nu_periodic_50"], "ν after 50 taps, periodic walls (§6.3)"),
+            _row_slower(per, sol, "rise to RCP, periodic − solid walls: fraction of the way from ν₀ to 0.636"),
+            _row_slower(sol, mov, "rise to RCP, solid − solid-moving walls: the same")]
+    t = THESIS["msd"]
+    for c, key, label in ((per, "periodic_vertical", "periodic"), (sol, "solid_vertical", "solid"),
+                          (mov, "solid-moving_vertical", "solid-moving")):
+        rows += _msd_rows(c, t[key], f"{label} walls (Table 4.1)")
+    taps = _last10(per, sol, mov)
+    rows.append(_row_ratio("MSD_y periodic ÷ solid walls (Table 4.1)",
+                           f"{t['periodic_vertical'][1] / t['solid_vertical'][1]:.2f} (26.58 / 19.86)",
+                           round(t["periodic_vertical"][1] / t["solid_vertical"][1], 2),
+                           _msd_mean(per, 1), _msd_mean(sol, 1), per, sol, taps))
+    rows.append(_row_ratio("MSD_y periodic ÷ solid-moving walls (Table 4.1)",
+                           f"{t['periodic_vertical'][1] / t['solid-moving_vertical'][1]:.2f} (26.58 / 19.72)",
+                           round(t["periodic_vertical"][1] / t["solid-moving_vertical"][1], 2),
+                           _msd_mean(per, 1), _msd_mean(mov, 1), per, mov, taps))
+    return rows
+
+
+def _rows_chapter5(ens, names, others) -> list[Row]:
+    ver, hor, alt = (ens[n] for n in names)
+    t = THESIS["msd"]
+    rows = [_rows_nu0(ver, "solid"),
+            _row_slower(ver, hor, "densification, vertical − horizontal taps: fraction of the way from ν₀ to 0.636")]
+    T = _common_taps(ver, alt)
+    k = min(50, T)
+    m, ci = _diff(_progress(alt, k), _progress(ver, k), _same_pours(alt, ver)) if k else (np.nan, np.nan)
+    rows.append(Row("densification, alternating − vertical taps: the same", "≥ 0, \"as fast or faster\" (§6.3)",
+                    _pm(m, ci, 2), f"{len(alt.seeds)} + {len(ver.seeds)}", f"at tap {k}",
+                    verdict_sign(m, ci, claim=">=", resolution=RISE_RESOLUTION, taps=T, taps_needed=10)))
+    for c, key, label in ((ver, "solid_vertical_ch5", "vertical"), (hor, "solid_horizontal", "horizontal"),
+                          (alt, "solid_alternating", "alternating")):
+        rows += _msd_rows(c, t[key], f"{label} taps (Table 5.1)")
+    taps = _last10(ver, hor, alt)
+    rows.append(_row_ratio("MSD_x of horizontal taps ÷ MSD_y of vertical taps (§5.2, Table 5.1)",
+                           f"{t['solid_horizontal'][0] / t['solid_vertical_ch5'][1]:.2f} (8.51 / 19.72)",
+                           round(t["solid_horizontal"][0] / t["solid_vertical_ch5"][1], 2),
+                           _msd_mean(hor, 0), _msd_mean(ver, 1), hor, ver, taps))
+    r, rci = _ratio(_msd_mean(alt, 3), _msd_mean(ver, 3))
+    less = THESIS["alternating_total_less"]
+    rows.append(Row("total MSD of alternating taps below vertical ones, 1 − alternating ÷ vertical (§5.2)",
+                    f"{100 * less:.0f} % (12.18 vs 19.74)", _pm(100 * (1 - r), 100 * rci, 1) + " %",
+                    f"{len(alt.seeds)} + {len(ver.seeds)}", taps,
+                    verdict_value(less, 1 - r, rci, tol=0.005, resolution=0.05)))
+    per = others.get("chapter4", ens)
+    if "periodic_vertical_G3" in per.cases:
+        rows.append(_row_taps_ratio(per["periodic_vertical_G3"], alt))
+    else:
+        rows.append(Row("taps to reach ν = 0.636, alternating ÷ periodic vertical (Ch. 4)", "about 4 (§6.3)", "n/a",
+                        "", "", (NOT_RESOLVED, "no Chapter 4 periodic ensemble beside this one")))
+    return rows
+
+
+def _rows_chapter3(ens, names, others) -> list[Row]:
+    base, lo, hi = (ens[n] for n in names[:3])
+    rows = [_rows_nu0(base, "periodic"),
+            _row_nu_at(base, 50, THESIS["nu_periodic_50"], "ν after 50 taps at Γ = 3 (§6.3, the same periodic "
+                                                             "ensemble as Chapter 4's)")]
+    T = _common_taps(lo, hi)
+    if T:
+        a = hi.values["solids_fraction"][:, T - 1] - _start_nu(ens, hi)
+        b = lo.values["solids_fraction"][:, T - 1] - _start_nu(ens, lo)
+        m, ci = _diff(a, b, paired=hi.seeds == lo.seeds)
+        value = f"{_pm(m, ci)} (Δν {np.nanmean(a):.4f} at 3.25, {np.nanmean(b):.4f} at 2.75, paired by source)"
+    else:
+        m = ci = np.nan
+        value = "n/a"
+    need = THESIS["branch_taps"]
+    rows.append(Row("branches: rise of ν at Γ = 3.25 − at Γ = 2.75 from the same Γ = 3 states", "> 0 after "
+                    f"{need} taps (§3.2)", value, f"{len(hi.seeds)} + {len(lo.seeds)}", f"{T} of {need}",
+                    verdict_sign(m, ci, claim=">", taps=T, taps_needed=need)))
+    sweep = _sweep(ens, names)
+    if len(sweep) > 1:
+        N = min(_common_taps(c) for _, c in sweep)
+        at3 = [c for g, c in sweep if g == base.gamma]
+        above = [(g, c) for g, c in sweep if g > base.gamma]
+        if at3 and above and N:
+            g, top = max(above, key=lambda gc: np.nanmean(gc[1].values["solids_fraction"][:, N - 1]))
+            m, ci = _diff(top.values["solids_fraction"][:, N - 1], at3[0].values["solids_fraction"][:, N - 1],
+                          paired=False)
+            value = (f"{_pm(m, ci)} (ν after {N} taps: "
+                     + ", ".join(f"Γ = {gg:g}: {np.nanmean(c.values['solids_fraction'][:, N - 1]):.4f}"
+                                 for gg, c in sweep) + ")")
+            need = THESIS["fig31_taps"]
+            rows.append(Row(f"ν(Γ) after N taps peaks above Γ = 3: ν at Γ = {g:g} (the highest above 3) − at Γ = 3",
+                            f"> 0 after {need} taps (§3.1, Fig. 3.1)", value,
+                            " + ".join(str(len(c.seeds)) for _, c in sweep), f"N = {N} of {need}",
+                            verdict_sign(m, ci, claim=">", taps=N, taps_needed=need)))
+    return rows
+
+
+def _sweep(ens, names) -> list[tuple[float, object]]:
+    """(Gamma, case) of the constant-Gamma cases without a source, by Gamma: the nu(Gamma) sweep when
+    there are two Gammas or more (one case per Gamma), else []."""
+    cases = [ens[n] for n in names if not ens[n].source and ens[n].gamma is not None]
+    if len({c.gamma for c in cases}) != len(cases) or len(cases) < 2:
+        return []
+    return sorted(((c.gamma, c) for c in cases), key=lambda gc: gc[0])
+
+
+ROWS = {"chapter3": _rows_chapter3, "chapter4": _rows_chapter4, "chapter5": _rows_chapter5}
+
+#: what the verdicts mean, under every table
+VERDICT_RULES = (
+    "Verdicts are computed from the numbers (`tapdem.reproduce.verdict_value`, `verdict_sign`, "
+    "`verdict_interval`). A value: **agrees** when the thesis's value lies within tapdem's 95 % CI "
+    "widened by the thesis's own ± (or, where it gives none, by half its last printed digit) and that "
+    f"CI is no wider than the quantity's resolution (ν: ± {NU_RESOLUTION}; MSD: ± {MSD_RELATIVE_RESOLUTION:.0%} "
+    f"of the thesis's value; ratios: ± {RATIO_RESOLUTION}); **disagrees** when the two exclude each other; "
+    "otherwise, or when the ensemble has fewer taps than the quantity needs, **not resolved**. A claim "
+    "that a difference is > 0 agrees when its whole CI is above 0, disagrees when it is below. Rises are "
+    f"compared as the fraction of the way from each realization's pour to ν = {RCP} (the random close "
+    "packed level the thesis's periodic ensemble reaches in 50 taps, §6.3) made by the stated tap; "
+    "realizations that share their pour (solid and solid-moving walls, the three Chapter 5 directions, "
+    "the Chapter 3 branches) are compared realization by realization. CIs are Student's t over "
+    "realizations; a ratio's CI is propagated to first order. The thesis MSD scales with the time step "
+    "(docs/model.md): tapdem's dt is 6.697e-6 s (Eq. 2.10), the thesis quotes about 6.3e-6 s, so "
+    "tapdem's MSD per tap is expected about 6 % above the thesis's for the same motion; the ratios "
+    "do not depend on it.")
+
+
 # ====================================================================== the page
 
 
-def _label(name: str) -> tuple[str, str]:
-    walls, direction = name.split("_")[:2]
-    return walls, direction
-
-
-def _msd_table(ens, names, thesis_rows) -> list[str]:
-    lines = ["| Intensity | Direction | Walls | x | y | z | total | realizations |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for name in names:
-        c = ens[name]
-        m = _msd_last(c)
-        walls, direction = _label(name)
-        cells = []
-        means = []
-        for j in range(3):
-            mean, ci, n = _ci(m[:, j]) if m.size else (np.nan, np.nan, 0)
-            means.append(mean)
-            cells.append(_pm(mean, ci, 2))
-        total = float(np.sqrt(np.sum(np.square(means))))
-        tot_r = np.sqrt(np.sum(m * m, axis=1)) if m.size else np.zeros(0)
-        tci = _ci(tot_r)[1] if tot_r.size else np.nan
-        g = "schedule" if c.gamma is None else f"Γ = {c.gamma:g}"
-        lines.append(f"| {g} | {direction} | {walls} | {' | '.join(cells)} | {_pm(total, tci, 2)} | {len(c.seeds)} |")
-        t = thesis_rows.get(name)
-        if t:
-            lines.append(f"| thesis | {direction} | {walls} | {t[0]:.2f} | {t[1]:.2f} | {t[2]:.2f} | {t[3]:.2f} | 5 |")
-    return lines
-
-
-def _nu_table(ens, names, thesis_nu0, at=(10, 20, 40, 50)) -> list[str]:
-    """nu at chosen taps; a branch's taps are counted on from its source's (tap source_tap + k)."""
-    end = max(_offset(ens, ens[n]) + len(ens[n].taps) for n in names)
-    cols = [t for t in at if t <= end]
-    if not cols or cols[-1] != end:
-        cols.append(end)
-    lines = ["| case | ν at start | " + " | ".join(f"ν at tap {t}" for t in cols) + " | thesis ν₀ |",
-             "| --- | --- | " + " | ".join("---" for _ in cols) + " | --- |"]
-    for name in names:
-        c = ens[name]
-        off = _offset(ens, c)
-        m0, ci0, _ = _ci(_start_nu(ens, c))
-        cells = []
-        for t in cols:
-            k = t - off - 1
-            cells.append(_pm(c.mean["solids_fraction"][k], c.ci95["solids_fraction"][k])
-                         if 0 <= k < len(c.taps) else "")
-        walls, _ = _label(name)
-        t0 = thesis_nu0.get("solid" if walls.startswith("solid") else walls) if not c.source else None
-        thesis = f"{t0[0]:.3f} ± {t0[1]:.3f}" if t0 else "—"
-        label = f"{name} (from tap {c.source_tap})" if c.source else name
-        lines.append(f"| {label} | {_pm(m0, ci0)} | " + " | ".join(cells) + f" | {thesis} |")
-    return lines
-
-
-def _scale_table(scene: Scene, sc: Scale, reduced: bool, key: str, ens, names) -> list[str]:
+def _scale_table(scene: Scene, sc: Scale, bed: str, key: str, ens, names) -> list[str]:
     ch = CHAPTERS[key]
     full = ch.full
     layers = scene.total_particles * (2 * scene.radius) ** 2 / (scene.box[0] * scene.box[2])
-    cost = []
-    for name in names:
-        w = ens[name].values["wall_seconds"]
-        cost.append(np.nanmedian(w) if np.any(np.isfinite(w)) else np.nan)
+    cost = _tap_seconds(ens, names)
+    sweep = [g for g, _ in _sweep(ens, names) if g != ch.gamma]
+
+    def taps(s):
+        return f"{s.taps}" + (f", then {s.then_taps} at each new Γ" if s.then_taps else "")
+
+    main = [ens[n] for n in names if not ens[n].source]
+    branches = [ens[n] for n in names if ens[n].source]
+    got = Scale(min(len(c.seeds) for c in main), _common_taps(*main),
+                _common_taps(*branches) if branches else None)
+
     rows = [
-        "| | thesis (full scale) | this page |",
+        "| | thesis | this page |",
         "| --- | --- | --- |",
         f"| spheres | 3456 (d = 2 cm) | {scene.total_particles} (d = {2 * scene.radius * 100:g} cm) |",
         f"| box (x × z) | 12 d × 12 d | {scene.box[0] / (2 * scene.radius):g} d × {scene.box[2] / (2 * scene.radius):g} d "
         f"(about {layers:.0f} layers of spheres) |",
-        f"| realizations per case | {full.realizations} | {sc.realizations} |",
-        f"| taps | {full.taps}" + (f", then {full.then_taps} at each new Γ" if full.then_taps else "") +
-        f" | {sc.taps}" + (f", then {sc.then_taps} at each new Γ" if sc.then_taps else "") + " |",
+        f"| realizations per case | {full.realizations} | {got.realizations}"
+        + ("" if got.realizations == sc.realizations else f" (of the {sc.realizations} asked for)") + " |",
+        f"| taps | {taps(full)} | {taps(got)}" + ("" if (got.taps, got.then_taps) == (sc.taps, sc.then_taps)
+                                                 else f" (of {taps(sc)} asked for)") + " |",
+    ]
+    if sweep:
+        rows.append(f"| ν(Γ) after N taps (Fig. 3.1) | Γ from its figure, N = 650, {full.sweep_realizations} "
+                    f"realizations | Γ = {', '.join(f'{g:g}' for g in sorted(sweep + [ch.gamma]))}, N = {sc.taps}, "
+                    f"{sc.sweep_realizations} realizations (Γ = {ch.gamma:g}: the base's {sc.realizations}) |")
+    rows += [
         f"| Γ, f, relaxation | {ch.gamma:g}, 15 Hz, tpour = 0.52 s | {scene.gamma:g}, {scene.tap_frequency:g} Hz, "
         f"tpour = {scene.relaxation_time:g} s (fixed) |",
-        f"| wall time per tap, one process | {FULL_TAP_SECONDS:.0f} s (docs/performance.md) | "
-        f"{np.nanmedian(cost):.1f} s (median of this page's taps, as the run files record them) |",
+        f"| wall time per tap, one process | — | {cost:.1f} s (median of this page's taps, as the run files "
+        f"record them) |",
     ]
     return rows
 
 
-def _commands(key: str, sc: Scale, reduced: bool, runs: str, runs_root: str) -> list[str]:
+def _tap_seconds(ens, names) -> float:
+    w = np.concatenate([ens[n].values["wall_seconds"].ravel() for n in names]) if names else np.zeros(0)
+    return float(np.nanmedian(w)) if np.any(np.isfinite(w)) else float("nan")
+
+
+def _flags(key: str, sc: Scale, bed: str) -> str:
+    ch = CHAPTERS[key]
+    default = ch.reduced if bed == "small" else ch.thesis
+    flag = f" --bed {bed}"
+    for name in ("realizations", "taps", "then_taps"):
+        if getattr(sc, name) != getattr(default, name):
+            flag += f" --{name.replace('_', '-')} {getattr(sc, name)}"
+    return flag
+
+
+def _commands(key: str, sc: Scale, bed: str, source: str, tap_seconds: float) -> list[str]:
     ch = CHAPTERS[key]
     full = ch.full
-    cases = len(ch.walls) * len(ch.directions) * (1 + len(ch.then_gammas))
-    taps_full = full.realizations * len(ch.walls) * len(ch.directions) * (full.taps + len(ch.then_gammas) *
-                                                                          (full.then_taps or 0))
-    core_days = taps_full * FULL_TAP_SECONDS / 86400
-    flag = " --reduced" if reduced else ""
-    default = ch.reduced if reduced else ch.full
-    if sc.realizations != default.realizations:
-        flag += f" --realizations {sc.realizations}"
-    if sc.taps != default.taps:
-        flag += f" --taps {sc.taps}"
-    if os.path.normpath(runs_root) != "reproduce-runs":
-        flag += f" --runs {runs_root}"
-    lines = [
-        "```",
-        f"tapdem reproduce {key}{flag}            # runs what is missing, then rewrites this page",
-        f"tapdem reproduce {key}{flag} --no-run   # only rewrites this page from {runs}",
-        "```",
-        "",
-        "The same ensemble as a plain `tapdem ensemble` command:",
-        "",
-        "```",
-        ensemble_command(key, sc, os.path.join(runs, "reduced.in") if reduced else f"inputs/{ch.input}", runs),
-        "```",
-        "",
-        "Full scale (the thesis's bed, realizations and taps):",
+    flag = _flags(key, sc, bed)
+    lines = ["```",
+             f"tapdem reproduce {key}{flag}            # runs what is missing, then rewrites this page"]
+    if bed == "thesis":
+        lines += [f"tapdem reproduce {key}{flag} --keep     # ... and keeps the compact state in "
+                  f"{KEPT_DIR}/{key}",
+                  f"tapdem reproduce {key} --bed thesis --no-run   # rewrites this page from {source} alone"]
+    else:
+        lines += [f"tapdem reproduce {key}{flag} --no-run   # only rewrites this page from {source}"]
+    lines += ["```", ""]
+    if bed == "small":
+        return lines
+    per_case = full.taps + len(ch.then_gammas) * (full.then_taps or 0)
+    taps_full = full.realizations * len(ch.walls) * len(ch.directions) * per_case
+    if ch.sweep_gammas:
+        taps_full += full.sweep_realizations * len(ch.sweep_gammas) * full.taps
+    measured = tap_seconds if np.isfinite(tap_seconds) else FULL_TAP_SECONDS
+    cmd = f"tapdem reproduce {key} --bed thesis --realizations {full.realizations} --taps {full.taps}"
+    if full.then_taps:
+        cmd += f" --then-taps {full.then_taps}"
+    lines += [
+        "The thesis's own scale, continuing these runs (the seeds and the first taps are the same):",
         "",
         "```",
-        f"tapdem reproduce {key}        # = " + ensemble_command(key, full, f"inputs/{ch.input}",
-                                                                 f"reproduce-runs/{key}"),
+        cmd + " --scheduler tcp://HOST:8786 --keep",
         "```",
         "",
-        f"That is {cases} cases and {taps_full:,} taps of the 3456-sphere bed: about {core_days:,.0f} core-days "
-        f"at today's {FULL_TAP_SECONDS:.0f} s per tap, i.e. a cluster job (`--scheduler`, docs/ensembles.md).",
+        f"That is {taps_full:,} taps of the 3456-sphere bed"
+        + (f" (the Γ sweep at the thesis's {full.sweep_realizations} realizations included)" if ch.sweep_gammas
+           else "")
+        + f": {taps_full * FULL_TAP_SECONDS / 86400:,.1f} core-days at the {FULL_TAP_SECONDS} s per tap "
+        f"measured on one idle core (docs/performance.md), {taps_full * measured / 86400:,.1f} at the "
+        f"{measured:.1f} s per tap this page's runs recorded. A cluster job: start a Dask scheduler and "
+        "single-threaded workers (`OMP_NUM_THREADS=1 dask worker tcp://HOST:8786 --nthreads 1`), or use "
+        "the dask-jobqueue recipe of docs/ensembles.md (SLURMCluster, one single-threaded worker per core). "
+        f"The realizations resume from {KEPT_DIR}/{key}, so the cluster continues what is kept here.",
     ]
+    if ch.then_gammas:
+        lines += ["", "Chapter 3's branches start at the Γ = 3 base's last tap (`--taps`), so `--taps` stays at "
+                  "the branch point of the kept runs; longer branches are `--then-taps`."]
     return lines
 
 
-def _provenance(ens, names, runs) -> str:
+def _provenance(ens, names, source) -> str:
     from . import _buildinfo
+    from .runfile import open_run
 
-    files = [r for n in names for r in ens[n].runs]
     commit = "unknown"
-    if files:
-        from .runfile import open_run
-
-        with open_run(files[0]) as f:
-            commit = f.provenance.get("git_commit", "unknown")
+    for n in names:
+        for r in ens[n].runs:
+            if os.path.exists(r):
+                with open_run(r) as f:
+                    commit = f.provenance.get("git_commit", "unknown")
+                break
+        if commit != "unknown":
+            break
     import time as _t
 
     short = commit[:12] + ("-dirty" if commit.endswith("-dirty") else "")
     return (f"Generated by `tapdem reproduce` (tapdem {_buildinfo.VERSION}) on {_t.strftime('%Y-%m-%d')} from the "
-            f"ensemble `{runs}` (its runs made by a build of commit `{short}`). Every number below is read from "
-            "that ensemble; nothing is typed in except the thesis's values.")
+            f"ensemble `{_portable(source)}` (its runs made by a build of commit `{short}`). Every number below is "
+            "read from that ensemble; nothing is typed in except the thesis's values.")
 
 
-def write_page(key: str, ens, spec, sc: Scale, *, reduced: bool, out: str, runs: str,
-               runs_root: str = "reproduce-runs") -> str:
-    """Write ``out/<key>.md`` and its figures from the ensemble ``ens``; returns the page's path."""
+def write_page(key: str, ens, specs, sc: Scale, *, bed: str, out: str, source: str, others=None) -> str:
+    """Write ``out/<key>.md`` and its figures from the ensemble ``ens``; returns the page's path.
+
+    ``specs``: the chapter's :func:`bed_specs`; ``others``: ensembles of other chapters by key
+    (Chapter 5 compares with Chapter 4's periodic case); ``source``: the directory ``ens`` was read
+    from, as the page names it.
+    """
+    from .ensemble import EnsembleSpec
+
     ch = CHAPTERS[key]
-    names = [c.name for c in spec.cases]
+    specs = [specs] if isinstance(specs, EnsembleSpec) else list(specs)
+    names = list(dict.fromkeys(c.name for s in specs for c in s.cases))
     missing = [n for n in names if n not in ens.cases or not len(ens[n].seeds)]
     if missing:
         raise InputError(f"{key}: the ensemble {ens.directory} has no runs of {', '.join(missing)}; "
-                         f"run tapdem reproduce {key}{' --reduced' if reduced else ''} without --no-run")
-    scene = Scene.from_namelist_text(spec.cases[0].namelist)
+                         f"run tapdem reproduce {key} --bed {bed} without --no-run")
+    scene = ens[names[0]].scene  # what ran (the page describes the ensemble, not the request)
     for n in names:
         ens[n].diameter = 2.0 * ens[n].scene.radius  # d [m]
-    nu_png = figure_nu(ens, names, os.path.join(out, f"{key}_nu.png"), ch.title)
-    msd_png = figure_msd(ens, names, os.path.join(out, f"{key}_msd.png"), ch.title)
-    scale = "reduced" if reduced else "full-scale"
-    lines = [f"# {ch.title}: tapdem's {scale} reproduction", "", _provenance(ens, names, runs), ""]
+    main_names = [c.name for c in specs[0].cases]
+    nu_png = figure_nu(ens, main_names, os.path.join(out, f"{key}_nu.png"), ch.title)
+    figures = [f"![nu per tap]({os.path.basename(nu_png)})", "",
+               "Thin lines: each realization (tap 0 is the poured bed"
+               + (", or the source's state at the branch point" if ch.then_gammas else "") +
+               "); thick line and band: the ensemble mean and its 95 % confidence interval (Student's t "
+               "with n − 1 degrees of freedom, n = realizations that reached the tap).", ""]
+    if scene.msd:
+        msd_png = figure_msd(ens, main_names, os.path.join(out, f"{key}_msd.png"), ch.title)
+        figures += [f"![MSD per tap]({os.path.basename(msd_png)})", "",
+                    "The thesis MSD per tap (Eq. 2.8, summed over the tap's time steps) × 10⁷ / d: ensemble "
+                    "mean and 95 % CI.", ""]
+    sweep = _sweep(ens, names)
+    if len(sweep) > 1:
+        g_png = figure_nu_gamma(sweep, os.path.join(out, f"{key}_gamma.png"), ch.title)
+        figures += [f"![nu after N taps against Gamma]({os.path.basename(g_png)})", "",
+                    "ν after the taps every realization reached, against Γ (thesis Fig. 3.1 after 650 taps): "
+                    "each realization and the mean with its 95 % CI.", ""]
+    what = "on the thesis's bed" if bed == "thesis" else "on a small bed (a quick check)"
+    lines = [f"# {ch.title}: tapdem {what}", "", _provenance(ens, names, source), ""]
     lines += ["## Protocol", "", PROTOCOLS[key], ""]
-    if reduced:
-        lines += ["**This is a reduced version.** The full thesis scale does not fit a 2-core machine; what was "
-                  "reduced:", ""]
-    lines += _scale_table(scene, sc, reduced, key, ens, names) + [""]
-    if reduced:
-        lines += [_reduced_note(sc), ""]
-    lines += ["## Commands", ""] + _commands(key, sc, reduced, runs, runs_root) + [""]
-    lines += ["## Solids fraction against tap number", "",
-              f"![nu per tap]({os.path.basename(nu_png)})", "",
-              "Thin lines: each realization (tap 0 is the poured bed"
-              + (", or the source's state at the branch point" if ch.then_gammas else "") +
-              "); thick line and band: the ensemble mean and its 95 % confidence interval (Student's t "
-              "with n − 1 degrees of freedom, n = realizations that reached the tap).", ""]
-    lines += _nu_table(ens, names, THESIS["nu0"]) + [""]
-    lines += ["## Mean squared displacement per tap", "",
-              "In the form of thesis Tables 4.1 and 5.1: the thesis MSD per tap (Eq. 2.8, summed over the "
-              "tap's time steps) × 10⁷ / d, averaged over each realization's last 10 taps, then over the "
-              "realizations (± the 95 % CI over realizations). *total* = sqrt(x² + y² + z²) of the averaged "
-              "components, as the thesis's totals are. The thesis MSD scales with the time step (PHYSICS.md "
-              "D10); tapdem's dt is 6.697e-6 s (Eq. 2.10), the thesis quotes about 6.3e-6 s.", ""]
-    lines += _msd_table(ens, names, THESIS_MSD_ROWS[key]) + [""]
-    lines += [f"![MSD per tap]({os.path.basename(msd_png)})", ""]
-    lines += ["## Against the thesis", ""] + COMPARE[key](ens, names, sc) + [""]
+    if bed == "small":
+        lines += ["**A small bed, not the thesis's.** What differs from the thesis:", ""]
+    else:
+        lines += ["The thesis's bed, contact law and protocol (`inputs/" + ch.input + "`); the machine allowed "
+                  "fewer realizations and taps than the thesis's. What was reduced:", ""]
+    lines += _scale_table(scene, sc, bed, key, ens, names) + [""]
+    if bed == "small":
+        lines += [_small_note(sc), ""]
+    lines += ["## Against the thesis", ""] + TABLE_HEAD + [r.cells() for r in ROWS[key](ens, names, others or {})]
+    lines += ["", VERDICT_RULES, ""]
+    lines += ["## Figures", ""] + figures
+    lines += ["## Commands", ""] + _commands(key, sc, bed, _portable(source), _tap_seconds(ens, names))
     path = os.path.join(out, f"{key}.md")
     with open(path, "w", encoding="utf-8") as fh:
         fh.write("\n".join(lines).rstrip() + "\n")
@@ -530,7 +1028,8 @@ PROTOCOLS = {
     "chapter3": ("Thesis §3.1: an ensemble of 25 periodic-walled systems is tapped 600–650 times at Γ = 3; the "
                  "last state of each is copied and tapped at Γ = 2.75 and at Γ = 3.25 for at least 6000 taps "
                  "(`Run.branch`, docs/protocol.md). tapdem runs the Γ = 3 case, then two branch cases that start "
-                 "from each realization's state after its last Γ = 3 tap."),
+                 "from each realization's state after its last Γ = 3 tap. Thesis Fig. 3.1 shows ν after 650 taps "
+                 "against Γ; on the thesis bed tapdem also taps the same bed at Γ = 2, 4 and 5."),
     "chapter4": ("Thesis §4.1: three ensembles of five systems, tapped vertically at Γ = 3: periodic walls, solid "
                  "walls that stay still (\"Solid Walls\"), and solid walls that move with the floor (\"Solid Moving "
                  "Walls\")."),
@@ -539,153 +1038,11 @@ PROTOCOLS = {
                  "horizontal on even taps)."),
 }
 
-def _reduced_note(sc: Scale) -> str:
+
+def _small_note(sc: Scale) -> str:
     return ("A 6 d × 6 d box of about 4 layers is a different bed from the thesis's 12 d × 12 d box of about 24 "
             "layers: the floor and (for solid walls) the walls hold a much larger share of the spheres, so "
             "poured and tapped solids fractions are expected to differ from the thesis's, most with solid "
             f"walls; {sc.realizations} realizations give wide confidence intervals; {sc.taps} taps see only the "
-            "start of the densification. Read the comparisons below as what this small bed does, not as a test "
-            "of the thesis's numbers.")
-
-
-THESIS_MSD_ROWS = {
-    "chapter3": {},
-    "chapter4": {"periodic_vertical_G3": THESIS["msd"]["periodic_vertical"],
-                 "solid_vertical_G3": THESIS["msd"]["solid_vertical"],
-                 "solid-moving_vertical_G3": THESIS["msd"]["solid-moving_vertical"]},
-    "chapter5": {"solid_vertical_G3": THESIS["msd"]["solid_vertical_ch5"],
-                 "solid_horizontal_G3": THESIS["msd"]["solid_horizontal"],
-                 "solid_alternating_G3": THESIS["msd"]["solid_alternating"]},
-}
-
-
-def _ratio(a, b):
-    """a/b of two (mean, ci) with the CI propagated to first order."""
-    (ma, ca), (mb, cb) = a, b
-    r = ma / mb
-    return r, abs(r) * math.sqrt((ca / ma) ** 2 + (cb / mb) ** 2)
-
-
-def _msd_mean(c, j):
-    m = _msd_last(c)
-    mean, ci, _ = _ci(m[:, j])
-    return mean, ci
-
-
-def _compare_chapter4(ens, names, sc) -> list[str]:
-    per, sol, mov = (ens[n] for n in names)
-    T = len(per.taps)
-    lines = []
-    nu0p, nu0s = _ci(per.pour["solids_fraction"]), _ci(sol.pour["solids_fraction"])
-    tp, ts = THESIS["nu0"]["periodic"], THESIS["nu0"]["solid"]
-    same = np.array_equal(sol.pour["solids_fraction"], mov.pour["solids_fraction"])
-    lines.append(f"- **Poured ν₀.** periodic {_pm(nu0p[0], nu0p[1])} (thesis {tp[0]:.3f} ± {tp[1]:.3f}); solid "
-                 f"{_pm(nu0s[0], nu0s[1])} (thesis {ts[0]:.3f} ± {ts[1]:.3f}). Wall effect periodic − solid: "
-                 f"{nu0p[0] - nu0s[0]:.4f} (thesis {tp[0] - ts[0]:.3f})."
-                 + (" The solid-moving walls pour the very same beds as the solid ones (the walls move only "
-                    "during taps)." if same else "")
-                 + " At full scale (3456 spheres, 12 d x 12 d, two seeds each; docs/protocol.md, \"Poured solids "
-                   "fraction, against the thesis\") tapdem pours 0.6153 (periodic) and 0.5878 (solid), a wall "
-                   "effect of 0.0275 against the thesis's 0.028.")
-    k = min(50, T)
-    mp = per.mean["solids_fraction"][k - 1]
-    reach = _first_tap_at(per.mean["solids_fraction"], THESIS["nu_periodic_50"])
-    lines.append(f"- **ν after ~50 taps, periodic walls.** Thesis: 0.636 after 50 taps (§6.3). tapdem: "
-                 f"{_pm(mp, per.ci95['solids_fraction'][k - 1])} after {k} taps; the ensemble mean "
-                 + (f"first reaches 0.636 at tap {reach}." if reach else f"does not reach 0.636 in {T} taps.")
-                 + f" The realizations at tap {T}: {_finals(per)}.")
-    rises = []
-    for c in (per, sol, mov):
-        m = c.mean["solids_fraction"]
-        nu0 = float(np.mean(c.pour["solids_fraction"]))
-        rises.append((c.name, m[-1] - nu0, _rise_taps(m, nu0)))
-    lines.append("- **Slower rise with solid walls.** Thesis: the solid-walled systems take longer to reach the "
-                 "random close packed state, the solid-moving ones longer still (§4.2). tapdem, rise of the "
-                 f"ensemble mean from ν₀ to tap {T} and the tap by which 90 % of it was made: "
-                 + "; ".join(f"{n}: Δν = {d:.4f}, 90 % by tap {t}" for n, d, t in rises) + ".")
-    rp = _ratio(_msd_mean(per, 1), _msd_mean(sol, 1))
-    rm = _ratio(_msd_mean(per, 1), _msd_mean(mov, 1))
-    t = THESIS["msd"]
-    lines.append(f"- **Vertical MSD, periodic / solid.** Thesis: {t['periodic_vertical'][1] / t['solid_vertical'][1]:.2f} "
-                 f"({t['periodic_vertical'][1]:.2f} / {t['solid_vertical'][1]:.2f}, Table 4.1). tapdem: "
-                 f"{rp[0]:.2f} ± {rp[1]:.2f}; periodic / solid-moving {rm[0]:.2f} ± {rm[1]:.2f} (thesis "
-                 f"{t['periodic_vertical'][1] / t['solid-moving_vertical'][1]:.2f}). "
-                 + ("The solid walls do retard the vertical motion here too." if rp[0] - rp[1] > 1 else
-                    "The difference is not resolved by this ensemble."))
-    hx = [_msd_mean(c, 0)[0] for c in (per, sol, mov)]
-    lines.append(f"- **Horizontal MSD** (x): {', '.join(f'{v:.2f}' for v in hx)} for periodic, solid, solid-moving "
-                 "(thesis 0.66, 0.69, 0.65: roughly the same for all walls).")
-    return lines
-
-
-def _compare_chapter5(ens, names, sc) -> list[str]:
-    ver, hor, alt = (ens[n] for n in names)
-    t = THESIS["msd"]
-    lines = []
-    hxm, vym = _msd_mean(hor, 0), _msd_mean(ver, 1)
-    r = _ratio(hxm, vym)
-    lines.append(f"- **Horizontal taps' MSD_x against vertical taps' MSD_y.** Thesis: {t['solid_horizontal'][0]:.2f} "
-                 f"against {t['solid_vertical_ch5'][1]:.2f}, ratio {t['solid_horizontal'][0] / t['solid_vertical_ch5'][1]:.2f} "
-                 f"(\"much less\", §5.2). tapdem: {_pm(hxm[0], hxm[1], 2)} against {_pm(vym[0], vym[1], 2)}, ratio "
-                 f"{r[0]:.2f} ± {r[1]:.2f}.")
-    hym = _msd_mean(hor, 1)
-    r2 = _ratio(hxm, hym)
-    lines.append(f"- **Horizontal taps, MSD_x against MSD_y.** Thesis: {t['solid_horizontal'][0]:.2f} against "
-                 f"{t['solid_horizontal'][1]:.2f} (ratio {t['solid_horizontal'][0] / t['solid_horizontal'][1]:.2f}). "
-                 f"tapdem: {_pm(hxm[0], hxm[1], 2)} against {_pm(hym[0], hym[1], 2)} (ratio {r2[0]:.2f} ± {r2[1]:.2f}).")
-    tot = {}
-    for c in (ver, hor, alt):
-        m = np.array([_msd_mean(c, j)[0] for j in range(3)])
-        tot[c.name] = float(np.sqrt(np.sum(m * m)))
-    less = 1 - tot[alt.name] / tot[ver.name]
-    lines.append(f"- **Total MSD, alternating against vertical.** Thesis: {t['solid_alternating'][3]:.2f} against "
-                 f"{t['solid_vertical_ch5'][3]:.2f}, {100 * (1 - t['solid_alternating'][3] / t['solid_vertical_ch5'][3]):.0f} % "
-                 f"less (§5.2). tapdem: {tot[alt.name]:.2f} against {tot[ver.name]:.2f}, {100 * less:.0f} % less.")
-    T = len(ver.taps)
-    nus = {c.name: (c.mean["solids_fraction"][-1], c.ci95["solids_fraction"][-1]) for c in (ver, hor, alt)}
-    lines.append(f"- **Densification.** Thesis: horizontal-only taps densify more slowly than vertical ones; "
-                 f"alternating taps as fast or faster (§6.3). tapdem, ν at tap {T}: "
-                 + "; ".join(f"{n} {_pm(m, ci)}" for n, (m, ci) in nus.items()) + " (in that order: "
-                 + " > ".join(n for n, _ in sorted(nus.items(), key=lambda kv: -kv[1][0])) + "). "
-                 + "The realizations at their last tap: "
-                 + "; ".join(f"{c.name} {_finals(c)}" for c in (ver, hor, alt)) + ".")
-    if "periodic_vertical_G3" in ens.cases:
-        per = ens["periodic_vertical_G3"]
-        rp = _first_tap_at(per.mean["solids_fraction"], 0.636)
-        ra = _first_tap_at(alt.mean["solids_fraction"], 0.636)
-        lines.append(f"- **Periodic vertical against solid alternating (thesis Fig. 6.1).** Thesis: 0.636 after 50 "
-                     f"taps (periodic) against 200 (alternating). tapdem (same ensemble directory): periodic "
-                     + (f"at tap {rp}" if rp else f"not within {len(per.taps)} taps") + ", alternating "
-                     + (f"at tap {ra}" if ra else f"not within {len(alt.taps)} taps") + ".")
-    return lines
-
-
-def _compare_chapter3(ens, names, sc) -> list[str]:
-    base, lo, hi = (ens[n] for n in names)
-    lines = []
-    T = len(base.taps)
-    lines.append(f"- **The Γ = 3 base.** ν after {T} taps: {_pm(base.mean['solids_fraction'][-1], base.ci95['solids_fraction'][-1])} "
-                 f"(poured {_pm(*_ci(base.pour['solids_fraction'])[:2])}); the realizations: {_finals(base)}. "
-                 "The thesis shows its 650 taps as a figure only (Fig. 3.2); several of its realizations reach "
-                 "an ordered state near 0.70 only after thousands of taps.")
-    d = {}
-    for c in (lo, hi):
-        start = _start_nu(ens, c)
-        end = c.values["solids_fraction"][:, -1]
-        d[c.name] = _ci(end - start)
-    lines.append(f"- **Branches at Γ = 2.75 and 3.25.** Thesis: after thousands of taps the 3.25 ensemble average "
-                 "has risen much higher than the 2.75 one, because more of its systems reach an ordered state "
-                 "(ν ≈ 0.70; §3.2). tapdem, change of ν over the branches' "
-                 f"{len(lo.taps)} taps: " + "; ".join(f"{n} Δν = {_pm(m, ci)}" for n, (m, ci, _) in d.items())
-                 + ". Over so few taps this is the start of the branch, not the thesis's long-time regime.")
-    bm = []
-    for c in (lo, hi):
-        v = c.values["bulk_movement"][:, -1] / c.diameter if len(c.taps) else np.array([np.nan])
-        bm.append((c.name, _ci(v)))
-    lines.append("- **Bulk movement** (Eq. 3.1 over the last 10 taps, per tap, / d): "
-                 + "; ".join(f"{n} {_pm(m, ci, 5)}" for n, (m, ci, _) in bm)
-                 + ". The thesis finds more bulk movement at Γ = 3.25 than at 2.75 (Fig. 3.13, a figure only).")
-    return lines
-
-
-COMPARE = {"chapter3": _compare_chapter3, "chapter4": _compare_chapter4, "chapter5": _compare_chapter5}
+            "start of the densification. The verdicts below say what this small bed does, not whether tapdem "
+            "reproduces the thesis: that is the thesis-bed pages' question (docs/reproduce/).")

@@ -328,3 +328,34 @@ def test_no_run_writes_the_page_from_the_kept_state_alone(chapter4, tmp_path, mo
     # nu after 50 taps with 3 taps done is not resolved, whatever the numbers
     nu50 = [r for r in rows if r.startswith("| ν after 50 taps")][0]
     assert "| 3 of 50 |" in nu50 and "**not resolved** (3 of the 50 taps it needs)" in nu50
+
+
+def test_chapter3_and_chapter5_pages_hold_their_rows(chapter4, tmp_path):
+    """Chapter 3 with its branches and Gamma sweep, Chapter 5 with Chapter 4's periodic case beside it."""
+    ch3 = [ensemble_spec(SCENE, realizations=2, taps=2, then_gammas=(2.75, 3.25), then_taps=1),
+           ensemble_spec(SCENE, realizations=2, taps=2, gammas=(4.0,))]
+    ch5 = [ensemble_spec(SCENE, realizations=2, taps=2, walls=("solid",),
+                         directions=("vertical", "horizontal", "alternating"))]
+    cluster, client = _client()
+    with cluster, client:
+        for key, specs in (("chapter3", ch3), ("chapter5", ch5)):
+            assert run_ensemble(specs, tmp_path / key, client=client).ok
+    pages = tmp_path / "pages"
+    pages.mkdir()
+    ch4 = open_ensemble(chapter4.kept)
+    texts = {}
+    for key, specs in (("chapter3", ch3), ("chapter5", ch5)):
+        path = write_page(key, open_ensemble(tmp_path / key), specs, Scale(2, 2, 1, 2), bed="thesis", out=str(pages),
+                          source=str(tmp_path / key), others={"chapter4": ch4})
+        texts[key] = Path(path).read_text(encoding="utf-8")
+    t3, t5 = texts["chapter3"], texts["chapter5"]
+    assert "(chapter3_gamma.png)" in t3 and (pages / "chapter3_gamma.png").exists()
+    sweep = [line for line in t3.splitlines() if line.startswith("| ν(Γ) after N taps peaks above Γ = 3")]
+    assert len(sweep) == 1 and "| N = 2 of 650 |" in sweep[0] and "**not resolved**" in sweep[0]
+    branch = [line for line in t3.splitlines() if line.startswith("| branches:")]
+    assert len(branch) == 1 and "| 1 of 6000 |" in branch[0]
+    # the Chapter 6 claim reads Chapter 4's periodic ensemble: its taps are Chapter 4's 3
+    ratio = [line for line in t5.splitlines() if line.startswith("| taps to reach ν = 0.636")]
+    assert len(ratio) == 1 and "| 2 and 3 |" in ratio[0]
+    assert re.search(r"\*\*(agrees|disagrees|not resolved)\*\*", ratio[0])
+    assert len([line for line in t5.splitlines() if line.startswith("| MSD") and " per tap × 10⁷/d, " in line]) == 12

@@ -406,7 +406,7 @@ def verdict_value(thesis: float, mean: float, ci: float, *, tol: float = 0.0, re
     if short:
         return short
     if not (np.isfinite(mean) and np.isfinite(ci)):
-        return NOT_RESOLVED, "no confidence interval (fewer than 2 realizations)"
+        return NOT_RESOLVED, "no confidence interval: fewer than 2 realizations"
     gap = abs(mean - thesis)
     if gap > ci + tol:
         return DISAGREES, f"off by {gap:.3g}, CI ± {ci:.2g}" + (f", thesis ± {tol:g}" if tol else "")
@@ -430,7 +430,7 @@ def verdict_sign(mean: float, ci: float, *, claim: str = ">", resolution: float 
     if short:
         return short
     if not (np.isfinite(mean) and np.isfinite(ci)):
-        return NOT_RESOLVED, "no confidence interval (fewer than 2 realizations)"
+        return NOT_RESOLVED, "no confidence interval: fewer than 2 realizations"
     lo, hi = mean - ci, mean + ci
     if hi < 0:
         return DISAGREES, "the whole CI is below 0"
@@ -518,7 +518,7 @@ def _same_pours(a, b) -> bool:
     return a.seeds == b.seeds and np.array_equal(a.pour["solids_fraction"], b.pour["solids_fraction"])
 
 
-def _row_slower(fast, slow, what: str, tap_at: int = 50) -> Row:
+def _row_slower(fast, slow, what: str, thesis: str = "> 0 (§4.2, §6.3)", tap_at: int = 50) -> Row:
     """The thesis's claim that ``slow`` rises more slowly than ``fast``: at a stated tap, the
     difference of the fractions of the way from the pour to RCP (0.636)."""
     T = _common_taps(fast, slow)
@@ -531,7 +531,7 @@ def _row_slower(fast, slow, what: str, tap_at: int = 50) -> Row:
     else:
         m = ci = np.nan
         value = "n/a"
-    return Row(what, "> 0 (§4.2, §6.3)", value, f"{len(fast.seeds)} + {len(slow.seeds)}", f"at tap {k}",
+    return Row(what, thesis, value, f"{len(fast.seeds)} + {len(slow.seeds)}", f"at tap {k}",
                verdict_sign(m, ci, claim=">", taps=T, taps_needed=10))
 
 
@@ -575,10 +575,13 @@ def _ratio(a, b):
     return r, abs(r) * math.sqrt((ca / ma) ** 2 + (cb / mb) ** 2)
 
 
-def _row_ratio(what, thesis_text, thesis, a, b, ca, cb, taps) -> Row:
-    r, ci = _ratio(a, b)
-    return Row(what, thesis_text, _pm(r, ci, 2), f"{len(ca.seeds)} + {len(cb.seeds)}", taps,
-               verdict_value(thesis, r, ci, tol=0.005, resolution=RATIO_RESOLUTION))
+def _row_msd_ratio(what: str, a, b, taps: str) -> Row:
+    """The ratio of two MSD components; ``a``, ``b``: (case, its THESIS["msd"] key, component 0..3 = x, y, z, total)."""
+    (ca, ka, ja), (cb, kb, jb) = a, b
+    ta, tb = THESIS["msd"][ka][ja], THESIS["msd"][kb][jb]
+    r, ci = _ratio(_msd_mean(ca, ja), _msd_mean(cb, jb))
+    return Row(what, f"{ta / tb:.2f} ({ta:.2f} / {tb:.2f})", _pm(r, ci, 2), f"{len(ca.seeds)} + {len(cb.seeds)}", taps,
+               verdict_value(round(ta / tb, 2), r, ci, tol=0.005, resolution=RATIO_RESOLUTION))
 
 
 def _passage(c, level: float, offset: int = 0):
@@ -722,21 +725,19 @@ def _rows_chapter4(ens, names, others) -> list[Row]:
     per, sol, mov = (ens[n] for n in names)
     rows = [_rows_nu0(per, "periodic"), _rows_nu0(sol, "solid"),
             _row_nu_at(per, 50, THESIS["nu_periodic_50"], "ν after 50 taps, periodic walls (§6.3)"),
-            _row_slower(per, sol, "rise to RCP, periodic − solid walls: fraction of the way from ν₀ to 0.636"),
-            _row_slower(sol, mov, "rise to RCP, solid − solid-moving walls: the same")]
+            _row_slower(per, sol, "rise to RCP, periodic − solid walls: fraction of the way from ν₀ to 0.636",
+                        "> 0 (§4.2, §6.3)"),
+            _row_slower(sol, mov, "rise to RCP, solid − solid-moving walls: the same",
+                        "> 0 (§4.2; §6.3 finds the effect small)")]
     t = THESIS["msd"]
     for c, key, label in ((per, "periodic_vertical", "periodic"), (sol, "solid_vertical", "solid"),
                           (mov, "solid-moving_vertical", "solid-moving")):
         rows += _msd_rows(c, t[key], f"{label} walls (Table 4.1)")
     taps = _last10(per, sol, mov)
-    rows.append(_row_ratio("MSD_y periodic ÷ solid walls (Table 4.1)",
-                           f"{t['periodic_vertical'][1] / t['solid_vertical'][1]:.2f} (26.58 / 19.86)",
-                           round(t["periodic_vertical"][1] / t["solid_vertical"][1], 2),
-                           _msd_mean(per, 1), _msd_mean(sol, 1), per, sol, taps))
-    rows.append(_row_ratio("MSD_y periodic ÷ solid-moving walls (Table 4.1)",
-                           f"{t['periodic_vertical'][1] / t['solid-moving_vertical'][1]:.2f} (26.58 / 19.72)",
-                           round(t["periodic_vertical"][1] / t["solid-moving_vertical"][1], 2),
-                           _msd_mean(per, 1), _msd_mean(mov, 1), per, mov, taps))
+    rows.append(_row_msd_ratio("MSD_y periodic ÷ solid walls (Table 4.1)", (per, "periodic_vertical", 1),
+                               (sol, "solid_vertical", 1), taps))
+    rows.append(_row_msd_ratio("MSD_y periodic ÷ solid-moving walls (Table 4.1)", (per, "periodic_vertical", 1),
+                               (mov, "solid-moving_vertical", 1), taps))
     return rows
 
 
@@ -744,7 +745,8 @@ def _rows_chapter5(ens, names, others) -> list[Row]:
     ver, hor, alt = (ens[n] for n in names)
     t = THESIS["msd"]
     rows = [_rows_nu0(ver, "solid"),
-            _row_slower(ver, hor, "densification, vertical − horizontal taps: fraction of the way from ν₀ to 0.636")]
+            _row_slower(ver, hor, "densification, vertical − horizontal taps: fraction of the way from ν₀ to 0.636",
+                        "> 0 (§6.3)")]
     T = _common_taps(ver, alt)
     k = min(50, T)
     m, ci = _diff(_progress(alt, k), _progress(ver, k), _same_pours(alt, ver)) if k else (np.nan, np.nan)
@@ -755,10 +757,8 @@ def _rows_chapter5(ens, names, others) -> list[Row]:
                           (alt, "solid_alternating", "alternating")):
         rows += _msd_rows(c, t[key], f"{label} taps (Table 5.1)")
     taps = _last10(ver, hor, alt)
-    rows.append(_row_ratio("MSD_x of horizontal taps ÷ MSD_y of vertical taps (§5.2, Table 5.1)",
-                           f"{t['solid_horizontal'][0] / t['solid_vertical_ch5'][1]:.2f} (8.51 / 19.72)",
-                           round(t["solid_horizontal"][0] / t["solid_vertical_ch5"][1], 2),
-                           _msd_mean(hor, 0), _msd_mean(ver, 1), hor, ver, taps))
+    rows.append(_row_msd_ratio("MSD_x of horizontal taps ÷ MSD_y of vertical taps (§5.2, Table 5.1)",
+                               (hor, "solid_horizontal", 0), (ver, "solid_vertical_ch5", 1), taps))
     r, rci = _ratio(_msd_mean(alt, 3), _msd_mean(ver, 3))
     less = THESIS["alternating_total_less"]
     rows.append(Row("total MSD of alternating taps below vertical ones, 1 − alternating ÷ vertical (§5.2)",
@@ -934,7 +934,8 @@ def _commands(key: str, sc: Scale, bed: str, source: str, tap_seconds: float) ->
            else "")
         + f": {taps_full * FULL_TAP_SECONDS / 86400:,.1f} core-days at the {FULL_TAP_SECONDS} s per tap "
         f"measured on one idle core (docs/performance.md), {taps_full * measured / 86400:,.1f} at the "
-        f"{measured:.1f} s per tap this page's runs recorded. A cluster job: start a Dask scheduler and "
+        f"{measured:.1f} s per tap that this page's runs recorded (the wall clock of their processes, on a "
+        "machine they shared with other work). A cluster job: start a Dask scheduler and "
         "single-threaded workers (`OMP_NUM_THREADS=1 dask worker tcp://HOST:8786 --nthreads 1`), or use "
         "the dask-jobqueue recipe of docs/ensembles.md (SLURMCluster, one single-threaded worker per core). "
         f"The realizations resume from {KEPT_DIR}/{key}, so the cluster continues what is kept here.",

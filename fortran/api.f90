@@ -12,7 +12,7 @@ module tapdem_api
   use tapdem_integ2, only: integrate
   use tapdem_boundaries, only: start_tap_motion
   use tapdem_contact_law, only: tangential_force
-  use tapdem_pair_kernel, only: cbrt_array, inner_stats
+  use tapdem_pair_kernel, only: cbrt_array, inner_stats, set_threads, MAX_THREADS, omp_threads, last_team
   use tapdem_observables
   use tapdem_protocol
   use tapdem_cycle
@@ -27,7 +27,8 @@ module tapdem_api
             api_cbrt, api_check_table, &
             api_tangential_path, api_release, &
             api_num_particles, api_clocks, api_pour, api_cycle_begin, api_cycle_advance, api_cycle_state, &
-            api_checkpoint_size, api_checkpoint_get, api_checkpoint_set, api_bulk_solids_fraction
+            api_checkpoint_size, api_checkpoint_get, api_checkpoint_set, api_bulk_solids_fraction, api_set_threads, &
+            api_threads
 
   type(params_t), save :: parsed       !< the scene of the last successful api_parse
 
@@ -407,6 +408,31 @@ contains
     ierr = TAPDEM_OK
     call bulk_solids_fraction(fraction, nu, height)
   end subroutine api_bulk_solids_fraction
+
+  !> The number of OpenMP threads of the core (1 .. MAX_THREADS; more than 1 needs OpenMP in the
+  !> build). It holds for this process until set again.
+  subroutine api_set_threads(nt, ierr)
+    integer(ip), intent(in) :: nt
+    integer(ip), intent(out) :: ierr
+    logical :: ok
+    character(len=120) :: msg
+    ierr = TAPDEM_OK
+    call set_threads(nt, ok)
+    if (ok) return
+    if (nt >= 1 .and. nt <= MAX_THREADS) then
+      write(msg, '(a,i0,a)') 'threads = ', nt, ': this build of tapdem has no OpenMP, only threads = 1 runs'
+    else
+      write(msg, '(a,i0,a,i0)') 'threads = ', nt, ' is not allowed: an integer from 1 to ', MAX_THREADS
+    end if
+    call set_error(ierr, TAPDEM_ERR_VALUE, trim(msg))
+  end subroutine api_set_threads
+
+  !> The thread count set, and how many threads ran the last threaded pair kernel (0: none yet).
+  subroutine api_threads(requested, team)
+    integer(ip), intent(out) :: requested, team
+    requested = omp_threads
+    team = last_team
+  end subroutine api_threads
 
   subroutine api_release()
     call release_simulation()

@@ -4,6 +4,7 @@ module tapdem_boundaries
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, TAPDEM_ERR_STATE, set_error
   use tapdem_params, only: PI, WALLS_PERIODIC, WALLS_SOLID_MOVING, TAP_VERTICAL, TAP_HORIZONTAL
   use tapdem_state
+  use tapdem_pair_kernel, only: omp_threads
   implicit none
   private
   public :: start_tap_motion, advance_boundaries, wrap_periodic, tap_displacement
@@ -80,6 +81,7 @@ contains
   subroutine wrap_periodic()
     integer(ip) :: i, k
     if (.not. periodic) return
+    !$omp parallel do num_threads(omp_threads) default(shared) private(i, k) schedule(static) if(omp_threads > 1)
     do i = 1, n
       do k = 1, 3, 2
         if (x(k, i) < 0.0_dp) then
@@ -91,5 +93,6 @@ contains
         end if
       end do
     end do
+    !$omp end parallel do
   end subroutine wrap_periodic
 end module tapdem_boundaries

@@ -14,7 +14,8 @@ module tapdem_integ2
   use tapdem_state
   use tapdem_neighbours, only: build_tables
   use tapdem_forces, only: compute_forces
-  use tapdem_pair_kernel, only: note_step_displacement
+  use tapdem_pair_kernel, only: note_step_displacement, omp_threads, thread_range, MAX_THREADS
+  !$ use omp_lib, only: omp_get_thread_num
   use tapdem_boundaries, only: advance_boundaries, wrap_periodic
   implicit none
   private
@@ -33,8 +34,12 @@ contains
     rot = tangential_model()
     half_search = 0.5_dp * prm%search_distance
     do s = 1, nsteps
-      call kick_drift(n, x, v, f, inv_mass, grav, dt, msd_on, d2max, msd_step)
-      if (rot) call kick_spin(n, w, tq, inv_inertia, dt)
+      if (omp_threads > 1) then
+        call kick_threaded(rot, d2max, msd_step)
+      else
+        call kick_drift(n, x, v, f, inv_mass, grav, dt, msd_on, d2max, msd_step)
+        if (rot) call kick_spin(n, w, tq, inv_inertia, dt)
+      end if
       if (msd_on) then
         msd_sum = msd_sum + msd_step / real(n, dp)
         msd_steps = msd_steps + 1
@@ -90,6 +95,41 @@ contains
     end if
     msd_step = [m1, m2, m3]
   end subroutine kick_drift
+
+  !> Steps 1-2 on omp_threads threads: each takes a static, contiguous share of the particles.
+  !> The largest squared displacement is the largest of the shares' (exact in any order; a share
+  !> that is not finite makes it infinite, so the blow-up check still sees it). The MSD sums are
+  !> the shares' partial sums added in thread order: fixed for a given thread count, but not the
+  !> one-thread order, so their last bits depend on the thread count.
+  subroutine kick_threaded(rot, d2max, msd_step)
+    logical, intent(in) :: rot
+    real(dp), intent(out) :: d2max, msd_step(3)
+    real(dp) :: d2(MAX_THREADS), ms(3, MAX_THREADS)
+    integer(ip) :: t, lo, hi, nt
+    nt = min(omp_threads, MAX_THREADS)
+    !$omp parallel num_threads(nt) default(shared) private(t, lo, hi)
+    t = 0
+    !$ t = omp_get_thread_num()
+    call thread_range(n, nt, t, lo, hi)
+    if (hi >= lo) then
+      call kick_drift(hi - lo + 1, x(:, lo:hi), v(:, lo:hi), f(:, lo:hi), inv_mass(lo:hi), grav, dt, msd_on, &
+                      d2(t + 1), ms(:, t + 1))
+      if (rot) call kick_spin(hi - lo + 1, w(:, lo:hi), tq(:, lo:hi), inv_inertia(lo:hi), dt)
+    else
+      d2(t + 1) = 0.0_dp; ms(:, t + 1) = 0.0_dp
+    end if
+    !$omp end parallel
+    d2max = 0.0_dp; msd_step = 0.0_dp
+    do t = 0, nt - 1
+      msd_step = msd_step + ms(:, t + 1)
+    end do
+    do t = 0, nt - 1
+      if (.not. (d2(t + 1) < huge(1.0_dp))) then
+        d2max = d2(t + 1); exit
+      end if
+      d2max = max(d2max, d2(t + 1))
+    end do
+  end subroutine kick_threaded
 
   !> Step 1 for the spins.
   pure subroutine kick_spin(n, w, tq, inv_inertia, dt)

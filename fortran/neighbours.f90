@@ -8,7 +8,8 @@ module tapdem_neighbours
   use tapdem_kinds, only: dp, ip
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_ALLOC, set_error
   use tapdem_state
-  use tapdem_pair_kernel, only: invalidate_inner, inner_pairs
+  use tapdem_pair_kernel, only: invalidate_inner, inner_pairs, omp_threads, thread_range
+  !$ use omp_lib, only: omp_get_thread_num
   implicit none
   private
   public :: build_tables, free_tables, min_image, count_missed_contacts, pair_overlap
@@ -85,10 +86,10 @@ contains
   !> Rebuild the Verlet table and the near-wall lists from the current positions.
   subroutine build_tables(ierr)
     integer(ip), intent(out) :: ierr
-    real(dp) :: cutoff, lo(3), csize(3), d(3), r2, rc
-    integer(ip) :: nc(3), ncell, c(3), i, j, k, a, b, cc, m, cap, st, row_start, nold_pairs
-    integer(ip), allocatable :: cell_of(:), cstart(:), cpart(:), fill(:), new_first(:), new_partner(:), tmp(:)
-    integer(ip) :: offs(3, 3), noff(3), ox, oy, oz, nb(3)
+    real(dp) :: cutoff, lo(3), csize(3)
+    integer(ip) :: nc(3), ncell, c(3), i, k, cc, m, st, nold_pairs, nt
+    integer(ip), allocatable :: cell_of(:), cstart(:), cpart(:), fill(:), new_first(:), new_partner(:)
+    integer(ip), allocatable :: row_len(:), tcount(:)
     real(dp), allocatable :: n_dmax(:), n_s(:,:), n_tstar(:), n_nold(:)
     integer(ip), allocatable :: n_dir(:)
     integer(ip) :: ko, kn, ke
@@ -131,60 +132,25 @@ contains
       fill(cc) = fill(cc) + 1
     end do
 
-    ! ---- pairs, row by row (rows ascending in i, partners sorted ascending)
-    cap = max(16 * n, 1024)
-    allocate(new_first(n + 1), new_partner(cap), stat=st)
+    ! ---- pairs, row by row (rows ascending in i, partners sorted ascending). Each thread finds
+    ! the rows of a static share into a buffer of its own; the buffers are copied into the table
+    ! in thread order, so the table is the same for any thread count.
+    nt = omp_threads
+    allocate(new_first(n + 1), row_len(n), tcount(nt), stat=st)
     if (st /= 0) then
       call set_error(ierr, TAPDEM_ERR_ALLOC, 'cannot allocate the Verlet table'); return
     end if
-    m = 0
+    st = 0
+    !$omp parallel num_threads(nt) default(shared) if(nt > 1)
+    call find_rows()
+    !$omp end parallel
+    if (st /= 0) then
+      call set_error(ierr, TAPDEM_ERR_ALLOC, 'cannot allocate the Verlet table'); return
+    end if
+    new_first(1) = 1
     do i = 1, n
-      new_first(i) = m + 1
-      row_start = m + 1
-      cc = cell_of(i) - 1
-      c(1) = mod(cc, nc(1)); c(2) = mod(cc / nc(1), nc(2)); c(3) = cc / (nc(1) * nc(2))
-      do k = 1, 3
-        call neighbour_offsets(c(k), nc(k), periodic .and. k /= 2, offs(:, k), noff(k))
-      end do
-      do oz = 1, noff(3)
-        do oy = 1, noff(2)
-          do ox = 1, noff(1)
-            nb = [offs(ox, 1), offs(oy, 2), offs(oz, 3)]
-            cc = 1 + nb(1) + nc(1) * (nb(2) + nc(2) * nb(3))
-            do a = cstart(cc), cstart(cc + 1) - 1
-              j = cpart(a)
-              if (j <= i) cycle
-              d = x(:, j) - x(:, i)
-              call min_image(d)
-              r2 = d(1)**2 + d(2)**2 + d(3)**2
-              rc = rad(i) + rad(j) + prm%search_distance
-              if (r2 < rc * rc) then
-                if (m == cap) then
-                  cap = 2 * cap
-                  allocate(tmp(cap))
-                  tmp(1:m) = new_partner(1:m)
-                  call move_alloc(tmp, new_partner)
-                end if
-                m = m + 1
-                new_partner(m) = j
-              end if
-            end do
-          end do
-        end do
-      end do
-      ! insertion sort of the row (short)
-      do a = row_start + 1, m
-        j = new_partner(a)
-        b = a - 1
-        do while (b >= row_start)
-          if (new_partner(b) <= j) exit
-          new_partner(b + 1) = new_partner(b)
-          b = b - 1
-        end do
-        new_partner(b + 1) = j
-      end do
+      new_first(i + 1) = new_first(i) + row_len(i)
     end do
-    new_first(n + 1) = m + 1
 
     ! ---- carry histories over by merging old and new rows
     allocate(n_dmax(m), n_s(3, m), n_tstar(m), n_nold(m), n_dir(m), stat=st)
@@ -194,6 +160,7 @@ contains
     n_dmax = 0.0_dp; n_s = 0.0_dp; n_tstar = 0.0_dp; n_nold = 0.0_dp; n_dir = 0
     nold_pairs = npairs
     if (allocated(first) .and. nold_pairs > 0) then
+      !$omp parallel do num_threads(nt) default(shared) private(i, ko, ke, kn) schedule(static) if(nt > 1)
       do i = 1, n
         ko = first(i); ke = first(i + 1) - 1
         do kn = new_first(i), new_first(i + 1) - 1
@@ -208,11 +175,10 @@ contains
           end if
         end do
       end do
+      !$omp end parallel do
     end if
     call move_alloc(new_first, first)
-    if (allocated(partner)) deallocate(partner)
-    allocate(partner(m))
-    partner(1:m) = new_partner(1:m)
+    call move_alloc(new_partner, partner)
     call move_alloc(n_dmax, h_dmax); call move_alloc(n_s, h_s); call move_alloc(n_tstar, h_tstar)
     call move_alloc(n_nold, h_nold); call move_alloc(n_dir, h_dir)
     npairs = m
@@ -231,6 +197,84 @@ contains
     n_rebuilds = n_rebuilds + 1
     acc_disp = 0.0_dp
     call invalidate_inner()             ! the pair indices of the inner list are the old table's
+
+  contains
+
+    !> One thread's share of the rows (all of them on one thread): their partners, each row
+    !> sorted, into a buffer; then, in thread order, into new_partner (m pairs in all).
+    subroutine find_rows()
+      integer(ip) :: t, lo, hi, i, j, k, a, b, cc, c(3), offs(3, 3), noff(3), ox, oy, oz, nb(3), mb, cap, s, row_start
+      integer(ip), allocatable :: buf(:), tmp(:)
+      real(dp) :: d(3), r2, rc
+      t = 0
+      !$ t = omp_get_thread_num()
+      call thread_range(n, nt, t, lo, hi)
+      cap = max(16 * (hi - lo + 1), 1024)
+      allocate(buf(cap), stat=s)
+      mb = 0
+      if (s == 0) then
+        do i = lo, hi
+          row_start = mb + 1
+          cc = cell_of(i) - 1
+          c(1) = mod(cc, nc(1)); c(2) = mod(cc / nc(1), nc(2)); c(3) = cc / (nc(1) * nc(2))
+          do k = 1, 3
+            call neighbour_offsets(c(k), nc(k), periodic .and. k /= 2, offs(:, k), noff(k))
+          end do
+          do oz = 1, noff(3)
+            do oy = 1, noff(2)
+              do ox = 1, noff(1)
+                nb = [offs(ox, 1), offs(oy, 2), offs(oz, 3)]
+                cc = 1 + nb(1) + nc(1) * (nb(2) + nc(2) * nb(3))
+                do a = cstart(cc), cstart(cc + 1) - 1
+                  j = cpart(a)
+                  if (j <= i) cycle
+                  d = x(:, j) - x(:, i)
+                  call min_image(d)
+                  r2 = d(1)**2 + d(2)**2 + d(3)**2
+                  rc = rad(i) + rad(j) + prm%search_distance
+                  if (r2 < rc * rc) then
+                    if (mb == cap) then
+                      cap = 2 * cap
+                      allocate(tmp(cap))
+                      tmp(1:mb) = buf(1:mb)
+                      call move_alloc(tmp, buf)
+                    end if
+                    mb = mb + 1
+                    buf(mb) = j
+                  end if
+                end do
+              end do
+            end do
+          end do
+          ! insertion sort of the row (short)
+          do a = row_start + 1, mb
+            j = buf(a)
+            b = a - 1
+            do while (b >= row_start)
+              if (buf(b) <= j) exit
+              buf(b + 1) = buf(b)
+              b = b - 1
+            end do
+            buf(b + 1) = j
+          end do
+          row_len(i) = mb - row_start + 1
+        end do
+      end if
+      tcount(t + 1) = merge(mb, -1_ip, s == 0)     ! -1: this thread could not allocate
+      !$omp barrier
+      !$omp single
+      if (any(tcount < 0)) then
+        st = 1
+      else
+        m = sum(tcount)
+        allocate(new_partner(m), stat=st)
+      end if
+      !$omp end single
+      if (st == 0) then
+        b = sum(tcount(1:t))
+        new_partner(b + 1:b + mb) = buf(1:mb)
+      end if
+    end subroutine find_rows
   end subroutine build_tables
 
   !> Gap between sphere i and wall k (negative = overlap) [m].

@@ -17,13 +17,22 @@
 !>     division (e_S = S_proj/|S_proj|, then S = |S| e_S); the Coulomb test compares squares;
 !>   - with gamma = 1/3 the power is a cube root evaluated without libm (cbrt_array, within 1 ulp).
 !> These change the last bits of a force, not the model.
+!>
+!> With more than one OpenMP thread (set_threads; docs/performance.md, "Threads") the same two
+!> passes run on static, contiguous shares of the inner list, and pass 2 writes each contact's
+!> force and lever (n x S) into a slot of its own instead of adding them to the particles. A third
+!> pass over the particles then sums, for each one, the slots of its contacts in the order of the
+!> one-thread scatter (those where it is the second sphere, then those of its own row, each in
+!> table order). No two threads write the same word, nothing is an atomic or a reduction, and
+!> every sum is taken in one order that depends on neither the thread count nor the schedule.
 module tapdem_pair_kernel
   use tapdem_kinds, only: dp, ip, i8
   use, intrinsic :: iso_fortran_env, only: sp => real32, i4 => int32
+  !$ use omp_lib, only: omp_get_thread_num, omp_get_num_threads
   implicit none
   private
   public :: pair_forces, cbrt_array, free_scratch, invalidate_inner, note_step_displacement, inner_pairs, &
-            inner_stats
+            inner_stats, set_threads, omp_threads, MAX_THREADS, thread_range, last_team
 
   integer, parameter :: LB = 32          !< contacts evaluated together in pass 2
   real(dp), parameter :: CB_LO = 2.0_dp**(-126), CB_HI = 2.0_dp**127   !< the range of cbrt_array
@@ -39,6 +48,17 @@ module tapdem_pair_kernel
   logical, save :: inner_valid = .false.
   real(dp), save :: inner_acc = 0.0_dp        !< sum of the steps' largest displacements since [m]
   integer(i8), save :: inner_made = 0         !< inner lists made (diagnostic)
+
+  ! ---- threads (set_threads): the core's parallel loops use omp_threads threads; 1 runs the
+  ! one-thread code, unchanged
+  integer, parameter :: MAX_THREADS = 1024       !< the largest thread count accepted
+  integer(ip), save :: omp_threads = 1
+  integer(ip), save :: last_team = 0             !< threads that ran the last threaded pair kernel (diagnostic)
+  ! scratch of the threaded kernel, per entry q of the inner list: in contact (0/1), the contact
+  ! force on the first sphere and the lever n x S; the inner list by rows (in_first) and by
+  ! second sphere (j_first, j_list: inner entries in ascending order)
+  integer(ip), allocatable, save :: c_q(:), touch_q(:), in_first(:), j_first(:), j_list(:)
+  real(dp), allocatable, save :: fc_q(:,:), lv_q(:,:)
 
 contains
 
@@ -56,8 +76,83 @@ contains
   subroutine free_scratch()
     if (allocated(c_pair)) deallocate(c_pair, c_row, s_pair)
     if (allocated(in_pair)) deallocate(in_pair, in_row)
+    call free_thread_scratch()
     inner_valid = .false.
   end subroutine free_scratch
+
+  subroutine free_thread_scratch()
+    if (allocated(c_q)) deallocate(c_q, touch_q, fc_q, lv_q)
+    if (allocated(in_first)) deallocate(in_first, j_first, j_list)
+  end subroutine free_thread_scratch
+
+  !> The number of threads of the core's parallel loops (1 .. MAX_THREADS). Without OpenMP in the
+  !> build only 1 is accepted. ok = .false.: refused, nothing changed.
+  subroutine set_threads(nt, ok)
+    integer(ip), intent(in) :: nt
+    logical, intent(out) :: ok
+    logical :: have_omp
+    have_omp = .false.
+    !$ have_omp = .true.
+    ok = nt >= 1 .and. nt <= MAX_THREADS .and. (have_omp .or. nt == 1)
+    if (.not. ok) return
+    omp_threads = nt
+    inner_valid = .false.              ! the threaded scratch is sized for the thread count
+  end subroutine set_threads
+
+  !> The threaded kernel's view of a new inner list: its rows (in_first), its entries by second
+  !> sphere in ascending order (j_first, j_list: a counting sort), and the slots of the contact
+  !> lists with one spare per thread (gap_pass_inner declares its lists one longer than its share,
+  !> so each share's section of k + 1 slots stays clear of the next share's).
+  subroutine index_inner(n, m, partner)
+    integer(ip), intent(in) :: n, m, partner(m)
+    integer(ip) :: q, p, j, need
+    integer(ip), allocatable :: nxt(:)
+    need = n_in + omp_threads + 1
+    if (allocated(c_q)) then
+      if (size(c_q) < need) deallocate(c_q, touch_q, fc_q, lv_q)
+    end if
+    if (.not. allocated(c_q)) then
+      allocate(c_q(need + need / 4), touch_q(need + need / 4), fc_q(3, need + need / 4), lv_q(3, need + need / 4))
+      fc_q = 0.0_dp; lv_q = 0.0_dp
+    end if
+    if (size(c_pair) < need) then
+      deallocate(c_pair, c_row, s_pair)
+      allocate(c_pair(need + need / 4), c_row(need + need / 4), s_pair(need + need / 4))
+    end if
+    if (allocated(in_first)) then
+      if (size(in_first) /= n + 1 .or. size(j_list) < n_in) deallocate(in_first, j_first, j_list)
+    end if
+    if (.not. allocated(in_first)) allocate(in_first(n + 1), j_first(n + 1), j_list(need + need / 4))
+    in_first = 0; j_first = 0
+    do q = 1, n_in
+      in_first(in_row(q) + 1) = in_first(in_row(q) + 1) + 1
+      j = partner(in_pair(q))
+      j_first(j + 1) = j_first(j + 1) + 1
+    end do
+    in_first(1) = 1; j_first(1) = 1
+    do p = 1, n
+      in_first(p + 1) = in_first(p + 1) + in_first(p)
+      j_first(p + 1) = j_first(p + 1) + j_first(p)
+    end do
+    allocate(nxt(n))
+    nxt = j_first(1:n)                  ! the next free place of each particle's entries
+    do q = 1, n_in
+      j = partner(in_pair(q))
+      j_list(nxt(j)) = q
+      nxt(j) = nxt(j) + 1
+    end do
+  end subroutine index_inner
+
+  !> The share lo .. hi of 1 .. m that thread t (0-based) of nt takes: contiguous, in order, sizes
+  !> differing by at most one (a static partition: the same for every step and every run).
+  pure subroutine thread_range(m, nt, t, lo, hi)
+    integer(ip), intent(in) :: m, nt, t
+    integer(ip), intent(out) :: lo, hi
+    integer(ip) :: base, extra
+    base = m / nt; extra = mod(m, nt)
+    lo = t * base + min(t, extra) + 1
+    hi = lo + base - 1 + merge(1, 0, t < extra)
+  end subroutine thread_range
 
   !> The Verlet table or the positions changed other than by a step: remake the inner list.
   subroutine invalidate_inner()
@@ -112,11 +207,17 @@ contains
 
     integer(ip) :: a, k, nc, ns
     real(dp) :: lx, lz
-    logical :: third
+    logical :: third, threaded
 
     third = gexp == 1.0_dp / 3.0_dp
     call ensure_scratch(m)
     lx = merge(box(1), 0.0_dp, per); lz = merge(box(3), 0.0_dp, per)   ! periods (0: none)
+    ! the threaded kernel works on the inner list; without one (a testing switch) one thread runs
+    threaded = omp_threads > 1 .and. skin_in > 0.0_dp
+    if (threaded) then
+      call threaded_forces()
+      return
+    end if
     f = 0.0_dp
     if (tang) tq = 0.0_dp
 
@@ -141,16 +242,91 @@ contains
 
     ! ---- pass 2: the laws over the contacts, LB at a time
     do k = 1, nc, LB
-      call contact_block(k, min(LB, nc - k + 1))
+      call contact_block(k, min(LB, nc - k + 1), .false.)
     end do
 
   contains
 
+    !> pair_forces on omp_threads threads (see the module's header). The inner list is remade on
+    !> one thread when needed (gap_pass over the table, separations erased); then each thread
+    !> takes a static share of the inner list for pass 1 and pass 2, and of the particles for the
+    !> sums.
+    subroutine threaded_forces()
+      integer(ip) :: t, q0, q1, b0, nct, nst, kk, kq, aq, p, e, q
+      real(dp) :: s1, s2, s3, t1, t2, t3, rp
+      if (.not. (inner_valid .and. inner_acc < 0.5_dp * skin_in)) then
+        call gap_pass(n, m, first, partner, x, rad, hd, box, per, skin_in, &
+                      c_pair, c_row, s_pair, nc, ns, in_pair, in_row, n_in)
+        do k = 1, ns
+          a = s_pair(k)
+          hd(a) = 0.0_dp; hs(:, a) = 0.0_dp; ht(a) = 0.0_dp; hn(a) = 0.0_dp; hdir(a) = 0
+        end do
+        call index_inner(n, m, partner)
+        inner_valid = .true.
+        inner_acc = 0.0_dp
+        inner_made = inner_made + 1
+      end if
+
+      !$omp parallel num_threads(omp_threads) default(shared) &
+      !$omp   private(t, q0, q1, b0, nct, nst, kk, kq, aq, p, e, q, s1, s2, s3, t1, t2, t3, rp)
+      t = 0
+      !$ t = omp_get_thread_num()
+      !$ if (t == 0) last_team = omp_get_num_threads()
+      call thread_range(n_in, omp_threads, t, q0, q1)
+      b0 = q0 + t                       ! this share's slots: b0 .. b0 + (q1 - q0) + 1, the last spare
+      ! ---- pass 1 on this thread's share of the inner list: its contacts go to the slots
+      ! c_pair(b0 ..), c_row, with their entries c_q; its separations are erased at once (each
+      ! pair is in one share only)
+      call gap_pass_inner(n, m, q1 - q0 + 1, in_pair(q0:), in_row(q0:), partner, x, rad, hd, box, per, &
+                          c_pair(b0:), c_row(b0:), s_pair(b0:), nct, nst)
+      do kq = b0, b0 + nst - 1
+        aq = s_pair(kq)
+        hd(aq) = 0.0_dp; hs(:, aq) = 0.0_dp; ht(aq) = 0.0_dp; hn(aq) = 0.0_dp; hdir(aq) = 0
+      end do
+      touch_q(q0:q1) = 0
+      kk = b0
+      do q = q0, q1                     ! the contacts' entries of the inner list, in order
+        c_q(kk) = q
+        kk = kk + merge(1, 0, kk < b0 + nct .and. c_pair(kk) == in_pair(q))
+      end do
+      do kq = b0, b0 + nct - 1
+        touch_q(c_q(kq)) = 1
+      end do
+      ! ---- pass 2 on this thread's contacts: the results into their slots
+      do kq = b0, b0 + nct - 1, LB
+        call contact_block(kq, min(LB, b0 + nct - kq), .true.)
+      end do
+      !$omp barrier
+      ! ---- each particle's sums over its contacts' slots, in the order of the one-thread scatter
+      call thread_range(n, omp_threads, t, q0, q1)
+      do p = q0, q1
+        s1 = 0.0_dp; s2 = 0.0_dp; s3 = 0.0_dp; t1 = 0.0_dp; t2 = 0.0_dp; t3 = 0.0_dp
+        rp = rad(p)
+        do e = j_first(p), j_first(p + 1) - 1         ! p is the second sphere (rows before p)
+          q = j_list(e)
+          if (touch_q(q) == 0) cycle
+          s1 = s1 - fc_q(1, q); s2 = s2 - fc_q(2, q); s3 = s3 - fc_q(3, q)
+          t1 = t1 + rp * lv_q(1, q); t2 = t2 + rp * lv_q(2, q); t3 = t3 + rp * lv_q(3, q)
+        end do
+        do q = in_first(p), in_first(p + 1) - 1       ! p's own row
+          if (touch_q(q) == 0) cycle
+          s1 = s1 + fc_q(1, q); s2 = s2 + fc_q(2, q); s3 = s3 + fc_q(3, q)
+          t1 = t1 + rp * lv_q(1, q); t2 = t2 + rp * lv_q(2, q); t3 = t3 + rp * lv_q(3, q)
+        end do
+        f(1, p) = s1; f(2, p) = s2; f(3, p) = s3
+        if (tang) then
+          tq(1, p) = t1; tq(2, p) = t2; tq(3, p) = t3
+        end if
+      end do
+      !$omp end parallel
+    end subroutine threaded_forces
+
     !> Contacts k0 .. k0+nl-1 of the list. The lanes are independent, so the compiler overlaps
     !> (and where it can, vectorises) their long chains of roots and divisions; lanes past nl
     !> repeat the last contact and are not written back.
-    subroutine contact_block(k0, nl)
+    subroutine contact_block(k0, nl, slots)
       integer(ip), intent(in) :: k0, nl
+      logical, intent(in) :: slots      !< threaded kernel: results into the contacts' slots (c_q)
       integer(ip) :: l, kk, i, j, a
       integer(ip) :: ia(LB), ja(LB), aa(LB)
       real(dp), dimension(LB) :: ri, rj, d1, d2, d3, r, rinv, delta, n1, n2, n3, fn, fu, dm, k2
@@ -201,6 +377,14 @@ contains
       end do
 
       if (.not. tang) then
+        if (slots) then
+          do l = 1, nl
+            kk = c_q(k0 + l - 1)
+            hd(aa(l)) = hdn(l)
+            fc_q(1, kk) = fc1(l); fc_q(2, kk) = fc2(l); fc_q(3, kk) = fc3(l)
+          end do
+          return
+        end if
         do l = 1, nl
           i = ia(l); j = ja(l)
           hd(aa(l)) = hdn(l)
@@ -301,7 +485,18 @@ contains
         l3(l) = n1(l) * s2(l) - n2(l) * s1(l)
       end do
 
-      ! ---- scatter
+      ! ---- scatter (threaded kernel: into the contacts' slots)
+      if (slots) then
+        do l = 1, nl
+          kk = c_q(k0 + l - 1); a = aa(l)
+          hd(a) = hdn(l)
+          hs(1, a) = s1(l); hs(2, a) = s2(l); hs(3, a) = s3(l)
+          ht(a) = tst(l); hdir(a) = nint(dr(l), ip); hn(a) = fn(l)
+          fc_q(1, kk) = fc1(l); fc_q(2, kk) = fc2(l); fc_q(3, kk) = fc3(l)
+          lv_q(1, kk) = l1(l); lv_q(2, kk) = l2(l); lv_q(3, kk) = l3(l)
+        end do
+        return
+      end if
       do l = 1, nl
         i = ia(l); j = ja(l); a = aa(l)
         hd(a) = hdn(l)
@@ -361,7 +556,7 @@ contains
     integer(ip), intent(in) :: in_pair(ni), in_row(ni), partner(m)
     real(dp), intent(in) :: x(3, n), rad(n), hd(m), box(3)
     logical, intent(in) :: per
-    integer(ip), intent(inout) :: c_pair(m + 1), c_row(m + 1), s_pair(m + 1)
+    integer(ip), intent(inout) :: c_pair(ni + 1), c_row(ni + 1), s_pair(ni + 1)
     integer(ip), intent(out) :: nc, ns
     integer, parameter :: CH = 256
     integer(ip) :: q0, q, l, nq

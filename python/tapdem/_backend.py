@@ -214,6 +214,17 @@ def set_kernel(fused: bool) -> None:
     _api.api_set_kernel(int(bool(fused)))
 
 
+def set_threads(threads: int) -> None:
+    """OpenMP threads of the core (1 .. MAX_THREADS; above 1 only in a build with OpenMP)."""
+    check(_api.api_set_threads(int(threads)))
+
+
+def threads() -> tuple[int, int]:
+    """(threads set, threads that ran the last threaded pair kernel; 0 if none has run)."""
+    requested, team = _api.api_threads()
+    return int(requested), int(team)
+
+
 def set_inner_list(enabled: bool) -> None:
     _api.api_set_inner_list(int(bool(enabled)))
 

@@ -20,10 +20,21 @@ from . import _backend
 from .errors import InputError, StateError
 from .scene import Scene
 
-__all__ = ["Simulation", "TAP_DIRECTION_CODES", "RelaxPolicy", "TapRecord", "PourRecord"]
+__all__ = ["Simulation", "TAP_DIRECTION_CODES", "RelaxPolicy", "TapRecord", "PourRecord", "MAX_THREADS",
+           "check_threads"]
 
 #: tap direction name -> core code (fortran/params.f90)
 TAP_DIRECTION_CODES = {"vertical": 1, "horizontal": 2}
+
+#: the largest OpenMP thread count the core accepts (MAX_THREADS in fortran/pair_kernel.f90)
+MAX_THREADS = 1024
+
+
+def check_threads(threads) -> int:
+    """``threads`` as an int, or InputError: an integer from 1 to :data:`MAX_THREADS`."""
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or not 1 <= threads <= MAX_THREADS:
+        raise InputError(f"threads: must be an integer from 1 to {MAX_THREADS}, got {threads!r}")
+    return int(threads)
 
 
 @dataclass(frozen=True)
@@ -143,6 +154,11 @@ class Simulation:
     radii : array_like, shape (N,), optional
         Sphere radii [m]; by default ``scene.radii()`` when N equals the scene's particle count,
         otherwise ``scene.radius`` for every sphere (single-group scenes only).
+    threads : int, optional
+        OpenMP threads of the core's step (1, the default, up to :data:`MAX_THREADS`; more than 1
+        needs a build with OpenMP). For a given count every run is the same bit for bit, and so
+        is a restore; another count may change the last bits (docs/performance.md, "Threads").
+        The count holds for the whole process, as the core's state does.
 
     Notes
     -----
@@ -158,11 +174,13 @@ class Simulation:
     _owner: "Simulation | None" = None
 
     def __init__(self, scene: Scene, positions=None, velocities=None, angular_velocities=None, radii=None,
-                 *, bulk_window: int = 10):
+                 *, bulk_window: int = 10, threads: int = 1):
         if not isinstance(scene, Scene):
             raise InputError(f"scene: expected a tapdem.Scene, got {type(scene).__name__}")
         if isinstance(bulk_window, bool) or not isinstance(bulk_window, (int, np.integer)) or bulk_window < 1:
             raise InputError(f"bulk_window: must be an integer >= 1, got {bulk_window!r}")
+        self._threads = check_threads(threads)
+        _backend.set_threads(self._threads)
         self._scene = scene
         self._n = scene.total_particles
         self._ready = False
@@ -206,7 +224,7 @@ class Simulation:
             Simulation._owner = None
 
     @classmethod
-    def on_lattice(cls, scene: Scene, seed: int | None = None) -> "Simulation":
+    def on_lattice(cls, scene: Scene, seed: int | None = None, *, threads: int = 1) -> "Simulation":
         """The scene's spheres on a jittered simple cubic lattice from the floor up, at rest.
 
         A reproducible loose start for settling runs (the seeded random pour is the experiment
@@ -214,7 +232,12 @@ class Simulation:
         """
         _backend.parse(scene.to_namelist_text())
         pos, radii = _backend.lattice(scene.total_particles, scene.seed if seed is None else int(seed))
-        return cls(scene, pos, radii=radii)
+        return cls(scene, pos, radii=radii, threads=threads)
+
+    @property
+    def threads(self) -> int:
+        """OpenMP threads of the core's step."""
+        return self._threads
 
     # ------------------------------------------------------------------ ownership
 
@@ -442,9 +465,10 @@ class Simulation:
         return arrays, meta
 
     @classmethod
-    def restore(cls, scene: Scene, arrays: dict, meta: dict) -> "Simulation":
-        """A simulation continuing exactly from :meth:`checkpoint`'s (arrays, metadata)."""
-        sim = cls(scene, bulk_window=int(meta.get("bulk_window", 10)))
+    def restore(cls, scene: Scene, arrays: dict, meta: dict, *, threads: int = 1) -> "Simulation":
+        """A simulation continuing exactly from :meth:`checkpoint`'s (arrays, metadata), on ``threads``
+        threads (bit for bit with the run that wrote it when the count is the same)."""
+        sim = cls(scene, bulk_window=int(meta.get("bulk_window", 10)), threads=threads)
         core = {k[5:]: v for k, v in arrays.items() if k.startswith("core/")}
         _backend.parse(scene.to_namelist_text())
         _backend.checkpoint_set(core)
@@ -585,6 +609,13 @@ class Simulation:
             raise ValueError(f"pair kernel: must be 'fused' or 'reference', got {kernel!r}")
         self._live()
         _backend.set_kernel(kernel == "fused")
+
+    def _set_threads(self, threads: int) -> None:
+        """Benchmark aid: change the thread count of a live simulation (``tapdem bench --threads 1 2``
+        interleaves counts on one bed). The last bits may change with the count."""
+        self._live()
+        self._threads = check_threads(threads)
+        _backend.set_threads(self._threads)
 
     def _set_inner_list(self, enabled: bool) -> None:
         """Testing aid: the fused kernel measures the gaps of its inner list (default) or of the

@@ -1,0 +1,160 @@
+"""OpenMP threads in the core (docs/performance.md, "Threads").
+
+With one thread the core runs its one-thread code (test_reference.py and test_kernel.py hold it to
+the stored runs and the reference loop). With more, the pair kernel, the integration and the table
+rebuild run on static shares: the same physics, every run the same bit for bit for a given count,
+and a restore continues bit for bit. Bad counts are refused with an error naming ``threads``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import tapdem
+from tapdem import _backend, _buildinfo
+from tapdem.errors import InputError
+
+needs_openmp = pytest.mark.skipif(_buildinfo.OPENMP != "enabled", reason="this build has no OpenMP")
+
+#: a small bed with friction on both kinds of contact
+SCENE = tapdem.Scene(n_particles=144, box=(0.12, 0.4, 0.12), friction=0.1, wall_friction=0.3)
+
+
+@pytest.fixture(scope="module")
+def fallen():
+    """(scene, checkpoint arrays, meta) of SCENE fallen from its lattice and struck by the floor:
+    hundreds of contacts, loaded tangentially, the floor moving."""
+    sim = tapdem.Simulation.on_lattice(SCENE)
+    sim.step(60000)                          # 0.4 s: fallen and piled on the floor
+    sim.start_tap("vertical")
+    sim.step(200)                            # the floor has just struck the bed
+    arrays, meta = sim.checkpoint()
+    sim.close()
+    return SCENE, arrays, meta
+
+
+def _continue(scene, arrays, meta, threads, steps, msd=None):
+    """The checkpoint arrays after `steps` steps on `threads` threads, the threads that ran the
+    pair kernel and the table rebuilds so far; with a list `msd`, the MSD sums are appended to it."""
+    sim = tapdem.Simulation.restore(scene, arrays, meta, threads=threads)
+    if msd is not None:
+        sim.enable_msd()
+    sim.step(steps)
+    out, _ = sim.checkpoint()
+    team = _backend.threads()[1]
+    rebuilds = sim.scalars()["table_rebuilds"]
+    if msd is not None:
+        msd.append(sim.msd_sums)
+    sim.close()
+    return out, team, rebuilds
+
+
+def _same(a: dict, b: dict) -> None:
+    assert set(a) == set(b)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+@needs_openmp
+def test_two_threads_repeat_bit_for_bit_and_run_on_two_threads(fallen):
+    scene, arrays, meta = fallen
+    a, team, _ = _continue(scene, arrays, meta, 2, 1500)
+    b, _, _ = _continue(scene, arrays, meta, 2, 1500)
+    assert team == 2, "the pair kernel should have run on two threads"
+    _same(a, b)
+
+
+@needs_openmp
+def test_two_threads_resume_bit_for_bit(fallen):
+    """A run on two threads, checkpointed half way and restored, ends as the run without a break."""
+    scene, arrays, meta = fallen
+    whole, _, _ = _continue(scene, arrays, meta, 2, 1200)
+    sim = tapdem.Simulation.restore(scene, arrays, meta, threads=2)
+    sim.step(600)
+    mid_arrays, mid_meta = sim.checkpoint()
+    sim.close()
+    rest, _, _ = _continue(scene, mid_arrays, mid_meta, 2, 600)
+    _same(whole, rest)
+
+
+def test_one_thread_is_the_default(fallen):
+    scene, arrays, meta = fallen
+    sim = tapdem.Simulation.restore(scene, arrays, meta)
+    assert sim.threads == 1 and _backend.threads()[0] == 1
+    sim.step(300)
+    default, _ = sim.checkpoint()
+    sim.close()
+    one, _, _ = _continue(scene, arrays, meta, 1, 300)
+    _same(default, one)
+
+
+CASES = {
+    "periodic, tapped": dict(),
+    "solid-moving walls": dict(lateral_walls="solid-moving"),
+    "slope unloading": dict(slope_mode=True),
+    "no friction": dict(friction=0.0, wall_friction=0.0),
+}
+
+
+@needs_openmp
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_two_threads_agree_with_one_over_a_step(case):
+    """The same physics on two threads: from one state, one step gives the forces, torques and
+    contact histories of one thread to rounding, and the same contacts and table."""
+    scene = SCENE.replace(**CASES[case])
+    sim = tapdem.Simulation.on_lattice(scene)
+    sim.step(60000)
+    sim.start_tap("vertical")
+    sim.step(200)
+    arrays, meta = sim.checkpoint()
+    sim.close()
+    one, _, _ = _continue(scene, arrays, meta, 1, 1)
+    two, team, _ = _continue(scene, arrays, meta, 2, 1)
+    assert team == 2
+    hist1, hist2 = one["core/pair_history"], two["core/pair_history"]
+    assert (hist1[0] > 0).sum() > 100, "the bed should have many contacts"
+    np.testing.assert_array_equal(two["core/positions"], one["core/positions"])
+    for key in ("core/forces", "core/torques"):
+        scale = max(np.abs(one[key]).max(), 1e-300)
+        np.testing.assert_allclose(two[key], one[key], rtol=0, atol=1e-11 * scale, err_msg=key)
+    if not CASES[case]:
+        assert np.abs(one["core/torques"]).max() > 0
+    for row in range(hist1.shape[0]):
+        scale = max(np.abs(hist1[row]).max(), 1e-300)
+        np.testing.assert_allclose(hist2[row], hist1[row], rtol=0, atol=1e-10 * scale, err_msg=f"history {row}")
+    np.testing.assert_array_equal(two["core/pair_direction"], one["core/pair_direction"])
+    np.testing.assert_array_equal(two["core/table_partner"], one["core/table_partner"])
+
+
+@needs_openmp
+def test_two_threads_rebuild_the_same_table_and_follow_one(fallen):
+    """Through table rebuilds and inner-list remakes during the strike, two threads build the
+    same Verlet table as one and stay on its trajectory (to rounding: 1e-9 m); their MSD sums,
+    added share by share, agree to rounding."""
+    scene, arrays, meta = fallen
+    msd = []
+    one, _, reb1 = _continue(scene, arrays, meta, 1, 1500, msd)
+    two, _, reb2 = _continue(scene, arrays, meta, 2, 1500, msd)
+    start = tapdem.Simulation.restore(scene, arrays, meta)
+    reb0 = start.scalars()["table_rebuilds"]
+    start.close()
+    assert reb1 == reb2 and reb1 > reb0, "the table should have been rebuilt during the strike"
+    np.testing.assert_array_equal(two["core/table_partner"], one["core/table_partner"])
+    np.testing.assert_array_equal(two["core/table_first"], one["core/table_first"])
+    np.testing.assert_allclose(two["core/positions"], one["core/positions"], rtol=0, atol=1e-9)
+    assert np.all(msd[0] > 0)
+    np.testing.assert_allclose(msd[1], msd[0], rtol=1e-12)
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, "2", True, None, 10**6])
+def test_bad_thread_counts_are_refused(bad):
+    with pytest.raises(InputError, match="threads"):
+        tapdem.Simulation(SCENE, threads=bad)
+
+
+def test_the_core_refuses_bad_counts_itself():
+    for bad in (0, -3, 100000):
+        with pytest.raises(InputError, match="threads"):
+            _backend.set_threads(bad)
+    _backend.set_threads(1)

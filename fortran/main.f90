@@ -1,6 +1,7 @@
 !> tapdem-sim: the standalone executable, for batch use without Python.
 !>
-!>   tapdem-sim INPUT [-o PREFIX] [--restart FILE] [--relax fixed|rest] [--rest-region F] [name=value ...]
+!>   tapdem-sim INPUT [-o PREFIX] [--restart FILE] [--relax fixed|rest] [--rest-region F] [--threads N]
+!>              [name=value ...]
 !>
 !> Reads a namelist file and applies the overrides (each one a record `&var name=value /` after the
 !> file). Then, the whole protocol: a seeded random pour (seed) settled until at rest, at most t2move
@@ -8,7 +9,8 @@
 !> number nrcg (each a half-sine of the floor and a relaxation of tpour, fixed or, with
 !> --relax rest, until at rest), stopping before a tap that would pass tmax. --rest-region F takes
 !> the rest measures over the spheres in the lowest fraction F of the fill height (default 1: all;
-!> 0.8: the bulk measuring region, docs/protocol.md).
+!> 0.8: the bulk measuring region, docs/protocol.md). --threads N runs the core's step on N OpenMP
+!> threads (default 1; docs/performance.md, "Threads").
 !> Writes, next to PREFIX (default: the input's name without its extension, in the current
 !> directory):
 !>   PREFIX.taps     one line per tap: tap, t, bulk solids fraction, fill height, kinetic energy, ...
@@ -29,6 +31,7 @@ program tapdem_sim
   use tapdem_cycle, only: cycle_begin, cycle_advance
   use tapdem_checkpoint, only: write_checkpoint_file, read_checkpoint_file
   use tapdem_observables, only: kinetic_energy, contact_stats, bulk_solids_fraction
+  use tapdem_pair_kernel, only: set_threads, MAX_THREADS
   use iso_fortran_env, only: output_unit, error_unit
   implicit none
 
@@ -39,7 +42,8 @@ program tapdem_sim
 
   type(params_t) :: p
   character(len=:), allocatable :: path, overrides, arg, prefix, restart, val
-  integer :: nargs, k, utap, umsd, relax_mode, nover, ios
+  integer :: nargs, k, utap, umsd, relax_mode, nover, ios, nthreads
+  logical :: threads_ok
   real(dp) :: rest_region
   integer(ip) :: ierr, np, tap, dir, done, first_tap
   real(dp), allocatable :: x0(:,:), v0(:,:), r0(:)
@@ -52,6 +56,7 @@ program tapdem_sim
   nargs = command_argument_count()
   if (nargs < 1) call usage()
   path = ''; prefix = ''; restart = ''; overrides = ''; relax_mode = 0; nover = 0; rest_region = 1.0_dp
+  nthreads = 1
   k = 1
   do while (k <= nargs)
     arg = argument(k)
@@ -78,6 +83,21 @@ program tapdem_sim
       if (ios /= 0 .or. .not. (rest_region > 0.0_dp .and. rest_region <= 1.0_dp)) &
         call fail_msg('option --rest-region: must be a number in (0, 1] (a fraction of the fill height), got "' // &
                       argument(k) // '"')
+    case ('--threads')
+      if (k == nargs) call fail_msg('option --threads needs a value: threads, an integer from 1')
+      k = k + 1
+      val = argument(k)
+      read(val, *, iostat=ios) nthreads
+      if (ios /= 0 .or. verify(trim(val), '0123456789') /= 0) nthreads = -1
+      call set_threads(int(nthreads, ip), threads_ok)
+      if (.not. threads_ok) then
+        if (nthreads >= 1 .and. nthreads <= MAX_THREADS) then
+          call fail_msg('option --threads: threads = ' // argument(k) // ' needs OpenMP, which this build of ' // &
+                        'tapdem-sim lacks; only 1 runs')
+        end if
+        call fail_msg('option --threads: threads must be an integer from 1 to ' // itoa(MAX_THREADS) // &
+                      ', got "' // argument(k) // '"')
+      end if
     case ('-h', '--help')
       call usage()
     case default
@@ -226,9 +246,9 @@ contains
   end subroutine write_tap_line
 
   subroutine header()
-    write(output_unit, '(a,i0,a,a,a,a,a,f6.3,a,es12.5,a)') '  particles ', n, ', walls ', &
+    write(output_unit, '(a,i0,a,a,a,a,a,f6.3,a,es12.5,a,i0)') '  particles ', n, ', walls ', &
          trim(walls_name(p%lateral_walls)), ', taps ', trim(tapdir_name(p%tap_direction)), ', gamma ', p%gamma, &
-         ', dt ', dt, ' s'
+         ', dt ', dt, ' s, threads ', nthreads
     if (relax_mode == 1 .and. rest_region < 1.0_dp) then
       write(output_unit, '(a,f5.3,a)') '  relaxation until rest of the lowest ', rest_region, &
            ' of the fill height (tpour = bound), output ' // prefix // '.*'
@@ -257,9 +277,17 @@ contains
 
   subroutine usage()
     write(error_unit, '(a)') 'usage: tapdem-sim INPUT [-o PREFIX] [--restart FILE] [--relax fixed|rest] ' // &
-         '[--rest-region F] [name=value ...]'
+         '[--rest-region F] [name=value ...] [--threads N]'
     stop 2, quiet=.true.
   end subroutine usage
+
+  function itoa(i) result(s)
+    integer, intent(in) :: i
+    character(len=:), allocatable :: s
+    character(len=24) :: buf
+    write(buf, '(i0)') i
+    s = trim(buf)
+  end function itoa
 
   subroutine fail()
     write(error_unit, '(a)') 'tapdem-sim: error: ' // trim(last_error())

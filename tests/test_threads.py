@@ -8,12 +8,20 @@ and a restore continues bit for bit. Bad counts are refused with an error naming
 
 from __future__ import annotations
 
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 import tapdem
 from tapdem import _backend, _buildinfo
 from tapdem.errors import InputError
+from tapdem.experiment import Run, RunOptions
+from tapdem.runfile import open_run
 
 needs_openmp = pytest.mark.skipif(_buildinfo.OPENMP != "enabled", reason="this build has no OpenMP")
 
@@ -151,6 +159,8 @@ def test_two_threads_rebuild_the_same_table_and_follow_one(fallen):
 def test_bad_thread_counts_are_refused(bad):
     with pytest.raises(InputError, match="threads"):
         tapdem.Simulation(SCENE, threads=bad)
+    with pytest.raises(InputError, match="threads"):
+        RunOptions(threads=bad)
 
 
 def test_the_core_refuses_bad_counts_itself():
@@ -158,3 +168,65 @@ def test_the_core_refuses_bad_counts_itself():
         with pytest.raises(InputError, match="threads"):
             _backend.set_threads(bad)
     _backend.set_threads(1)
+
+
+def _cli(*args):
+    cmd = [sys.executable, "-c", "import sys, tapdem.cli; sys.exit(tapdem.cli.main())", *map(str, args)]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=dict(os.environ, OMP_NUM_THREADS="1"))
+
+
+@pytest.mark.parametrize("command, bad", [("run", "0"), ("run", "two"), ("bench", "1.5"), ("bench", "5000")])
+def test_cli_refuses_bad_thread_counts(command, bad, tmp_path):
+    scene = tmp_path / "s.in"
+    SCENE.to_namelist(scene)
+    args = {"run": ["run", scene, "-o", tmp_path / "x.h5", "--taps", "1", "--threads", bad],
+            "bench": ["bench", "--threads", "1", bad]}[command]
+    res = _cli(*args)
+    assert res.returncode == 2, res.stderr
+    assert "threads" in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "x.h5").exists()
+
+
+@needs_openmp
+def test_run_records_its_threads_and_resume_keeps_them(tmp_path):
+    scene = SCENE.replace(settle_time=0.1, relaxation_time=0.01, seed=3, n_particles=64, box=(0.1, 0.3, 0.1))
+    path = tmp_path / "t.h5"
+    with Run.create(scene, path, options=RunOptions(snapshot_every=0)) as run:
+        assert run.sim.threads == 1
+    with open_run(path) as r:
+        assert r.provenance["option_threads"] == "1"
+    with Run.resume(path, threads=2) as run:
+        assert run.sim.threads == 2
+        run.run(1)
+    with Run.resume(path) as run:
+        assert run.sim.threads == 2 and run.options.threads == 2
+
+
+def _sim_exe():
+    found = shutil.which("tapdem-sim")
+    if found is None:
+        builds = sorted(Path(__file__).resolve().parents[1].glob("build/*/tapdem-sim"))
+        found = str(builds[-1]) if builds else None
+    if found is None:
+        pytest.skip("tapdem-sim not found")
+    return found
+
+
+@needs_openmp
+def test_tapdem_sim_threads_repeat_bit_for_bit_and_bad_counts_are_refused(tmp_path):
+    exe = _sim_exe()
+    demo = Path(__file__).resolve().parents[1] / "inputs" / "demo.in"
+    outs = []
+    for k in range(2):
+        prefix = tmp_path / f"r{k}"
+        proc = subprocess.run([exe, str(demo), "nrcg=1", "t2move=0.02", "tpour=0.05", "--threads", "2",
+                               "-o", str(prefix)], capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        assert "threads 2" in proc.stdout
+        outs.append((prefix.with_suffix(".taps").read_text(), prefix.with_suffix(".restart").read_bytes()))
+    assert outs[0] == outs[1]
+    for bad in ("0", "-1", "2.5", "x", "2000"):
+        proc = subprocess.run([exe, str(demo), "--threads", bad, "-o", str(tmp_path / "bad")],
+                              capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2
+        assert "tapdem-sim: error: option --threads: threads must be an integer from 1 to 1024" in proc.stderr

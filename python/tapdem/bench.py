@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .scene import Scene
-from .simulation import RelaxPolicy, Simulation
+from .simulation import RelaxPolicy, Simulation, check_threads
 
 __all__ = ["run_bench", "settled_bed", "machine_info"]
 
@@ -78,41 +78,67 @@ def machine_info() -> dict:
     }
 
 
-def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True, log=print) -> dict:
-    """Measure and return the figures (particle-steps per second, taps per hour)."""
+def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True, log=print,
+              threads=(1,)) -> dict:
+    """Measure and return the figures (particle-steps per second, taps per hour).
+
+    ``threads``: the core's OpenMP thread counts. With several, each timed run at rest and
+    during a tap is made at every count in turn (interleaved on the same bed, so that the
+    machine's load changes hit all counts alike); the result has the medians per count and their
+    ratios to the first count's. The headline rates and the tap cycles are those of the first count.
+    """
+    threads = [check_threads(t) for t in threads] or [1]
     scene = Scene()
     pos = settled_bed(scene, log=log)
     n = len(pos)
-    sim = Simulation(scene, pos)
+    sim = Simulation(scene, pos, threads=threads[0])
     sim.step(3000)  # warm-up: contacts reload and the bed comes back to rest
-    rest = []
+    rest = {t: [] for t in threads}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        sim.step(rest_steps)
-        rest.append(n * rest_steps / (time.perf_counter() - t0))
-    log(f"at rest: median {statistics.median(rest):.3e} particle-steps/s over {repeats} runs")
+        for t in threads:
+            sim._set_threads(t)
+            t0 = time.perf_counter()
+            sim.step(rest_steps)
+            rest[t].append(n * rest_steps / (time.perf_counter() - t0))
+    for t in threads:
+        log(f"at rest, {t} thread(s): median {statistics.median(rest[t]):.3e} particle-steps/s over {repeats} runs")
 
     tap_steps = int(round(scene.tap_duration / sim.dt))
-    tap = []
+    tap = {t: [] for t in threads}
     for _ in range(repeats):
-        sim.start_tap("vertical")
-        t0 = time.perf_counter()
-        sim.step(tap_steps)
-        tap.append(n * tap_steps / (time.perf_counter() - t0))
-        sim.step(int(0.1 / sim.dt))  # untimed: let the bed fall back
-    log(f"during a tap: median {statistics.median(tap):.3e} particle-steps/s over {repeats} runs")
+        for t in threads:
+            sim._set_threads(t)
+            sim.start_tap("vertical")
+            t0 = time.perf_counter()
+            sim.step(tap_steps)
+            tap[t].append(n * tap_steps / (time.perf_counter() - t0))
+            sim.step(int(0.1 / sim.dt))  # untimed: let the bed fall back
+    for t in threads:
+        log(f"during a tap, {t} thread(s): median {statistics.median(tap[t]):.3e} particle-steps/s over "
+            f"{repeats} runs")
+    sim._set_threads(threads[0])
 
     cycle_steps = int(np.ceil((scene.tap_duration + scene.relaxation_time) / sim.dt))
+    t1 = threads[0]
     result = {
         "particles": n,
         "dt": sim.dt,
         "repeats": repeats,
-        "rest_particle_steps_per_s": statistics.median(rest),
-        "rest_runs": rest,
-        "tap_particle_steps_per_s": statistics.median(tap),
-        "tap_runs": tap,
+        "threads": threads,
+        "rest_particle_steps_per_s": statistics.median(rest[t1]),
+        "rest_runs": rest[t1],
+        "tap_particle_steps_per_s": statistics.median(tap[t1]),
+        "tap_runs": tap[t1],
         "tap_cycle_steps": cycle_steps,
     }
+    if len(threads) > 1:
+        for kind, runs in (("rest", rest), ("tap", tap)):
+            result[f"{kind}_particle_steps_per_s_by_threads"] = {str(t): statistics.median(runs[t]) for t in threads}
+            result[f"{kind}_runs_by_threads"] = {str(t): runs[t] for t in threads}
+            result[f"{kind}_speedup_by_threads"] = {
+                str(t): statistics.median(runs[t]) / statistics.median(runs[t1]) for t in threads}
+            log(f"{kind}: " + ", ".join(f"{t} threads / {t1} = {result[f'{kind}_speedup_by_threads'][str(t)]:.2f}"
+                                       for t in threads[1:]))
     if full_cycle:
         sim.step(int(0.3 / sim.dt))
         sim.start_tap("vertical")
@@ -130,7 +156,7 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
         for key, what, policy in (("rest", "the next tap relaxed until rest", RelaxPolicy(mode="rest")),
                                   ("bulk_rest", "the same tap relaxed until the bulk is at rest (rest_region = 0.8)",
                                    RelaxPolicy(mode="rest", rest_region=0.8))):
-            sim = Simulation.restore(scene, arrays, meta)
+            sim = Simulation.restore(scene, arrays, meta, threads=t1)
             t0 = time.perf_counter()
             rec = sim.tap(relax=policy)
             seconds = time.perf_counter() - t0
@@ -281,6 +307,7 @@ def run_scaling(sizes=(1000, 10000, 100000, 1000000), steps: int = 20, log=print
 def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
     """Append one dated record of a benchmark run to docs/performance.md."""
     m = result["machine"]
+    threads = result.get("threads", [1])
     lines = [
         "",
         f"### {m['date']} — tapdem {m['tapdem']} (commit {m['commit']})",
@@ -288,14 +315,22 @@ def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
         f"- machine: {m['cpu']}, {m['cores']} cores; {m['platform']}; Python {m['python']}",
         f"- command: `{command}`",
         f"- bed: {result['particles']} spheres settled, dt = {result['dt']:.4e} s, median of {result['repeats']} runs",
+        f"- threads: {', '.join(map(str, threads))} (the tap cycles: {threads[0]})",
         "",
         "| quantity | median | runs |",
         "| --- | --- | --- |",
-        f"| particle-steps/s at rest | {result['rest_particle_steps_per_s']:.3e} | "
-        + ", ".join(f"{x:.3e}" for x in result["rest_runs"]) + " |",
-        f"| particle-steps/s during a tap | {result['tap_particle_steps_per_s']:.3e} | "
-        + ", ".join(f"{x:.3e}" for x in result["tap_runs"]) + " |",
     ]
+    for kind, what in (("rest", "at rest"), ("tap", "during a tap")):
+        if len(threads) == 1:
+            lines.append(f"| particle-steps/s {what} | {result[f'{kind}_particle_steps_per_s']:.3e} | "
+                         + ", ".join(f"{x:.3e}" for x in result[f"{kind}_runs"]) + " |")
+            continue
+        for t in threads:
+            ratio = "" if t == threads[0] else (
+                f" ({t} / {threads[0]} threads = {result[f'{kind}_speedup_by_threads'][str(t)]:.2f})")
+            lines.append(f"| particle-steps/s {what}, {t} thread(s) | "
+                         f"{result[f'{kind}_particle_steps_per_s_by_threads'][str(t)]:.3e}{ratio} | "
+                         + ", ".join(f"{x:.3e}" for x in result[f"{kind}_runs_by_threads"][str(t)]) + " |")
     if result.get("lammps_rest_particle_steps_per_s"):
         for kind in ("rest", "tap"):
             lines.append(
@@ -336,6 +371,7 @@ def main(args) -> int:
             print(json.dumps({"scaling": rows, "machine": machine_info()}))
         return 0
     result = run_bench(repeats=args.repeats, full_cycle=not args.no_cycle,
+                       threads=getattr(args, "threads", None) or [1],
                        log=(lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print)
     if getattr(args, "compare_lammps", False):
         try:

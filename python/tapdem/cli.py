@@ -2,7 +2,8 @@
 
     tapdem run SCENE.in -o RUN.h5 --taps N [--gamma G] [--direction D] [--walls W] [--seed S]
                [--relax fixed|rest] [--snapshot-every K] [--checkpoint-every K] [--msd] [--overwrite]
-    tapdem run --resume RUN.h5 --taps M
+               [--threads T]
+    tapdem run --resume RUN.h5 --taps M [--threads T]
     tapdem ensemble SCENE.in --realizations R --taps N --out DIR [--gamma G ...] [--walls W ...]
                [--direction D ...] [--then-gamma G ... --then-taps M] [--ramp START STOP STEP
                --taps-per-step K] [--scheduler tcp://HOST:PORT | --workers K]
@@ -13,7 +14,7 @@
     tapdem plateaus RUN.h5 [--json]
     tapdem order RUN.h5 [--taps T ...] [--json]
     tapdem study accuracy [--out docs/accuracy.md] [--quick]
-    tapdem bench [--repeats N] [--json] [--write docs/performance.md]
+    tapdem bench [--repeats N] [--json] [--write docs/performance.md] [--threads T ...]
 
 Exit status: 0 done; 2 bad input or file; 3 numerical blow-up (the last good checkpoint is kept);
 4 some realizations of an ensemble did not finish (each is named; the statistics cover the rest);
@@ -29,6 +30,16 @@ import time
 from .errors import TapdemError
 
 __all__ = ["main"]
+
+
+def _threads_arg(text: str) -> int:
+    """--threads: an integer from 1 to tapdem.simulation.MAX_THREADS."""
+    from .simulation import MAX_THREADS, check_threads
+
+    try:
+        return check_threads(int(text))
+    except (ValueError, TapdemError):
+        raise argparse.ArgumentTypeError(f"threads: must be an integer from 1 to {MAX_THREADS}, got {text!r}") from None
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -56,6 +67,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--msd", action="store_true", help="accumulate the thesis MSD (as imsd = 1 in the scene)")
     r.add_argument("--overwrite", action="store_true", help="replace an existing run file")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--threads", type=_threads_arg, metavar="T",
+                   help="OpenMP threads of the core (default 1; with --resume, default: the run's)")
     e = sub.add_parser("ensemble", help="realizations x Gamma values x scene variants on Dask, resumable",
                        description="Run R realizations (pour seeds S, S+1, ...) of every case (walls x direction "
                                    "x Gamma, or a Gamma ramp) into DIR, one run file each, on a local Dask "
@@ -157,6 +170,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="cost per particle-step and memory per sphere from 1e3 to 1e6 spheres (FCC beds)")
     b.add_argument("--compare-lammps", action="store_true",
                    help="also run the same bed in LAMMPS (lmp on PATH) and print the ratios")
+    b.add_argument("--threads", type=_threads_arg, nargs="+", default=[1], metavar="T",
+                   help="OpenMP threads of the core (default 1); several counts: the rates at each, "
+                        "interleaved in one run, and their ratios to the first")
     return p
 
 
@@ -334,7 +350,7 @@ def _run(args, parser) -> int:
                  if getattr(args, k) not in (None, False)]
         if given:
             parser.error(f"--resume continues a run as it was started; not allowed with it: {', '.join(given)}")
-        run = Run.resume(args.resume)
+        run = Run.resume(args.resume, threads=args.threads)
     else:
         if not args.scene or not args.output:
             parser.error("a new run needs SCENE.in and -o RUN.h5 (or --resume RUN.h5)")
@@ -354,7 +370,8 @@ def _run(args, parser) -> int:
             scene = scene.replace(**changes)
         options = RunOptions(relax=RelaxPolicy(mode=args.relax, rest_region=args.rest_region),
                              snapshot_every=args.snapshot_every,
-                             checkpoint_every=args.checkpoint_every, voronoi=not args.no_voronoi)
+                             checkpoint_every=args.checkpoint_every, voronoi=not args.no_voronoi,
+                             threads=1 if args.threads is None else args.threads)
         run = Run.create(scene, args.output, options=options, overwrite=args.overwrite,
                          command=" ".join(["tapdem"] + sys.argv[1:]), progress=pour_progress)
         if bar is not None:

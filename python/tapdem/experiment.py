@@ -31,7 +31,7 @@ from . import _buildinfo
 from .errors import InputError, StateError, TapdemError
 from .runfile import RunWriter, open_run
 from .scene import Scene
-from .simulation import SERIES_DTYPES, RelaxPolicy, Simulation, TapRecord
+from .simulation import SERIES_DTYPES, RelaxPolicy, Simulation, TapRecord, check_threads
 
 __all__ = ["Run", "RunInterrupted", "RunOptions", "gamma_ramp", "provenance", "snapshot_fields"]
 
@@ -95,8 +95,12 @@ class RunOptions:
     #: a Gamma schedule: ((Gamma, taps), ...) in order, tap 1 onwards; None: constant Gamma.
     #: Tap k gets the Gamma of the step that covers it; the run cannot go past the last step.
     gamma_steps: tuple[tuple[float, int], ...] | None = None
+    #: OpenMP threads of the core (Simulation's ``threads``): a resume keeps them, and so
+    #: continues bit for bit
+    threads: int = 1
 
     def __post_init__(self):
+        object.__setattr__(self, "threads", check_threads(self.threads))
         for name in ("snapshot_every", "checkpoint_every", "bulk_window"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (0 if name == "snapshot_every" else 1):
@@ -212,7 +216,7 @@ class Run:
         if os.path.exists(path) and not overwrite:
             raise InputError(f"{path}: the run file exists; use --resume to continue it or --overwrite")
         seed = scene.seed if seed is None else seed
-        sim = Simulation(scene, bulk_window=options.bulk_window)
+        sim = Simulation(scene, bulk_window=options.bulk_window, threads=options.threads)
         sim.begin_pour(seed)
         while not sim.advance(CHUNK_STEPS):
             if progress is not None:
@@ -238,8 +242,11 @@ class Run:
         return run
 
     @classmethod
-    def resume(cls, path, *, progress=None) -> "Run":
-        """Reopen a run file and continue from its last checkpoint (mid-tap if it was interrupted)."""
+    def resume(cls, path, *, progress=None, threads: int | None = None) -> "Run":
+        """Reopen a run file and continue from its last checkpoint (mid-tap if it was interrupted).
+
+        ``threads``: the core's OpenMP threads from here on; by default those of the run, which
+        continue it bit for bit (another count may change the last bits)."""
         path = os.fspath(path)
         writer = RunWriter.resume(path)
         try:
@@ -250,7 +257,9 @@ class Run:
             with open_run(path) as reader:
                 scene = reader.scene
             options = RunOptions.from_json(meta["options"])
-            sim = Simulation.restore(scene, arrays, meta["simulation"])
+            if threads is not None:
+                options = dataclasses.replace(options, threads=threads)
+            sim = Simulation.restore(scene, arrays, meta["simulation"], threads=options.threads)
         except BaseException:
             writer.close()
             raise
@@ -313,7 +322,7 @@ class Run:
         scene = scene.replace(**changes) if changes else scene
         sim_meta.update(taps=0, bulk_window=options.bulk_window)
         arrays = {k: v for k, v in arrays.items() if k != "python/history"}
-        sim = Simulation.restore(scene, arrays, sim_meta)
+        sim = Simulation.restore(scene, arrays, sim_meta, threads=options.threads)
         prov = provenance(seed, command)
         prov.update({k: v for k, v in src_prov.items() if k.startswith("pour_")})
         prov.update(branch_source=os.path.abspath(source), branch_source_tap=int(tap),

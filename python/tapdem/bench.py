@@ -24,7 +24,7 @@ import numpy as np
 from .scene import Scene
 from .simulation import RelaxPolicy, Simulation, check_threads
 
-__all__ = ["run_bench", "settled_bed", "machine_info"]
+__all__ = ["run_bench", "settled_bed", "machine_info", "rest_fractions", "rest_fractions_table"]
 
 
 def _cache_dir() -> Path:
@@ -173,6 +173,101 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
     result["machine"] = machine_info()
     sim.close()
     return result
+
+
+def rest_fractions(scene: Scene | None = None, arrays: dict | None = None, meta: dict | None = None, *,
+                   thresholds=(1e-3, 1e-2, 1e-1), interval: float = 0.01, threads: int = 1, log=print) -> dict:
+    """Which share of one tap cycle's particle-steps goes to spheres already at rest (issue 14's
+    "compute only what the scene requires").
+
+    From a settled bed restored from a checkpoint ``(arrays, meta)`` of ``scene`` (by default the
+    bench bed: the cached settled thesis bed after 3000 steps), one tap cycle of the scene is run
+    (its Gamma and direction, the fixed tpour) in chunks of ``interval`` seconds. Before the tap
+    and after each chunk, for each threshold c, a sphere of radius R and diameter d counts as at
+    rest when its speed is below c sqrt(|g| d) and its spin below c sqrt(|g| d) / R (full-step
+    velocities). Returned, per threshold (keys ``str(c)``):
+
+    - ``at_rest``: the fraction of spheres at rest at each sample time (``times``, from the tap's
+      start);
+    - ``slow``: the fraction whose speed alone is below the bound;
+    - ``at_rest_to_the_end``: the fraction at rest at that sample and at every later one of the
+      cycle (what a deactivation could have skipped from there on, at best);
+    - ``share``, ``share_to_the_end``: the same fractions weighted by the steps of the chunk that
+      ends at each sample: the share of the cycle's particle-steps spent on such spheres.
+    """
+    if scene is None:
+        scene = Scene()
+        sim = Simulation(scene, settled_bed(scene, log=log), threads=threads)
+        sim.step(3000)
+        arrays, meta = sim.checkpoint()
+        sim.close()
+    elif arrays is None or meta is None:
+        raise ValueError("rest_fractions: a scene needs its checkpoint (arrays, meta)")
+    sim = Simulation.restore(scene, arrays, meta, threads=threads)
+    chunk = max(1, int(round(interval / sim.dt)))
+    g = scene.g
+    rad = sim.radii
+    v_scale = np.sqrt(g * 2.0 * rad)
+    w_scale = v_scale / rad
+    keys = [str(c) for c in thresholds]
+
+    def sample():
+        speed = np.linalg.norm(sim.velocities, axis=1)
+        spin = np.linalg.norm(sim.angular_velocities, axis=1)
+        return ({k: (speed < c * v_scale) & (spin < c * w_scale) for k, c in zip(keys, thresholds)},
+                {k: float(np.mean(speed < c * v_scale)) for k, c in zip(keys, thresholds)})
+
+    times, weights, rest, slow = [], [], {k: [] for k in keys}, {k: [] for k in keys}
+    t0, steps0 = sim.time, sim.step_count
+
+    def record(w):
+        mask, sl = sample()
+        times.append(sim.time - t0)
+        weights.append(w)
+        for k in keys:
+            rest[k].append(mask[k])
+            slow[k].append(sl[k])
+
+    record(0)
+    sim.begin_tap(relax=RelaxPolicy())
+    done = False
+    while not done:
+        before = sim.step_count
+        done = sim.advance(chunk)
+        record(sim.step_count - before)
+    rec = sim.finish()
+    dt, steps = sim.dt, sim.step_count - steps0
+    sim.close()
+    w = np.asarray(weights, dtype=float)
+    out = {"particles": int(len(rad)), "dt": dt, "interval": chunk * dt, "steps": steps,
+           "gamma": scene.gamma, "relax_time": rec.relax_time, "thresholds": list(thresholds),
+           "times": times, "at_rest": {}, "slow": {}, "at_rest_to_the_end": {}, "share": {}, "share_to_the_end": {}}
+    for k in keys:
+        m = np.asarray(rest[k])                              # (samples, spheres)
+        to_end = np.flip(np.logical_and.accumulate(np.flip(m, axis=0), axis=0), axis=0)
+        frac, frac_end = m.mean(axis=1), to_end.mean(axis=1)
+        out["at_rest"][k] = frac.tolist()
+        out["slow"][k] = slow[k]
+        out["at_rest_to_the_end"][k] = frac_end.tolist()
+        out["share"][k] = float((frac * w).sum() / w.sum())
+        out["share_to_the_end"][k] = float((frac_end * w).sum() / w.sum())
+        log(f"c = {k}: {out['share'][k]:.3f} of the cycle's particle-steps on spheres at rest, "
+            f"{out['share_to_the_end'][k]:.3f} on spheres at rest until the cycle's end")
+    return out
+
+
+def rest_fractions_table(result: dict, every: int = 5) -> str:
+    """A markdown table of :func:`rest_fractions`: every ``every``-th sample, and the shares."""
+    keys = [str(c) for c in result["thresholds"]]
+    head = "| t [s] | " + " | ".join(f"at rest, c = {k} (to the end)" for k in keys) + " |"
+    lines = [head, "| --- |" + " --- |" * len(keys)]
+    n = len(result["times"])
+    for i in sorted(set(range(0, n, every)) | {n - 1}):
+        lines.append(f"| {result['times'][i]:.3f} | " + " | ".join(
+            f"{result['at_rest'][k][i]:.3f} ({result['at_rest_to_the_end'][k][i]:.3f})" for k in keys) + " |")
+    lines.append("| share of the particle-steps | " + " | ".join(
+        f"{result['share'][k]:.3f} ({result['share_to_the_end'][k]:.3f})" for k in keys) + " |")
+    return "\n".join(lines)
 
 
 LAMMPS_INPUT = """# the settled tapdem bench bed in LAMMPS (written by tapdem bench --compare-lammps)
@@ -365,6 +460,28 @@ def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
 
 
 def main(args) -> int:
+    if getattr(args, "rest_fractions", False):
+        log = (lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print
+        threads = (getattr(args, "threads", None) or [1])[0]
+        if args.from_run:
+            from .runfile import open_run
+
+            with open_run(args.from_run) as r:
+                ck = r.checkpoint()
+                scene = r.scene
+            if ck is None:
+                print(f"tapdem bench: {args.from_run}: the run file has no checkpoint", file=sys.stderr)
+                return 2
+            _, arrays, meta = ck
+            res = rest_fractions(scene, arrays, meta["simulation"], threads=threads, log=log)
+        else:
+            res = rest_fractions(threads=threads, log=log)
+        res["machine"] = machine_info()
+        if args.json:
+            print(json.dumps(res))
+        else:
+            print(rest_fractions_table(res))
+        return 0
     if getattr(args, "scaling", False):
         rows = run_scaling(log=(lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print)
         if args.json:

@@ -170,6 +170,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="cost per particle-step and memory per sphere from 1e3 to 1e6 spheres (FCC beds)")
     b.add_argument("--compare-lammps", action="store_true",
                    help="also run the same bed in LAMMPS (lmp on PATH) and print the ratios")
+    b.add_argument("--rest-fractions", action="store_true",
+                   help="one tap cycle of a settled bed: the fraction of spheres at rest every 0.01 s and the "
+                        "share of particle-steps spent on them")
+    b.add_argument("--from-run", metavar="RUN.h5",
+                   help="with --rest-fractions: start from this run file's last checkpoint (default: the bench bed)")
     b.add_argument("--threads", type=_threads_arg, nargs="+", default=[1], metavar="T",
                    help="OpenMP threads of the core (default 1); several counts: the rates at each, "
                         "interleaved in one run, and their ratios to the first")

@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from .scene import Scene
-from .simulation import RelaxPolicy, Simulation
+from .simulation import RelaxPolicy, Simulation, check_threads
 
-__all__ = ["run_bench", "settled_bed", "machine_info"]
+__all__ = ["run_bench", "settled_bed", "machine_info", "rest_fractions", "rest_fractions_table"]
 
 
 def _cache_dir() -> Path:
@@ -78,41 +78,67 @@ def machine_info() -> dict:
     }
 
 
-def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True, log=print) -> dict:
-    """Measure and return the figures (particle-steps per second, taps per hour)."""
+def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True, log=print,
+              threads=(1,)) -> dict:
+    """Measure and return the figures (particle-steps per second, taps per hour).
+
+    ``threads``: the core's OpenMP thread counts. With several, each timed run at rest and
+    during a tap is made at every count in turn (interleaved on the same bed, so that the
+    machine's load changes hit all counts alike); the result has the medians per count and their
+    ratios to the first count's. The headline rates and the tap cycles are those of the first count.
+    """
+    threads = [check_threads(t) for t in threads] or [1]
     scene = Scene()
     pos = settled_bed(scene, log=log)
     n = len(pos)
-    sim = Simulation(scene, pos)
+    sim = Simulation(scene, pos, threads=threads[0])
     sim.step(3000)  # warm-up: contacts reload and the bed comes back to rest
-    rest = []
+    rest = {t: [] for t in threads}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        sim.step(rest_steps)
-        rest.append(n * rest_steps / (time.perf_counter() - t0))
-    log(f"at rest: median {statistics.median(rest):.3e} particle-steps/s over {repeats} runs")
+        for t in threads:
+            sim._set_threads(t)
+            t0 = time.perf_counter()
+            sim.step(rest_steps)
+            rest[t].append(n * rest_steps / (time.perf_counter() - t0))
+    for t in threads:
+        log(f"at rest, {t} thread(s): median {statistics.median(rest[t]):.3e} particle-steps/s over {repeats} runs")
 
     tap_steps = int(round(scene.tap_duration / sim.dt))
-    tap = []
+    tap = {t: [] for t in threads}
     for _ in range(repeats):
-        sim.start_tap("vertical")
-        t0 = time.perf_counter()
-        sim.step(tap_steps)
-        tap.append(n * tap_steps / (time.perf_counter() - t0))
-        sim.step(int(0.1 / sim.dt))  # untimed: let the bed fall back
-    log(f"during a tap: median {statistics.median(tap):.3e} particle-steps/s over {repeats} runs")
+        for t in threads:
+            sim._set_threads(t)
+            sim.start_tap("vertical")
+            t0 = time.perf_counter()
+            sim.step(tap_steps)
+            tap[t].append(n * tap_steps / (time.perf_counter() - t0))
+            sim.step(int(0.1 / sim.dt))  # untimed: let the bed fall back
+    for t in threads:
+        log(f"during a tap, {t} thread(s): median {statistics.median(tap[t]):.3e} particle-steps/s over "
+            f"{repeats} runs")
+    sim._set_threads(threads[0])
 
     cycle_steps = int(np.ceil((scene.tap_duration + scene.relaxation_time) / sim.dt))
+    t1 = threads[0]
     result = {
         "particles": n,
         "dt": sim.dt,
         "repeats": repeats,
-        "rest_particle_steps_per_s": statistics.median(rest),
-        "rest_runs": rest,
-        "tap_particle_steps_per_s": statistics.median(tap),
-        "tap_runs": tap,
+        "threads": threads,
+        "rest_particle_steps_per_s": statistics.median(rest[t1]),
+        "rest_runs": rest[t1],
+        "tap_particle_steps_per_s": statistics.median(tap[t1]),
+        "tap_runs": tap[t1],
         "tap_cycle_steps": cycle_steps,
     }
+    if len(threads) > 1:
+        for kind, runs in (("rest", rest), ("tap", tap)):
+            result[f"{kind}_particle_steps_per_s_by_threads"] = {str(t): statistics.median(runs[t]) for t in threads}
+            result[f"{kind}_runs_by_threads"] = {str(t): runs[t] for t in threads}
+            result[f"{kind}_speedup_by_threads"] = {
+                str(t): statistics.median(runs[t]) / statistics.median(runs[t1]) for t in threads}
+            log(f"{kind}: " + ", ".join(f"{t} threads / {t1} = {result[f'{kind}_speedup_by_threads'][str(t)]:.2f}"
+                                       for t in threads[1:]))
     if full_cycle:
         sim.step(int(0.3 / sim.dt))
         sim.start_tap("vertical")
@@ -130,7 +156,7 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
         for key, what, policy in (("rest", "the next tap relaxed until rest", RelaxPolicy(mode="rest")),
                                   ("bulk_rest", "the same tap relaxed until the bulk is at rest (rest_region = 0.8)",
                                    RelaxPolicy(mode="rest", rest_region=0.8))):
-            sim = Simulation.restore(scene, arrays, meta)
+            sim = Simulation.restore(scene, arrays, meta, threads=t1)
             t0 = time.perf_counter()
             rec = sim.tap(relax=policy)
             seconds = time.perf_counter() - t0
@@ -147,6 +173,101 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
     result["machine"] = machine_info()
     sim.close()
     return result
+
+
+def rest_fractions(scene: Scene | None = None, arrays: dict | None = None, meta: dict | None = None, *,
+                   thresholds=(1e-3, 1e-2, 1e-1), interval: float = 0.01, threads: int = 1, log=print) -> dict:
+    """Which share of one tap cycle's particle-steps goes to spheres already at rest (issue 14's
+    "compute only what the scene requires").
+
+    From a settled bed restored from a checkpoint ``(arrays, meta)`` of ``scene`` (by default the
+    bench bed: the cached settled thesis bed after 3000 steps), one tap cycle of the scene is run
+    (its Gamma and direction, the fixed tpour) in chunks of ``interval`` seconds. Before the tap
+    and after each chunk, for each threshold c, a sphere of radius R and diameter d counts as at
+    rest when its speed is below c sqrt(|g| d) and its spin below c sqrt(|g| d) / R (full-step
+    velocities). Returned, per threshold (keys ``str(c)``):
+
+    - ``at_rest``: the fraction of spheres at rest at each sample time (``times``, from the tap's
+      start);
+    - ``slow``: the fraction whose speed alone is below the bound;
+    - ``at_rest_to_the_end``: the fraction at rest at that sample and at every later one of the
+      cycle (what a deactivation could have skipped from there on, at best);
+    - ``share``, ``share_to_the_end``: the same fractions weighted by the steps of the chunk that
+      ends at each sample: the share of the cycle's particle-steps spent on such spheres.
+    """
+    if scene is None:
+        scene = Scene()
+        sim = Simulation(scene, settled_bed(scene, log=log), threads=threads)
+        sim.step(3000)
+        arrays, meta = sim.checkpoint()
+        sim.close()
+    elif arrays is None or meta is None:
+        raise ValueError("rest_fractions: a scene needs its checkpoint (arrays, meta)")
+    sim = Simulation.restore(scene, arrays, meta, threads=threads)
+    chunk = max(1, int(round(interval / sim.dt)))
+    g = scene.g
+    rad = sim.radii
+    v_scale = np.sqrt(g * 2.0 * rad)
+    w_scale = v_scale / rad
+    keys = [str(c) for c in thresholds]
+
+    def sample():
+        speed = np.linalg.norm(sim.velocities, axis=1)
+        spin = np.linalg.norm(sim.angular_velocities, axis=1)
+        return ({k: (speed < c * v_scale) & (spin < c * w_scale) for k, c in zip(keys, thresholds)},
+                {k: float(np.mean(speed < c * v_scale)) for k, c in zip(keys, thresholds)})
+
+    times, weights, rest, slow = [], [], {k: [] for k in keys}, {k: [] for k in keys}
+    t0, steps0 = sim.time, sim.step_count
+
+    def record(w):
+        mask, sl = sample()
+        times.append(sim.time - t0)
+        weights.append(w)
+        for k in keys:
+            rest[k].append(mask[k])
+            slow[k].append(sl[k])
+
+    record(0)
+    sim.begin_tap(relax=RelaxPolicy())
+    done = False
+    while not done:
+        before = sim.step_count
+        done = sim.advance(chunk)
+        record(sim.step_count - before)
+    rec = sim.finish()
+    dt, steps = sim.dt, sim.step_count - steps0
+    sim.close()
+    w = np.asarray(weights, dtype=float)
+    out = {"particles": int(len(rad)), "dt": dt, "interval": chunk * dt, "steps": steps,
+           "gamma": scene.gamma, "relax_time": rec.relax_time, "thresholds": list(thresholds),
+           "times": times, "at_rest": {}, "slow": {}, "at_rest_to_the_end": {}, "share": {}, "share_to_the_end": {}}
+    for k in keys:
+        m = np.asarray(rest[k])                              # (samples, spheres)
+        to_end = np.flip(np.logical_and.accumulate(np.flip(m, axis=0), axis=0), axis=0)
+        frac, frac_end = m.mean(axis=1), to_end.mean(axis=1)
+        out["at_rest"][k] = frac.tolist()
+        out["slow"][k] = slow[k]
+        out["at_rest_to_the_end"][k] = frac_end.tolist()
+        out["share"][k] = float((frac * w).sum() / w.sum())
+        out["share_to_the_end"][k] = float((frac_end * w).sum() / w.sum())
+        log(f"c = {k}: {out['share'][k]:.3f} of the cycle's particle-steps on spheres at rest, "
+            f"{out['share_to_the_end'][k]:.3f} on spheres at rest until the cycle's end")
+    return out
+
+
+def rest_fractions_table(result: dict, every: int = 5) -> str:
+    """A markdown table of :func:`rest_fractions`: every ``every``-th sample, and the shares."""
+    keys = [str(c) for c in result["thresholds"]]
+    head = "| t [s] | " + " | ".join(f"at rest, c = {k} (to the end)" for k in keys) + " |"
+    lines = [head, "| --- |" + " --- |" * len(keys)]
+    n = len(result["times"])
+    for i in sorted(set(range(0, n, every)) | {n - 1}):
+        lines.append(f"| {result['times'][i]:.3f} | " + " | ".join(
+            f"{result['at_rest'][k][i]:.3f} ({result['at_rest_to_the_end'][k][i]:.3f})" for k in keys) + " |")
+    lines.append("| share of the particle-steps | " + " | ".join(
+        f"{result['share'][k]:.3f} ({result['share_to_the_end'][k]:.3f})" for k in keys) + " |")
+    return "\n".join(lines)
 
 
 LAMMPS_INPUT = """# the settled tapdem bench bed in LAMMPS (written by tapdem bench --compare-lammps)
@@ -281,6 +402,7 @@ def run_scaling(sizes=(1000, 10000, 100000, 1000000), steps: int = 20, log=print
 def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
     """Append one dated record of a benchmark run to docs/performance.md."""
     m = result["machine"]
+    threads = result.get("threads", [1])
     lines = [
         "",
         f"### {m['date']} — tapdem {m['tapdem']} (commit {m['commit']})",
@@ -288,14 +410,22 @@ def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
         f"- machine: {m['cpu']}, {m['cores']} cores; {m['platform']}; Python {m['python']}",
         f"- command: `{command}`",
         f"- bed: {result['particles']} spheres settled, dt = {result['dt']:.4e} s, median of {result['repeats']} runs",
+        f"- threads: {', '.join(map(str, threads))} (the tap cycles: {threads[0]})",
         "",
         "| quantity | median | runs |",
         "| --- | --- | --- |",
-        f"| particle-steps/s at rest | {result['rest_particle_steps_per_s']:.3e} | "
-        + ", ".join(f"{x:.3e}" for x in result["rest_runs"]) + " |",
-        f"| particle-steps/s during a tap | {result['tap_particle_steps_per_s']:.3e} | "
-        + ", ".join(f"{x:.3e}" for x in result["tap_runs"]) + " |",
     ]
+    for kind, what in (("rest", "at rest"), ("tap", "during a tap")):
+        if len(threads) == 1:
+            lines.append(f"| particle-steps/s {what} | {result[f'{kind}_particle_steps_per_s']:.3e} | "
+                         + ", ".join(f"{x:.3e}" for x in result[f"{kind}_runs"]) + " |")
+            continue
+        for t in threads:
+            ratio = "" if t == threads[0] else (
+                f" ({t} / {threads[0]} threads = {result[f'{kind}_speedup_by_threads'][str(t)]:.2f})")
+            lines.append(f"| particle-steps/s {what}, {t} thread(s) | "
+                         f"{result[f'{kind}_particle_steps_per_s_by_threads'][str(t)]:.3e}{ratio} | "
+                         + ", ".join(f"{x:.3e}" for x in result[f"{kind}_runs_by_threads"][str(t)]) + " |")
     if result.get("lammps_rest_particle_steps_per_s"):
         for kind in ("rest", "tap"):
             lines.append(
@@ -330,12 +460,35 @@ def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
 
 
 def main(args) -> int:
+    if getattr(args, "rest_fractions", False):
+        log = (lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print
+        threads = (getattr(args, "threads", None) or [1])[0]
+        if args.from_run:
+            from .runfile import open_run
+
+            with open_run(args.from_run) as r:
+                ck = r.checkpoint()
+                scene = r.scene
+            if ck is None:
+                print(f"tapdem bench: {args.from_run}: the run file has no checkpoint", file=sys.stderr)
+                return 2
+            _, arrays, meta = ck
+            res = rest_fractions(scene, arrays, meta["simulation"], threads=threads, log=log)
+        else:
+            res = rest_fractions(threads=threads, log=log)
+        res["machine"] = machine_info()
+        if args.json:
+            print(json.dumps(res))
+        else:
+            print(rest_fractions_table(res))
+        return 0
     if getattr(args, "scaling", False):
         rows = run_scaling(log=(lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print)
         if args.json:
             print(json.dumps({"scaling": rows, "machine": machine_info()}))
         return 0
     result = run_bench(repeats=args.repeats, full_cycle=not args.no_cycle,
+                       threads=getattr(args, "threads", None) or [1],
                        log=(lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print)
     if getattr(args, "compare_lammps", False):
         try:

@@ -10,8 +10,9 @@ import pytest
 
 import tapdem
 from tapdem.analysis import fits
-from tapdem.analysis.data import ensemble_case, relaxation_curve, synthetic_run
-from tapdem.analysis.fits import LAWS, fit_ensemble_case, fit_relaxation, fit_run
+from tapdem.analysis.data import ensemble_case, relaxation_curve
+from tapdem.analysis.fits import LAWS, fit_ensemble_case, fit_relaxation
+from tapdem.rundata import fit_run, synthetic_run
 from tapdem.errors import InputError
 
 TAPS = np.arange(0, 601.0)

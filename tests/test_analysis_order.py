@@ -14,9 +14,10 @@ from scipy.special import sph_harm_y
 from scipy.spatial.transform import Rotation
 
 import tapdem
-from tapdem.analysis.data import fcc_bed, random_packing, synthetic_run
+from tapdem.analysis.data import fcc_bed, random_packing
 from tapdem.analysis.lattices import lattice, touching_radius
-from tapdem.analysis.order import STRUCTURES, BondOrder, order_per_tap, periodic_axes, reference_values
+from tapdem.analysis.order import STRUCTURES, BondOrder, periodic_axes, reference_values
+from tapdem.rundata import order_per_tap, synthetic_run
 from tapdem.errors import InputError, StateError
 
 #: q4, q6 and normalised w6 of the perfect lattices (Steinhardt, Nelson & Ronchetti 1983; BCC with

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import tapdem
-from tapdem.analysis.data import synthetic_run
-from tapdem.analysis.plateaus import find_plateaus, find_run_plateaus, noise_level
+from tapdem.analysis.plateaus import find_plateaus, noise_level
+from tapdem.rundata import find_run_plateaus, synthetic_run
 from tapdem.errors import InputError
 
 T = np.arange(0, 500)

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 import tapdem
-from tapdem.analysis.data import fcc_bed, synthetic_run
+from tapdem.analysis.data import fcc_bed
+from tapdem.rundata import synthetic_run
 from tapdem.errors import InputError
 from tapdem.export import export_run, read_pvd
 from tapdem.runfile import open_run

@@ -11,10 +11,9 @@ import pytest
 
 import tapdem
 from tapdem import figures
-from tapdem.analysis.data import ensemble_case, fcc_bed, relaxation_curve, synthetic_run
-from tapdem.analysis.fits import fit_run
-from tapdem.analysis.order import BondOrder, order_per_tap
-from tapdem.analysis.plateaus import find_run_plateaus
+from tapdem.analysis.data import ensemble_case, fcc_bed, relaxation_curve
+from tapdem.analysis.order import BondOrder
+from tapdem.rundata import find_run_plateaus, fit_run, order_per_tap, synthetic_run
 from tapdem.errors import InputError
 from tapdem.runfile import open_run
 

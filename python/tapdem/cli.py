@@ -184,7 +184,7 @@ def main(argv=None) -> int:
                 print(name)
             return 0
         if args.command == "plateaus":
-            from .analysis.plateaus import find_run_plateaus
+            from .rundata import find_run_plateaus
 
             res = find_run_plateaus(args.file)
             print(_json(res.to_dict()) if args.json else res.summary())
@@ -259,7 +259,8 @@ def _fit(args) -> int:
 
     import tapdem
 
-    from .analysis.fits import fit_ensemble_case, fit_run
+    from .analysis.fits import fit_ensemble_case
+    from .rundata import fit_run
     from .errors import InputError
 
     laws = args.laws.split(",") if args.laws else None
@@ -280,7 +281,7 @@ def _fit(args) -> int:
 
 
 def _order(args) -> int:
-    from .analysis.order import order_per_tap
+    from .rundata import order_per_tap
 
     s = order_per_tap(args.file, taps=args.taps)
     if args.json:

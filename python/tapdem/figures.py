@@ -46,9 +46,9 @@ STRUCTURE_COLOURS = ("#bbbbbb", "#2ca02c", "#d62728", "#1f77b4")
 
 
 def _run(run):
-    from .runfile import open_run
+    from .rundata import as_run
 
-    return open_run(run) if isinstance(run, (str, os.PathLike)) else run
+    return as_run(run)
 
 
 def _runs(runs) -> list:
@@ -539,8 +539,9 @@ def plot_plateaus(analysis, ax=None):
 
 def plot_order(series, ax=None):
     """Ordered fraction (all, FCC, HCP; near the floor, near the walls) per snapshot tap, from
-    :func:`tapdem.analysis.order.order_per_tap` (or a run, analysed here)."""
-    from .analysis.order import OrderSeries, order_per_tap
+    :func:`tapdem.rundata.order_per_tap` (or a run, analysed here)."""
+    from .analysis.order import OrderSeries
+    from .rundata import order_per_tap
 
     s = series if isinstance(series, OrderSeries) else order_per_tap(series)
     ax = _axes(ax)
@@ -614,9 +615,7 @@ def write_figures(path, out_dir=None, formats=("png",), skipped: list | None = N
     as ``<stem>_<kind>.<format>``; returns the paths. A directory is taken as an ensemble
     (:func:`write_ensemble_figures`). Figures the file has no data for (no snapshots, no MSD, too
     few taps) are left out and, if ``skipped`` is a list, named in it with the reason."""
-    from .analysis.fits import fit_run
-    from .analysis.order import order_per_tap
-    from .analysis.plateaus import find_run_plateaus
+    from .rundata import find_run_plateaus, fit_run, order_per_tap
 
     formats = _check_formats(formats)
     if os.path.isdir(os.fspath(path)):

@@ -3,13 +3,16 @@ and bulk movement (thesis Sec. 2.5, 2.6 and Eq. 3.1), relaxation-law fits (Sec. 
 structure (Steinhardt bond order, freud), plateaus and densification jumps (Sec. 3.2), and crystal
 lattices for tests.
 
-Nothing here imports the Fortran core, so everything works on synthetic data (docs/analysis.md).
+Everything here is a function of arrays: nothing imports the Fortran core, the run files, the
+simulation or the figures, so everything works on synthetic data (docs/analysis.md). Run files are
+read by :mod:`tapdem.rundata`, which hands their arrays to these functions; :mod:`tapdem.figures`
+draws the results.
 """
 
 from . import fits, lattices, msd, order, packing, plateaus
-from .fits import LAWS, LawFit, RelaxationFit, fit_ensemble_case, fit_relaxation, fit_run
-from .order import STRUCTURES, BondOrder, OrderSeries, order_per_tap, reference_values
-from .plateaus import Jump, Plateau, PlateauAnalysis, find_plateaus, find_run_plateaus
+from .fits import LAWS, LawFit, RelaxationFit, fit_ensemble_case, fit_relaxation
+from .order import STRUCTURES, BondOrder, OrderSeries, order_series, reference_values
+from .plateaus import Jump, Plateau, PlateauAnalysis, find_plateaus
 from .lattices import lattice, packing_fraction, touching_radius
 from .msd import (
     MSDResult,
@@ -35,9 +38,9 @@ from .packing import (
 
 __all__ = [
     "fits", "lattices", "msd", "order", "packing", "plateaus",
-    "LAWS", "LawFit", "RelaxationFit", "fit_ensemble_case", "fit_relaxation", "fit_run",
-    "STRUCTURES", "BondOrder", "OrderSeries", "order_per_tap", "reference_values",
-    "Jump", "Plateau", "PlateauAnalysis", "find_plateaus", "find_run_plateaus",
+    "LAWS", "LawFit", "RelaxationFit", "fit_ensemble_case", "fit_relaxation",
+    "STRUCTURES", "BondOrder", "OrderSeries", "order_series", "reference_values",
+    "Jump", "Plateau", "PlateauAnalysis", "find_plateaus",
     "lattice", "packing_fraction", "touching_radius",
     "MSDResult", "ThesisMSD", "bulk_movement", "bulk_movement_per_tap", "mean_squared_displacement",
     "per_tap", "thesis_msd", "thesis_msd_total", "unwrap",

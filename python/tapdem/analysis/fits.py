@@ -54,7 +54,6 @@ __all__ = [
     "DOUBLE_EXPONENTIAL",
     "POWER",
     "fit_relaxation",
-    "fit_run",
     "fit_ensemble_case",
     "ensemble_sigma",
 ]
@@ -298,12 +297,6 @@ class RelaxationFit:
                 "indistinguishable": list(self.indistinguishable), "n_taps": int(self.taps.size),
                 "weighted": self.sigma is not None, "fits": {k: f.to_dict() for k, f in self.fits.items()}}
 
-    def plot(self, ax=None, laws=None):
-        """The data and every converged law over it (see :func:`tapdem.figures.plot_fits`)."""
-        from ..figures import plot_fits
-
-        return plot_fits(self, ax=ax, laws=laws)
-
 
 def _pm(value: float, err: float) -> str:
     if not math.isfinite(err) or err <= 0:
@@ -481,31 +474,6 @@ def fit_relaxation(taps, nu, sigma=None, laws=None, *, criterion: str = "aic", a
         raise InputError(f"taps: need at least {k_max + 2} points to fit {k_max} parameters, got {t.size}")
     fits = {x: _fit_one(LAWS[x], t, y, s, absolute_sigma) for x in names}
     return RelaxationFit(t, y, s, fits, criterion, label)
-
-
-def _run_curve(run, start_tap: int = 0):
-    from ..runfile import open_run
-    import os
-
-    r = open_run(run) if isinstance(run, (str, os.PathLike)) else run
-    taps = np.asarray(r.series["tap"], dtype=float)
-    nu = np.asarray(r.series["solids_fraction"], dtype=float)
-    nu0 = float(r.provenance.get("pour_solids_fraction", math.nan))
-    if math.isfinite(nu0):
-        taps, nu = np.concatenate([[0.0], taps]), np.concatenate([[nu0], nu])
-    keep = (taps >= start_tap) & np.isfinite(nu)
-    return r, taps[keep] - start_tap, nu[keep]
-
-
-def fit_run(run, laws=None, start_tap: int = 0, **kwargs) -> RelaxationFit:
-    """Fit one run file (path or :class:`tapdem.runfile.RunFile`): nu of the poured bed (tap 0) and
-    after every tap.  ``start_tap`` > 0 fits only the taps from there on, counted from it (for a
-    run whose Gamma changed at that tap)."""
-    if isinstance(start_tap, bool) or not isinstance(start_tap, (int, np.integer)) or start_tap < 0:
-        raise InputError(f"start_tap must be an integer >= 0, got {start_tap!r}")
-    r, t, nu = _run_curve(run, start_tap)
-    label = f"{getattr(r, 'path', 'run')}: seed {r.seed}" + (f", taps from {start_tap}" if start_tap else "")
-    return fit_relaxation(t, nu, laws=laws, label=label, **kwargs)
 
 
 def ensemble_sigma(case, obs: str = "solids_fraction", weights: str = "sem"):

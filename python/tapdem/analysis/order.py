@@ -29,14 +29,13 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import InputError, StateError
 
-__all__ = ["STRUCTURES", "BondOrder", "OrderSeries", "order_per_tap", "reference_values", "periodic_axes"]
+__all__ = ["STRUCTURES", "BondOrder", "OrderSeries", "order_series", "reference_values", "periodic_axes"]
 
 #: structure codes: ``BondOrder.structure == STRUCTURES.index(name)``
 STRUCTURES = ("disordered", "fcc", "hcp", "bcc")
@@ -216,12 +215,6 @@ class BondOrder:
             frac = np.where(n > 0, k / np.maximum(n, 1), np.nan)
         return 0.5 * (edges[1:] + edges[:-1]), frac, n
 
-    def plot(self, ax=None):
-        """The (q4_avg, q6_avg) map of every sphere coloured by structure, with the references."""
-        from ..figures import plot_bond_order_map
-
-        return plot_bond_order_map(self, ax=ax)
-
 
 def distance_from(positions, box, axis: str) -> np.ndarray:
     """Height above the floor (``"height"``: y) or distance from the nearest lateral wall
@@ -347,37 +340,39 @@ class OrderSeries:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
-def order_per_tap(run, taps=None, region: float = 0.8, near_diameters: float = 2.0, **order_options) -> OrderSeries:
-    """Bond-order analysis of the snapshots of a run file (path or RunFile).
+def order_series(snapshots, box, periodic, region: float = 0.8, near_diameters: float = 2.0,
+                 **order_options) -> OrderSeries:
+    """Bond-order analysis of a sequence of snapshots of one bed.
 
     Parameters
     ----------
-    taps : sequence of int, optional
-        Snapshot taps to analyse (default: every snapshot).
+    snapshots : iterable of (tap, positions, radii)
+        The tap number, the (N, 3) sphere centres (m) and the (N,) radii (m) of each snapshot.
+    box : (3,) array
+        Box edges (m), as :attr:`tapdem.Scene.box`.
+    periodic : (3,) bool
+        Periodic axes (:func:`periodic_axes`); with periodic lateral walls no wall layer exists.
     region : float
         Fraction of the fill height (max(y + R)) whose spheres are counted (0 < region <= 1).
     near_diameters : float
         Width of the floor and wall layers, in mean diameters.
     **order_options
         Passed to :class:`BondOrder` (cutoff, solid_threshold, min_solid_bonds).
-    """
-    from ..runfile import open_run
 
+    A run file's snapshots are analysed by :func:`tapdem.rundata.order_per_tap`.
+    """
     if not 0 < region <= 1:
         raise InputError(f"region must be in (0, 1], got {region!r}")
     if not near_diameters > 0:
         raise InputError(f"near_diameters must be > 0, got {near_diameters!r}")
-    r = open_run(run) if isinstance(run, (str, os.PathLike)) else run
-    scene = r.scene
-    per = periodic_axes(scene.lateral_walls)
-    chosen = r.snapshot_taps if taps is None else np.asarray(taps, dtype=int).reshape(-1)
+    per = tuple(bool(p) for p in periodic)
     bo = BondOrder(**order_options)
     rows = []
     near = math.nan
-    for tap in chosen:
-        snap = r.snapshot(int(tap))
-        pos, rad = snap["positions"], snap["radii"]
-        bo.compute(pos, rad, scene.box, per)
+    for tap, pos, rad in snapshots:
+        pos = np.asarray(pos, dtype=float)
+        rad = np.asarray(rad, dtype=float)
+        bo.compute(pos, rad, box, per)
         near = near_diameters * 2.0 * float(np.mean(rad))
         top = float(np.max(pos[:, 1] + rad))
         in_region = pos[:, 1] < region * top
@@ -385,7 +380,7 @@ def order_per_tap(run, taps=None, region: float = 0.8, near_diameters: float = 2
         if per[0]:
             wall = np.zeros_like(in_region)
         else:
-            wall = in_region & (distance_from(pos, scene.box, "wall") < near) & ~floor
+            wall = in_region & (distance_from(pos, box, "wall") < near) & ~floor
         interior = in_region & ~floor & ~wall
         sizes = [np.sum((bo.cluster == c) & in_region) for c in range(bo.cluster_sizes.size)]
         n_region = max(int(in_region.sum()), 1)

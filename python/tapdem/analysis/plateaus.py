@@ -34,7 +34,7 @@ from scipy.ndimage import median_filter
 
 from ..errors import InputError
 
-__all__ = ["Plateau", "Jump", "PlateauAnalysis", "find_plateaus", "find_run_plateaus", "noise_level"]
+__all__ = ["Plateau", "Jump", "PlateauAnalysis", "find_plateaus", "noise_level"]
 
 
 @dataclass(frozen=True)
@@ -93,11 +93,6 @@ class PlateauAnalysis:
                              for p in self.plateaus],
                 "jumps": [dict(start=j.start, end=j.end, rise=j.rise, before=j.before, after=j.after)
                           for j in self.jumps]}
-
-    def plot(self, ax=None):
-        from ..figures import plot_plateaus
-
-        return plot_plateaus(self, ax=ax)
 
 
 def noise_level(nu) -> float:
@@ -237,12 +232,3 @@ def find_plateaus(taps, nu, *, min_length: int = 20, min_band: float = 0.004, n_
             else:
                 start += 1
     return PlateauAnalysis(t, y, sigma, band, thr, tuple(plateaus), tuple(jumps), params)
-
-
-def find_run_plateaus(run, **kwargs) -> PlateauAnalysis:
-    """:func:`find_plateaus` on a run file: nu of the poured bed (tap 0) and after every tap."""
-    from .fits import _run_curve
-
-    _, t, nu = _run_curve(run)
-    return find_plateaus(t, nu, **kwargs)
-

@@ -3,11 +3,44 @@ project('tapdem', 'c', 'fortran',
   meson_version: '>=1.4.0',
   default_options: ['warning_level=1', 'buildtype=release', 'b_lto=true'])
 
-# -march: x86-64-v3 (AVX2 + FMA) by default from pyproject.toml; it is dropped on other CPUs.
+# -march (docs/performance.md, "Build choices"). 'auto', the default: on x86-64, x86-64-v3 (AVX2 +
+# FMA) when a program built with it runs on the build machine, else the baseline x86-64; on any
+# other CPU (aarch64, ...) the compiler's default. 'none' or '': the compiler's default. Any other
+# value is passed as -march=VALUE (an x86-64* value is dropped off x86-64). The value chosen is
+# recorded as _buildinfo.MARCH, and the stored reference runs name the one they hold for.
 march = get_option('march')
-if march != '' and (host_machine.cpu_family() == 'x86_64' or not march.startswith('x86-64'))
+if march == 'auto'
+  march = ''
+  if host_machine.cpu_family() == 'x86_64'
+    march = 'x86-64'
+    v3_probe = '''
+#include <stdio.h>
+int main(void) {
+  volatile double a = 1.5, b = 2.0, c = 0.25;
+  __builtin_cpu_init();
+  if (!(__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && __builtin_cpu_supports("bmi2")))
+    return 1;
+  printf("%g", __builtin_fma(a, b, c));
+  return 0;
+}
+'''
+    if meson.can_run_host_binaries() and meson.get_compiler('fortran').has_argument('-march=x86-64-v3')
+      v3_run = meson.get_compiler('c').run(v3_probe, args: ['-march=x86-64-v3'],
+                                           name: 'x86-64-v3 (AVX2, FMA, BMI2) code runs on the build machine')
+      if v3_run.compiled() and v3_run.returncode() == 0 and v3_run.stdout().strip() == '3.25'
+        march = 'x86-64-v3'
+      endif
+    endif
+  endif
+elif march == 'none'
+  march = ''
+elif march.startswith('x86-64') and host_machine.cpu_family() != 'x86_64'
+  march = ''
+endif
+if march != ''
   add_project_arguments('-march=' + march, language: ['c', 'fortran'])
 endif
+message('-march: ' + (march == '' ? 'the compiler default' : march))
 
 # The core is linked into a shared object (the f2py extension): let the compiler inline calls
 # between its modules (contact kernels, minimum image) instead of assuming they may be interposed.
@@ -21,7 +54,7 @@ add_project_arguments('-fno-trapping-math', language: 'fortran')
 py = import('python').find_installation(pure: false)
 py_dep = py.dependency()
 
-# numpy and f2py headers of *this* interpreter, as relative paths (TOOLCHAIN.md pitfall 10)
+# numpy and f2py headers of *this* interpreter, as relative paths (docs/architecture.md, "Build and f2py facts" 7)
 incdir_numpy = run_command(py,
   ['-c', 'import os, numpy; print(os.path.relpath(numpy.get_include()))'], check: true).stdout().strip()
 incdir_f2py = run_command(py,

@@ -18,6 +18,8 @@ from tapdem.analysis.data import fcc_bed, random_packing
 from tapdem.analysis.lattices import lattice, touching_radius
 from tapdem.analysis.order import STRUCTURES, BondOrder, periodic_axes, reference_values
 from tapdem.rundata import order_per_tap, synthetic_run
+
+from conftest import small_scene
 from tapdem.errors import InputError, StateError
 
 #: q4, q6 and normalised w6 of the perfect lattices (Steinhardt, Nelson & Ronchetti 1983; BCC with
@@ -116,7 +118,7 @@ def test_classification_survives_disorder(kind, jitter):
 def test_a_poured_bed_is_disordered():
     """A real random packing (the seeded DEM pour of 144 spheres, nu about 0.59, some 8 neighbours
     each) is not mistaken for a crystal."""
-    scene = tapdem.Scene().replace(n_particles=144, box=(0.12, 0.4, 0.12), settle_time=1.5)
+    scene = small_scene()
     sim = tapdem.Simulation(scene)
     sim.pour(seed=4)
     pos, radii = sim.positions, sim.radii

@@ -21,6 +21,8 @@ from tapdem.ensemble import write_statistics
 from tapdem.experiment import Run, RunOptions, gamma_ramp
 from tapdem.runfile import open_run
 
+from conftest import CLI_ENV as ENV, run_cli as cli, tapdem_cmd
+
 #: 64 spheres in a 4 d x 4 d periodic box, short relaxations: about 0.15 s a tap, 1 s a pour
 SCENE = tapdem.Scene().replace(n_particles=64, box=(0.08, 0.3, 0.08), msd=True, settle_time=1.0,
                                relaxation_time=0.1, seed=11)
@@ -30,24 +32,6 @@ N_TAPS = 9
 REALIZATIONS = 4
 CASE = "periodic_vertical_ramp2-3-1x3"
 VOLATILE = {"wall_seconds"}
-
-
-def tapdem_cmd(*args) -> list[str]:
-    return [sys.executable, "-c", "import sys, tapdem.cli; sys.exit(tapdem.cli.main())", *map(str, args)]
-
-
-ENV = dict(os.environ, OMP_NUM_THREADS="1")
-
-
-def cli(*args, timeout=120) -> subprocess.CompletedProcess:
-    return subprocess.run(tapdem_cmd(*args), capture_output=True, text=True, timeout=timeout, env=ENV)
-
-
-@pytest.fixture(scope="module")
-def scene_file(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("scene") / "small.in"
-    SCENE.to_namelist(path)
-    return path
 
 
 @pytest.fixture(scope="module")

@@ -12,6 +12,8 @@ import pytest
 import tapdem
 from tapdem.analysis.data import fcc_bed
 from tapdem.rundata import synthetic_run
+
+from conftest import small_scene
 from tapdem.errors import InputError
 from tapdem.export import export_run, read_pvd
 from tapdem.runfile import open_run
@@ -87,8 +89,7 @@ def test_unwrapped_export_and_chosen_taps(drifting_run, tmp_path):
 @pytest.fixture(scope="module")
 def real_run(tmp_path_factory):
     """A simulated run: 144 spheres, periodic walls, pour and 3 taps, a snapshot after every tap."""
-    scene = tapdem.Scene().replace(n_particles=144, box=(0.12, 0.4, 0.12), msd=True, settle_time=1.5,
-                                   relaxation_time=0.15, seed=2)
+    scene = small_scene(msd=True, relaxation_time=0.15, seed=2)
     path = tmp_path_factory.mktemp("real") / "real.h5"
     with tapdem.Run.create(scene, path, options=tapdem.RunOptions(snapshot_every=1)) as run:
         run.run(3)

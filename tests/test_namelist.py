@@ -1,23 +1,22 @@
 """The legacy namelist reader: the thesis Appendix B file read value for value, the legacy format
 variants it accepts, and clear errors (line and parameter named) for bad input.
 
-The Appendix B file lives outside the repository, in ``shared/inputs/`` next to it (CI clones the
-repository with ``shared/`` as a sibling); the tests that need it are skipped when it is absent.
+The Appendix B file is ``inputs/thesis_appendix_b_gamma2.75.in``, transcribed line by line from the
+thesis, title lines and comments included.
 """
 
 from __future__ import annotations
 
 import math
 import re
-from pathlib import Path
 
 import pytest
 
 import tapdem
 from tapdem import _backend
 
-REPO = Path(__file__).resolve().parents[1]
-APPENDIX_B = REPO.parent / "shared" / "inputs" / "thesis_appendix_b_gamma2.75.in"
+from conftest import APPENDIX_B
+
 
 #: a record of the Appendix B kind: "&var name = value /comment", or "&var name(k) = value /comment"
 RECORD = re.compile(r"^\s*&var\s+(\w+)\s*(?:\(\s*(\d+)\s*\))?\s*=\s*([^/]*?)\s*/", re.IGNORECASE)
@@ -34,7 +33,7 @@ def _literal(text: str):
 @pytest.fixture(scope="module")
 def appendix_text() -> str:
     if not APPENDIX_B.is_file():
-        pytest.skip(f"thesis Appendix B input not found at {APPENDIX_B} (shared/ must be a sibling of the repo)")
+        pytest.skip(f"thesis Appendix B input not found at {APPENDIX_B}")
     return APPENDIX_B.read_text()
 
 
@@ -312,7 +311,7 @@ def test_too_small_ntcol_suggests_the_minimum_that_works(appendix_text):
     assert tapdem.Scene.from_namelist_text(replaced(appendix_text, "ntcol", f"&var ntcol = {pmin} /")[0])
     with pytest.raises(tapdem.InputError, match="too small to be stable"):
         tapdem.Scene.from_namelist_text(replaced(appendix_text, "ntcol", f"&var ntcol = {pmin - 1} /")[0])
-    # PHYSICS 3.3: the stiffest mode is the wall tangential one, omega*dt = pi*e*sqrt(3.5*ratk*k1b/(2*k1))/p
+    # docs/model.md §6: the stiffest mode is the wall tangential one, omega*dt = pi*e*sqrt(3.5*ratk*k1b/(2*k1))/p
     wdt40 = math.pi * 0.899999976 * math.sqrt(3.5 * 0.8 * 2.8e6 / (2 * 2.8e5)) / 40
     assert pmin == math.ceil(40 * wdt40 / (2 / math.sqrt(6)))
 

@@ -13,18 +13,16 @@ from tapdem import _backend
 from tapdem.analysis import bulk_packing
 from tapdem.simulation import RelaxPolicy
 
-SCENE = tapdem.Scene().replace(n_particles=144, box=(0.12, 0.4, 0.12), msd=True, settle_time=1.5,
-                               relaxation_time=0.2)
+from conftest import poured_bed, small_scene
+
+SCENE = small_scene(msd=True, relaxation_time=0.2)
 D = 0.02
 
 
 @pytest.fixture(scope="module")
 def poured():
     """A poured and settled 144-sphere bed: (pour record, checkpoint arrays, metadata)."""
-    sim = tapdem.Simulation(SCENE)
-    rec = sim.pour(seed=11)
-    arrays, meta = sim.checkpoint()
-    return rec, arrays, meta
+    return poured_bed(SCENE, 11)
 
 
 def restored(poured) -> tapdem.Simulation:
@@ -140,7 +138,7 @@ def test_relaxation_until_rest_stops_early_and_the_bed_is_really_at_rest(poured)
     policy = RelaxPolicy(mode="rest")
     rec = sim.tap(relax=policy, relax_time=1.0)
     assert rec.at_rest == 1 and rec.relax_time < 1.0
-    assert 0 < rec.rest_ke < policy.rest_ke            # never exactly zero (PHYSICS.md 1.1)
+    assert 0 < rec.rest_ke < policy.rest_ke            # never exactly zero (docs/model.md §2)
     assert rec.max_speed < policy.rest_speed * np.sqrt(9.81 * D)
     # "at rest" means the packing no longer changes: in 0.3 s more nu changes by < 1e-5 and 95 % of
     # the spheres move less than 1e-4 d. A few loose spheres on the floor keep rolling at ~1 mm/s

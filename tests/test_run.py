@@ -3,12 +3,10 @@ numerical faults that keep the last good checkpoint, and every bad-input path of
 
 from __future__ import annotations
 
-import os
 import random
 import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -19,20 +17,12 @@ import tapdem
 from tapdem.experiment import Run, RunOptions
 from tapdem.runfile import open_run
 
+from conftest import CLI_ENV, run_cli as cli, small_scene, tapdem_cmd
+
 #: 144 spheres in a 6 d x 6 d periodic box, short relaxations: a tap takes about a second
-SCENE = tapdem.Scene().replace(n_particles=144, box=(0.12, 0.4, 0.12), msd=True, settle_time=1.5,
-                               relaxation_time=0.15, seed=5)
+SCENE = small_scene(msd=True, relaxation_time=0.15, seed=5)
 N_TAPS = 20
 VOLATILE = {"wall_seconds"}  # compute time: the only series that differs between identical runs
-
-
-def tapdem_cmd(*args) -> list[str]:
-    return [sys.executable, "-c", "import sys, tapdem.cli; sys.exit(tapdem.cli.main())", *map(str, args)]
-
-
-def cli(*args, timeout=300) -> subprocess.CompletedProcess:
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    return subprocess.run(tapdem_cmd(*args), capture_output=True, text=True, timeout=timeout, env=env)
 
 
 def same_series(a: dict, b: dict, n: int) -> None:
@@ -41,13 +31,6 @@ def same_series(a: dict, b: dict, n: int) -> None:
         if name in VOLATILE:
             continue
         np.testing.assert_array_equal(a[name][:n], b[name][:n], err_msg=name)
-
-
-@pytest.fixture(scope="module")
-def scene_file(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("scene") / "small.in"
-    SCENE.to_namelist(path)
-    return path
 
 
 @pytest.fixture(scope="module")
@@ -134,10 +117,9 @@ def wait_for_taps(path: Path, n: int, proc: subprocess.Popen, timeout=120.0) -> 
 
 
 def start_run(scene_file, path) -> subprocess.Popen:
-    env = dict(os.environ, OMP_NUM_THREADS="1")
     return subprocess.Popen(tapdem_cmd("run", scene_file, "-o", path, "--taps", N_TAPS, "--snapshot-every", 5,
                                        "--no-progress"),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=CLI_ENV)
 
 
 def test_sigkill_at_a_random_moment_then_resume(reference, scene_file, tmp_path):

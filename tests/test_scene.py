@@ -1,22 +1,21 @@
 """tapdem.Scene: thesis defaults, the Fortran defaults agreeing with Python's, exact namelist round
-trips, keyword validation, and the derived time step and tap amplitudes (PHYSICS.md D6, D7, 5.1)."""
+trips, keyword validation, and the derived time step and tap amplitudes (docs/model.md §5, §6, §12)."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
 import re
-from pathlib import Path
 
 import pytest
 
 import tapdem
 from tapdem import Scene
 
-REPO = Path(__file__).resolve().parents[1]
-APPENDIX_B = REPO.parent / "shared" / "inputs" / "thesis_appendix_b_gamma2.75.in"
+from conftest import APPENDIX_B
 
-#: PHYSICS.md 5.1 (the thesis system) and Appendix B; Gamma = 3 and periodic walls
+
+#: the thesis system (docs/model.md §12) and Appendix B; Gamma = 3 and periodic walls
 THESIS = dict(
     n_particles=3456,
     radius=0.01,  # d = 0.02 m
@@ -222,7 +221,7 @@ def test_numpy_scalars_are_accepted():
 
 
 def eq_2_10(e, k1, p, density, radius):
-    """Thesis Eq. 2.10 (PHYSICS D6): dt = pi e sqrt(m/(2 k1)) / p."""
+    """Thesis Eq. 2.10 (D6, docs/model.md §6): dt = pi e sqrt(m/(2 k1)) / p."""
     m = density * 4.0 / 3.0 * math.pi * radius**3
     return math.pi * e * math.sqrt(m / (2.0 * k1)) / p
 
@@ -230,7 +229,7 @@ def eq_2_10(e, k1, p, density, radius):
 def test_dt_is_thesis_eq_2_10():
     scene = Scene()
     assert scene.dt == pytest.approx(eq_2_10(0.9, 2.8e5, 40, 1200.0, 0.01), rel=1e-13)
-    # PHYSICS D6: 6.697e-6 s for the thesis values (the thesis text's "about 6.3e-6" is not used)
+    # D6 (docs/model.md §6): 6.697e-6 s for the thesis values (the thesis text's "about 6.3e-6" is not used)
     assert scene.dt == pytest.approx(6.697e-6, abs=5e-10)
     for kw in (dict(restitution=0.5), dict(steps_per_collision=80), dict(normal_stiffness=1e6), dict(density=2500.0)):
         s = scene.replace(**kw)
@@ -256,7 +255,7 @@ def test_tap_amplitudes():
     w = 2.0 * math.pi * 15.0
     assert scene.tap_velocity_amplitude == pytest.approx(3.0 * 9.81 / w, rel=1e-15)
     assert scene.tap_amplitude == pytest.approx(3.0 * 9.81 / w**2, rel=1e-15)
-    # PHYSICS 5.1: Gamma = 3 gives 0.3123 m/s and 3.31 mm; Gamma = 2.75 gives 0.2862 m/s and 3.04 mm
+    # docs/model.md §5: Gamma = 3 gives 0.3123 m/s and 3.31 mm; Gamma = 2.75 gives 0.2862 m/s and 3.04 mm
     assert round(scene.tap_velocity_amplitude, 4) == 0.3123
     assert round(scene.tap_amplitude, 5) == 0.00331
     s275 = scene.replace(gamma=2.75)

@@ -14,9 +14,9 @@ import pytest
 
 import tapdem  # noqa: F401  (in an editable install, importing tapdem rebuilds tapdem-sim)
 
-REPO = Path(__file__).resolve().parents[1]
+from conftest import APPENDIX_B, REPO
+
 DEMO = REPO / "inputs" / "demo.in"
-APPENDIX_B = REPO.parent / "shared" / "inputs" / "thesis_appendix_b_gamma2.75.in"
 
 
 def _find_sim() -> Path | None:

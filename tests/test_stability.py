@@ -14,8 +14,10 @@ import pytest
 import tapdem
 from tapdem.simulation import RelaxPolicy
 
+from conftest import poured_bed, small_scene
+
 #: 144 spheres, a tall box so that even Gamma = 20 keeps the bed below ycell
-BASE = tapdem.Scene().replace(n_particles=144, box=(0.12, 1.0, 0.12), settle_time=1.5, relaxation_time=0.15)
+BASE = small_scene(box=(0.12, 1.0, 0.12), relaxation_time=0.15)
 
 
 def energy(s: dict) -> float:
@@ -24,10 +26,9 @@ def energy(s: dict) -> float:
 
 @pytest.fixture(scope="module")
 def poured():
-    sim = tapdem.Simulation(BASE)
-    rec = sim.pour(seed=4)
+    rec, arrays, meta = poured_bed(BASE, 4)
     assert rec.at_rest
-    return sim.checkpoint()
+    return arrays, meta
 
 
 def tap_and_check(sim: tapdem.Simulation, gamma: float | None = None, relax_time: float | None = None):

@@ -14,7 +14,7 @@ module tapdem_forces
   public :: compute_forces, wall_geometry
 
   !> Inner skin of the pair kernel's inner list, as a fraction of the search distance (0.25: for
-  !> the thesis's 0.4 d that is 0.1 d, LAMMPS's usual skin). docs/performance.md.
+  !> the thesis's 0.4 d that is 0.1 d, LAMMPS's usual skin). docs/performance-history.md, "The third step".
   real(dp), parameter :: INNER_SKIN_FRACTION = 0.25_dp
 
 contains

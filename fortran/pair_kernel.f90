@@ -1,8 +1,8 @@
-!> The pair loop over the Verlet table, written for speed (docs/performance.md, "The second speed
-!> step" onwards).
+!> The pair loop over the Verlet table, written for speed (docs/performance-history.md, "The second
+!> speed step" onwards).
 !>
-!> The same physics as tapdem_contact_law's normal_force and tangential_force (PHYSICS.md 1.2,
-!> 2.3), which remain the reference: `tapdem_forces` runs that scalar path when the reference
+!> The same physics as tapdem_contact_law's normal_force and tangential_force (docs/model.md
+!> §2 and §3.2), which remain the reference: `tapdem_forces` runs that scalar path when the reference
 !> kernel is selected, and tests/test_kernel.py checks the two against each other. What differs is
 !> only how the work is arranged:
 !>   - pass 1 measures the gaps and lists the contacts and the separations without a branch; it

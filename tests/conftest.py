@@ -1,5 +1,6 @@
-"""Helpers that several test files share: the thesis's Appendix B file, the small test bed, a poured bed's checkpoint, the
-``tapdem`` command run in a subprocess, and a scene file written from a test module's ``SCENE``.
+"""Helpers that several test files share: the thesis's Appendix B file, the small test bed, a
+poured bed's checkpoint, the ``tapdem`` command run in a subprocess, and a scene file written from
+a test module's ``SCENE``.
 
 Test modules import the functions (``from conftest import run_cli``: pytest puts ``tests/`` on
 ``sys.path``); ``scene_file`` is a fixture.

@@ -1,8 +1,8 @@
-"""Analytic checks of the contact kernels (PHYSICS.md sections 1-3).
+"""Analytic checks of the contact kernels (docs/model.md §2-3).
 
-Every expectation is derived from PHYSICS.md, not from tapdem's own output: binary collisions of
-the latching spring (3.2), sliding to rolling on the floor, energy conservation with e = 1 and
-mu = 0, and the closed-form Mindlin curves of Walton's tangential law (2.1).
+Every expectation is derived from docs/model.md, not from tapdem's own output: binary collisions of
+the latching spring (§2), sliding to rolling on the floor, energy conservation with e = 1 and
+mu = 0, and the closed-form Mindlin curves of Walton's tangential law (§3.1).
 """
 
 import math
@@ -43,7 +43,7 @@ def contact_window(force_norm):
 @pytest.mark.parametrize("gap_fraction", [0.13, 0.61])
 def test_head_on_restitution_equals_e(v0, gap_fraction):
     """Head-on pair collision: e_num = e within 2e-3, t_c = (pi/2)(1+e) sqrt(m*/k1) within 2 dt,
-    delta_max = v0 sqrt(m*/k1) within 1% (PHYSICS.md 3.2, p = 40)."""
+    delta_max = v0 sqrt(m*/k1) within 1% (docs/model.md §2, p = 40)."""
     scene = tapdem.Scene(**FREE)
     e, k1 = scene.restitution, scene.normal_stiffness
     mstar = scene.mass() / 2
@@ -84,7 +84,7 @@ def test_floor_impact_restitution_equals_wall_e(v0):
 
 
 def test_restitution_converges_with_steps_per_collision():
-    """The error of e shrinks as p grows (PHYSICS.md 3.2 table): p = 160 is within 2e-4."""
+    """The error of e shrinks as p grows (docs/model.md §2, "Accuracy of the integrated collision"): p = 160 is within 2e-4."""
     errors = []
     for p in (20, 160):
         scene = tapdem.Scene(**FREE, steps_per_collision=p)
@@ -220,7 +220,7 @@ def test_tangential_turning_point_scales_with_normal_force():
     s = _backend.tangential_path(ds, np.array([10.0, 10.0, 0.5]), mu, kt0, 1.0 / 3.0)
     # third increment under N = 0.5 N: |T| was above mu N and is clamped to it
     assert s[2, 0] == pytest.approx(mu * 0.5, rel=1e-12)
-    # a sideways slip is loaded with the initial stiffness k_t0 (PHYSICS.md 2.3 step 7)
+    # a sideways slip is loaded with the initial stiffness k_t0 (docs/model.md §3.2 step 7)
     ds2 = np.array([[1e-8, 0, 0], [0, 0, 1e-8]])
     s2 = _backend.tangential_path(ds2, np.array([10.0, 10.0]), mu, kt0, 1.0 / 3.0)
     assert s2[1, 2] == pytest.approx(kt0 * 1e-8, rel=1e-12)

@@ -178,7 +178,7 @@ def test_horizontal_tap_moves_solid_walls_with_the_floor():
 
 
 def test_f2py_surface_is_float64():
-    """TOOLCHAIN.md pitfall 1: every real of the f2py surface is a C double, not a float."""
+    """docs/architecture.md, "Build and f2py facts" 1: every real of the f2py surface is a C double, not a float."""
     doc = _core.tapdem_api.api_get_state.__doc__
     assert "array('d')" in doc and "array('f')" not in doc
     x = 0.123456789012345678

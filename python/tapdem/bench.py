@@ -65,10 +65,11 @@ def machine_info() -> dict:
         ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         commit = ""
-    from . import __version__
+    from . import __version__, _buildinfo
 
     return {
         "cpu": cpu,
+        "build": f"{_buildinfo.FORTRAN_COMPILER}, -march={_buildinfo.MARCH or '(compiler default)'}",
         "cores": os.cpu_count(),
         "python": platform.python_version(),
         "platform": platform.platform(),
@@ -278,14 +279,20 @@ def run_scaling(sizes=(1000, 10000, 100000, 1000000), steps: int = 20, log=print
     return out
 
 
+#: the section of docs/performance.md that holds the records, its last section
+RECORDS_HEADING = "## Records"
+
+
 def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
-    """Append one dated record of a benchmark run to docs/performance.md."""
+    """Append one dated record of a benchmark run to the "Records" section of docs/performance.md,
+    the page's last section (a file without that section gets it first, at its end)."""
     m = result["machine"]
     lines = [
         "",
         f"### {m['date']} — tapdem {m['tapdem']} (commit {m['commit']})",
         "",
         f"- machine: {m['cpu']}, {m['cores']} cores; {m['platform']}; Python {m['python']}",
+        *([f"- build: {m['build']}"] if m.get("build") else []),
         f"- command: `{command}`",
         f"- bed: {result['particles']} spheres settled, dt = {result['dt']:.4e} s, median of {result['repeats']} runs",
         "",
@@ -324,7 +331,10 @@ def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
     text = "\n".join(lines) + "\n"
     p = Path(path)
     if not p.exists():
-        p.write_text("# Performance\n\nRecords appended by `tapdem bench --write`.\n")
+        p.write_text(f"# Performance\n\n{RECORDS_HEADING}\n\nRecords appended by `tapdem bench --write`.\n")
+    headings = [line for line in p.read_text(encoding="utf-8").splitlines() if line.startswith("## ")]
+    if not headings or headings[-1].strip() != RECORDS_HEADING:
+        text = f"\n{RECORDS_HEADING}\n" + text
     with open(p, "a", encoding="utf-8") as fh:
         fh.write(text)
 

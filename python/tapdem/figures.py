@@ -377,7 +377,7 @@ def plot_msd(run, taps=None, ax=None):
     """The thesis MSD (Eq. 2.8) accumulated over the chosen taps (default: the last four, as in
     Fig. 5.3), per direction and total, four panels (thesis Figs. 4.3, 5.3). Only the value at
     the end of each tap is stored, so the curve is a staircase of tap ends, not the time course
-    within a tap. Like the thesis MSD it scales with the time step (PHYSICS.md D10)."""
+    within a tap. Like the thesis MSD it scales with the time step (docs/model.md §9, D10)."""
     r = _run(run)
     all_taps = np.asarray(r.series["tap"])
     if taps is None:

@@ -180,7 +180,7 @@ def main(args) -> int:
 # ====================================================================== the numbers
 
 
-#: seconds per tap cycle of the full thesis bed on one core (docs/performance.md, record of
+#: seconds per tap cycle of the full thesis bed on one core (docs/performance-history.md, record of
 #: 2026-12-12 22:11 UTC, fixed tpour)
 FULL_TAP_SECONDS = 27.4
 
@@ -515,8 +515,8 @@ def write_page(key: str, ens, spec, sc: Scale, *, reduced: bool, out: str, runs:
               "In the form of thesis Tables 4.1 and 5.1: the thesis MSD per tap (Eq. 2.8, summed over the "
               "tap's time steps) × 10⁷ / d, averaged over each realization's last 10 taps, then over the "
               "realizations (± the 95 % CI over realizations). *total* = sqrt(x² + y² + z²) of the averaged "
-              "components, as the thesis's totals are. The thesis MSD scales with the time step (PHYSICS.md "
-              "D10); tapdem's dt is 6.697e-6 s (Eq. 2.10), the thesis quotes about 6.3e-6 s.", ""]
+              "components, as the thesis's totals are. The thesis MSD scales with the time step (docs/model.md "
+              "§9, D10); tapdem's dt is 6.697e-6 s (Eq. 2.10), the thesis quotes about 6.3e-6 s.", ""]
     lines += _msd_table(ens, names, THESIS_MSD_ROWS[key]) + [""]
     lines += [f"![MSD per tap]({os.path.basename(msd_png)})", ""]
     lines += ["## Against the thesis", ""] + COMPARE[key](ens, names, sc) + [""]

@@ -3,7 +3,7 @@
 Knobs studied here:
 
 * steps per collision p (``ntcol``, thesis Eq. 2.10): error of the restitution coefficient and of
-  the contact duration for pair and floor impacts (against the exact results of PHYSICS.md 3.2),
+  the contact duration for pair and floor impacts (against the exact results of docs/model.md §2),
   the energy drift of an elastic, frictionless bed, the largest overlap in a tapped bed, and the
   compute time per tap;
 * the search distance (``search``, the Verlet skin): table rebuilds, pairs in the table and compute
@@ -307,7 +307,7 @@ def write_accuracy_page(path, quick: bool = False, log=print, ensembles_dir: str
         "run with the contact starting at several fractions of a step (" + ", ".join(f"{x:g}" for x in phases)
         + ") and the mean and largest |error| are given. The contact duration is counted in whole steps "
         "(steps with a non-zero force), so its error cannot fall below about one step, 1/(1.06 p). "
-        "Exact values from PHYSICS.md 3.2. "
+        "Exact values from docs/model.md §2 (exact binary collision). "
         "'refused': the scene validator rejects that p (below the stability limit). The impact scenes are "
         "frictionless, so their stiffest mode is the normal spring and p = 10 is accepted; with the thesis's "
         "friction the floor's tangential spring is stiffer and p >= 13 is needed (the tapped bed below).",

@@ -4,7 +4,7 @@ Five laws, each with ``nu(0) = nu_0`` built in (``t`` is the tap number, ``t >= 
 
 ========================  ====================================================================
 ``"knight"``              ``nu_inf - (nu_inf - nu_0) / (1 + beta ln(1 + t/tau))``
-                          (Knight et al. 1995, thesis Eq. 1.3 with the sign of PHYSICS.md D8)
+                          (Knight et al. 1995, thesis Eq. 1.3 with the sign of D8, docs/model.md §11)
 ``"kww"``                 ``nu_inf - (nu_inf - nu_0) exp(-(t/tau)^beta)`` (stretched exponential)
 ``"linz"``                ``nu_inf + (nu_0 - nu_inf) / (1 + C D [psi(t + 1 + D) - psi(1 + D)])``
                           (Linz 1996, thesis Eq. 1.4; psi is the digamma function)

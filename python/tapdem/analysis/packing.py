@@ -1,4 +1,4 @@
-"""Solids fraction of a tapped bed: bulk (thesis Sec. 2.5, PHYSICS D9) and local Voronoi (Eq. 2.7).
+"""Solids fraction of a tapped bed: bulk (thesis Sec. 2.5; docs/model.md §9, D9) and local Voronoi (Eq. 2.7).
 
 Pure numpy/scipy; works on plain arrays, so it can be used on synthetic data and on snapshots
 from :class:`tapdem.Simulation` alike.

@@ -3,12 +3,10 @@ numerical faults that keep the last good checkpoint, and every bad-input path of
 
 from __future__ import annotations
 
-import os
 import re
 import signal
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,20 +15,12 @@ import tapdem
 from tapdem.experiment import Run, RunOptions
 from tapdem.runfile import open_run
 
+from conftest import CLI_ENV, run_cli as cli, small_scene
+
 #: 144 spheres in a 6 d x 6 d periodic box, short relaxations: a tap takes about a second
-SCENE = tapdem.Scene().replace(n_particles=144, box=(0.12, 0.4, 0.12), msd=True, settle_time=1.5,
-                               relaxation_time=0.15, seed=5)
+SCENE = small_scene(msd=True, relaxation_time=0.15, seed=5)
 N_TAPS = 20
 VOLATILE = {"wall_seconds"}  # compute time: the only series that differs between identical runs
-
-
-def tapdem_cmd(*args) -> list[str]:
-    return [sys.executable, "-c", "import sys, tapdem.cli; sys.exit(tapdem.cli.main())", *map(str, args)]
-
-
-def cli(*args, timeout=300) -> subprocess.CompletedProcess:
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    return subprocess.run(tapdem_cmd(*args), capture_output=True, text=True, timeout=timeout, env=env)
 
 
 def same_series(a: dict, b: dict, n: int) -> None:
@@ -39,13 +29,6 @@ def same_series(a: dict, b: dict, n: int) -> None:
         if name in VOLATILE:
             continue
         np.testing.assert_array_equal(a[name][:n], b[name][:n], err_msg=name)
-
-
-@pytest.fixture(scope="module")
-def scene_file(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("scene") / "small.in"
-    SCENE.to_namelist(path)
-    return path
 
 
 @pytest.fixture(scope="module")
@@ -150,10 +133,9 @@ sys.exit(tapdem.cli.main())
 
 
 def run_stopping_itself(scene_file, path, signame: str, where: str, tap: int, chunk: int = 0):
-    env = dict(os.environ, OMP_NUM_THREADS="1")
     args = ["run", scene_file, "-o", path, "--taps", N_TAPS, "--snapshot-every", 5, "--no-progress"]
     return subprocess.run([sys.executable, "-c", SELF_SIGNAL, signame, where, str(tap), str(chunk), *map(str, args)],
-                          capture_output=True, text=True, env=env, timeout=600)
+                          capture_output=True, text=True, env=CLI_ENV, timeout=600)
 
 
 def assert_resumes_to_tap_10(path, checkpoint_tap, series, ref_path) -> None:

@@ -221,7 +221,7 @@ def main(argv=None) -> int:
                 print(name)
             return 0
         if args.command == "plateaus":
-            from .analysis.plateaus import find_run_plateaus
+            from .rundata import find_run_plateaus
 
             res = find_run_plateaus(args.file)
             print(_json(res.to_dict()) if args.json else res.summary())
@@ -296,7 +296,8 @@ def _fit(args) -> int:
 
     import tapdem
 
-    from .analysis.fits import fit_ensemble_case, fit_run
+    from .analysis.fits import fit_ensemble_case
+    from .rundata import fit_run
     from .errors import InputError
 
     laws = args.laws.split(",") if args.laws else None
@@ -317,7 +318,7 @@ def _fit(args) -> int:
 
 
 def _order(args) -> int:
-    from .analysis.order import order_per_tap
+    from .rundata import order_per_tap
 
     s = order_per_tap(args.file, taps=args.taps)
     if args.json:

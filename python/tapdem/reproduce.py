@@ -317,7 +317,7 @@ def _portable(path: str) -> str:
 # ====================================================================== the numbers
 
 
-#: seconds per tap cycle of the full thesis bed on one core (docs/performance.md, record of
+#: seconds per tap cycle of the full thesis bed on one core (docs/performance-history.md, record of
 #: 2026-12-12 22:11 UTC, fixed tpour)
 FULL_TAP_SECONDS = 27.4
 

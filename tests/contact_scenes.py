@@ -38,28 +38,27 @@ def drive(sim: tapdem.Simulation, xs, vs, ws=None) -> tuple[np.ndarray, np.ndarr
     return _backend.contact_path(xs, vs, np.zeros_like(xs) if ws is None else ws)
 
 
-def pair_sim(kernel: str, sc: tapdem.Scene, radii=(R, R)) -> tapdem.Simulation:
-    """Two spheres along x, 0.1 mm apart, centre of sphere 0 at C0, under the chosen pair kernel."""
-    r0, r1 = radii
-    sim = tapdem.Simulation(sc, [C0, C0 + [r0 + r1 + 1e-4, 0, 0]], radii=list(radii))
+def pair_sim(kernel: str, sc: tapdem.Scene) -> tapdem.Simulation:
+    """Two spheres of radius R along x, 0.1 mm apart, sphere 0 at C0, under the chosen pair kernel."""
+    sim = tapdem.Simulation(sc, [C0, C0 + [2 * R + 1e-4, 0, 0]])
     sim._set_pair_kernel(kernel)
     return sim
 
 
-def pair_path(kernel: str, sc: tapdem.Scene, overlap, slip=None, spins=None, radii=(R, R)):
-    """Two spheres along x (n = +x from sphere 0 to sphere 1) with the prescribed overlaps (m,);
+def pair_path(kernel: str, sc: tapdem.Scene, overlap, slip=None):
+    """Two spheres of radius R along x (n = +x from sphere 0 to sphere 1) with the prescribed overlaps (m,);
     `slip` (m, 3) are the tangential slip increments of sphere 1's contact point relative to
     sphere 0's, given to sphere 1 as a velocity slip/dt; the normal velocity is the overlap's
     rate. Returns (forces, torques), (m, 2, 3) each, under the chosen pair kernel."""
     overlap = np.asarray(overlap, dtype=float)
     m = overlap.size
-    sim = pair_sim(kernel, sc, radii)
+    sim = pair_sim(kernel, sc)
     dt = sim.dt
     xs = np.zeros((m, 2, 3))
     xs[:, :] = C0
-    xs[:, 1, 0] += sum(radii) - overlap
+    xs[:, 1, 0] += 2 * R - overlap
     vs = np.zeros((m, 2, 3))
     vs[:, 1, 0] = -np.diff(overlap, prepend=0.0) / dt
     if slip is not None:
         vs[:, 1] += np.asarray(slip, dtype=float) / dt
-    return drive(sim, xs, vs, spins)
+    return drive(sim, xs, vs)

@@ -87,6 +87,9 @@ def test_bed_thesis_is_the_full_scale_chapter_at_this_machines_realizations_and_
     assert [(c.name, c.taps) for c in sweep.cases] == [("periodic_vertical_G2", 60), ("periodic_vertical_G4", 60),
                                                        ("periodic_vertical_G5", 60)]
     assert sweep.seeds == (1, 2)
+    # --realizations extends the sweep too (the thesis's Fig. 3.1 has as many per Gamma as the base)
+    specs, _, _ = bed_specs("chapter3", "thesis", inputs=INPUTS, realizations=25)
+    assert specs[0].seeds == specs[1].seeds == tuple(range(1, 26))
     # --then-taps lengthens the branches only; the branch point stays
     specs, _, _ = bed_specs("chapter3", "thesis", inputs=INPUTS, then_taps=300)
     assert [(c.taps, c.source_tap) for c in specs[0].cases[1:]] == [(300, 60), (300, 60)]

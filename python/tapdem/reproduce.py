@@ -120,6 +120,8 @@ def _override(s: Scale, realizations, taps, then_taps) -> Scale:
         if name == "then_taps" and s.then_taps is None:
             raise InputError("then_taps: only Chapter 3 has branches (--then-taps)")
         s = dataclasses.replace(s, **{name: v})
+        if name == "realizations" and s.sweep_realizations is not None:
+            s = dataclasses.replace(s, sweep_realizations=v)  # the sweep's seeds 1.. grow with the base's
     return s
 
 

@@ -895,8 +895,6 @@ def compact_run(src, dst, *, root=None, history: bool = True) -> int:
     continues bit for bit; ``bulk_movement`` is NaN for the first ``bulk_window`` taps after the
     resume, as after a branch.
     """
-    import h5py
-
     from . import runfile as rf
 
     src, dst = os.fspath(src), os.fspath(dst)

@@ -183,15 +183,6 @@ def runs_dir(runs: str, key: str, reduced: bool) -> str:
     return os.path.join(runs, "reduced") if reduced else os.path.join(runs, key)
 
 
-def ensemble_command(key: str, sc: Scale, scene_path: str, out: str) -> str:
-    ch = CHAPTERS[key]
-    cmd = [f"tapdem ensemble {scene_path} --realizations {sc.realizations} --taps {sc.taps} --out {out}",
-           f"--gamma {ch.gamma:g}", "--walls " + " ".join(ch.walls), "--direction " + " ".join(ch.directions)]
-    if ch.then_gammas:
-        cmd.append("--then-gamma " + " ".join(f"{g:g}" for g in ch.then_gammas) + f" --then-taps {sc.then_taps}")
-    return " ".join(cmd)
-
-
 # ====================================================================== the command
 
 

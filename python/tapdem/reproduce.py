@@ -120,6 +120,8 @@ def _override(s: Scale, realizations, taps, then_taps) -> Scale:
         if name == "then_taps" and s.then_taps is None:
             raise InputError("then_taps: only Chapter 3 has branches (--then-taps)")
         s = dataclasses.replace(s, **{name: v})
+        if name == "realizations" and s.sweep_realizations is not None:
+            s = dataclasses.replace(s, sweep_realizations=v)  # the sweep's seeds 1.. grow with the base's
     return s
 
 
@@ -179,15 +181,6 @@ def _chapter(key: str) -> Chapter:
 
 def runs_dir(runs: str, key: str, reduced: bool) -> str:
     return os.path.join(runs, "reduced") if reduced else os.path.join(runs, key)
-
-
-def ensemble_command(key: str, sc: Scale, scene_path: str, out: str) -> str:
-    ch = CHAPTERS[key]
-    cmd = [f"tapdem ensemble {scene_path} --realizations {sc.realizations} --taps {sc.taps} --out {out}",
-           f"--gamma {ch.gamma:g}", "--walls " + " ".join(ch.walls), "--direction " + " ".join(ch.directions)]
-    if ch.then_gammas:
-        cmd.append("--then-gamma " + " ".join(f"{g:g}" for g in ch.then_gammas) + f" --then-taps {sc.then_taps}")
-    return " ".join(cmd)
 
 
 # ====================================================================== the command

@@ -6,6 +6,7 @@ module tapdem_api
   use tapdem_errors
   use tapdem_params
   use tapdem_namelist_io
+  use tapdem_scene_store, only: store_scene, fetch_scene, fetch_ignored, free_scene
   use tapdem_state, only: prm, initialised, n, x, img, v, w, f, tq, rad, dt, time, nstep, box, msd_on, msd_sum, &
                           msd_steps, n_rebuilds, shortcuts, fast_kernel, inner_list, floor_u, wall_u, motion, boundary_work
   use tapdem_neighbours, only: npairs, count_missed_contacts
@@ -21,115 +22,151 @@ module tapdem_api
                           cyc_last_speed, cyc_relax_max, cyc_label
   implicit none
   private
-  public :: api_parse, api_error_message, api_get_real, api_get_int, api_get_str, api_names, api_time_step, &
+  public :: api_scene_parse, api_scene_free, api_scene_ignored, api_error_message, api_get_real, api_get_int, &
+            api_get_str, api_names, api_time_step, &
             api_stability, api_lattice, api_setup, api_step, api_get_state, api_get_forces, api_scalars, &
             api_start_tap, api_msd, api_set_shortcuts, api_set_kernel, api_set_inner_list, api_inner_list_stats, &
             api_cbrt, api_check_table, &
             api_tangential_path, api_release, &
-            api_num_particles, api_clocks, api_pour, api_cycle_begin, api_cycle_advance, api_cycle_state, &
-            api_checkpoint_size, api_checkpoint_get, api_checkpoint_set, api_bulk_solids_fraction
-
-  type(params_t), save :: parsed       !< the scene of the last successful api_parse
+            api_clocks, api_pour, api_cycle_begin, api_cycle_advance, api_cycle_state, &
+            api_checkpoint_size, api_checkpoint_get, api_checkpoint_set, api_bulk_solids_fraction, api_codes
 
 contains
 
-  !> Parse and validate a whole namelist text (two title lines, then records); it becomes the
-  !> scene used by api_setup. ierr: 1 a record could not be read, 2 a value is not allowed.
-  subroutine api_parse(text, ierr)
+  !> Parse and validate a whole namelist text (two title lines, then records) and keep the scene:
+  !> (slot, serial) is its handle, which every call that acts on a scene takes. fit = 1 also checks
+  !> that the scene's spheres fit in its box (a namelist file: its count is poured); a Scene built
+  !> in Python is checked for that when it is poured. ierr: 1 a record could not be read, 2 a value
+  !> is not allowed.
+  subroutine api_scene_parse(text, fit, slot, serial, ierr)
     character(len=*), intent(in) :: text
-    integer(ip), intent(out) :: ierr
+    integer(ip), intent(in) :: fit
+    integer(ip), intent(out) :: slot, serial, ierr
     type(params_t) :: p
     call clear_error()
-    call parse_namelist_text(text, p, ierr)
-    if (ierr == TAPDEM_OK) parsed = p
-  end subroutine api_parse
+    slot = 0; serial = 0
+    call parse_namelist_text(text, p, ierr, fit=fit /= 0)
+    if (ierr == TAPDEM_OK) call store_scene(p, ignored_present(), slot, serial, ierr)
+  end subroutine api_scene_parse
+
+  !> Forget a scene (its handle is refused afterwards).
+  subroutine api_scene_free(slot, serial)
+    integer(ip), intent(in) :: slot, serial
+    call free_scene(slot, serial)
+  end subroutine api_scene_free
+
+  !> Ignored legacy names (roles g and z) that the text of a scene assigned, space-separated.
+  subroutine api_scene_ignored(slot, serial, names, ierr)
+    integer(ip), intent(in) :: slot, serial
+    character(len=1024), intent(out) :: names
+    integer(ip), intent(out) :: ierr
+    call fetch_ignored(slot, serial, names, ierr)
+  end subroutine api_scene_ignored
 
   subroutine api_error_message(msg)
     character(len=1024), intent(out) :: msg
     msg = last_error()
   end subroutine api_error_message
 
-  !> A resolved real parameter of the parsed scene by namelist name; k is the group for radius.
-  subroutine api_get_real(name, k, value, ierr)
+  !> A resolved real parameter of a scene by namelist name; k is the group for radius.
+  subroutine api_get_real(slot, serial, name, k, value, ierr)
+    integer(ip), intent(in) :: slot, serial
     character(len=*), intent(in) :: name
     integer(ip), intent(in) :: k
     real(dp), intent(out) :: value
     integer(ip), intent(out) :: ierr
+    type(params_t) :: p
     logical :: ok
-    call param_real(parsed, name, k, value, ok)
-    ierr = TAPDEM_OK
+    value = 0.0_dp
+    call fetch_scene(slot, serial, p, ierr)
+    if (ierr /= TAPDEM_OK) return
+    call param_real(p, name, k, value, ok)
     if (.not. ok) call set_error(ierr, TAPDEM_ERR_VALUE, 'no real parameter named ' // trim(name))
   end subroutine api_get_real
 
-  subroutine api_get_int(name, k, value, ierr)
+  subroutine api_get_int(slot, serial, name, k, value, ierr)
+    integer(ip), intent(in) :: slot, serial
     character(len=*), intent(in) :: name
     integer(ip), intent(in) :: k
     integer(ip), intent(out) :: value
     integer(ip), intent(out) :: ierr
+    type(params_t) :: p
     logical :: ok
-    call param_int(parsed, name, k, value, ok)
-    ierr = TAPDEM_OK
+    value = 0
+    call fetch_scene(slot, serial, p, ierr)
+    if (ierr /= TAPDEM_OK) return
+    call param_int(p, name, k, value, ok)
     if (.not. ok) call set_error(ierr, TAPDEM_ERR_VALUE, 'no integer parameter named ' // trim(name))
   end subroutine api_get_int
 
-  subroutine api_get_str(name, value, ierr)
+  subroutine api_get_str(slot, serial, name, value, ierr)
+    integer(ip), intent(in) :: slot, serial
     character(len=*), intent(in) :: name
     character(len=64), intent(out) :: value
     integer(ip), intent(out) :: ierr
+    type(params_t) :: p
     logical :: ok
-    call param_str(parsed, name, value, ok)
-    ierr = TAPDEM_OK
+    value = ''
+    call fetch_scene(slot, serial, p, ierr)
+    if (ierr /= TAPDEM_OK) return
+    call param_str(p, name, value, ok)
     if (.not. ok) call set_error(ierr, TAPDEM_ERR_VALUE, 'no string parameter named ' // trim(name))
   end subroutine api_get_str
 
   !> Known namelist names of a role ('u' used, 'g' ignored, 'z' ignored but must be 0,
-  !> 'x' tapdem extensions, 'p' ignored names present in the last parsed text), as "name:kind ...".
+  !> 'x' tapdem extensions), as "name:kind ...".
   subroutine api_names(role, names)
     character(len=1), intent(in) :: role
     character(len=1024), intent(out) :: names
-    if (role == 'p') then
-      names = ignored_present()
-    else
-      names = known_names(role)
-    end if
+    names = known_names(role)
   end subroutine api_names
 
-  !> Time step of the parsed scene [s] (thesis Eq. 2.10 when dt = 0).
-  subroutine api_time_step(value)
+  !> Time step of a scene [s] (thesis Eq. 2.10 when dt = 0).
+  subroutine api_time_step(slot, serial, value, ierr)
+    integer(ip), intent(in) :: slot, serial
     real(dp), intent(out) :: value
-    value = time_step(parsed)
+    integer(ip), intent(out) :: ierr
+    type(params_t) :: p
+    value = 0.0_dp
+    call fetch_scene(slot, serial, p, ierr)
+    if (ierr == TAPDEM_OK) value = time_step(p)
   end subroutine api_time_step
 
-  !> omega*dt of the stiffest contact mode of the parsed scene, its name, and the accepted limit.
-  subroutine api_stability(wdt, which, limit)
+  !> omega*dt of the stiffest contact mode of a scene, its name, and the accepted limit.
+  subroutine api_stability(slot, serial, wdt, which, limit, ierr)
+    integer(ip), intent(in) :: slot, serial
     real(dp), intent(out) :: wdt, limit
     character(len=64), intent(out) :: which
-    call stiffest_omega_dt(parsed, wdt, which)
-    limit = STABILITY_LIMIT
+    integer(ip), intent(out) :: ierr
+    type(params_t) :: p
+    wdt = 0.0_dp; which = ''; limit = STABILITY_LIMIT
+    call fetch_scene(slot, serial, p, ierr)
+    if (ierr == TAPDEM_OK) call stiffest_omega_dt(p, wdt, which)
   end subroutine api_stability
 
-  subroutine api_num_particles(value)
-    integer(ip), intent(out) :: value
-    value = n_free(parsed)
-  end subroutine api_num_particles
-
-  !> Lattice start for the parsed scene (positions (3,np) and radii).
-  subroutine api_lattice(np, xo, ro, seed, ierr)
-    integer(ip), intent(in) :: np
+  !> Lattice start for a scene's count (positions (3,np) and radii).
+  subroutine api_lattice(slot, serial, np, xo, ro, seed, ierr)
+    integer(ip), intent(in) :: slot, serial, np
     real(dp), intent(out) :: xo(3, np), ro(np)
     integer(ip), intent(in) :: seed
     integer(ip), intent(out) :: ierr
+    type(params_t) :: p
     call clear_error()
-    call place_on_lattice(parsed, np, xo, ro, seed, ierr)
+    xo = 0.0_dp; ro = 0.0_dp
+    call fetch_scene(slot, serial, p, ierr)
+    if (ierr == TAPDEM_OK) call place_on_lattice(p, np, xo, ro, seed, ierr)
   end subroutine api_lattice
 
-  !> Start a simulation of the parsed scene from positions, full-step velocities and spins at t = 0.
-  subroutine api_setup(np, x0, v0, w0, r0, ierr)
-    integer(ip), intent(in) :: np
+  !> Start a simulation of a scene from positions, full-step velocities and spins at t = 0; the
+  !> number of spheres is that of the arrays.
+  subroutine api_setup(slot, serial, np, x0, v0, w0, r0, ierr)
+    integer(ip), intent(in) :: slot, serial, np
     real(dp), intent(in) :: x0(3, np), v0(3, np), w0(3, np), r0(np)
     integer(ip), intent(out) :: ierr
+    type(params_t) :: p
     call clear_error()
-    call setup_simulation(parsed, np, x0, v0, w0, r0, ierr)
+    call fetch_scene(slot, serial, p, ierr)
+    if (ierr == TAPDEM_OK) call setup_simulation(p, np, x0, v0, w0, r0, ierr)
   end subroutine api_setup
 
   !> Advance nsteps velocity-Verlet steps.
@@ -301,14 +338,17 @@ contains
     end do
   end subroutine api_tangential_path
 
-  !> The start of a seeded random pour for the parsed scene: positions (3,np), velocities, radii.
-  subroutine api_pour(np, xo, vo, ro, seed, ierr)
-    integer(ip), intent(in) :: np
+  !> The start of a seeded random pour of a scene's count: positions (3,np), velocities, radii.
+  subroutine api_pour(slot, serial, np, xo, vo, ro, seed, ierr)
+    integer(ip), intent(in) :: slot, serial, np
     real(dp), intent(out) :: xo(3, np), vo(3, np), ro(np)
     integer(ip), intent(in) :: seed
     integer(ip), intent(out) :: ierr
+    type(params_t) :: p
     call clear_error()
-    call pour_positions(parsed, np, xo, vo, ro, seed, ierr)
+    xo = 0.0_dp; vo = 0.0_dp; ro = 0.0_dp
+    call fetch_scene(slot, serial, p, ierr)
+    if (ierr == TAPDEM_OK) call pour_positions(p, np, xo, vo, ro, seed, ierr)
   end subroutine api_pour
 
   !> Begin a tap cycle (direction 1 vertical, 2 horizontal) or a settling (direction 0); see
@@ -378,8 +418,8 @@ contains
     call pack_scalars(rs, is)
   end subroutine api_checkpoint_get
 
-  !> Restore a state of api_checkpoint_get under the parsed scene.
-  subroutine api_checkpoint_set(np, npr, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd, rs, is, ierr)
+  !> Restore a state of api_checkpoint_get under a scene (refused if it belongs to another).
+  subroutine api_checkpoint_set(slot, serial, np, npr, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd, rs, is, ierr)
     integer(ip), intent(in) :: np, npr
     real(dp), intent(in) :: xi(3, np), vi(3, np), wi(3, np), fi_(3, np), ti(3, np), ri(np)
     integer(ip), intent(in) :: ii(3, np), fi(np + 1), pa(npr), hd(npr), wl(np, 5), whd(5, np)
@@ -387,8 +427,12 @@ contains
     real(dp), intent(in) :: rs(32)
     integer(i8), intent(in) :: is(32)
     integer(ip), intent(out) :: ierr
+    integer(ip), intent(in) :: slot, serial
+    type(params_t) :: p
     call clear_error()
-    call restore_state(parsed, np, npr, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd, rs, is, ierr)
+    call fetch_scene(slot, serial, p, ierr)
+    if (ierr /= TAPDEM_OK) return
+    call restore_state(p, np, npr, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd, rs, is, ierr)
   end subroutine api_checkpoint_set
 
   !> Bulk solids fraction of the lowest `fraction` of the fill height and the fill height [m]
@@ -407,6 +451,41 @@ contains
     ierr = TAPDEM_OK
     call bulk_solids_fraction(fraction, nu, height)
   end subroutine api_bulk_solids_fraction
+
+  !> The codes and slot names that Python shares with the core, as "name=value ..." (value: the
+  !> code, or the 1-based slot). which: 'errors' (status codes of tapdem_errors), 'scalars' (slots
+  !> of api_scalars), 'cycle_real' and 'cycle_int' (slots of api_cycle_state), 'phases' (cycle
+  !> phases), 'directions' (tap directions), 'relax' (the rest criterion and fault limit by
+  !> default, tapdem_cycle). Python reads its copies from here (tapdem._backend).
+  subroutine api_codes(which, text)
+    character(len=*), intent(in) :: which
+    character(len=1024), intent(out) :: text
+    select case (which)
+    case ('errors')
+      write(text, '(7(a,i0))') 'ok=', TAPDEM_OK, ' parse=', TAPDEM_ERR_PARSE, ' value=', TAPDEM_ERR_VALUE, &
+           ' state=', TAPDEM_ERR_STATE, ' numeric=', TAPDEM_ERR_NUMERIC, ' io=', TAPDEM_ERR_IO, ' alloc=', TAPDEM_ERR_ALLOC
+    case ('scalars')      ! the order of `out` in api_scalars
+      text = 'time=1 dt=2 steps=3 kinetic_energy=4 elastic_energy=5 gravitational_energy=6 table_pairs=7 ' // &
+             'particle_contacts=8 wall_contacts=9 max_overlap=10 table_rebuilds=11 floor_y=12 floor_x=13 ' // &
+             'wall_x=14 tap_in_progress=15 boundary_work=16'
+    case ('cycle_real')   ! the order of rs in api_cycle_state
+      text = 'max_overlap=1 rest_ke=2 rest_speed=3'
+    case ('cycle_int')    ! the order of is in api_cycle_state
+      text = 'phase=1 label=2 steps=3 relax_steps=4 relax_max=5 at_rest=6'
+    case ('phases')
+      write(text, '(4(a,i0))') 'idle=', PHASE_IDLE, ' moving=', PHASE_MOVING, ' relaxing=', PHASE_RELAXING, &
+           ' done=', PHASE_DONE
+    case ('directions')
+      write(text, '(3(a,i0))') 'vertical=', TAP_VERTICAL, ' horizontal=', TAP_HORIZONTAL, ' alternating=', &
+           TAP_ALTERNATING
+    case ('relax')
+      write(text, '(a,es24.17,a,es24.17,a,es24.17,a,i0,a,es24.17)') 'rest_ke=', REST_KE_DEFAULT, &
+           ' rest_speed=', REST_SPEED_DEFAULT, ' check_interval=', CHECK_INTERVAL_DEFAULT, &
+           ' rest_checks=', REST_CHECKS_DEFAULT, ' overlap_limit=', OVERLAP_LIMIT_DEFAULT
+    case default
+      text = ''
+    end select
+  end subroutine api_codes
 
   subroutine api_release()
     call release_simulation()

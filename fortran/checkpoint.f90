@@ -7,10 +7,10 @@
 module tapdem_checkpoint
   use tapdem_kinds, only: dp, ip, i8
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, TAPDEM_ERR_STATE, TAPDEM_ERR_IO, TAPDEM_ERR_ALLOC, set_error
-  use tapdem_params, only: params_t
+  use tapdem_params, only: params_t, time_step, n_free
   use tapdem_state
   use tapdem_neighbours
-  use tapdem_protocol, only: release_simulation, allocate_particles, derive_constants, derive_masses
+  use tapdem_protocol, only: release_simulation, allocate_particles, derive_constants, derive_masses, scene_count
   implicit none
   private
   public :: CHECKPOINT_FORMAT, N_REAL_SCALARS, N_INT_SCALARS, pack_scalars, get_arrays, restore_state
@@ -29,7 +29,8 @@ contains
   !> Integers: 1 format, 2 n, 3 npairs, 4 nstep, 5 motion, 6 msd_steps, 7 msd_on, 8 n_rebuilds,
   !> 9 shortcuts, 10-14 wall_active, 15-19 wall_count, 20 cyc_phase, 21 cyc_mode, 22 cyc_label,
   !> 23 cyc_steps, 24 cyc_relax_steps, 25 cyc_relax_max, 26 cyc_check_steps, 27 cyc_rest_count,
-  !> 28 cyc_rest_needed, 29 cyc_at_rest.
+  !> 28 cyc_rest_needed, 29 cyc_at_rest, 30 the sphere count of the scene it was taken under (0 in
+  !> checkpoints written before it existed).
   subroutine pack_scalars(rs, is)
     real(dp), intent(out) :: rs(N_REAL_SCALARS)
     integer(i8), intent(out) :: is(N_INT_SCALARS)
@@ -48,6 +49,7 @@ contains
     is(20) = cyc_phase; is(21) = cyc_mode; is(22) = cyc_label; is(23) = cyc_steps; is(24) = cyc_relax_steps
     is(25) = cyc_relax_max; is(26) = cyc_check_steps; is(27) = cyc_rest_count; is(28) = cyc_rest_needed
     is(29) = merge(1, 0, cyc_at_rest)
+    is(30) = scene_count
   end subroutine pack_scalars
 
   subroutine unpack_scalars(rs, is)
@@ -109,6 +111,17 @@ contains
       write(buf, '(a,i0,a,i0)') 'checkpoint: format ', is(1), ' is not the supported format ', CHECKPOINT_FORMAT
       call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
     end if
+    ! a checkpoint belongs to one scene: its time step, and the sphere count of that scene
+    if (.not. (rs(2) == time_step(p))) then
+      write(buf, '(a,es14.7,a,es14.7,a)') 'checkpoint: it was taken with the time step ', rs(2), &
+           ' s, but this scene has ', time_step(p), ' s: it belongs to another scene'
+      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+    end if
+    if (is(30) > 0 .and. is(30) /= n_free(p)) then
+      write(buf, '(a,i0,a,i0,a)') 'checkpoint: it was taken under a scene of ', is(30), &
+           ' spheres, but this scene has ', n_free(p), ': it belongs to another scene'
+      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+    end if
     if (is(2) /= np .or. is(3) /= npr .or. np < 1 .or. npr < 0) then
       call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: the array sizes do not match its scalars'); return
     end if
@@ -149,6 +162,7 @@ contains
     wall_list = wl; wh_dir = whd
     wh_dmax = whr(1, :, :); wh_s = whr(2:4, :, :); wh_tstar = whr(5, :, :); wh_nold = whr(6, :, :)
     call unpack_scalars(rs, is)
+    scene_count = int(merge(is(30), int(n_free(p), i8), is(30) > 0), ip)
     initialised = .true.
   end subroutine restore_state
 

@@ -26,15 +26,15 @@ program tapdem_sim
   use tapdem_state, only: dt, time, nstep, n, msd_sum, msd_on, msd_steps, cyc_label, cyc_at_rest, cyc_relax_steps, &
                           cyc_steps, cyc_max_overlap
   use tapdem_protocol, only: setup_simulation, pour_positions, release_simulation
-  use tapdem_cycle, only: cycle_begin, cycle_advance
+  use tapdem_cycle, only: cycle_begin, cycle_advance, REST_KE => REST_KE_DEFAULT, REST_SPEED => REST_SPEED_DEFAULT, &
+                          CHECK_EVERY => CHECK_INTERVAL_DEFAULT, OVERLAP_LIMIT => OVERLAP_LIMIT_DEFAULT, &
+                          REST_CHECKS => REST_CHECKS_DEFAULT
   use tapdem_checkpoint, only: write_checkpoint_file, read_checkpoint_file
   use tapdem_observables, only: kinetic_energy, contact_stats, bulk_solids_fraction
   use iso_fortran_env, only: output_unit, error_unit
   implicit none
 
-  ! the rest criterion and fault limits of tapdem.RelaxPolicy's defaults (docs/protocol.md)
-  real(dp), parameter :: REST_KE = 1.0e-6_dp, REST_SPEED = 0.05_dp, CHECK_EVERY = 0.01_dp, OVERLAP_LIMIT = 0.2_dp
-  integer(ip), parameter :: REST_CHECKS = 3
+  ! the rest criterion and fault limits: those of tapdem.RelaxPolicy's defaults (tapdem_cycle)
   real(dp), parameter :: REST_REGION_ALL = 1.0_dp   !< the pour's settling: every sphere at rest
 
   type(params_t) :: p

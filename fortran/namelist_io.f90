@@ -27,6 +27,7 @@ module tapdem_namelist_io
   logical, save :: in_record = .false., done = .false.
   integer, save :: rec_line = 0
   character(len=:), allocatable, save :: rec
+  logical, save :: check_count = .true.          !< resolve also runs check_fit
 
 contains
 
@@ -78,12 +79,17 @@ contains
   end subroutine read_namelist_file
 
   !> Parse a whole input text: lines 1-2 are titles; then records. Defaults for everything not given.
-  subroutine parse_namelist_text(text, p, ierr, overrides)
+  !> fit (default .true.): also check that the scene's spheres fit in its box (check_fit), as a
+  !> file whose count is poured needs; a Scene given its positions does not.
+  subroutine parse_namelist_text(text, p, ierr, overrides, fit)
     character(len=*), intent(in) :: text
     character(len=*), intent(in), optional :: overrides   !< extra records applied after the file
     type(params_t), intent(out) :: p
     integer(ip), intent(out) :: ierr
+    logical, intent(in), optional :: fit
     st = TAPDEM_OK
+    check_count = .true.
+    if (present(fit)) check_count = fit
     given_line = 0; group_line = 0; ignored_list = ''
     call set_legacy_defaults()
     ! records, line by line; the overrides come after the file (and after its finis)
@@ -357,6 +363,7 @@ contains
     end if
 
     call validate_params(p, st)
+    if (st == TAPDEM_OK .and. check_count) call check_fit(p, st)
     if (st /= TAPDEM_OK) call add_line_of_culprit()
   end subroutine resolve
 

@@ -13,7 +13,7 @@ module tapdem_params
   public :: params_t, MAX_GROUPS, PI
   public :: WALLS_PERIODIC, WALLS_SOLID, WALLS_SOLID_MOVING
   public :: TAP_VERTICAL, TAP_HORIZONTAL, TAP_ALTERNATING
-  public :: validate_params, time_step, stiffest_omega_dt, n_free, max_radius, min_radius
+  public :: validate_params, check_fit, time_step, stiffest_omega_dt, n_free, max_radius, min_radius
   public :: walls_name, tapdir_name, STABILITY_LIMIT
 
   real(dp), parameter :: PI = 3.14159265358979323846_dp
@@ -83,6 +83,27 @@ contains
     end if
   end subroutine stiffest_omega_dt
 
+  !> The scene's spheres (its group counts: the count a pour places) fit in its box: their volume
+  !> is at most that of the densest packing of the box.
+  subroutine check_fit(p, ierr)
+    type(params_t), intent(in) :: p
+    integer(ip), intent(out) :: ierr
+    character(len=400) :: buf
+    integer :: k
+    real(dp) :: vol
+    ierr = TAPDEM_OK
+    vol = 0.0_dp
+    do k = 1, p%n_groups
+      vol = vol + p%group_count(k) * 4.0_dp/3.0_dp * PI * p%group_radius(k)**3
+    end do
+    if (vol > PI/sqrt(18.0_dp) * product(p%box)) then
+      write(buf, '(a,i0,a,es12.5,a,es12.5,a)') 'n_particles (number(k)): ', n_free(p), ' spheres of total volume ', &
+           vol, ' m^3 do not fit in the box: the densest packing (0.7405) of its volume holds ', &
+           PI/sqrt(18.0_dp) * product(p%box), ' m^3'
+      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+    end if
+  end subroutine check_fit
+
   !> Check a scene; on failure the message names the parameter (Python name and legacy name),
   !> the allowed range and the value found.
   subroutine validate_params(p, ierr)
@@ -91,7 +112,7 @@ contains
     character(len=400) :: buf
     character(len=40) :: which
     integer :: k
-    real(dp) :: rmax, wdt, vol, pmin
+    real(dp) :: rmax, wdt, pmin
 
     ierr = TAPDEM_OK
     if (p%n_groups < 1) then
@@ -172,17 +193,6 @@ contains
            ' s within 0.1% (the tap is one half-sine), got ', p%tap_duration, ' s'
       call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
     end if
-    vol = 0.0_dp
-    do k = 1, p%n_groups
-      vol = vol + p%group_count(k) * 4.0_dp/3.0_dp * PI * p%group_radius(k)**3
-    end do
-    if (vol > PI/sqrt(18.0_dp) * product(p%box)) then
-      write(buf, '(a,i0,a,es12.5,a,es12.5,a)') 'n_particles (number(k)): ', n_free(p), ' spheres of total volume ', &
-           vol, ' m^3 do not fit in the box: the densest packing (0.7405) of its volume holds ', &
-           PI/sqrt(18.0_dp) * product(p%box), ' m^3'
-      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
-    end if
-
   contains
 
     subroutine positive(x, what, unit)

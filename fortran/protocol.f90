@@ -5,7 +5,8 @@ module tapdem_protocol
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, TAPDEM_ERR_STATE, TAPDEM_ERR_ALLOC, set_error
   use tapdem_params
   use tapdem_state
-  use tapdem_neighbours, only: build_tables, free_tables, allocate_wall_history, wall_active
+  use tapdem_neighbours, only: build_tables, free_tables, allocate_wall_history, wall_active, first, partner, &
+                               pair_overlap
   use tapdem_forces, only: compute_forces
   use tapdem_pair_kernel, only: free_scratch
   use tapdem_boundaries, only: wrap_periodic
@@ -19,6 +20,13 @@ module tapdem_protocol
   real(dp), parameter, public :: POUR_COLUMN_FRACTION = 0.30_dp
   !> Random initial velocity components are uniform in +-POUR_SPEED*sqrt(|g| d_max).
   real(dp), parameter, public :: POUR_SPEED = 0.1_dp
+  !> The largest overlap (a fraction of the smaller radius) that a start state may have, between
+  !> two spheres or with the floor: the default fault limit of a relaxation (docs/protocol.md), so
+  !> a state that the first fault check would stop is refused at set-up.
+  real(dp), parameter, public :: SETUP_OVERLAP_LIMIT = 0.2_dp
+  !> The sphere count of the scene the state was set up under (its pour count; the state's own
+  !> count is n): a checkpoint records it, and is refused by a scene of another count.
+  integer(ip), save, public :: scene_count = 0
 
 contains
 
@@ -44,9 +52,7 @@ contains
     integer(ip) :: i, k
     character(len=300) :: buf
 
-    ierr = TAPDEM_OK
-    call validate_params(p, ierr)
-    if (ierr /= TAPDEM_OK) return
+    ierr = TAPDEM_OK      ! p was validated when it was parsed
     if (np < 1) then
       call set_error(ierr, TAPDEM_ERR_VALUE, 'positions: at least one particle is needed'); return
     end if
@@ -55,14 +61,22 @@ contains
         write(buf, '(a,i0,a,es12.5)') 'radii: particle ', i - 1, ' has radius ', r0(i)
         call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf) // '; radii must be > 0 m'); return
       end if
-      if (any(.not. (abs(x0(:, i)) < huge(1.0_dp))) .or. any(.not. (abs(v0(:, i)) < huge(1.0_dp))) .or. &
-          any(.not. (abs(w0(:, i)) < huge(1.0_dp)))) then
-        write(buf, '(a,i0,a)') 'particle ', i - 1, ' has a NaN or infinite position or velocity'
-        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
-      end if
+      call finite_row(x0(:, i), 'positions', i); if (ierr /= TAPDEM_OK) return
+      call finite_row(v0(:, i), 'velocities', i); if (ierr /= TAPDEM_OK) return
+      call finite_row(w0(:, i), 'angular_velocities', i); if (ierr /= TAPDEM_OK) return
       if (x0(2, i) < 0.0_dp) then
         write(buf, '(a,i0,a,es12.5,a)') 'positions: particle ', i - 1, ' is below the floor (y = ', x0(2, i), &
              ' m < 0)'
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      end if
+      if (x0(2, i) > p%box(2)) then
+        write(buf, '(a,i0,a,es12.5,a,es12.5,a)') 'positions: particle ', i - 1, ' is above the box (y = ', x0(2, i), &
+             ' m > box[1] = ', p%box(2), ' m)'
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      end if
+      if (x0(2, i) < (1.0_dp - SETUP_OVERLAP_LIMIT) * r0(i)) then
+        write(buf, '(a,i0,a,es12.5,a,f4.2,a)') 'positions: particle ', i - 1, ' overlaps the floor by ', &
+             (r0(i) - x0(2, i)) / r0(i), ' of its radius (at most ', SETUP_OVERLAP_LIMIT, ' at set-up)'
         call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
       end if
       do k = 1, 3, 2
@@ -78,6 +92,7 @@ contains
     call allocate_particles(np, ierr)
     if (ierr /= TAPDEM_OK) return
     call derive_constants(p)
+    scene_count = n_free(p)
     x = x0; img = 0; v = v0; w = w0; f = 0.0_dp; tq = 0.0_dp; rad = r0
     call derive_masses()
     time = 0.0_dp
@@ -99,13 +114,51 @@ contains
     if (.not. periodic) wall_active(2:5) = .true.
     call build_tables(ierr)
     if (ierr /= TAPDEM_OK) return
+    call check_overlaps(ierr)
+    if (ierr /= TAPDEM_OK) then
+      call release_simulation(); return
+    end if
     call compute_forces(0.0_dp)
     do i = 1, n
       v(:, i) = v(:, i) - (f(:, i) * inv_mass(i) + grav) * (0.5_dp * dt)
       w(:, i) = w(:, i) - tq(:, i) * (inv_inertia(i) * 0.5_dp * dt)
     end do
     initialised = .true.
+
+  contains
+
+    !> A row of an input array must be finite: the message names the array and the particle.
+    subroutine finite_row(a, what, i)
+      real(dp), intent(in) :: a(3)
+      character(len=*), intent(in) :: what
+      integer(ip), intent(in) :: i
+      if (all(abs(a) < huge(1.0_dp))) return
+      write(buf, '(a,a,i0,a,3(1x,es12.5),a)') what, ': particle ', i - 1, ' has a NaN or infinite value (', a, &
+           ' ); every value must be finite'
+      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf))
+    end subroutine finite_row
   end subroutine setup_simulation
+
+  !> No two spheres of the new state overlap by more than SETUP_OVERLAP_LIMIT of the smaller radius
+  !> (the Verlet table, just built, lists every pair close enough to touch).
+  subroutine check_overlaps(ierr)
+    integer(ip), intent(out) :: ierr
+    integer(ip) :: i, k, j
+    real(dp) :: ov
+    character(len=300) :: buf
+    ierr = TAPDEM_OK
+    do i = 1, n
+      do k = first(i), first(i + 1) - 1
+        j = partner(k)
+        ov = pair_overlap(i, j) / min(rad(i), rad(j))
+        if (ov > SETUP_OVERLAP_LIMIT) then
+          write(buf, '(a,i0,a,i0,a,es12.5,a,f4.2,a)') 'positions: particles ', i - 1, ' and ', j - 1, ' overlap by ', &
+               ov, ' of the smaller radius (at most ', SETUP_OVERLAP_LIMIT, ' at set-up)'
+          call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+        end if
+      end do
+    end do
+  end subroutine check_overlaps
 
   !> The radii of a start configuration, after checking that the arrays hold the scene's spheres.
   subroutine start_radii(p, np, what, ro, ierr)
@@ -183,6 +236,8 @@ contains
     integer(i8) :: state
     character(len=300) :: buf
     ierr = TAPDEM_OK
+    call check_fit(p, ierr)
+    if (ierr /= TAPDEM_OK) return
     call start_radii(p, np, 'lattice', ro, ierr)
     if (ierr /= TAPDEM_OK) return
     rmax = max_radius(p)
@@ -256,6 +311,8 @@ contains
     character(len=300) :: buf
 
     ierr = TAPDEM_OK
+    call check_fit(p, ierr)
+    if (ierr /= TAPDEM_OK) return
     call start_radii(p, np, 'pour', ro, ierr)
     if (ierr /= TAPDEM_OK) return
     rmax = max_radius(p)

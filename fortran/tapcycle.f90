@@ -25,8 +25,14 @@ module tapdem_cycle
   implicit none
   private
   public :: cycle_begin, cycle_advance, cycle_check, PHASE_IDLE, PHASE_MOVING, PHASE_RELAXING, PHASE_DONE
+  public :: REST_KE_DEFAULT, REST_SPEED_DEFAULT, CHECK_INTERVAL_DEFAULT, REST_CHECKS_DEFAULT, OVERLAP_LIMIT_DEFAULT
 
   integer(ip), parameter :: PHASE_IDLE = 0, PHASE_MOVING = 1, PHASE_RELAXING = 2, PHASE_DONE = 3
+  !> The rest criterion and fault limit by default (docs/protocol.md): tapdem-sim uses them, and
+  !> Python's RelaxPolicy takes its defaults from them (tapdem._backend.codes('relax')).
+  real(dp), parameter :: REST_KE_DEFAULT = 1.0e-6_dp, REST_SPEED_DEFAULT = 0.05_dp, CHECK_INTERVAL_DEFAULT = 0.01_dp, &
+                         OVERLAP_LIMIT_DEFAULT = 0.2_dp
+  integer(ip), parameter :: REST_CHECKS_DEFAULT = 3
 
 contains
 

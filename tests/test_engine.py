@@ -183,8 +183,7 @@ def test_f2py_surface_is_float64():
     assert "array('d')" in doc and "array('f')" not in doc
     x = 0.123456789012345678
     scene = tapdem.Scene(restitution=x)
-    _backend.parse(scene.to_namelist_text())
-    assert _backend.get_real("elast") == x  # survives only in double precision
+    assert _backend.get_real(scene._token, "elast") == x  # survives only in double precision
     sim = tapdem.Simulation(scene.replace(n_particles=1), [[0.1, 0.3 + 1e-13, 0.1]])
     assert sim.positions.dtype == np.float64
     assert sim.positions[0, 1] == 0.3 + 1e-13

@@ -42,10 +42,9 @@ def same_record(a, b) -> bool:
 
 
 def test_pour_column_is_random_non_overlapping_and_seeded():
-    _backend.parse(SCENE.to_namelist_text())
-    x, v, r = _backend.pour(SCENE.total_particles, 7)
-    x2, v2, _ = _backend.pour(SCENE.total_particles, 7)
-    x3, _, _ = _backend.pour(SCENE.total_particles, 8)
+    x, v, r = _backend.pour(SCENE._token, SCENE.total_particles, 7)
+    x2, v2, _ = _backend.pour(SCENE._token, SCENE.total_particles, 7)
+    x3, _, _ = _backend.pour(SCENE._token, SCENE.total_particles, 8)
     assert np.array_equal(x, x2) and np.array_equal(v, v2)
     assert not np.array_equal(x, x3)
     # no two spheres overlap (minimum image in the periodic x and z)
@@ -236,10 +235,13 @@ def test_a_sphere_leaving_the_box_stops_the_tap_naming_tap_step_and_particle():
 
 
 def test_an_overlap_beyond_the_limit_is_a_fault():
-    pos = np.array([[0.06, 0.0105, 0.06], [0.06, 0.0105, 0.06 + 0.014]])   # 0.6 R overlap at rest
-    sim = tapdem.Simulation(SCENE.replace(n_particles=2), pos)
+    # a head-on impact at 2 x 40 m/s: the overlap reaches about 0.5 R, far beyond the limit
+    # (a start state that overlaps already is refused at set-up, test_simulation.py)
+    pos = np.array([[0.06, 0.0105, 0.06], [0.06, 0.0105, 0.06 + 0.0201]])
+    vel = np.array([[0.0, 0.0, 40.0], [0.0, 0.0, -40.0]])
+    sim = tapdem.Simulation(SCENE.replace(n_particles=2), pos, velocities=vel)
     sim.begin_tap(relax=RelaxPolicy(overlap_limit=0.2, check_interval=1e-9))   # a check every step
-    with pytest.raises(tapdem.NumericalError, match=r"tap 1, step 1 of the tap .*: particles 0 and 1 overlap "
+    with pytest.raises(tapdem.NumericalError, match=r"tap 1, step \d+ of the tap .*: particles 0 and 1 overlap "
                                                     r"by 0\.\d+ of the smaller radius \(limit 0\.200\)"):
         sim.advance(10**6)
 

@@ -162,7 +162,6 @@ BAD = [
     (dict(n_particles=-5), "n_particles"),
     (dict(extra_groups=((0, 0.005),)), "extra_groups[0] count (number(2))"),
     (dict(extra_groups=((10, -0.005),)), "extra_groups[0] radius (radius(2))"),
-    (dict(n_particles=30000), "n_particles (number(k))"),
     (dict(box=(0.03, 0.96, 0.24)), "box[0] (xcell"),
     (dict(box=(0.24, 0.96, 0.045)), "box[2] (zcell"),
     (dict(box=(0.24, 0.03, 0.24)), "box[1] (ycell)"),
@@ -194,6 +193,16 @@ def test_keyword_errors_name_the_field(kwargs, fragment):
     assert fragment in msg
     assert "line" not in msg and "override" not in msg, msg  # no line of the generated namelist text
     assert not isinstance(exc.value, tapdem.NamelistError)
+
+
+def test_a_count_that_does_not_fit_is_refused_when_it_is_poured_not_when_the_scene_is_made():
+    """The Scene's count is the count of a pour (or lattice): a Simulation given positions uses
+    theirs, so a scene whose own count would not fit in its box is still a valid scene."""
+    scene = Scene(n_particles=30000)
+    for start in (lambda: tapdem.Simulation(scene).pour(), lambda: tapdem.Simulation.on_lattice(scene)):
+        with pytest.raises(tapdem.InputError) as exc:
+            start()
+        assert "n_particles (number(k)): 30000 spheres" in str(exc.value) and "do not fit" in str(exc.value)
 
 
 def test_input_error_is_a_value_error():
@@ -290,7 +299,7 @@ def test_replace_validates_and_copies():
     with pytest.raises(tapdem.InputError, match=r"restitution \(elast\)"):
         scene.replace(restitution=2.0)
     with pytest.raises(tapdem.InputError, match="n_particles"):
-        scene.replace(n_particles=10**6)
+        scene.replace(n_particles=0)
     with pytest.raises(TypeError):
         scene.replace(no_such_field=1)
 

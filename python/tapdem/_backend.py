@@ -1,10 +1,16 @@
 """The only module that imports the compiled extension ``tapdem._core``.
 
 It checks dtypes and memory order on the way in, copies results on the way out, and turns the
-core's status codes into exceptions (the table below mirrors ``fortran/errors.f90``).
+core's status codes into exceptions. The codes and slot names it shares with the core (status
+codes, the slots of ``api_scalars`` and ``api_cycle_state``, the phases) are read from the core
+(:func:`codes`), never copied by hand. A scene lives in the core as a parsed, validated copy
+named by a token (slot, serial) that every call acting on a scene takes: :func:`parse` makes one,
+:func:`free` forgets it, and a call with a freed token is refused.
 """
 
 from __future__ import annotations
+
+import re
 
 import numpy as np
 
@@ -21,15 +27,38 @@ from .errors import (
 
 _api = _core.tapdem_api
 
-#: status code of fortran/errors.f90 -> exception class
-_ERRORS = {
-    1: NamelistError,
-    2: InputError,
-    3: StateError,
-    4: NumericalError,
-    5: TapdemIOError,
-    6: TapdemMemoryError,
+
+
+def codes(which: str) -> dict[str, str]:
+    """The codes or slots that the core shares with Python, by name (fortran/api.f90, api_codes).
+
+    ``which``: ``"errors"``, ``"scalars"``, ``"cycle_real"``, ``"cycle_int"``, ``"phases"``,
+    ``"directions"``, ``"relax"``. Values are the text of the code or 1-based slot.
+    """
+    text = _api.api_codes(which)
+    if isinstance(text, bytes):
+        text = text.decode("utf-8", "replace")
+    return dict(re.findall(r"(\w+)=\s*(\S+)", str(text)))
+
+
+def _slots(which: str) -> tuple[str, ...]:
+    named = {int(v): k for k, v in codes(which).items()}
+    return tuple(named[i] for i in range(1, len(named) + 1))
+
+
+#: status name of fortran/errors.f90 -> exception class; the codes are read from the core
+_ERROR_CLASSES = {
+    "parse": NamelistError,
+    "value": InputError,
+    "state": StateError,
+    "numeric": NumericalError,
+    "io": TapdemIOError,
+    "alloc": TapdemMemoryError,
 }
+#: status code -> exception class
+_ERRORS = {int(code): _ERROR_CLASSES[name] for name, code in codes("errors").items() if name != "ok"}
+#: the phase code of a finished cycle (fortran/tapcycle.f90)
+PHASE_DONE = int(codes("phases")["done"])
 
 
 def error_message() -> str:
@@ -56,27 +85,48 @@ def _text(value) -> str:
 # ----------------------------------------------------------------------------- scene parameters
 
 
-def parse(text: str) -> None:
-    """Parse and validate a namelist text; it becomes the core's current scene."""
+Token = tuple[int, int]
+
+
+def parse(text: str, fit: bool = False) -> Token:
+    """Parse and validate a namelist text; returns the token of the scene kept in the core.
+
+    ``fit``: also check that the scene's spheres fit in its box (as for a namelist file, whose
+    count is poured); a Scene is checked for that when it is poured.
+    """
     if "\0" in text:
         raise NamelistError("namelist text contains a NUL character")
-    check(_api.api_parse(text))
+    slot, serial, ierr = _api.api_scene_parse(text, int(bool(fit)))
+    check(ierr)
+    return int(slot), int(serial)
 
 
-def get_real(name: str, k: int = 0) -> float:
-    value, ierr = _api.api_get_real(name, k)
+def free(token: Token) -> None:
+    """Forget a scene kept in the core (its token is refused afterwards)."""
+    _api.api_scene_free(*token)
+
+
+def ignored(token: Token) -> tuple[str, ...]:
+    """The ignored legacy names (roles g and z) that the text of a scene assigned."""
+    names_, ierr = _api.api_scene_ignored(*token)
+    check(ierr)
+    return tuple(_text(names_).split())
+
+
+def get_real(token: Token, name: str, k: int = 0) -> float:
+    value, ierr = _api.api_get_real(*token, name, k)
     check(ierr)
     return float(value)
 
 
-def get_int(name: str, k: int = 0) -> int:
-    value, ierr = _api.api_get_int(name, k)
+def get_int(token: Token, name: str, k: int = 0) -> int:
+    value, ierr = _api.api_get_int(*token, name, k)
     check(ierr)
     return int(value)
 
 
-def get_str(name: str) -> str:
-    value, ierr = _api.api_get_str(name)
+def get_str(token: Token, name: str) -> str:
+    value, ierr = _api.api_get_str(*token, name)
     check(ierr)
     return _text(value)
 
@@ -86,7 +136,6 @@ def names(role: str) -> list[tuple[str, str]]:
 
     role: ``"u"`` used legacy names, ``"g"`` ignored legacy names, ``"z"`` ignored legacy names that
     must be 0, ``"x"`` tapdem extensions; kind is ``"i"``, ``"r"`` or ``"s"``.
-    ``"p"`` gives the ignored names present in the last parsed text (kind ``""``).
     """
     out = []
     for item in _text(_api.api_names(role)).split():
@@ -95,19 +144,18 @@ def names(role: str) -> list[tuple[str, str]]:
     return out
 
 
-def time_step() -> float:
-    """Time step of the current scene [s]."""
-    return float(_api.api_time_step())
+def time_step(token: Token) -> float:
+    """Time step of a scene [s]."""
+    value, ierr = _api.api_time_step(*token)
+    check(ierr)
+    return float(value)
 
 
-def stability() -> tuple[float, str, float]:
-    """(omega*dt of the stiffest contact mode, its name, the accepted limit) for the current scene."""
-    wdt, which, limit = _api.api_stability()
+def stability(token: Token) -> tuple[float, str, float]:
+    """(omega*dt of the stiffest contact mode, its name, the accepted limit) of a scene."""
+    wdt, which, limit, ierr = _api.api_stability(*token)
+    check(ierr)
     return float(wdt), _text(which), float(limit)
-
-
-def num_particles() -> int:
-    return int(_api.api_num_particles())
 
 
 # ----------------------------------------------------------------------------- simulation state
@@ -121,13 +169,14 @@ def _f64_3n(a, name: str, n: int) -> np.ndarray:
     return np.ascontiguousarray(arr).T
 
 
-def lattice(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    xo, ro, ierr = _api.api_lattice(n, seed)
+def lattice(token: Token, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    xo, ro, ierr = _api.api_lattice(*token, n, seed)
     check(ierr)
     return np.array(xo.T), np.array(ro)
 
 
-def setup(positions, velocities, angular_velocities, radii) -> None:
+def setup(token: Token, positions, velocities, angular_velocities, radii) -> None:
+    """Set a simulation of a scene up from (N, 3) positions, velocities, spins and (N,) radii."""
     pos = np.asarray(positions, dtype=np.float64)
     if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] < 1:
         raise InputError(f"positions: expected an array of shape (N, 3) with N >= 1, got {pos.shape}")
@@ -138,7 +187,7 @@ def setup(positions, velocities, angular_velocities, radii) -> None:
     r0 = np.ascontiguousarray(np.asarray(radii, dtype=np.float64))
     if r0.shape != (n,):
         raise InputError(f"radii: expected an array of shape ({n},), got {r0.shape}")
-    check(_api.api_setup(x0, v0, w0, r0))
+    check(_api.api_setup(*token, x0, v0, w0, r0))
 
 
 def step(nsteps: int) -> None:
@@ -164,24 +213,8 @@ def get_forces(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array(fo.T), np.array(to.T)
 
 
-SCALARS = (
-    "time",
-    "dt",
-    "steps",
-    "kinetic_energy",
-    "elastic_energy",
-    "gravitational_energy",
-    "table_pairs",
-    "particle_contacts",
-    "wall_contacts",
-    "max_overlap",
-    "table_rebuilds",
-    "floor_y",
-    "floor_x",
-    "wall_x",
-    "tap_in_progress",
-    "boundary_work",
-)
+#: the names of the slots of api_scalars, in slot order (from the core)
+SCALARS = _slots("scalars")
 
 
 def scalars() -> dict[str, float]:
@@ -253,9 +286,9 @@ def release() -> None:
 # ----------------------------------------------------------------------------- protocol
 
 
-def pour(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Random pour column for the parsed scene: positions (n, 3), velocities (n, 3), radii (n,)."""
-    xo, vo, ro, ierr = _api.api_pour(n, int(seed))
+def pour(token: Token, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Random pour column of a scene: positions (n, 3), velocities (n, 3), radii (n,)."""
+    xo, vo, ro, ierr = _api.api_pour(*token, n, int(seed))
     check(ierr)
     return np.array(xo.T), np.array(vo.T), np.array(ro)
 
@@ -274,19 +307,19 @@ def cycle_advance(max_steps: int) -> bool:
     return bool(done)
 
 
+#: the slots of api_cycle_state (from the core)
+_CYCLE_REAL = _slots("cycle_real")
+_CYCLE_INT = _slots("cycle_int")
+
+
 def cycle_state() -> dict[str, float]:
+    """The record of the cycle in progress: largest overlap / smaller radius, rest measures, phase
+    (:data:`PHASE_DONE` once over), label, steps, relaxation steps and bound, at rest."""
     rs, is_ = _api.api_cycle_state()
-    return {
-        "max_overlap": float(rs[0]),
-        "rest_ke": float(rs[1]),
-        "rest_speed": float(rs[2]),
-        "phase": int(is_[0]),
-        "label": int(is_[1]),
-        "steps": int(is_[2]),
-        "relax_steps": int(is_[3]),
-        "relax_max": int(is_[4]),
-        "at_rest": bool(is_[5]),
-    }
+    out = {name: float(v) for name, v in zip(_CYCLE_REAL, rs)}
+    out.update({name: int(v) for name, v in zip(_CYCLE_INT, is_)})
+    out["at_rest"] = bool(out["at_rest"])
+    return out
 
 
 #: names of the checkpoint arrays, in the order of api_checkpoint_get / api_checkpoint_set
@@ -306,8 +339,8 @@ def checkpoint_get() -> dict[str, np.ndarray]:
     return {name: np.array(a, order="C") for name, a in zip(CHECKPOINT_ARRAYS, out[:-1])}
 
 
-def checkpoint_set(state: dict) -> None:
-    """Restore a state of :func:`checkpoint_get` under the parsed scene."""
+def checkpoint_set(token: Token, state: dict) -> None:
+    """Restore a state of :func:`checkpoint_get` under a scene (refused if it belongs to another)."""
     missing = [k for k in CHECKPOINT_ARRAYS if k not in state]
     if missing:
         raise InputError(f"checkpoint: arrays missing: {', '.join(missing)}")
@@ -325,7 +358,7 @@ def checkpoint_set(state: dict) -> None:
     n = args[0].shape[1] if args[0].ndim == 2 else -1
     if args[0].shape != (3, n) or args[8].ndim != 1:
         raise InputError("checkpoint: positions must have shape (3, N)")
-    check(_api.api_checkpoint_set(*args))
+    check(_api.api_checkpoint_set(*token, *args))
 
 
 def bulk_solids_fraction(fraction: float = 0.8) -> tuple[float, float]:

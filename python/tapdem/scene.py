@@ -23,6 +23,7 @@ import dataclasses
 import math
 import os
 import re
+import weakref
 from dataclasses import dataclass, field
 from typing import Iterable
 
@@ -111,6 +112,11 @@ def _fmt_real(x: float) -> str:
     return repr(float(x))
 
 
+def _scene_from_fields(cls, values: dict) -> "Scene":
+    """A scene made again from its field values (pickling and copying, Scene.__reduce__)."""
+    return cls(**values)
+
+
 #: the fields of Scene, generated from the table of parameters (tapdem/_parameters.py)
 _SceneFields = dataclasses.make_dataclass("_SceneFields", _SPECS, frozen=True)
 
@@ -176,11 +182,22 @@ class Scene(_SceneFields):
         set_("extra_groups", tuple(groups))
         set_("ignored", tuple(self.ignored))
         try:
-            _backend.parse(self.to_namelist_text())
+            token = _backend.parse(self.to_namelist_text())
         except InputError as exc:
             # the core names the line of the generated text: meaningless for keyword fields
             msg = re.sub(r"\s*\((line|override) \d+\)$", "", str(exc))
             raise type(exc)(re.sub(r"^(line|override) \d+: ", "", msg)) from None
+        # the core keeps the parsed scene until this object is gone; calls that act on the scene
+        # (a Simulation's pour, set-up, restore) name it by this token
+        set_("_token", token)
+        weakref.finalize(self, _backend.free, token)
+        set_("_dt", _backend.time_step(token))
+
+    def __reduce__(self):
+        # a copy or an unpickled scene (another process) parses its own text: a token is only
+        # valid in the process and for the object that made it
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        return (_scene_from_fields, (type(self), values))
 
     # ------------------------------------------------------------------ derived quantities
 
@@ -195,9 +212,9 @@ class Scene(_SceneFields):
 
     @property
     def dt(self) -> float:
-        """Time step [s]: ``time_step``, or thesis Eq. 2.10 with the smallest sphere when it is 0."""
-        _backend.parse(self.to_namelist_text())
-        return _backend.time_step()
+        """Time step [s]: ``time_step``, or thesis Eq. 2.10 with the smallest sphere when it is 0
+        (computed by the core once, when the scene is made)."""
+        return self._dt
 
     @property
     def g(self) -> float:
@@ -270,22 +287,27 @@ class Scene(_SceneFields):
     @classmethod
     def from_namelist_text(cls, text: str) -> "Scene":
         """Scene from a namelist text (two title lines, then ``&var`` records)."""
-        _backend.parse(text)
-        ignored = tuple(name for name, _ in _backend.names("p"))
-        kwargs = {}
-        for f in FIELDS:
-            if f.kind == "r" and len(f.legacy) == 3:
-                kwargs[f.name] = tuple(_backend.get_real(leg) for leg in f.legacy)
-            elif f.kind == "r":
-                kwargs[f.name] = _backend.get_real(f.legacy[0])
-            elif f.kind == "i":
-                kwargs[f.name] = _backend.get_int(f.legacy[0])
-            elif f.kind == "b":
-                kwargs[f.name] = bool(_backend.get_int(f.legacy[0]))
-            else:
-                kwargs[f.name] = _backend.get_str(f.legacy[0])
-        ngroups = _backend.get_int("ngroups")
-        groups = [(_backend.get_int("number", k), _backend.get_real("radius", k)) for k in range(1, ngroups + 1)]
+        # a text is read as tapdem-sim reads it: its spheres must also fit in its box
+        tok = _backend.parse(text, fit=True)
+        try:
+            ignored = _backend.ignored(tok)
+            kwargs = {}
+            for f in FIELDS:
+                if f.kind == "r" and len(f.legacy) == 3:
+                    kwargs[f.name] = tuple(_backend.get_real(tok, leg) for leg in f.legacy)
+                elif f.kind == "r":
+                    kwargs[f.name] = _backend.get_real(tok, f.legacy[0])
+                elif f.kind == "i":
+                    kwargs[f.name] = _backend.get_int(tok, f.legacy[0])
+                elif f.kind == "b":
+                    kwargs[f.name] = bool(_backend.get_int(tok, f.legacy[0]))
+                else:
+                    kwargs[f.name] = _backend.get_str(tok, f.legacy[0])
+            ngroups = _backend.get_int(tok, "ngroups")
+            groups = [(_backend.get_int(tok, "number", k), _backend.get_real(tok, "radius", k))
+                      for k in range(1, ngroups + 1)]
+        finally:
+            _backend.free(tok)
         kwargs["n_particles"], kwargs["radius"] = groups[0]
         kwargs["extra_groups"] = tuple(groups[1:])
         return cls(**kwargs, ignored=ignored)

@@ -28,6 +28,10 @@ __all__ = ["Simulation", "TAP_DIRECTION_CODES", "RelaxPolicy", "TapRecord", "Pou
 TAP_DIRECTION_CODES = {word: code for word, _, code in _table.row("tapdir").choices if word != "alternating"}
 
 
+#: the rest criterion and fault limit by default, those of tapdem-sim (fortran/tapcycle.f90)
+_RELAX_DEFAULTS = _backend.codes("relax")
+
+
 @dataclass(frozen=True)
 class RelaxPolicy:
     """How a relaxation ends, and the fault checks made along the way (docs/protocol.md).
@@ -48,11 +52,11 @@ class RelaxPolicy:
     """
 
     mode: str = "fixed"
-    rest_ke: float = 1.0e-6
-    rest_speed: float = 0.05
-    check_interval: float = 0.01
-    rest_checks: int = 3
-    overlap_limit: float = 0.2
+    rest_ke: float = float(_RELAX_DEFAULTS["rest_ke"])
+    rest_speed: float = float(_RELAX_DEFAULTS["rest_speed"])
+    check_interval: float = float(_RELAX_DEFAULTS["check_interval"])
+    rest_checks: int = int(_RELAX_DEFAULTS["rest_checks"])
+    overlap_limit: float = float(_RELAX_DEFAULTS["overlap_limit"])
     rest_region: float = 1.0
 
     def __post_init__(self):
@@ -176,7 +180,6 @@ class Simulation:
         if positions is None:
             if velocities is not None or angular_velocities is not None or radii is not None:
                 raise InputError("positions: velocities, spins or radii given without positions")
-            _backend.parse(scene.to_namelist_text())
             self._retire_previous()
             Simulation._owner = self
             return
@@ -196,8 +199,7 @@ class Simulation:
                     f"radii: {n} positions but the scene has {scene.total_particles} particles in "
                     f"{len(scene.groups)} groups; pass radii explicitly"
                 )
-        _backend.parse(scene.to_namelist_text())
-        _backend.setup(pos, vel, spin, radii)
+        _backend.setup(scene._token, pos, vel, spin, radii)
         self._n = n
         self._ready = True
         Simulation._owner = self
@@ -214,8 +216,7 @@ class Simulation:
         A reproducible loose start for settling runs (the seeded random pour is the experiment
         protocol's job). ``seed`` defaults to ``scene.seed``.
         """
-        _backend.parse(scene.to_namelist_text())
-        pos, radii = _backend.lattice(scene.total_particles, scene.seed if seed is None else int(seed))
+        pos, radii = _backend.lattice(scene._token, scene.total_particles, scene.seed if seed is None else int(seed))
         return cls(scene, pos, radii=radii)
 
     # ------------------------------------------------------------------ ownership
@@ -270,9 +271,8 @@ class Simulation:
         t_max = self._scene.settle_time if max_time is None else float(max_time)
         if not (math.isfinite(t_max) and t_max >= 0):
             raise InputError(f"max_time: settling time bound must be >= 0 s, got {max_time!r}")
-        _backend.parse(self._scene.to_namelist_text())
-        pos, vel, radii = _backend.pour(self._scene.total_particles, int(seed))
-        _backend.setup(pos, vel, np.zeros_like(vel), radii)
+        pos, vel, radii = _backend.pour(self._scene._token, self._scene.total_particles, int(seed))
+        _backend.setup(self._scene._token, pos, vel, np.zeros_like(vel), radii)
         self._n = pos.shape[0]
         self._ready = True
         Simulation._owner = self
@@ -359,14 +359,14 @@ class Simulation:
         st = _backend.cycle_state()
         return {"kind": self._cycle["kind"], "label": self._cycle["label"], "steps": st["steps"],
                 "relax_steps": st["relax_steps"], "relax_max": st["relax_max"],
-                "done": st["phase"] == 3}
+                "done": st["phase"] == _backend.PHASE_DONE}
 
     def finish(self) -> "TapRecord | PourRecord":
         """Measure the finished tap or pour and return its record."""
         self._live()
         cyc = self._cycle
         st = _backend.cycle_state() if cyc is not None else None
-        if st is None or st["phase"] != 3:
+        if st is None or st["phase"] != _backend.PHASE_DONE:
             raise StateError("finish: no finished tap or pour; advance() it until it returns True")
         sc = _backend.scalars()
         state = _backend.get_state(self._n)
@@ -448,8 +448,7 @@ class Simulation:
         """A simulation continuing exactly from :meth:`checkpoint`'s (arrays, metadata)."""
         sim = cls(scene, bulk_window=int(meta.get("bulk_window", 10)))
         core = {k[5:]: v for k, v in arrays.items() if k.startswith("core/")}
-        _backend.parse(scene.to_namelist_text())
-        _backend.checkpoint_set(core)
+        _backend.checkpoint_set(scene._token, core)
         sim._n = int(np.asarray(core["positions"]).shape[1])
         sim._ready = True
         sim._taps = int(meta["taps"])

@@ -7,8 +7,11 @@ module tapdem_api
   use tapdem_params
   use tapdem_namelist_io
   use tapdem_scene_store, only: store_scene, fetch_scene, fetch_ignored, free_scene
-  use tapdem_state, only: prm, initialised, n, x, img, v, w, f, tq, rad, dt, time, nstep, box, msd_on, msd_sum, &
-                          msd_steps, n_rebuilds, shortcuts, fast_kernel, inner_list, floor_u, wall_u, motion, boundary_work
+  use tapdem_state, only: initialised, n, x, images, v, w, force, torque, radius, dt, time, nstep, box, &
+                          shortcuts, msd_on, fast_kernel, inner_list, floor_u, wall_u, motion, msd_sum, &
+                          msd_steps, n_rebuilds, boundary_work, cyc_phase, cyc_label, cyc_steps, &
+                          cyc_relax_steps, cyc_relax_max, cyc_at_rest, cyc_max_overlap, cyc_last_ke, &
+                          cyc_last_speed
   use tapdem_neighbours, only: npairs, count_missed_contacts, build_tables
   use tapdem_forces, only: compute_forces
   use tapdem_integ2, only: integrate
@@ -19,8 +22,6 @@ module tapdem_api
   use tapdem_protocol
   use tapdem_cycle
   use tapdem_checkpoint
-  use tapdem_state, only: cyc_phase, cyc_steps, cyc_relax_steps, cyc_at_rest, cyc_max_overlap, cyc_last_ke, &
-                          cyc_last_speed, cyc_relax_max, cyc_label
   implicit none
   private
   public :: api_scene_parse, api_scene_free, api_scene_ignored, api_error_message, api_get_real, api_get_int, &
@@ -198,12 +199,12 @@ contains
     end if
     ierr = TAPDEM_OK
     xo = x
-    io = img
+    io = images
     do i = 1, n
-      xu(:, i) = x(:, i) + img(:, i) * box
+      xu(:, i) = x(:, i) + images(:, i) * box
     end do
     call full_step_velocities(vo, wo)
-    ro = rad
+    ro = radius
   end subroutine api_get_state
 
   subroutine api_get_forces(np, fo, to, ierr)
@@ -214,8 +215,8 @@ contains
       call set_error(ierr, TAPDEM_ERR_STATE, 'get_forces: no simulation of this size is set up'); return
     end if
     ierr = TAPDEM_OK
-    fo = f
-    to = tq
+    fo = force
+    to = torque
   end subroutine api_get_forces
 
   !> Scalars: 1 time [s], 2 dt [s], 3 steps, 4 kinetic energy [J], 5 elastic energy [J],
@@ -362,8 +363,8 @@ contains
       call build_tables(ierr)
       if (ierr /= TAPDEM_OK) return
       call compute_forces(dt)
-      fo(:, :, k) = f
-      to(:, :, k) = tq
+      fo(:, :, k) = force
+      to(:, :, k) = torque
     end do
   end subroutine api_contact_path
 
@@ -465,7 +466,7 @@ contains
   end subroutine api_checkpoint_set
 
   !> Bulk solids fraction of the lowest `fraction` of the fill height and the fill height [m]
-  !> (the tapdem-sim measurement, PHYSICS.md D9).
+  !> (the tapdem-sim measurement, docs/model.md sec. 9, D9).
   subroutine api_bulk_solids_fraction(fraction, nu, height, ierr)
     real(dp), intent(in) :: fraction
     real(dp), intent(out) :: nu, height

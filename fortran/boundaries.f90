@@ -1,9 +1,10 @@
-!> Floor and wall kinematics of a tap (PHYSICS.md D7) and the periodic wrap with image counters (D11).
+!> Floor and wall kinematics of a tap (docs/model.md sec. 5, D7) and the periodic wrap with image counters (D11).
 module tapdem_boundaries
   use tapdem_kinds, only: dp, ip
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, TAPDEM_ERR_STATE, set_error
   use tapdem_params, only: PI, WALLS_PERIODIC, WALLS_SOLID_MOVING, TAP_VERTICAL, TAP_HORIZONTAL
-  use tapdem_state
+  use tapdem_state, only: scene_params, n, x, images, dt, time, gravity, box, periodic, floor_u, floor_v, &
+                          wall_u, wall_v, motion, motion_t0, motion_amp, motion_omega
   use tapdem_pair_kernel, only: omp_threads
   implicit none
   private
@@ -28,13 +29,13 @@ contains
     if (.not. (gamma >= 0.0_dp)) then
       call set_error(ierr, TAPDEM_ERR_VALUE, 'gamma must be >= 0'); return
     end if
-    if (gamma > 0.0_dp .and. norm2(grav) <= 0.0_dp) then
+    if (gamma > 0.0_dp .and. norm2(gravity) <= 0.0_dp) then
       call set_error(ierr, TAPDEM_ERR_VALUE, 'tap: gamma is in units of g, and gravity is zero'); return
     end if
     motion = direction
     motion_t0 = time
-    motion_omega = 2.0_dp * PI * prm%tap_frequency
-    motion_amp = gamma * norm2(grav) / motion_omega**2
+    motion_omega = 2.0_dp * PI * scene_params%tap_frequency
+    motion_amp = gamma * norm2(gravity) / motion_omega**2
   end subroutine start_tap_motion
 
   !> Floor and wall displacement at time t of the current tap program.
@@ -49,10 +50,10 @@ contains
     a = motion_amp * sin(motion_omega * s)
     if (motion == TAP_VERTICAL) then
       uf(2) = a
-      if (prm%lateral_walls == WALLS_SOLID_MOVING) uw(2) = a
+      if (scene_params%lateral_walls == WALLS_SOLID_MOVING) uw(2) = a
     else
       uf(1) = a
-      if (prm%lateral_walls /= WALLS_PERIODIC) uw(1) = a
+      if (scene_params%lateral_walls /= WALLS_PERIODIC) uw(1) = a
     end if
   end subroutine tap_displacement
 
@@ -86,10 +87,10 @@ contains
       do k = 1, 3, 2
         if (x(k, i) < 0.0_dp) then
           x(k, i) = x(k, i) + box(k)
-          img(k, i) = img(k, i) - 1
+          images(k, i) = images(k, i) - 1
         else if (x(k, i) >= box(k)) then
           x(k, i) = x(k, i) - box(k)
-          img(k, i) = img(k, i) + 1
+          images(k, i) = images(k, i) + 1
         end if
       end do
     end do

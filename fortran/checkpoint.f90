@@ -8,7 +8,13 @@ module tapdem_checkpoint
   use tapdem_kinds, only: dp, ip, i8
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, TAPDEM_ERR_STATE, TAPDEM_ERR_IO, TAPDEM_ERR_ALLOC, set_error
   use tapdem_params, only: params_t, time_step, n_free
-  use tapdem_state
+  use tapdem_state, only: initialised, n, x, images, v, w, force, torque, radius, dt, time, nstep, &
+                          shortcuts, msd_on, floor_u, floor_v, wall_u, wall_v, motion, motion_t0, &
+                          motion_amp, motion_omega, msd_sum, msd_steps, acc_disp, n_rebuilds, boundary_work, &
+                          cyc_phase, cyc_mode, cyc_label, cyc_steps, cyc_relax_steps, cyc_relax_max, &
+                          cyc_check_steps, cyc_rest_count, cyc_rest_needed, cyc_at_rest, cyc_rest_ke, &
+                          cyc_rest_speed, cyc_rest_region, cyc_overlap_limit, cyc_max_overlap, cyc_last_ke, &
+                          cyc_last_speed
   use tapdem_neighbours
   use tapdem_protocol, only: release_simulation, allocate_particles, derive_constants, derive_masses, scene_count
   implicit none
@@ -79,7 +85,7 @@ contains
     real(dp), intent(out) :: xo(3, np), vo(3, np), wo(3, np), fo(3, np), to(3, np), ro(np)
     integer(ip), intent(out) :: io(3, np), fi(np + 1), pa(npr), hd(npr), wl(np, N_WALLS), whd(N_WALLS, np)
     real(dp), intent(out) :: hr(6, npr), whr(6, N_WALLS, np)
-    xo = x; io = img; vo = v; wo = w; fo = f; to = tq; ro = rad
+    xo = x; io = images; vo = v; wo = w; fo = force; to = torque; ro = radius
     fi = first(1:n + 1); pa = partner(1:npairs); hd = h_dir(1:npairs)
     wl = wall_list; whd = wh_dir
     call pack_histories(hr, whr)
@@ -149,7 +155,7 @@ contains
     call allocate_particles(np, ierr)
     if (ierr /= TAPDEM_OK) return
     call derive_constants(p)
-    x = xi; img = ii; v = vi; w = wi; f = fi_; tq = ti; rad = ri
+    x = xi; images = ii; v = vi; w = wi; force = fi_; torque = ti; radius = ri
     call derive_masses()
     call allocate_wall_history(ierr)
     if (ierr /= TAPDEM_OK) return
@@ -189,7 +195,7 @@ contains
     if (ios /= 0) then
       call set_error(ierr, TAPDEM_ERR_IO, 'checkpoint: cannot write ' // path // '.tmp'); return
     end if
-    write(u, iostat=ios) FILE_MAGIC, is, rs, x, img, v, w, f, tq, rad, first(1:n + 1), partner(1:npairs), &
+    write(u, iostat=ios) FILE_MAGIC, is, rs, x, images, v, w, force, torque, radius, first(1:n + 1), partner(1:npairs), &
                          hr, h_dir(1:npairs), wall_list, whr, wh_dir
     close(u)
     if (ios /= 0) then

@@ -1,5 +1,5 @@
-!> Pure contact kernels: the Walton-Braun normal force with history (PHYSICS.md 1, D1, D2) and
-!> Walton's incremental Mindlin-Deresiewicz tangential force (PHYSICS.md 2, D3, D4).
+!> Pure contact kernels: the Walton-Braun normal force with history (docs/model.md sec. 2, D1, D2) and
+!> Walton's incremental Mindlin-Deresiewicz tangential force (docs/model.md sec. 3, D3, D4).
 !> They know nothing of particles or walls; tapdem_forces hands them the contact geometry.
 module tapdem_contact_law
   use tapdem_kinds, only: dp, ip
@@ -9,7 +9,7 @@ module tapdem_contact_law
 
 contains
 
-  !> Walton-Braun partially latching spring (thesis Eqs. 2.1-2.3, PHYSICS.md 1.2).
+  !> Walton-Braun partially latching spring (thesis Eqs. 2.1-2.3, docs/model.md sec. 2).
   !> Loading on k1 while delta >= delta_max; otherwise on the k2 line k2*(delta - delta_0),
   !> delta_0 = delta_max*(1 - k1/k2), clipped at 0. `unl` = 1 - k1/k2 in constant mode (1 - e^2);
   !> in slope mode k2 = k1 + S*F_max with F_max = k1*delta_max (D2).
@@ -34,7 +34,7 @@ contains
     end if
   end subroutine normal_force
 
-  !> Walton's incremental Mindlin-Deresiewicz law in 3-D (PHYSICS.md 2.3, steps 2-8).
+  !> Walton's incremental Mindlin-Deresiewicz law in 3-D (docs/model.md sec. 3.2, steps 2-8).
   !> s: stored tangential force (global frame); it accumulates along the slip of the second body
   !> relative to the first, so the friction force is +s on the first body and -s on the second.
   !> tstar: turning-point force, signed along the current force axis; dir: branch direction
@@ -68,7 +68,7 @@ contains
     ! 4. the turning point follows the normal force; T itself is not scaled (D3)
     if (nold > 0.0_dp) tstar = tstar * (fn / nold)
     nold = fn
-    if (.not. (fn > 0.0_dp)) then          ! force-separated contact (PHYSICS.md 2.2 guards)
+    if (.not. (fn > 0.0_dp)) then          ! force-separated contact (docs/model.md sec. 3.1 guards)
       s = 0.0_dp; tstar = 0.0_dp; dir = 0
       return
     end if

@@ -5,7 +5,11 @@
 !> zero, no lateral walls when they are periodic.
 module tapdem_forces
   use tapdem_kinds, only: dp, ip
-  use tapdem_state
+  use tapdem_state, only: scene_params, n, x, v, w, force, torque, radius, k1_pair, k1_wall, &
+                          unload_ratio_pair, unload_ratio_wall, kt0_pair, kt0_wall, mu_pair, mu_wall, &
+                          tangential_exponent, slope_pair, slope_wall, slope_mode, box, periodic, &
+                          fast_kernel, inner_list, floor_u, floor_v, wall_u, wall_v, boundary_work, &
+                          tangential_model
   use tapdem_contact_law, only: normal_force, tangential_force
   use tapdem_pair_kernel, only: pair_forces
   use tapdem_neighbours
@@ -28,9 +32,10 @@ contains
 
     tang = tangential_model()
     if (fast_kernel .and. allocated(partner)) then
-      call pair_forces(n, npairs, first, partner, x, v, w, rad, f, tq, h_dmax, h_s, h_tstar, h_nold, h_dir, &
-                       box, periodic, k1, unl, slope_mode, slope, kt0, mu, gexp, slip_dt, tang, &
-                       merge(INNER_SKIN_FRACTION * prm%search_distance, 0.0_dp, inner_list))
+      call pair_forces(n, npairs, first, partner, x, v, w, radius, force, torque, h_dmax, h_s, h_tstar, h_nold, h_dir, &
+                       box, periodic, k1_pair, unload_ratio_pair, slope_mode, slope_pair, kt0_pair, mu_pair, &
+                           tangential_exponent, slip_dt, tang, &
+                       merge(INNER_SKIN_FRACTION * scene_params%search_distance, 0.0_dp, inner_list))
     else
       call reference_pair_forces(slip_dt, tang)
     end if
@@ -52,17 +57,17 @@ contains
     integer(ip) :: i, j, a
     real(dp) :: xi(3), ri, d(3), r2, rs, r, delta, nrm(3), fn, fc(3), vc(3), ds(3), s(3), lev(3)
 
-    f = 0.0_dp
-    if (tang) tq = 0.0_dp
+    force = 0.0_dp
+    if (tang) torque = 0.0_dp
     do i = 1, n
       xi = x(:, i)
-      ri = rad(i)
+      ri = radius(i)
       do a = first(i), first(i + 1) - 1
         j = partner(a)
         d = x(:, j) - xi
         call min_image(d)
         r2 = d(1)**2 + d(2)**2 + d(3)**2
-        rs = ri + rad(j)
+        rs = ri + radius(j)
         if (r2 >= rs * rs) then
           if (h_dmax(a) /= 0.0_dp) then        ! geometric separation erases the history (D1)
             h_dmax(a) = 0.0_dp; h_s(:, a) = 0.0_dp; h_tstar(a) = 0.0_dp; h_nold(a) = 0.0_dp; h_dir(a) = 0
@@ -72,24 +77,24 @@ contains
         r = sqrt(r2)
         delta = rs - r
         nrm = d / r
-        call normal_force(delta, k1, unl, slope_mode, slope, h_dmax(a), fn)
+        call normal_force(delta, k1_pair, unload_ratio_pair, slope_mode, slope_pair, h_dmax(a), fn)
         fc = -fn * nrm                          ! on i
         if (tang) then
-          ! slip of j's contact point relative to i's (PHYSICS.md 2.3 step 3), lever arm = R (D4)
-          lev = rad(j) * w(:, j) + ri * w(:, i)
+          ! slip of j's contact point relative to i's (docs/model.md sec. 3.2 step 3), lever arm = R (D4)
+          lev = radius(j) * w(:, j) + ri * w(:, i)
           vc = (v(:, j) - v(:, i)) - cross(lev, nrm)
           ds = (vc - (vc(1)*nrm(1) + vc(2)*nrm(2) + vc(3)*nrm(3)) * nrm) * slip_dt
           s = h_s(:, a)
-          call tangential_force(nrm, ds, fn, mu, kt0, gexp, s, h_tstar(a), h_dir(a), h_nold(a))
+          call tangential_force(nrm, ds, fn, mu_pair, kt0_pair, tangential_exponent, s, h_tstar(a), h_dir(a), h_nold(a))
           h_s(:, a) = s
           fc = fc + s
           ! tau_i = R_i n x S, tau_j = R_j n x S (step 9)
           lev = cross(nrm, s)
-          tq(:, i) = tq(:, i) + ri * lev
-          tq(:, j) = tq(:, j) + rad(j) * lev
+          torque(:, i) = torque(:, i) + ri * lev
+          torque(:, j) = torque(:, j) + radius(j) * lev
         end if
-        f(:, i) = f(:, i) + fc
-        f(:, j) = f(:, j) - fc
+        force(:, i) = force(:, i) + fc
+        force(:, j) = force(:, j) - fc
       end do
     end do
   end subroutine reference_pair_forces
@@ -102,15 +107,15 @@ contains
     nrm = 0.0_dp
     select case (k)
     case (1)
-      delta = rad(i) - (x(2, i) - floor_u(2)); nrm(2) = -1.0_dp; vw = floor_v
+      delta = radius(i) - (x(2, i) - floor_u(2)); nrm(2) = -1.0_dp; vw = floor_v
     case (2)
-      delta = rad(i) - (x(1, i) - wall_u(1)); nrm(1) = -1.0_dp; vw = wall_v
+      delta = radius(i) - (x(1, i) - wall_u(1)); nrm(1) = -1.0_dp; vw = wall_v
     case (3)
-      delta = rad(i) - (box(1) + wall_u(1) - x(1, i)); nrm(1) = 1.0_dp; vw = wall_v
+      delta = radius(i) - (box(1) + wall_u(1) - x(1, i)); nrm(1) = 1.0_dp; vw = wall_v
     case (4)
-      delta = rad(i) - (x(3, i) - wall_u(3)); nrm(3) = -1.0_dp; vw = wall_v
+      delta = radius(i) - (x(3, i) - wall_u(3)); nrm(3) = -1.0_dp; vw = wall_v
     case default
-      delta = rad(i) - (box(3) + wall_u(3) - x(3, i)); nrm(3) = 1.0_dp; vw = wall_v
+      delta = radius(i) - (box(3) + wall_u(3) - x(3, i)); nrm(3) = 1.0_dp; vw = wall_v
     end select
   end subroutine wall_geometry
 
@@ -129,20 +134,20 @@ contains
       end if
       return
     end if
-    call normal_force(delta, k1b, unlb, slope_mode, slopeb, wh_dmax(k, i), fn)
+    call normal_force(delta, k1_wall, unload_ratio_wall, slope_mode, slope_wall, wh_dmax(k, i), fn)
     fc = -fn * nrm
     if (tang) then
-      vc = vw - v(:, i) - cross(rad(i) * w(:, i), nrm)
+      vc = vw - v(:, i) - cross(radius(i) * w(:, i), nrm)
       ds = (vc - (vc(1)*nrm(1) + vc(2)*nrm(2) + vc(3)*nrm(3)) * nrm) * slip_dt
       s = wh_s(:, k, i)
-      call tangential_force(nrm, ds, fn, mub, kt0b, gexp, s, wh_tstar(k, i), wh_dir(k, i), wh_nold(k, i))
+      call tangential_force(nrm, ds, fn, mu_wall, kt0_wall, tangential_exponent, s, wh_tstar(k, i), wh_dir(k, i), wh_nold(k, i))
       wh_s(:, k, i) = s
       fc = fc + s
-      tq(:, i) = tq(:, i) + rad(i) * cross(nrm, s)
+      torque(:, i) = torque(:, i) + radius(i) * cross(nrm, s)
     end if
     ! power of the boundary on the sphere, over the step that brought it here (zero at rest)
     boundary_work = boundary_work + (fc(1)*vw(1) + fc(2)*vw(2) + fc(3)*vw(3)) * slip_dt
-    f(:, i) = f(:, i) + fc
+    force(:, i) = force(:, i) + fc
   end subroutine wall_contact
 
   pure function cross(a, b) result(c)

@@ -11,7 +11,8 @@
 module tapdem_integ2
   use tapdem_kinds, only: dp, ip, i8
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_NUMERIC, set_error
-  use tapdem_state
+  use tapdem_state, only: scene_params, n, x, v, w, force, torque, inv_mass, inv_inertia, dt, time, nstep, &
+                          gravity, msd_on, msd_sum, msd_steps, acc_disp, tangential_model
   use tapdem_neighbours, only: build_tables
   use tapdem_forces, only: compute_forces
   use tapdem_pair_kernel, only: note_step_displacement, omp_threads, thread_range, MAX_THREADS
@@ -32,13 +33,13 @@ contains
 
     ierr = TAPDEM_OK
     rot = tangential_model()
-    half_search = 0.5_dp * prm%search_distance
+    half_search = 0.5_dp * scene_params%search_distance
     do s = 1, nsteps
       if (omp_threads > 1) then
         call kick_threaded(rot, d2max, msd_step)
       else
-        call kick_drift(n, x, v, f, inv_mass, grav, dt, msd_on, d2max, msd_step)
-        if (rot) call kick_spin(n, w, tq, inv_inertia, dt)
+        call kick_drift(n, x, v, force, inv_mass, gravity, dt, msd_on, d2max, msd_step)
+        if (rot) call kick_spin(n, w, torque, inv_inertia, dt)
       end if
       if (msd_on) then
         msd_sum = msd_sum + msd_step / real(n, dp)
@@ -112,9 +113,9 @@ contains
     !$ t = omp_get_thread_num()
     call thread_range(n, nt, t, lo, hi)
     if (hi >= lo) then
-      call kick_drift(hi - lo + 1, x(:, lo:hi), v(:, lo:hi), f(:, lo:hi), inv_mass(lo:hi), grav, dt, msd_on, &
+      call kick_drift(hi - lo + 1, x(:, lo:hi), v(:, lo:hi), force(:, lo:hi), inv_mass(lo:hi), gravity, dt, msd_on, &
                       d2(t + 1), ms(:, t + 1))
-      if (rot) call kick_spin(hi - lo + 1, w(:, lo:hi), tq(:, lo:hi), inv_inertia(lo:hi), dt)
+      if (rot) call kick_spin(hi - lo + 1, w(:, lo:hi), torque(:, lo:hi), inv_inertia(lo:hi), dt)
     else
       d2(t + 1) = 0.0_dp; ms(:, t + 1) = 0.0_dp
     end if

@@ -1,5 +1,5 @@
 !> Kind parameters used everywhere in tapdem.
-!> They are the iso_c_binding kinds, so f2py maps them without guessing (TOOLCHAIN.md pitfall 1).
+!> They are the iso_c_binding kinds, so f2py maps them without guessing (docs/architecture.md, "Build and f2py facts" 1).
 module tapdem_kinds
   use, intrinsic :: iso_c_binding, only: c_double, c_int, c_int64_t
   implicit none

@@ -25,8 +25,8 @@ program tapdem_sim
   use tapdem_errors, only: TAPDEM_OK, last_error
   use tapdem_params
   use tapdem_namelist_io, only: read_namelist_file
-  use tapdem_state, only: dt, time, nstep, n, msd_sum, msd_on, msd_steps, cyc_label, cyc_at_rest, cyc_relax_steps, &
-                          cyc_steps, cyc_max_overlap
+  use tapdem_state, only: n, dt, time, nstep, msd_on, msd_sum, msd_steps, cyc_label, cyc_steps, &
+                          cyc_relax_steps, cyc_at_rest, cyc_max_overlap
   use tapdem_protocol, only: setup_simulation, pour_positions, release_simulation
   use tapdem_cycle, only: cycle_begin, cycle_advance, REST_KE => REST_KE_DEFAULT, REST_SPEED => REST_SPEED_DEFAULT, &
                           CHECK_EVERY => CHECK_INTERVAL_DEFAULT, OVERLAP_LIMIT => OVERLAP_LIMIT_DEFAULT, &

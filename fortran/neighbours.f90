@@ -7,7 +7,8 @@
 module tapdem_neighbours
   use tapdem_kinds, only: dp, ip
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_ALLOC, set_error
-  use tapdem_state
+  use tapdem_state, only: scene_params, n, x, radius, box, periodic, fast_kernel, inner_list, floor_u, &
+                          wall_u, acc_disp, n_rebuilds
   use tapdem_pair_kernel, only: invalidate_inner, inner_pairs, omp_threads, thread_range
   !$ use omp_lib, only: omp_get_thread_num
   implicit none
@@ -20,7 +21,7 @@ module tapdem_neighbours
   ! ---- Verlet table in compressed rows: partners of i are partner(first(i):first(i+1)-1), ascending
   integer(ip), allocatable, save :: first(:), partner(:)
   integer(ip), save :: npairs = 0
-  ! ---- pair contact histories, parallel to partner (PHYSICS.md 2.4)
+  ! ---- pair contact histories, parallel to partner (docs/model.md sec. 3.3)
   real(dp), allocatable, save :: h_dmax(:), h_s(:,:), h_tstar(:), h_nold(:)
   integer(ip), allocatable, save :: h_dir(:)
 
@@ -57,7 +58,7 @@ contains
     real(dp) :: d(3)
     d = x(:, j) - x(:, i)
     call min_image(d)
-    delta = rad(i) + rad(j) - norm2(d)
+    delta = radius(i) + radius(j) - norm2(d)
   end function pair_overlap
 
   subroutine allocate_wall_history(ierr)
@@ -95,7 +96,7 @@ contains
     integer(ip) :: ko, kn, ke
 
     ierr = TAPDEM_OK
-    cutoff = 2.0_dp * maxval(rad) + prm%search_distance
+    cutoff = 2.0_dp * maxval(radius) + scene_params%search_distance
     ! ---- cell grid: periodic directions span the box, the others the particles' extent
     do k = 1, 3
       if (periodic .and. k /= 2) then
@@ -188,7 +189,7 @@ contains
     do k = 1, N_WALLS
       if (.not. wall_active(k)) cycle
       do i = 1, n
-        if (wall_gap(k, i) < prm%search_distance) then
+        if (wall_gap(k, i) < scene_params%search_distance) then
           wall_count(k) = wall_count(k) + 1
           wall_list(wall_count(k), k) = i
         end if
@@ -231,7 +232,7 @@ contains
                   d = x(:, j) - x(:, i)
                   call min_image(d)
                   r2 = d(1)**2 + d(2)**2 + d(3)**2
-                  rc = rad(i) + rad(j) + prm%search_distance
+                  rc = radius(i) + radius(j) + scene_params%search_distance
                   if (r2 < rc * rc) then
                     if (mb == cap) then
                       cap = 2 * cap
@@ -282,11 +283,11 @@ contains
     integer, intent(in) :: k
     integer(ip), intent(in) :: i
     select case (k)
-    case (1); g = x(2, i) - floor_u(2) - rad(i)
-    case (2); g = x(1, i) - wall_u(1) - rad(i)
-    case (3); g = box(1) + wall_u(1) - x(1, i) - rad(i)
-    case (4); g = x(3, i) - wall_u(3) - rad(i)
-    case default; g = box(3) + wall_u(3) - x(3, i) - rad(i)
+    case (1); g = x(2, i) - floor_u(2) - radius(i)
+    case (2); g = x(1, i) - wall_u(1) - radius(i)
+    case (3); g = box(1) + wall_u(1) - x(1, i) - radius(i)
+    case (4); g = x(3, i) - wall_u(3) - radius(i)
+    case default; g = box(3) + wall_u(3) - x(3, i) - radius(i)
     end select
   end function wall_gap
 
@@ -337,7 +338,7 @@ contains
         d = x(:, j) - x(:, i)
         call min_image(d)
         r2 = d(1)**2 + d(2)**2 + d(3)**2
-        if (r2 < (rad(i) + rad(j))**2) then
+        if (r2 < (radius(i) + radius(j))**2) then
           contacts = contacts + 1
           found = .false.
           do a = first(i), first(i + 1) - 1

@@ -1,7 +1,9 @@
 !> Whole-system quantities computed on request (never inside the step loop).
 module tapdem_observables
   use tapdem_kinds, only: dp, ip
-  use tapdem_state
+  use tapdem_state, only: n, x, images, v, w, force, torque, radius, inv_mass, inv_inertia, mass, dt, &
+                          k1_pair, k1_wall, unload_ratio_pair, unload_ratio_wall, kt0_pair, kt0_wall, &
+                          slope_pair, slope_wall, slope_mode, gravity, box, tangential_model
   use tapdem_neighbours
   use tapdem_forces, only: wall_geometry
   use tapdem_params, only: PI
@@ -17,9 +19,9 @@ contains
     real(dp), intent(out) :: vf(3, n), wf(3, n)
     integer(ip) :: i
     do i = 1, n
-      vf(:, i) = v(:, i) + (f(:, i) * inv_mass(i) + grav) * (0.5_dp * dt)
+      vf(:, i) = v(:, i) + (force(:, i) * inv_mass(i) + gravity) * (0.5_dp * dt)
       if (tangential_model()) then
-        wf(:, i) = w(:, i) + tq(:, i) * (inv_inertia(i) * 0.5_dp * dt)
+        wf(:, i) = w(:, i) + torque(:, i) * (inv_inertia(i) * 0.5_dp * dt)
       else
         wf(:, i) = w(:, i)
       end if
@@ -47,7 +49,7 @@ contains
     do i = 1, n
       do a = first(i), first(i + 1) - 1
         delta = pair_overlap(i, partner(a))
-        if (delta > 0.0_dp) e = e + spring(delta, h_dmax(a), k1, unl, slope, h_s(:, a), kt0)
+        if (delta > 0.0_dp) e = e + spring(delta, h_dmax(a), k1_pair, unload_ratio_pair, slope_pair, h_s(:, a), kt0_pair)
       end do
     end do
     do k = 1, N_WALLS
@@ -55,7 +57,7 @@ contains
       do q = 1, wall_count(k)
         i = wall_list(q, k)
         call wall_geometry(k, i, delta, nrm, vw)
-        if (delta > 0.0_dp) e = e + spring(delta, wh_dmax(k, i), k1b, unlb, slopeb, wh_s(:, k, i), kt0b)
+        if (delta > 0.0_dp) e = e + spring(delta, wh_dmax(k, i), k1_wall, unload_ratio_wall, slope_wall, wh_s(:, k, i), kt0_wall)
       end do
     end do
   contains
@@ -83,7 +85,7 @@ contains
     integer(ip) :: i
     e = 0.0_dp
     do i = 1, n
-      e = e - mass(i) * dot_product(grav, x(:, i) + img(:, i) * box)
+      e = e - mass(i) * dot_product(gravity, x(:, i) + images(:, i) * box)
     end do
   end function gravitational_energy
 
@@ -116,7 +118,7 @@ contains
     end do
   end subroutine contact_stats
 
-  !> Bulk solids fraction of the lowest `fraction` of the fill height (PHYSICS.md D9): H is the highest
+  !> Bulk solids fraction of the lowest `fraction` of the fill height (docs/model.md sec. 9, D9): H is the highest
   !> sphere top above the floor's rest position y = 0; spheres cut by the plane y = fraction*H, or by
   !> the floor, count with the part of their volume inside the slab. Same definition as
   !> tapdem.analysis.bulk_packing (which the tests compare it with).
@@ -125,11 +127,11 @@ contains
     real(dp), intent(out) :: nu, height
     real(dp) :: hm, vol
     integer(ip) :: i
-    height = maxval(x(2, :) + rad)
+    height = maxval(x(2, :) + radius)
     hm = fraction * height
     vol = 0.0_dp
     do i = 1, n
-      vol = vol + below(hm, x(2, i), rad(i)) - below(0.0_dp, x(2, i), rad(i))
+      vol = vol + below(hm, x(2, i), radius(i)) - below(0.0_dp, x(2, i), radius(i))
     end do
     nu = vol / (box(1) * box(3) * hm)
   contains

@@ -2,7 +2,7 @@
 !> speed step" onwards).
 !>
 !> The same physics as tapdem_contact_law's normal_force and tangential_force (docs/model.md
-!> §2 and §3.2), which remain the reference: `tapdem_forces` runs that scalar path when the reference
+!> sec. 2 and sec. 3.2), which remain the reference: `tapdem_forces` runs that scalar path when the reference
 !> kernel is selected, and tests/test_kernel.py checks the two against each other. What differs is
 !> only how the work is arranged:
 !>   - pass 1 measures the gaps and lists the contacts and the separations without a branch; it
@@ -353,7 +353,7 @@ contains
         d1(l) = nearest_image(d1(l), lx); d3(l) = nearest_image(d3(l), lz)
       end do
 
-      ! ---- Walton-Braun normal force (PHYSICS.md 1.2)
+      ! ---- Walton-Braun normal force (docs/model.md sec. 2)
       do l = 1, LB
         r(l) = sqrt(d1(l) * d1(l) + d2(l) * d2(l) + d3(l) * d3(l))
         rinv(l) = 1.0_dp / r(l)
@@ -395,7 +395,7 @@ contains
       end if
 
       do l = 1, LB
-        ! ---- slip of j's contact point relative to i's, lever arm R (D4; PHYSICS.md 2.3 step 3)
+        ! ---- slip of j's contact point relative to i's, lever arm R (D4; docs/model.md sec. 3.2 step 3)
         ! (the particles' and the pair's data are read here, not staged: the compiler gathers them)
         l1(l) = rj(l) * w(1, ja(l)) + ri(l) * w(1, ia(l))
         l2(l) = rj(l) * w(2, ja(l)) + ri(l) * w(2, ia(l))

@@ -19,7 +19,7 @@ module tapdem_params
   real(dp), parameter :: PI = 3.14159265358979323846_dp
 
   !> Leapfrog is stable for omega*dt < 2 on one contact; z = 12 contacts raise the highest
-  !> frequency by up to sqrt(z/2) (PHYSICS.md 3.3), so the accepted limit is 2/sqrt(6).
+  !> frequency by up to sqrt(z/2) (docs/model.md sec. 6), so the accepted limit is 2/sqrt(6).
   real(dp), parameter :: STABILITY_LIMIT = 0.81649658092772603_dp
 
 contains
@@ -42,7 +42,7 @@ contains
     r = minval(p%group_radius(1:p%n_groups))
   end function min_radius
 
-  !> Time step: the input value, or thesis Eq. 2.10 (PHYSICS.md D6) with the smallest sphere.
+  !> Time step: the input value, or thesis Eq. 2.10 (docs/model.md sec. 6, D6) with the smallest sphere.
   pure function time_step(p) result(dt)
     type(params_t), intent(in) :: p
     real(dp) :: dt, m
@@ -54,7 +54,7 @@ contains
     end if
   end function time_step
 
-  !> omega*dt of the stiffest single-contact mode (PHYSICS.md 3.3); `which` names it.
+  !> omega*dt of the stiffest single-contact mode (docs/model.md sec. 6); `which` names it.
   subroutine stiffest_omega_dt(p, wdt, which)
     type(params_t), intent(in) :: p
     real(dp), intent(out) :: wdt

@@ -4,7 +4,13 @@ module tapdem_protocol
   use tapdem_kinds, only: dp, ip, i8
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, TAPDEM_ERR_STATE, TAPDEM_ERR_ALLOC, set_error
   use tapdem_params
-  use tapdem_state
+  use tapdem_state, only: scene_params, initialised, n, x, images, v, w, force, torque, radius, inv_mass, &
+                          inv_inertia, mass, dt, time, nstep, k1_pair, k1_wall, unload_ratio_pair, &
+                          unload_ratio_wall, kt0_pair, kt0_wall, mu_pair, mu_wall, tangential_exponent, &
+                          slope_pair, slope_wall, slope_mode, gravity, box, periodic, tangential_on, &
+                          shortcuts, msd_on, fast_kernel, inner_list, floor_u, floor_v, wall_u, wall_v, &
+                          motion, msd_sum, msd_steps, acc_disp, n_rebuilds, boundary_work, cyc_phase, &
+                          cyc_steps, cyc_relax_steps, cyc_at_rest
   use tapdem_neighbours, only: build_tables, free_tables, allocate_wall_history, wall_active, first, partner, &
                                pair_overlap
   use tapdem_forces, only: compute_forces
@@ -93,7 +99,7 @@ contains
     if (ierr /= TAPDEM_OK) return
     call derive_constants(p)
     scene_count = n_free(p)
-    x = x0; img = 0; v = v0; w = w0; f = 0.0_dp; tq = 0.0_dp; rad = r0
+    x = x0; images = 0; v = v0; w = w0; force = 0.0_dp; torque = 0.0_dp; radius = r0
     call derive_masses()
     time = 0.0_dp
     nstep = 0
@@ -120,8 +126,8 @@ contains
     end if
     call compute_forces(0.0_dp)
     do i = 1, n
-      v(:, i) = v(:, i) - (f(:, i) * inv_mass(i) + grav) * (0.5_dp * dt)
-      w(:, i) = w(:, i) - tq(:, i) * (inv_inertia(i) * 0.5_dp * dt)
+      v(:, i) = v(:, i) - (force(:, i) * inv_mass(i) + gravity) * (0.5_dp * dt)
+      w(:, i) = w(:, i) - torque(:, i) * (inv_inertia(i) * 0.5_dp * dt)
     end do
     initialised = .true.
 
@@ -150,7 +156,7 @@ contains
     do i = 1, n
       do k = first(i), first(i + 1) - 1
         j = partner(k)
-        ov = pair_overlap(i, j) / min(rad(i), rad(j))
+        ov = pair_overlap(i, j) / min(radius(i), radius(j))
         if (ov > SETUP_OVERLAP_LIMIT) then
           write(buf, '(a,i0,a,i0,a,es12.5,a,f4.2,a)') 'positions: particles ', i - 1, ' and ', j - 1, ' overlap by ', &
                ov, ' of the smaller radius (at most ', SETUP_OVERLAP_LIMIT, ' at set-up)'
@@ -183,7 +189,7 @@ contains
     integer :: st
     ierr = TAPDEM_OK
     n = np
-    allocate(x(3, n), img(3, n), v(3, n), w(3, n), f(3, n), tq(3, n), rad(n), inv_mass(n), inv_inertia(n), &
+    allocate(x(3, n), images(3, n), v(3, n), w(3, n), force(3, n), torque(3, n), radius(n), inv_mass(n), inv_inertia(n), &
              mass(n), stat=st)
     if (st /= 0) then
       n = 0
@@ -191,32 +197,32 @@ contains
     end if
   end subroutine allocate_particles
 
-  !> The scene and the contact constants derived from it (PHYSICS.md 1-2, D5, D6).
+  !> The scene and the contact constants derived from it (docs/model.md sec. 2-4, D5, D6).
   subroutine derive_constants(p)
     type(params_t), intent(in) :: p
-    prm = p
+    scene_params = p
     dt = time_step(p)
-    k1 = p%normal_stiffness; k1b = p%wall_normal_stiffness
-    unl = 1.0_dp - p%restitution**2; unlb = 1.0_dp - p%wall_restitution**2
-    kt0 = p%tangential_stiffness_ratio * k1; kt0b = p%tangential_stiffness_ratio * k1b
-    mu = p%friction; mub = p%wall_friction
-    gexp = p%tangential_exponent
-    slope_mode = p%slope_mode; slope = p%unloading_slope; slopeb = p%wall_unloading_slope
-    grav = p%gravity
+    k1_pair = p%normal_stiffness; k1_wall = p%wall_normal_stiffness
+    unload_ratio_pair = 1.0_dp - p%restitution**2; unload_ratio_wall = 1.0_dp - p%wall_restitution**2
+    kt0_pair = p%tangential_stiffness_ratio * k1_pair; kt0_wall = p%tangential_stiffness_ratio * k1_wall
+    mu_pair = p%friction; mu_wall = p%wall_friction
+    tangential_exponent = p%tangential_exponent
+    slope_mode = p%slope_mode; slope_pair = p%unloading_slope; slope_wall = p%wall_unloading_slope
+    gravity = p%gravity
     box = p%box
     periodic = p%lateral_walls == WALLS_PERIODIC
-    tangential_on = mu > 0.0_dp .or. mub > 0.0_dp
+    tangential_on = mu_pair > 0.0_dp .or. mu_wall > 0.0_dp
   end subroutine derive_constants
 
   !> Masses and inverse inertias from the radii and the density.
   subroutine derive_masses()
-    mass = prm%density * 4.0_dp/3.0_dp * PI * rad**3
+    mass = scene_params%density * 4.0_dp/3.0_dp * PI * radius**3
     inv_mass = 1.0_dp / mass
-    inv_inertia = 1.0_dp / (0.4_dp * mass * rad**2)
+    inv_inertia = 1.0_dp / (0.4_dp * mass * radius**2)
   end subroutine derive_masses
 
   subroutine release_simulation()
-    if (allocated(x)) deallocate(x, img, v, w, f, tq, rad, inv_mass, inv_inertia, mass)
+    if (allocated(x)) deallocate(x, images, v, w, force, torque, radius, inv_mass, inv_inertia, mass)
     call free_tables()
     call free_scratch()
     n = 0

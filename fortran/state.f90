@@ -4,20 +4,29 @@ module tapdem_state
   use tapdem_kinds, only: dp, ip, i8
   use tapdem_params, only: params_t
   implicit none
-  public
+  private
+  public :: scene_params, initialised, n, x, images, v, w, force, torque, radius, inv_mass, inv_inertia, &
+            mass, dt, time, nstep, k1_pair, k1_wall, unload_ratio_pair, unload_ratio_wall, kt0_pair, &
+            kt0_wall, mu_pair, mu_wall, tangential_exponent, slope_pair, slope_wall, slope_mode, gravity, &
+            box, periodic, tangential_on, shortcuts, msd_on, fast_kernel, inner_list, floor_u, floor_v, &
+            wall_u, wall_v, motion, motion_t0, motion_amp, motion_omega, msd_sum, msd_steps, acc_disp, &
+            n_rebuilds, boundary_work, cyc_phase, cyc_mode, cyc_label, cyc_steps, cyc_relax_steps, &
+            cyc_relax_max, cyc_check_steps, cyc_rest_count, cyc_rest_needed, cyc_at_rest, cyc_rest_ke, &
+            cyc_rest_speed, cyc_rest_region, cyc_overlap_limit, cyc_max_overlap, cyc_last_ke, &
+            cyc_last_speed, tangential_model
 
-  type(params_t), save :: prm                      !< the scene being simulated
+  type(params_t), save :: scene_params             !< the scene being simulated
   logical, save :: initialised = .false.
 
   ! ---- particles (index 1..n), all SI
   integer(ip), save :: n = 0
   real(dp), allocatable, save :: x(:,:)            !< (3,n) positions, wrapped into the box in periodic directions [m]
-  integer(ip), allocatable, save :: img(:,:)       !< (3,n) periodic image counters: unwrapped = x + img*box
+  integer(ip), allocatable, save :: images(:,:)    !< (3,n) periodic image counters: unwrapped = x + images*box
   real(dp), allocatable, save :: v(:,:)            !< (3,n) half-step velocities v(n+1/2) [m/s]
   real(dp), allocatable, save :: w(:,:)            !< (3,n) half-step angular velocities [rad/s]
-  real(dp), allocatable, save :: f(:,:)            !< (3,n) contact forces at the current positions [N]
-  real(dp), allocatable, save :: tq(:,:)           !< (3,n) contact torques [N m]
-  real(dp), allocatable, save :: rad(:)            !< radii [m]
+  real(dp), allocatable, save :: force(:,:)        !< (3,n) contact forces at the current positions [N]
+  real(dp), allocatable, save :: torque(:,:)       !< (3,n) contact torques [N m]
+  real(dp), allocatable, save :: radius(:)         !< radii [m]
   real(dp), allocatable, save :: inv_mass(:)       !< 1/m [1/kg]
   real(dp), allocatable, save :: inv_inertia(:)    !< 1/I, I = 2/5 m R^2 [1/(kg m^2)]
   real(dp), allocatable, save :: mass(:)           !< [kg]
@@ -27,15 +36,15 @@ module tapdem_state
   real(dp), save :: time = 0.0_dp                  !< simulated time [s]
   integer(i8), save :: nstep = 0                   !< steps taken since setup
 
-  ! ---- contact constants (PHYSICS.md 1-2; walls D5)
-  real(dp), save :: k1 = 0.0_dp, k1b = 0.0_dp       !< loading stiffness [N/m]
-  real(dp), save :: unl = 0.0_dp, unlb = 0.0_dp     !< 1 - k1/k2 = 1 - e^2 (constant-k2 mode)
-  real(dp), save :: kt0 = 0.0_dp, kt0b = 0.0_dp     !< initial tangential stiffness ratk*k1 [N/m]
-  real(dp), save :: mu = 0.0_dp, mub = 0.0_dp
-  real(dp), save :: gexp = 1.0_dp/3.0_dp            !< tangential exponent
-  real(dp), save :: slope = 0.0_dp, slopeb = 0.0_dp !< slope mode S [1/m]
+  ! ---- contact constants (docs/model.md sec. 2-4; walls D5)
+  real(dp), save :: k1_pair = 0.0_dp, k1_wall = 0.0_dp !< loading stiffness [N/m]
+  real(dp), save :: unload_ratio_pair = 0.0_dp, unload_ratio_wall = 0.0_dp !< 1 - k1/k2 = 1 - e^2 (constant-k2 mode)
+  real(dp), save :: kt0_pair = 0.0_dp, kt0_wall = 0.0_dp !< initial tangential stiffness ratk*k1 [N/m]
+  real(dp), save :: mu_pair = 0.0_dp, mu_wall = 0.0_dp
+  real(dp), save :: tangential_exponent = 1.0_dp/3.0_dp !< tangential exponent
+  real(dp), save :: slope_pair = 0.0_dp, slope_wall = 0.0_dp !< slope mode S [1/m]
   logical, save :: slope_mode = .false.
-  real(dp), save :: grav(3) = 0.0_dp
+  real(dp), save :: gravity(3) = 0.0_dp
   real(dp), save :: box(3) = 0.0_dp
   logical, save :: periodic = .true.               !< lateral walls periodic (x and z)
   logical, save :: tangential_on = .true.          !< some friction coefficient > 0: tangential law + rotation

@@ -57,7 +57,7 @@ _ERROR_CLASSES = {
 }
 #: status code -> exception class
 _ERRORS = {int(code): _ERROR_CLASSES[name] for name, code in codes("errors").items() if name != "ok"}
-#: the phase code of a finished cycle (fortran/tapcycle.f90)
+#: the phase code of a finished cycle (fortran/cycle.f90)
 PHASE_DONE = int(codes("phases")["done"])
 
 

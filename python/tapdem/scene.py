@@ -228,7 +228,7 @@ class Scene(_SceneFields):
 
     @property
     def tap_amplitude(self) -> float:
-        """A = Gamma g / (2 pi f)^2 [m] (PHYSICS.md D7)."""
+        """A = Gamma g / (2 pi f)^2 [m] (docs/model.md §5, D7)."""
         return self.gamma * self.g / (2.0 * math.pi * self.tap_frequency) ** 2
 
     def radii(self):

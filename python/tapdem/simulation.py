@@ -39,7 +39,7 @@ def check_threads(threads) -> int:
     return int(threads)
 
 
-#: the rest criterion and fault limit by default, those of tapdem-sim (fortran/tapcycle.f90)
+#: the rest criterion and fault limit by default, those of tapdem-sim (fortran/cycle.f90)
 _RELAX_DEFAULTS = _backend.codes("relax")
 
 

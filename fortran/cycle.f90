@@ -6,7 +6,7 @@
 !> The cycle's variables live in tapdem_state, so a checkpoint taken mid-cycle resumes it exactly;
 !> the result never depends on how the caller chunks the steps.
 !>
-!> Rest (PHYSICS.md 1.1: a latching-spring bed keeps a small undamped vibration, so zero kinetic
+!> Rest (docs/model.md sec. 2: a latching-spring bed keeps a small undamped vibration, so zero kinetic
 !> energy is never reached): the translational kinetic energy divided by sum(m |g| d), and the
 !> largest speed divided by sqrt(|g| d_max), are both below their tolerances at `cyc_rest_needed`
 !> consecutive checks. Both are taken over the spheres whose centres lie in the lowest
@@ -17,7 +17,11 @@ module tapdem_cycle
   use tapdem_kinds, only: dp, ip, i8
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, TAPDEM_ERR_STATE, TAPDEM_ERR_NUMERIC, set_error
   use tapdem_params, only: WALLS_PERIODIC, TAP_VERTICAL, TAP_HORIZONTAL
-  use tapdem_state
+  use tapdem_state, only: n, x, v, force, radius, inv_mass, mass, dt, time, nstep, gravity, box, periodic, &
+                          floor_u, wall_u, motion, cyc_phase, cyc_mode, cyc_label, cyc_steps, &
+                          cyc_relax_steps, cyc_relax_max, cyc_check_steps, cyc_rest_count, cyc_rest_needed, &
+                          cyc_at_rest, cyc_rest_ke, cyc_rest_speed, cyc_rest_region, cyc_overlap_limit, &
+                          cyc_max_overlap, cyc_last_ke, cyc_last_speed
   use tapdem_neighbours, only: first, partner, pair_overlap
   use tapdem_boundaries, only: start_tap_motion
   use tapdem_integ2, only: integrate
@@ -156,13 +160,13 @@ contains
     integer(ip) :: i_top
     character(len=400) :: buf
     ierr = TAPDEM_OK
-    ke = 0.0_dp; scale_e = 0.0_dp; vmax2 = 0.0_dp; dmax = 2.0_dp * maxval(rad)
+    ke = 0.0_dp; scale_e = 0.0_dp; vmax2 = 0.0_dp; dmax = 2.0_dp * maxval(radius)
     ! the rest measures cover the centres up to y_top above the floor (rest_region of the fill
     ! height), and the sphere whose top sets the fill height, since it sets where nu is measured
-    i_top = maxloc(x(2, :) + rad, 1)
-    y_top = cyc_rest_region * (x(2, i_top) + rad(i_top) - floor_u(2))
+    i_top = maxloc(x(2, :) + radius, 1)
+    y_top = cyc_rest_region * (x(2, i_top) + radius(i_top) - floor_u(2))
     do i = 1, n
-      vf = v(:, i) + (f(:, i) * inv_mass(i) + grav) * (0.5_dp * dt)
+      vf = v(:, i) + (force(:, i) * inv_mass(i) + gravity) * (0.5_dp * dt)
       if (any(.not. (abs(x(:, i)) < huge(1.0_dp))) .or. any(.not. (abs(vf) < huge(1.0_dp)))) then
         write(buf, '(a,i0,a)') 'particle ', i - 1, ' has a NaN or infinite position or velocity'
         call fault(trim(buf)); return
@@ -188,7 +192,7 @@ contains
       end if
       if (cyc_rest_region >= 1.0_dp .or. x(2, i) - floor_u(2) <= y_top .or. i == i_top) then
         ke = ke + 0.5_dp * mass(i) * sum(vf**2)
-        scale_e = scale_e + mass(i) * norm2(grav) * 2.0_dp * rad(i)
+        scale_e = scale_e + mass(i) * norm2(gravity) * 2.0_dp * radius(i)
         vmax2 = max(vmax2, sum(vf**2))
       end if
     end do
@@ -196,7 +200,7 @@ contains
     do i = 1, n
       do a = first(i), first(i + 1) - 1
         j = partner(a)
-        ov = max(ov, pair_overlap(i, j) / min(rad(i), rad(j)))
+        ov = max(ov, pair_overlap(i, j) / min(radius(i), radius(j)))
         if (ov > cyc_overlap_limit) then
           write(buf, '(a,i0,a,i0,a,f0.3,a,f0.3,a)') 'particles ', i - 1, ' and ', j - 1, &
                ' overlap by ', ov, ' of the smaller radius (limit ', cyc_overlap_limit, ')'
@@ -204,7 +208,7 @@ contains
           call fault(trim(buf)); return
         end if
       end do
-      ov = max(ov, (floor_u(2) + rad(i) - x(2, i)) / rad(i))
+      ov = max(ov, (floor_u(2) + radius(i) - x(2, i)) / radius(i))
       if (ov > cyc_overlap_limit) then
         write(buf, '(a,i0,a,f0.3,a,f0.3,a)') 'particle ', i - 1, ' overlaps the floor by ', ov, &
              ' of its radius (limit ', cyc_overlap_limit, ')'
@@ -215,7 +219,7 @@ contains
     cyc_max_overlap = max(cyc_max_overlap, ov)
     if (scale_e > 0.0_dp) then
       cyc_last_ke = ke / scale_e
-      cyc_last_speed = sqrt(vmax2) / sqrt(norm2(grav) * dmax)
+      cyc_last_speed = sqrt(vmax2) / sqrt(norm2(gravity) * dmax)
     else                                  ! no gravity: compare with the tap-free scale of 1 m/s
       cyc_last_ke = ke
       cyc_last_speed = sqrt(vmax2)

@@ -449,20 +449,28 @@ contains
   end subroutine api_checkpoint_get
 
   !> Restore a state of api_checkpoint_get under a scene (refused if it belongs to another).
-  subroutine api_checkpoint_set(slot, serial, np, npr, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd, rs, is, ierr)
-    integer(ip), intent(in) :: np, npr
+  !> npairs: the pairs of the table; the pair arrays have nps >= max(npairs, 1) entries, of which
+  !> the first npairs are read (f2py cannot pass arrays of length 0: Python pads a table of no
+  !> pairs with one unused entry).
+  subroutine api_checkpoint_set(slot, serial, npairs, np, nps, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, &
+                                whd, rs, is, ierr)
+    integer(ip), intent(in) :: np, nps, npairs
     real(dp), intent(in) :: xi(3, np), vi(3, np), wi(3, np), fi_(3, np), ti(3, np), ri(np)
-    integer(ip), intent(in) :: ii(3, np), fi(np + 1), pa(npr), hd(npr), wl(np, 5), whd(5, np)
-    real(dp), intent(in) :: hr(6, npr), whr(6, 5, np)
+    integer(ip), intent(in) :: ii(3, np), fi(np + 1), pa(nps), hd(nps), wl(np, 5), whd(5, np)
+    real(dp), intent(in) :: hr(6, nps), whr(6, 5, np)
     real(dp), intent(in) :: rs(32)
     integer(i8), intent(in) :: is(32)
     integer(ip), intent(out) :: ierr
     integer(ip), intent(in) :: slot, serial
     type(params_t) :: p
     call clear_error()
+    if (npairs < 0 .or. npairs > nps) then
+      call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: the table pairs do not match the pair arrays'); return
+    end if
     call fetch_scene(slot, serial, p, ierr)
     if (ierr /= TAPDEM_OK) return
-    call restore_state(p, np, npr, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd, rs, is, ierr)
+    call restore_state(p, np, npairs, xi, ii, vi, wi, fi_, ti, ri, fi, pa(1:npairs), hr(:, 1:npairs), hd(1:npairs), &
+                       wl, whr, whd, rs, is, ierr)
   end subroutine api_checkpoint_set
 
   !> Bulk solids fraction of the lowest `fraction` of the fill height and the fill height [m]

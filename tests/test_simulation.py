@@ -103,3 +103,22 @@ def test_a_checkpoint_is_refused_by_another_scene(checkpoint, changes, message):
     arrays, meta, _ = checkpoint
     with pytest.raises(tapdem.InputError, match=message):
         tapdem.Simulation.restore(SMALL.replace(**changes), arrays, meta)
+
+
+def test_a_checkpoint_of_a_table_without_pairs_restores_and_continues_bit_for_bit():
+    """One sphere falling onto the floor (the Verlet table has no pairs; f2py cannot pass an array
+    of length 0, so the backend pads it): the restored run lands exactly as the unbroken one."""
+    one = SMALL.replace(friction=0.1, wall_friction=0.3)
+    start = [[0.05, 0.05, 0.05]]
+    whole = tapdem.Simulation(one, start)
+    whole.step(8000)                                 # 0.054 s: the sphere falls 1.4 cm, not yet landed
+    arrays, meta = whole.checkpoint()
+    assert arrays["core/table_partner"].size == 0 and arrays["core/pair_history"].shape == (6, 0)
+    whole.step(8000)                                 # lands on the floor (y = R) and rebounds
+    end_whole = whole.positions.copy(), whole.velocities.copy()
+    whole.close()
+    restored = tapdem.Simulation.restore(one, arrays, meta)
+    restored.step(8000)
+    assert np.array_equal(restored.positions, end_whole[0])
+    assert np.array_equal(restored.velocities, end_whole[1])
+    assert end_whole[1][0, 1] > 0.5                  # it bounced off the floor: rising at 0.63 m/s

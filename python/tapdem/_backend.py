@@ -380,7 +380,13 @@ def checkpoint_set(token: Token, state: dict) -> None:
     n = args[0].shape[1] if args[0].ndim == 2 else -1
     if args[0].shape != (3, n) or args[8].ndim != 1:
         raise InputError("checkpoint: positions must have shape (3, N)")
-    check(_api.api_checkpoint_set(*token, *args))
+    npairs = args[8].shape[0]
+    if npairs == 0:  # f2py cannot pass arrays of length 0: one unused entry (api_checkpoint_set)
+        for k, shape in ((8, (1,)), (9, (6, 1)), (10, (1,))):
+            if args[k].size != 0:
+                raise InputError(f"checkpoint: {CHECKPOINT_ARRAYS[k]} has entries but the table has no pairs")
+            args[k] = np.zeros(shape, dtype=args[k].dtype, order="F")
+    check(_api.api_checkpoint_set(*token, npairs, *args))
 
 
 def bulk_solids_fraction(fraction: float = 0.8) -> tuple[float, float]:

@@ -530,6 +530,8 @@ def _row_slower(fast, slow, what: str, thesis: str = "> 0 (§4.2, §6.3)", tap_a
 
 def _last10(*cases) -> str:
     T = _common_taps(*cases)
+    if T == 0:  # a realization still at its pour: each one's own last taps, up to 10
+        return "each realization's last ≤ 10 (no tap common to all yet; thesis: its last 10)"
     return f"{max(1, T - 9)}–{T} of each (thesis: its last 10)"
 
 

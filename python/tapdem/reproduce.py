@@ -471,6 +471,10 @@ TABLE_HEAD = ["| quantity | thesis | tapdem ± 95 % CI | realizations | taps | v
 NU_RESOLUTION = 0.005
 RISE_RESOLUTION = 0.1
 MSD_RELATIVE_RESOLUTION = 0.1  #: of the thesis's value
+#: taps before an MSD per tap is judged: the thesis's tables average late taps of long runs (Table 5.1: the
+#: last 10 of each; Fig. 4.3: taps 2526-2527), and a bed in its first taps is looser and moves differently;
+#: by tap 50 the thesis's periodic ensemble has reached the random close packed 0.636 (section 6.3)
+MSD_TAPS_NEEDED = 50
 RATIO_RESOLUTION = 0.1
 
 
@@ -546,12 +550,14 @@ def _msd_rows(c, thesis_row, label: str) -> list[Row]:
         means.append(mean)
         t = thesis_row[j]
         rows.append(Row(f"MSD_{ax} per tap × 10⁷/d, {label}", f"{t:.2f}", _pm(mean, ci, 2), str(n), taps,
-                        verdict_value(t, mean, ci, tol=0.005, resolution=MSD_RELATIVE_RESOLUTION * t)))
+                        verdict_value(t, mean, ci, tol=0.005, resolution=MSD_RELATIVE_RESOLUTION * t,
+                                      taps=_common_taps(c), taps_needed=MSD_TAPS_NEEDED)))
     total = float(np.sqrt(np.sum(np.square(means))))
     _, tci, n = _ci(np.sqrt(np.sum(m * m, axis=1)))
     t = thesis_row[3]
     rows.append(Row(f"MSD total per tap × 10⁷/d, {label}", f"{t:.2f}", _pm(total, tci, 2), str(n), taps,
-                    verdict_value(t, total, tci, tol=0.005, resolution=MSD_RELATIVE_RESOLUTION * t)))
+                    verdict_value(t, total, tci, tol=0.005, resolution=MSD_RELATIVE_RESOLUTION * t,
+                                  taps=_common_taps(c), taps_needed=MSD_TAPS_NEEDED)))
     return rows
 
 
@@ -576,7 +582,8 @@ def _row_msd_ratio(what: str, a, b, taps: str) -> Row:
     ta, tb = THESIS["msd"][ka][ja], THESIS["msd"][kb][jb]
     r, ci = _ratio(_msd_mean(ca, ja), _msd_mean(cb, jb))
     return Row(what, f"{ta / tb:.2f} ({ta:.2f} / {tb:.2f})", _pm(r, ci, 2), f"{len(ca.seeds)} + {len(cb.seeds)}", taps,
-               verdict_value(round(ta / tb, 2), r, ci, tol=0.005, resolution=RATIO_RESOLUTION))
+               verdict_value(round(ta / tb, 2), r, ci, tol=0.005, resolution=RATIO_RESOLUTION,
+                             taps=_common_taps(ca, cb), taps_needed=MSD_TAPS_NEEDED))
 
 
 def _passage(c, level: float, offset: int = 0):
@@ -759,7 +766,8 @@ def _rows_chapter5(ens, names, others) -> list[Row]:
     rows.append(Row("total MSD of alternating taps below vertical ones, 1 − alternating ÷ vertical (§5.2)",
                     f"{100 * less:.0f} % (12.18 vs 19.74)", _pm(100 * (1 - r), 100 * rci, 1) + " %",
                     f"{len(alt.seeds)} + {len(ver.seeds)}", taps,
-                    verdict_value(less, 1 - r, rci, tol=0.005, resolution=0.05)))
+                    verdict_value(less, 1 - r, rci, tol=0.005, resolution=0.05,
+                                  taps=_common_taps(alt, ver), taps_needed=MSD_TAPS_NEEDED)))
     per = others.get("chapter4", ens)
     if "periodic_vertical_G3" in per.cases:
         rows.append(_row_taps_ratio(per["periodic_vertical_G3"], alt))

@@ -125,3 +125,53 @@ def test_the_record_carries_taps_per_hour_default(tmp_path):
     row = [r for r in (tmp_path / "p.md").read_text().splitlines() if "taps_per_hour_default" in r]
     assert len(row) == 1 and "`inputs/ch4_periodic.in`" in row[0] and "p = 40, relax fixed;" in row[0]
     assert "24.0 s = 150 taps/hour" in row[0]
+
+
+# ---------------------------------------------------------------- LAMMPS's own tap cycle
+
+
+def _cycle_script(tmp_path):
+    import numpy as np
+
+    from tapdem.bench import LAMMPS_CYCLE_RUNS, _lammps_script
+    from tapdem.scene import Scene
+
+    scene = Scene(box=(0.06, 0.1, 0.06), n_particles=2)
+    pos = np.array([[0.01, 0.01, 0.01], [0.03, 0.01, 0.03]])
+    cycle = int(np.ceil((scene.tap_duration + scene.relaxation_time) / scene.dt))
+    tap = int(round(scene.tap_duration / scene.dt))
+    path = _lammps_script(pos, scene, tmp_path, False, LAMMPS_CYCLE_RUNS, {"tap_steps": tap, "relax_steps": cycle - tap})
+    return scene, cycle, tap, path.read_text().splitlines()
+
+
+def test_the_lammps_cycle_is_tapdems_fixed_cycle(tmp_path):
+    """The LAMMPS cycle warms up on a still floor, moves the floor for exactly tapdem's tap steps as
+    a half-sine of the tap's amplitude and frequency (the wiggle starts with its fix), then holds it
+    still for the rest of tapdem's fixed cycle: the same steps in all."""
+    scene, cycle, tap, lines = _cycle_script(tmp_path)
+    runs = [int(line.split()[1]) for line in lines if line.startswith("run ")]
+    floors = [line for line in lines if line.startswith("fix floor")]
+    assert len(runs) == 3 and runs[1] == tap and runs[1] + runs[2] == cycle
+    assert len(floors) == 3 and "wiggle" not in floors[0] and "wiggle" not in floors[2]
+    w = floors[1].split()
+    k = w.index("wiggle")
+    assert w[k + 1] == "y" and float(w[k + 2]) == pytest.approx(scene.tap_amplitude, rel=1e-12)
+    assert float(w[k + 3]) == pytest.approx(1.0 / scene.tap_frequency, rel=1e-12)
+    assert tap * scene.dt == pytest.approx(0.5 / scene.tap_frequency, abs=scene.dt)  # half a period: up and back
+    # the moving floor is made (and so starts its motion) right before the tap's run
+    i = lines.index(floors[1])
+    assert lines[i - 1] == "unfix floor" and lines[i + 1] == f"run {tap}"
+
+
+@pytest.mark.skipif(shutil.which("lmp") is None, reason="LAMMPS (lmp) is not installed")
+def test_lammps_runs_the_cycle(tmp_path):
+    import numpy as np
+
+    from tapdem.bench import run_lammps_cycle
+    from tapdem.scene import Scene
+
+    scene = Scene(box=(0.06, 0.1, 0.06), n_particles=2)
+    pos = np.array([[0.01, 0.0101, 0.01], [0.03, 0.0101, 0.03]])
+    seconds, steps = run_lammps_cycle(pos, scene, tmp_path, shutil.which("lmp"))
+    assert steps == int(np.ceil((scene.tap_duration + scene.relaxation_time) / scene.dt))
+    assert seconds > 0

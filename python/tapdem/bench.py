@@ -368,6 +368,19 @@ run {steps}
 """
 
 
+#: one thesis tap cycle in LAMMPS: the floor still during the warm-up, then the half-sine tap
+#: (LAMMPS's wiggle, y = A sin(2 pi (t - t0) / T) from the moment the fix is made, for half a period:
+#: up and back to 0), then a still floor for the rest of the cycle; timed: the last two runs
+LAMMPS_CYCLE_RUNS = """run {warm}
+unfix floor
+fix floor all wall/gran hooke/history {knb} {ktb} {gnb} {gtb} {mub} 1 yplane 0.0 NULL {tap_wiggle}
+run {tap_steps}
+unfix floor
+fix floor all wall/gran hooke/history {knb} {ktb} {gnb} {gtb} {mub} 1 yplane 0.0 NULL
+run {relax_steps}
+"""
+
+
 def _lammps_damping(e: float, k: float, meff: float) -> float:
     """gamma_n of LAMMPS's Hooke law (force k delta - meff gamma_n v_n) that gives restitution e."""
     import math
@@ -375,11 +388,9 @@ def _lammps_damping(e: float, k: float, meff: float) -> float:
     return -2.0 * math.log(e) * math.sqrt(k / meff) / math.sqrt(math.pi**2 + math.log(e) ** 2)
 
 
-def run_lammps(pos: np.ndarray, scene: Scene, steps: int, tap: bool, workdir: Path, lmp: str = "lmp") -> float:
-    """Particle-steps per second of LAMMPS (gran/hooke/history, a floor wall/gran, skin 0.1 d, one
-    process) on the same bed, at rest or with the floor oscillating at the tap's amplitude."""
-    import re
-
+def _lammps_script(pos: np.ndarray, scene: Scene, workdir: Path, wiggle: bool, runs: str | None, steps: dict) -> Path:
+    """Write the bed as a LAMMPS data file and the input script; ``runs`` replaces the two runs of
+    :data:`LAMMPS_INPUT` (None: keep them), formatted with ``steps`` and the contact parameters."""
     n = len(pos)
     r = scene.radius
     m = scene.mass()
@@ -389,23 +400,52 @@ def run_lammps(pos: np.ndarray, scene: Scene, steps: int, tap: bool, workdir: Pa
     data = workdir / "bed.data"
     data.write_text("\n".join(lines) + "\n")
     kn, knb = scene.normal_stiffness, scene.wall_normal_stiffness
-    wiggle = ""
-    if tap:
-        wiggle = f"wiggle y {scene.tap_amplitude} {1.0 / scene.tap_frequency}"
-    text = LAMMPS_INPUT.format(
-        data=data, kn=kn, kt=2.0 / 7.0 * kn, gn=_lammps_damping(scene.restitution, kn, m / 2), gt=0.0,
-        mu=scene.friction, knb=knb, ktb=2.0 / 7.0 * knb, gnb=_lammps_damping(scene.wall_restitution, knb, m),
-        gtb=0.0, mub=scene.wall_friction, skin=0.1 * 2 * r, dt=scene.dt, warm=2000, steps=steps, wiggle=wiggle)
+    wig = f"wiggle y {scene.tap_amplitude} {1.0 / scene.tap_frequency}"
+    values = dict(data=data, kn=kn, kt=2.0 / 7.0 * kn, gn=_lammps_damping(scene.restitution, kn, m / 2), gt=0.0,
+                  mu=scene.friction, knb=knb, ktb=2.0 / 7.0 * knb, gnb=_lammps_damping(scene.wall_restitution, knb, m),
+                  gtb=0.0, mub=scene.wall_friction, skin=0.1 * 2 * r, dt=scene.dt, warm=2000,
+                  wiggle=wig if wiggle else "", tap_wiggle=wig, **steps)
+    template = LAMMPS_INPUT
+    if runs is not None:
+        head, _ = template.split("run {warm}", 1)
+        template = head + runs
     script = workdir / "in.bed"
-    script.write_text(text)
+    script.write_text(template.format(**values))
+    return script
+
+
+def _run_lmp(script: Path, workdir: Path, lmp: str, timed: int) -> tuple[float, int, int]:
+    """(seconds, steps, atoms) of the last ``timed`` runs of LAMMPS's log (one process)."""
+    import re
+
     proc = subprocess.run([lmp, "-in", str(script), "-log", str(workdir / "log.lammps"), "-screen", "none"],
                           capture_output=True, text=True, cwd=workdir, env=dict(os.environ, OMP_NUM_THREADS="1"))
     log = (workdir / "log.lammps").read_text() if (workdir / "log.lammps").exists() else proc.stdout
     loops = re.findall(r"Loop time of ([0-9.eE+-]+) on 1 procs for (\d+) steps with (\d+) atoms", log)
-    if proc.returncode != 0 or len(loops) < 2:
+    if proc.returncode != 0 or len(loops) < timed + 1:
         raise RuntimeError(f"LAMMPS failed (exit {proc.returncode}): {proc.stderr.strip()[-400:]}")
-    seconds, nsteps, natoms = float(loops[-1][0]), int(loops[-1][1]), int(loops[-1][2])
+    last = loops[-timed:]
+    return sum(float(x[0]) for x in last), sum(int(x[1]) for x in last), int(last[-1][2])
+
+
+def run_lammps(pos: np.ndarray, scene: Scene, steps: int, tap: bool, workdir: Path, lmp: str = "lmp") -> float:
+    """Particle-steps per second of LAMMPS (gran/hooke/history, a floor wall/gran, skin 0.1 d, one
+    process) on the same bed, at rest or with the floor oscillating at the tap's amplitude."""
+    script = _lammps_script(pos, scene, workdir, tap, None, {"steps": steps})
+    seconds, nsteps, natoms = _run_lmp(script, workdir, lmp, 1)
     return natoms * nsteps / seconds
+
+
+def run_lammps_cycle(pos: np.ndarray, scene: Scene, workdir: Path, lmp: str = "lmp") -> tuple[float, int]:
+    """(seconds, steps) of one whole thesis tap cycle in LAMMPS on the same bed, fixed tpour: the
+    tap's ``round(tap_duration / dt)`` steps with the floor moving as a half-sine, then the still
+    floor to ``ceil((tap_duration + relaxation_time) / dt)`` steps in all (tapdem's fixed cycle)."""
+    cycle = int(np.ceil((scene.tap_duration + scene.relaxation_time) / scene.dt))
+    tap_steps = int(round(scene.tap_duration / scene.dt))
+    script = _lammps_script(pos, scene, workdir, False, LAMMPS_CYCLE_RUNS,
+                            {"tap_steps": tap_steps, "relax_steps": cycle - tap_steps})
+    seconds, nsteps, _ = _run_lmp(script, workdir, lmp, 2)
+    return seconds, nsteps
 
 
 def compare_lammps(result: dict, repeats: int, log=print) -> dict:
@@ -428,6 +468,14 @@ def compare_lammps(result: dict, repeats: int, log=print) -> dict:
             out[f"{kind}_ratio_to_lammps"] = result[f"{kind}_particle_steps_per_s"] / statistics.median(runs)
             log(f"LAMMPS {kind}: median {statistics.median(runs):.3e} particle-steps/s; tapdem/LAMMPS = "
                 f"{out[f'{kind}_ratio_to_lammps']:.2f}")
+        if result.get("tap_cycle_seconds"):  # tapdem timed its fixed cycle: LAMMPS's same cycle, one run too
+            seconds, steps = run_lammps_cycle(pos, scene, Path(tmp), lmp)
+            out["lammps_tap_cycle_seconds"] = seconds
+            out["lammps_tap_cycle_steps"] = steps
+            out["lammps_taps_per_hour"] = 3600.0 / seconds
+            out["cycle_ratio_to_lammps"] = seconds / result["tap_cycle_seconds"]
+            log(f"LAMMPS one thesis tap cycle ({steps} steps, fixed tpour): {seconds:.1f} s = "
+                f"{3600.0 / seconds:.0f} taps per hour; tapdem/LAMMPS = {out['cycle_ratio_to_lammps']:.2f}")
     return out
 
 
@@ -543,6 +591,12 @@ def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
         lines.append(
             f"| one tap cycle ({result['tap_cycle_steps']} steps) | {result['tap_cycle_seconds']:.1f} s "
             f"= {result['taps_per_hour']:.0f} taps/hour | 1 run |"
+        )
+    if result.get("lammps_tap_cycle_seconds"):
+        lines.append(
+            f"| LAMMPS one tap cycle ({result['lammps_tap_cycle_steps']} steps: the half-sine floor, then still) | "
+            f"{result['lammps_tap_cycle_seconds']:.1f} s = {result['lammps_taps_per_hour']:.0f} taps/hour "
+            f"(tapdem/LAMMPS = {result['cycle_ratio_to_lammps']:.2f}) | 1 run |"
         )
     if result.get("taps_per_hour_until_rest"):
         reached = "at rest" if result["tap_cycle_rest_reached_rest"] else "rest not reached"

@@ -409,3 +409,42 @@ def test_chapter3_and_chapter5_pages_hold_their_rows(chapter4, tmp_path):
     assert len(ratio) == 1 and "| 2 and 3 |" in ratio[0]
     assert re.search(r"\*\*(agrees|disagrees|not resolved)\*\*", ratio[0])
     assert len([line for line in t5.splitlines() if line.startswith("| MSD") and " per tap × 10⁷/d, " in line]) == 12
+
+
+def test_a_page_names_the_cases_not_run_yet_and_leaves_their_rows_unresolved(tmp_path):
+    """Chapter 3 with only its Gamma = 3 base run: the page is written, says which cases have no runs,
+    and every row that needs them is *not resolved*, while the base's rows are judged from its runs."""
+    ch3 = [ensemble_spec(SCENE, realizations=2, taps=2, then_gammas=(2.75, 3.25), then_taps=1),
+           ensemble_spec(SCENE, realizations=2, taps=2, gammas=(4.0,))]
+    base_only = ensemble_spec(SCENE, realizations=2, taps=2)
+    assert [c.name for c in base_only.cases] == [ch3[0].cases[0].name]
+    cluster, client = _client()
+    with cluster, client:
+        assert run_ensemble(base_only, tmp_path / "chapter3", client=client).ok
+    pages = tmp_path / "pages"
+    pages.mkdir()
+    path = write_page("chapter3", open_ensemble(tmp_path / "chapter3"), ch3, Scale(2, 2, 1, 2), bed="thesis",
+                      out=str(pages), source=str(tmp_path / "chapter3"))
+    text = Path(path).read_text(encoding="utf-8")
+    idle = [c.name for s in ch3 for c in s.cases][1:]
+    assert len(idle) == 3
+    note = [line for line in text.splitlines() if line.startswith("**Not run yet:**")]
+    assert len(note) == 1 and all(f"`{n}`" in note[0] for n in idle) and f"`{ch3[0].cases[0].name}`" not in note[0]
+    branch = [line for line in text.splitlines() if line.startswith("| branches:")]
+    assert len(branch) == 1 and "| 0 + 0 |" in branch[0] and "**not resolved**" in branch[0]
+    sweep = [line for line in text.splitlines() if line.startswith("| ν(Γ) after N taps")]
+    assert len(sweep) == 1 and "no runs yet at Γ = 4" in sweep[0] and "**not resolved**" in sweep[0]
+    nu0 = [line for line in text.splitlines() if line.startswith("| poured ν₀")]
+    assert len(nu0) == 1 and "| 2 | pour |" in nu0[0]  # the base's two pours are read
+    assert (pages / "chapter3_nu.png").exists()
+
+
+def test_a_page_of_a_chapter_without_any_run_is_refused(tmp_path):
+    spec = ensemble_spec(SCENE, realizations=1, taps=1)
+    other = ensemble_spec(SCENE.replace(seed=5), realizations=1, taps=1, gammas=(4.0,))
+    cluster, client = _client()
+    with cluster, client:
+        assert run_ensemble(other, tmp_path / "ch", client=client).ok
+    with pytest.raises(tapdem.InputError, match="has no runs of"):
+        write_page("chapter3", open_ensemble(tmp_path / "ch"), [spec], Scale(1, 1, 1, 1), bed="thesis",
+                   out=str(tmp_path), source=str(tmp_path / "ch"))

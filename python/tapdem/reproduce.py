@@ -648,6 +648,10 @@ def figure_nu(ens, names, path, title):
     ranges = []
     for k, name in enumerate(names):
         c = ens[name]
+        if not len(c.seeds):
+            axes[k].text(0.5, 0.5, "no runs yet", ha="center", va="center", transform=axes[k].transAxes)
+            axes[k].set_title(f"{name}\n0 realizations", fontsize=8)
+            continue
         off = _offset(ens, c)
         taps = np.concatenate([[0], c.taps]) + off
         start = _start_nu(ens, c)
@@ -821,13 +825,19 @@ def _rows_chapter3(ens, names, others) -> list[Row]:
                             f"> 0 after {need} taps (§3.1, Fig. 3.1)", value,
                             " + ".join(str(len(c.seeds)) for _, c in sweep), f"N = {N} of {need}",
                             verdict_sign(m, ci, claim=">", taps=N, taps_needed=need)))
+    planned = [ens[n] for n in names if not ens[n].source and ens[n].gamma is not None]
+    if len({c.gamma for c in planned}) > 1 and len(sweep) < 2:  # the sweep is asked for, not run yet
+        idle = sorted(c.gamma for c in planned if not len(c.seeds))
+        rows.append(Row("ν(Γ) after N taps peaks above Γ = 3 (Fig. 3.1)", f"> 0 after {THESIS['fig31_taps']} taps "
+                        "(§3.1, Fig. 3.1)", "n/a", " + ".join(str(len(c.seeds)) for c in planned), "0",
+                        (NOT_RESOLVED, "no runs yet at Γ = " + ", ".join(f"{g:g}" for g in idle))))
     return rows
 
 
 def _sweep(ens, names) -> list[tuple[float, object]]:
     """(Gamma, case) of the constant-Gamma cases without a source, by Gamma: the nu(Gamma) sweep when
     there are two Gammas or more (one case per Gamma), else []."""
-    cases = [ens[n] for n in names if not ens[n].source and ens[n].gamma is not None]
+    cases = [ens[n] for n in names if not ens[n].source and ens[n].gamma is not None and len(ens[n].seeds)]
     if len({c.gamma for c in cases}) != len(cases) or len(cases) < 2:
         return []
     return sorted(((c.gamma, c) for c in cases), key=lambda gc: gc[0])
@@ -865,10 +875,11 @@ def _scale_table(scene: Scene, sc: Scale, bed: str, key: str, ens, names) -> lis
     sweep = [g for g, _ in _sweep(ens, names) if g != ch.gamma]
 
     def taps(s):
-        return f"{s.taps}" + (f", then {s.then_taps} at each new Γ" if s.then_taps else "")
+        return f"{s.taps}" + (f", then {s.then_taps} at each new Γ" if s.then_taps is not None else "")
 
     main = [ens[n] for n in names if not ens[n].source]
     branches = [ens[n] for n in names if ens[n].source]
+    main = [c for c in main if len(c.seeds)] or main  # the cases not run yet are named under the table
     got = Scale(min(len(c.seeds) for c in main), _common_taps(*main),
                 _common_taps(*branches) if branches else None)
 
@@ -979,6 +990,42 @@ def _provenance(ens, names, source) -> str:
             "read from that ensemble; nothing is typed in except the thesis's values.")
 
 
+class _NoRuns:
+    """A case of the chapter that has no realization yet, shaped as an :class:`EnsembleCase` with zero
+    realizations and zero taps, so that every row and figure of its page says so."""
+
+    def __init__(self, spec, ens):
+        like = next(ens[n] for n in ens.cases if len(ens[n].seeds))  # the series names of the ensemble
+        self.name, self.walls, self.direction, self.gamma = spec.name, spec.walls, spec.direction, spec.gamma
+        self.kind, self.source, self.source_tap = spec.kind, spec.source, spec.source_tap
+        self.target_taps, self.namelist = spec.taps, spec.namelist
+        self.seeds, self.runs = (), ()
+        self.n_taps = self.taps = np.zeros(0, dtype=np.int64)
+        self.mean = {k: np.zeros(0) for k in like.mean}
+        self.std, self.ci95, self.count = dict(self.mean), dict(self.mean), dict(self.mean)
+        self.values = {k: np.zeros((0, 0)) for k in like.values}
+        self.pour = {k: np.zeros(0) for k in like.pour}
+        self.diameter = 2.0 * self.scene.radius
+
+    @property
+    def scene(self) -> Scene:
+        return Scene.from_namelist_text(self.namelist)
+
+
+class _WithMissing:
+    """An ensemble with the chapter's cases that have no runs yet added as :class:`_NoRuns`."""
+
+    def __init__(self, ens, extra: dict):
+        self._ens, self._extra = ens, extra
+        self.cases = list(dict.fromkeys([*ens.cases, *extra]))
+
+    def __getitem__(self, name):
+        return self._extra[name] if name in self._extra else self._ens[name]
+
+    def __getattr__(self, name):
+        return getattr(self._ens, name)
+
+
 def write_page(key: str, ens, specs, sc: Scale, *, bed: str, out: str, source: str, others=None) -> str:
     """Write ``out/<key>.md`` and its figures from the ensemble ``ens``; returns the page's path.
 
@@ -992,10 +1039,13 @@ def write_page(key: str, ens, specs, sc: Scale, *, bed: str, out: str, source: s
     specs = [specs] if isinstance(specs, EnsembleSpec) else list(specs)
     names = list(dict.fromkeys(c.name for s in specs for c in s.cases))
     missing = [n for n in names if n not in ens.cases or not len(ens[n].seeds)]
-    if missing:
+    if len(missing) == len(names):
         raise InputError(f"{key}: the ensemble {ens.directory} has no runs of {', '.join(missing)}; "
                          f"run tapdem reproduce {key} --bed {bed} without --no-run")
-    scene = ens[names[0]].scene  # what ran (the page describes the ensemble, not the request)
+    if missing:  # the page still has every row: a case without runs is "not resolved", and named as such
+        ens = _WithMissing(ens, {c.name: _NoRuns(c, ens) for s in specs for c in s.cases if c.name in missing})
+    with_runs = [n for n in names if n not in missing]
+    scene = ens[with_runs[0]].scene  # what ran (the page describes the ensemble, not the request)
     for n in names:
         ens[n].diameter = 2.0 * ens[n].scene.radius  # d [m]
     main_names = [c.name for c in specs[0].cases]
@@ -1031,6 +1081,10 @@ def write_page(key: str, ens, specs, sc: Scale, *, bed: str, out: str, source: s
                 f"trajectory), so that a case this chapter shares with {shared.title.split(':')[0]} is the same "
                 "run, started from that chapter's kept realizations. What was reduced:")
     lines += _scale_table(scene, sc, bed, key, ens, names) + [""]
+    if missing:
+        lines += ["**Not run yet:** " + ", ".join(f"`{n}`" for n in missing) + ". Their rows below are *not "
+                  "resolved*; `tapdem reproduce " + key + _flags(key, sc, bed) + "` runs them (the other cases' "
+                  "runs resume where they are).", ""]
     if bed == "small":
         lines += [_small_note(sc), ""]
     lines += ["## Against the thesis", ""] + TABLE_HEAD + [r.cells() for r in ROWS[key](ens, names, others or {})]

@@ -345,6 +345,17 @@ def test_a_chapter_starts_its_shared_cases_from_another_chapters_kept_runs(chapt
     assert len(_seed_from_shared("chapter3", kept_root, str(tmp_path / "ch3"), [ch3])) == 2
 
 
+def test_a_chapter_starts_its_cases_from_the_accuracy_studys_kept_reference(chapter4, tmp_path):
+    """The thesis-bed accuracy study's reference is Chapter 4's periodic case: its kept runs
+    (reproduce/accuracy) seed Chapter 4 as another chapter's would."""
+    root = tmp_path / "kept"
+    shutil.copytree(chapter4.kept, root / "accuracy")
+    work = tmp_path / "chapter4"
+    copied = _seed_from_shared("chapter4", str(root), str(work), [chapter4.spec])
+    assert sorted(os.path.relpath(p, work) for p in copied) == sorted(
+        os.path.join("runs", c.name, f"seed{s}.h5") for c in chapter4.spec.cases for s in chapter4.spec.seeds)
+
+
 def test_no_run_writes_the_page_from_the_kept_state_alone(chapter4, tmp_path, monkeypatch):
     clone = tmp_path / "clone"
     shutil.copytree(chapter4.kept, clone / "reproduce" / "chapter4")

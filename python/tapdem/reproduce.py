@@ -208,14 +208,20 @@ def _bed(args) -> str:
     return "small" if args.reduced else (args.bed or "thesis")
 
 
+#: kept ensembles beside the chapters' whose cases a chapter may share: the thesis-bed accuracy study
+#: (``tapdem study accuracy --thesis-bed``), whose reference is Chapter 4's periodic case
+SHARED_ENSEMBLES = ("accuracy",)
+
+
 def _seed_from_shared(key: str, kept_root: str, work: str, specs) -> list[str]:
-    """Copy into ``work`` the run files of the cases that another chapter's kept ensemble (under
-    ``kept_root``) has with the same identity, where ``work`` lacks them or has fewer taps
-    (:func:`tapdem.ensemble.seed_from_kept` with ``longer``). Returns the copied run files."""
+    """Copy into ``work`` the run files of the cases that another chapter's kept ensemble, or one of
+    :data:`SHARED_ENSEMBLES` (under ``kept_root``), has with the same identity, where ``work`` lacks
+    them or has fewer taps (:func:`tapdem.ensemble.seed_from_kept` with ``longer``). Returns the
+    copied run files."""
     from .ensemble import seed_from_kept
 
     copied = []
-    for other in CHAPTERS:
+    for other in (*CHAPTERS, *SHARED_ENSEMBLES):
         if other != key:
             copied += seed_from_kept(os.path.join(kept_root, other), work, specs, manifest=False, longer=True)
     return copied

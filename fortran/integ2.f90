@@ -88,8 +88,8 @@ contains
     real(dp), intent(in) :: f(3, n), inv_mass(n), grav(3), dt
     real(dp), intent(out) :: d2max, msd_step(3)
     integer(ip) :: i
-    real(dp) :: v1, v2, v3, dx1, dx2, dx3, d2
-    d2max = 0.0_dp
+    real(dp) :: v1, v2, v3, dx1, dx2, dx3, d2, d2sum
+    d2max = 0.0_dp; d2sum = 0.0_dp
     do i = 1, n
       v1 = v(1, i) + (f(1, i) * inv_mass(i) + grav(1)) * dt
       v2 = v(2, i) + (f(2, i) * inv_mass(i) + grav(2)) * dt
@@ -99,7 +99,9 @@ contains
       x(1, i) = x(1, i) + dx1; x(2, i) = x(2, i) + dx2; x(3, i) = x(3, i) + dx3
       d2 = dx1 * dx1 + dx2 * dx2 + dx3 * dx3
       d2max = max(d2max, d2)
+      d2sum = d2sum + d2
     end do
+    if (.not. (d2sum < huge(d2sum))) d2max = d2sum   ! a NaN (max passes over it) or an overflow
     ! the MSD sums in a loop of their own, which keeps their order of summation
     msd_step = 0.0_dp
     if (msd) call msd_sums(n, v, dt, msd_step)
@@ -154,8 +156,8 @@ contains
     real(dp), intent(in) :: f(3, n), inv_mass(n), aw(n), grav(3), dt
     real(dp), intent(out) :: d2max, msd_step(3)
     integer(ip) :: i
-    real(dp) :: v1, v2, v3, dx1, dx2, dx3, d2, c
-    d2max = 0.0_dp
+    real(dp) :: v1, v2, v3, dx1, dx2, dx3, d2, c, d2sum
+    d2max = 0.0_dp; d2sum = 0.0_dp
     do i = 1, n
       c = aw(i) * dt
       v1 = v(1, i) + (f(1, i) * inv_mass(i) + grav(1)) * c
@@ -166,7 +168,9 @@ contains
       x(1, i) = x(1, i) + dx1; x(2, i) = x(2, i) + dx2; x(3, i) = x(3, i) + dx3
       d2 = dx1 * dx1 + dx2 * dx2 + dx3 * dx3
       d2max = max(d2max, d2)
+      d2sum = d2sum + d2
     end do
+    if (.not. (d2sum < huge(d2sum))) d2max = d2sum   ! a NaN (max passes over it) or an overflow
     msd_step = 0.0_dp
     if (msd) call msd_sums(n, v, dt, msd_step)
   end subroutine kick_drift_masked

@@ -99,13 +99,19 @@ def restored_with(edit) -> tapdem.Simulation:
     return tapdem.Simulation.restore(scene, arrays, meta)
 
 
-@pytest.mark.parametrize("array", ["positions", "half_step_velocities"])
-def test_a_nan_in_a_restored_checkpoint(array):
+@pytest.mark.parametrize("array, caught_by", [("positions", "the check"), ("half_step_velocities", "the integrator")])
+def test_a_nan_in_a_restored_checkpoint(array, caught_by):
+    """A NaN position moves by a finite step, so the check of the cycle finds it; a NaN velocity makes
+    a NaN step, which the integrator stops in the step itself."""
     def edit(a):
         a["core/" + array][1, 1] = np.nan               # the y of sphere 1 (arrays are (3, N))
     msg = tapped_until_fault(restored_with(edit))
-    assert msg == ("numerical blow-up in tap 1, step 1 of the tap (step 11, t = 7.36658E-05 s): "
-                   "particle 1 has a NaN or infinite position or velocity"), msg
+    if caught_by == "the check":
+        assert msg == ("numerical blow-up in tap 1, step 1 of the tap (step 11, t = 7.36658E-05 s): "
+                       "particle 1 has a NaN or infinite position or velocity"), msg
+    else:
+        assert msg == ("numerical blow-up in tap 1, step 1 of the tap (step 11): "
+                       "particle 1 has a NaN or infinite position"), msg
     the_process_lives_on()
 
 
@@ -117,6 +123,17 @@ def test_an_infinite_velocity_stops_the_integrator_in_the_same_step():
                    "particle 1 has a NaN or infinite position"), msg
     with pytest.raises(tapdem.NumericalError, match=r"^numerical blow-up: particle 1 has a NaN or infinite position$"):
         restored_with(edit).step(5)
+    the_process_lives_on()
+
+
+def test_a_nan_velocity_stops_the_integrator_in_the_same_step():
+    """gfortran's max passes over a NaN, so the integrator's own check also sums the squared
+    displacements: a NaN stops plain step() in the step it appears, not at the next cycle check."""
+    def edit(a):
+        a["core/half_step_velocities"][0, 1] = np.nan      # sphere 1, x
+    sim = restored_with(edit)
+    with pytest.raises(tapdem.NumericalError, match=r"^numerical blow-up: particle 1 has a NaN or infinite position$"):
+        sim.step(5)
     the_process_lives_on()
 
 

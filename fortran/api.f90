@@ -17,7 +17,7 @@ module tapdem_api
   use tapdem_integ2, only: integrate
   use tapdem_boundaries, only: start_tap_motion
   use tapdem_contact_law, only: tangential_force
-  use tapdem_pair_kernel, only: cbrt_array, inner_stats, set_threads, MAX_THREADS, omp_threads, last_team
+  use tapdem_pair_kernel, only: cbrt_array, cbrt_single_of_double, inner_stats, set_threads, MAX_THREADS, omp_threads, last_team
   use tapdem_observables
   use tapdem_protocol
   use tapdem_cycle
@@ -29,7 +29,7 @@ module tapdem_api
             api_get_str, api_names, api_time_step, &
             api_stability, api_lattice, api_setup, api_step, api_get_state, api_get_forces, api_scalars, &
             api_start_tap, api_msd, api_set_shortcuts, api_set_kernel, api_set_inner_list, api_inner_list_stats, &
-            api_cbrt, api_check_table, &
+            api_cbrt, api_cbrt_single, api_check_table, &
             api_tangential_path, api_contact_path, api_release, &
             api_clocks, api_pour, api_cycle_begin, api_cycle_advance, api_cycle_state, &
             api_checkpoint_size, api_checkpoint_get, api_checkpoint_set, api_bulk_solids_fraction, api_codes, &
@@ -320,6 +320,15 @@ contains
     real(dp), intent(out) :: cs(m)
     call cbrt_array(m, xs, cs)
   end subroutine api_cbrt
+
+  !> The single-precision cube root of law_precision = 'single' (cbrt_array_single), for x in
+  !> [2**-126, 2**127]: x is rounded to single precision, the root returned widened to double.
+  subroutine api_cbrt_single(xs, m, cs)
+    integer(ip), intent(in) :: m
+    real(dp), intent(in) :: xs(m)
+    real(dp), intent(out) :: cs(m)
+    call cbrt_single_of_double(m, xs, cs)
+  end subroutine api_cbrt_single
 
   !> O(N^2) audit: contacts missing from the Verlet table or the wall lists, and all contacts.
   subroutine api_check_table(missed, contacts, ierr)

@@ -13,6 +13,7 @@ module tapdem_forces
                           fast_kernel, inner_list, floor_u, floor_v, wall_u, wall_v, boundary_work, &
                           tangential_model
   use tapdem_contact_law, only: normal_force, tangential_force
+  use tapdem_params, only: LAW_SINGLE
   use tapdem_pair_kernel, only: pair_forces
   use tapdem_sleep, only: sleep_on, sleep_ensure, awake_i
   use tapdem_neighbours
@@ -41,7 +42,7 @@ contains
                        box, periodic, k1_pair, unload_ratio_pair, slope_mode, slope_pair, kt0_pair, mu_pair, &
                            tangential_exponent, slip_dt, tang, &
                        merge(INNER_SKIN_FRACTION * scene_params%search_distance, 0.0_dp, inner_list), &
-                       sleeping, awake_i)
+                       sleeping, awake_i, scene_params%law_precision == LAW_SINGLE)
     else
       call reference_pair_forces(slip_dt, tang, sleeping)
     end if

@@ -18,6 +18,12 @@
 !>   - with gamma = 1/3 the power is a cube root evaluated without libm (cbrt_array, within 1 ulp).
 !> These change the last bits of a force, not the model.
 !>
+!> With law_precision = 'single' (a knob of the scene, off by default; docs/model.md sec. 10.2) pass 2
+!> runs contact_block_single instead: the same laws with real32 lanes (eight to a vector register
+!> instead of four), the overlap, the velocity difference and the sum of the tangential force
+!> formed in double. The choice is made once per force evaluation, outside the block loop, so the
+!> default path is the code it was.
+!>
 !> With more than one OpenMP thread (set_threads; docs/performance.md, "Threads") the same two
 !> passes run on static, contiguous shares of the inner list, and pass 2 writes each contact's
 !> force and lever (n x S) into a slot of its own instead of adding them to the particles. A third
@@ -31,7 +37,7 @@ module tapdem_pair_kernel
   !$ use omp_lib, only: omp_get_thread_num, omp_get_num_threads
   implicit none
   private
-  public :: pair_forces, cbrt_array, free_scratch, invalidate_inner, note_step_displacement, inner_pairs, &
+  public :: pair_forces, cbrt_array, cbrt_single_of_double, free_scratch, invalidate_inner, note_step_displacement, inner_pairs, &
             inner_stats, set_threads, omp_threads, MAX_THREADS, thread_range, last_team
 
   integer, parameter :: LB = 32          !< contacts evaluated together in pass 2
@@ -192,7 +198,8 @@ contains
   !> branch would go either way from step to step in a bed at rest (loading or unloading, the
   !> slip's sign, a reversal, sticking or sliding).
   subroutine pair_forces(n, m, first, partner, x, v, w, rad, f, tq, hd, hs, ht, hn, hdir, &
-                         box, per, k1, unl, slope_mode, slope, kt0, mu, gexp, slip_dt, tang, skin_in, masked, aw)
+                         box, per, k1, unl, slope_mode, slope, kt0, mu, gexp, slip_dt, tang, skin_in, masked, aw, &
+                         single)
     integer(ip), intent(in) :: n, m
     integer(ip), intent(in) :: first(n + 1), partner(m)
     real(dp), intent(in) :: x(3, n), v(3, n), w(3, n), rad(n)
@@ -206,6 +213,7 @@ contains
     real(dp), intent(in) :: skin_in       !< inner skin [m]; 0: no inner list
     logical, intent(in) :: masked         !< sleeping spheres (tapdem_sleep): a pair of two is skipped
     integer(ip), intent(in) :: aw(n)      !< 1 awake, 0 asleep (read only when masked)
+    logical, intent(in) :: single         !< the laws in single precision (contact_block_single)
 
     integer(ip) :: a, k, nc, ns
     real(dp) :: lx, lz
@@ -243,9 +251,15 @@ contains
     end do
 
     ! ---- pass 2: the laws over the contacts, LB at a time
-    do k = 1, nc, LB
-      call contact_block(k, min(LB, nc - k + 1), .false.)
-    end do
+    if (single) then
+      do k = 1, nc, LB
+        call contact_block_single(k, min(LB, nc - k + 1), .false.)
+      end do
+    else
+      do k = 1, nc, LB
+        call contact_block(k, min(LB, nc - k + 1), .false.)
+      end do
+    end if
 
   contains
 
@@ -295,9 +309,15 @@ contains
         touch_q(c_q(kq)) = 1
       end do
       ! ---- pass 2 on this thread's contacts: the results into their slots
-      do kq = b0, b0 + nct - 1, LB
-        call contact_block(kq, min(LB, b0 + nct - kq), .true.)
-      end do
+      if (single) then
+        do kq = b0, b0 + nct - 1, LB
+          call contact_block_single(kq, min(LB, b0 + nct - kq), .true.)
+        end do
+      else
+        do kq = b0, b0 + nct - 1, LB
+          call contact_block(kq, min(LB, b0 + nct - kq), .true.)
+        end do
+      end if
       !$omp barrier
       ! ---- each particle's sums over its contacts' slots, in the order of the one-thread scatter
       call thread_range(n, omp_threads, t, q0, q1)
@@ -510,6 +530,213 @@ contains
         tq(1, j) = tq(1, j) + rj(l) * l1(l); tq(2, j) = tq(2, j) + rj(l) * l2(l); tq(3, j) = tq(3, j) + rj(l) * l3(l)
       end do
     end subroutine contact_block
+
+    !> contact_block with the law evaluated in single precision (law_precision = 'single';
+    !> docs/model.md sec. 10.2): the gathered inputs are converted once, the lane arithmetic is
+    !> real32, and what is carried from step to step stays double. Three quantities are formed so
+    !> that single precision does not eat them: the overlap as delta = (R^2 - r^2)/(R + r), its
+    !> numerator in double (delta is ~1e-5 of r); the relative velocity v_j - v_i in double; and
+    !> the tangential force as S' = S + dS, with the increment dS (the turn into the tangent
+    !> plane with |S| kept, k_t ds_par and k_t0 ds_perp) in single and the sum and the Coulomb
+    !> scaling in double, so that the small increments of a contact at rest are not rounded away.
+    subroutine contact_block_single(k0, nl, slots)
+      integer(ip), intent(in) :: k0, nl
+      logical, intent(in) :: slots      !< threaded kernel: results into the contacts' slots (c_q)
+      integer(ip) :: l, kk, i, j, a
+      integer(ip) :: ia(LB), ja(LB), aa(LB)
+      real(dp), dimension(LB) :: xd1, xd2, xd3, rsd, hdn, so1, so2, so3
+      real(sp), dimension(LB) :: ri, rj, r, rinv, delta, n1, n2, n3, fn, fu, dm, k2
+      real(sp), dimension(LB) :: l1, l2, l3, c1, c2, c3, cn, ds1, ds2, ds3, s1, s2, s3, sn
+      real(sp), dimension(LB) :: p1, p2, p3, pp, smag, e1, e2, e3, tst, no, fmax, dsm2, dpar, u, hm
+      real(sp), dimension(LB) :: q1, q2, q3, denom, base, kt, spar, snew2, sc, dr, dn
+      real(sp), dimension(LB) :: fc1, fc2, fc3, cb, ok, uds, keep
+      real(sp) :: k1s, unls, slopes, kt0s, mus, gexps
+
+      k1s = real(k1, sp); unls = real(unl, sp); slopes = real(slope, sp)
+      kt0s = real(kt0, sp); mus = real(mu, sp); gexps = real(gexp, sp)
+      do l = 1, LB
+        kk = k0 + min(l, nl) - 1
+        aa(l) = c_pair(kk); ia(l) = c_row(kk)
+      end do
+      do l = 1, LB
+        ja(l) = partner(aa(l))
+      end do
+      do l = 1, LB
+        rsd(l) = rad(ia(l)) + rad(ja(l))
+        ri(l) = real(rad(ia(l)), sp); rj(l) = real(rad(ja(l)), sp)
+        xd1(l) = x(1, ja(l)) - x(1, ia(l)); xd2(l) = x(2, ja(l)) - x(2, ia(l)); xd3(l) = x(3, ja(l)) - x(3, ia(l))
+        dm(l) = real(hd(aa(l)), sp)
+      end do
+      do l = 1, LB
+        xd1(l) = nearest_image(xd1(l), lx); xd3(l) = nearest_image(xd3(l), lz)
+      end do
+
+      ! ---- Walton-Braun normal force (docs/model.md sec. 2)
+      do l = 1, LB
+        r(l) = real(xd1(l) * xd1(l) + xd2(l) * xd2(l) + xd3(l) * xd3(l), sp)
+        delta(l) = real(rsd(l) * rsd(l) - (xd1(l) * xd1(l) + xd2(l) * xd2(l) + xd3(l) * xd3(l)), sp)
+        r(l) = sqrt(r(l))
+        delta(l) = delta(l) / (real(rsd(l), sp) + r(l))
+        rinv(l) = 1.0_sp / r(l)
+        n1(l) = real(xd1(l), sp) * rinv(l); n2(l) = real(xd2(l), sp) * rinv(l); n3(l) = real(xd3(l), sp) * rinv(l)
+      end do
+      if (slope_mode) then
+        do l = 1, LB
+          k2(l) = k1s + slopes * k1s * dm(l)
+          fu(l) = max(0.0_sp, k2(l) * (delta(l) - dm(l) * (1.0_sp - k1s / k2(l))))
+        end do
+      else
+        do l = 1, LB
+          fu(l) = max(0.0_sp, k1s * (delta(l) - dm(l) * unls) / (1.0_sp - unls))
+        end do
+      end if
+      do l = 1, LB
+        fn(l) = merge(k1s * delta(l), fu(l), delta(l) >= dm(l))
+        hdn(l) = real(max(delta(l), dm(l)), dp)
+        fc1(l) = -fn(l) * n1(l); fc2(l) = -fn(l) * n2(l); fc3(l) = -fn(l) * n3(l)
+      end do
+
+      if (.not. tang) then
+        if (slots) then
+          do l = 1, nl
+            kk = c_q(k0 + l - 1)
+            hd(aa(l)) = hdn(l)
+            fc_q(1, kk) = real(fc1(l), dp); fc_q(2, kk) = real(fc2(l), dp); fc_q(3, kk) = real(fc3(l), dp)
+          end do
+          return
+        end if
+        do l = 1, nl
+          i = ia(l); j = ja(l)
+          hd(aa(l)) = hdn(l)
+          f(1, i) = f(1, i) + real(fc1(l), dp); f(2, i) = f(2, i) + real(fc2(l), dp)
+          f(3, i) = f(3, i) + real(fc3(l), dp)
+          f(1, j) = f(1, j) - real(fc1(l), dp); f(2, j) = f(2, j) - real(fc2(l), dp)
+          f(3, j) = f(3, j) - real(fc3(l), dp)
+        end do
+        return
+      end if
+
+      do l = 1, LB
+        ! ---- slip (D4; docs/model.md sec. 3.2 step 3), the velocity difference taken in double
+        l1(l) = rj(l) * real(w(1, ja(l)), sp) + ri(l) * real(w(1, ia(l)), sp)
+        l2(l) = rj(l) * real(w(2, ja(l)), sp) + ri(l) * real(w(2, ia(l)), sp)
+        l3(l) = rj(l) * real(w(3, ja(l)), sp) + ri(l) * real(w(3, ia(l)), sp)
+        c1(l) = real(v(1, ja(l)) - v(1, ia(l)), sp) - (l2(l) * n3(l) - l3(l) * n2(l))
+        c2(l) = real(v(2, ja(l)) - v(2, ia(l)), sp) - (l3(l) * n1(l) - l1(l) * n3(l))
+        c3(l) = real(v(3, ja(l)) - v(3, ia(l)), sp) - (l1(l) * n2(l) - l2(l) * n1(l))
+        so1(l) = hs(1, aa(l)); so2(l) = hs(2, aa(l)); so3(l) = hs(3, aa(l))
+        s1(l) = real(so1(l), sp); s2(l) = real(so2(l), sp); s3(l) = real(so3(l), sp)
+        tst(l) = real(ht(aa(l)), sp); no(l) = real(hn(aa(l)), sp); dr(l) = real(hdir(aa(l)), sp)
+        cn(l) = c1(l) * n1(l) + c2(l) * n2(l) + c3(l) * n3(l)
+        ds1(l) = (c1(l) - cn(l) * n1(l)) * real(slip_dt, sp)
+        ds2(l) = (c2(l) - cn(l) * n2(l)) * real(slip_dt, sp)
+        ds3(l) = (c3(l) - cn(l) * n3(l)) * real(slip_dt, sp)
+        ! ---- Walton's tangential law (steps 2-8)
+        ! 2. into the tangent plane, magnitude kept: S -> (1 + hm) S_proj, S_proj = S - (S.n) n,
+        ! hm = |S|/|S_proj| - 1 = u/(1 + sqrt(1 + u)) with u = (S.n)^2/|S_proj|^2 (small: no cancellation)
+        sn(l) = s1(l) * n1(l) + s2(l) * n2(l) + s3(l) * n3(l)
+        p1(l) = s1(l) - sn(l) * n1(l); p2(l) = s2(l) - sn(l) * n2(l); p3(l) = s3(l) - sn(l) * n3(l)
+        pp(l) = p1(l) * p1(l) + p2(l) * p2(l) + p3(l) * p3(l)
+        keep(l) = merge(1.0_sp, 0.0_sp, pp(l) > 0.0_sp)
+        sc(l) = 1.0_sp / sqrt(merge(pp(l), 1.0_sp, pp(l) > 0.0_sp))
+        u(l) = (sn(l) * sc(l)) * (sn(l) * sc(l))
+        hm(l) = u(l) / (1.0_sp + sqrt(1.0_sp + u(l)))
+        smag(l) = keep(l) * (pp(l) * sc(l)) * (1.0_sp + hm(l))
+        e1(l) = p1(l) * sc(l); e2(l) = p2(l) * sc(l); e3(l) = p3(l) * sc(l)
+        ! 4. T* follows N (D3)
+        tst(l) = merge(tst(l) * (fn(l) / merge(no(l), 1.0_sp, no(l) > 0.0_sp)), tst(l), no(l) > 0.0_sp)
+        fmax(l) = mus * fn(l)
+        ! 5. no force yet: the slip sets the axis
+        dsm2(l) = ds1(l) * ds1(l) + ds2(l) * ds2(l) + ds3(l) * ds3(l)
+        uds(l) = merge(0.0_sp, merge(1.0_sp, 0.0_sp, dsm2(l) > 0.0_sp), pp(l) > 0.0_sp)
+        ok(l) = merge(merge(1.0_sp, uds(l), pp(l) > 0.0_sp), 0.0_sp, fn(l) > 0.0_sp)
+        sc(l) = 1.0_sp / sqrt(merge(dsm2(l), 1.0_sp, uds(l) > 0.0_sp))
+        e1(l) = merge(ds1(l) * sc(l), e1(l), uds(l) > 0.0_sp)
+        e2(l) = merge(ds2(l) * sc(l), e2(l), uds(l) > 0.0_sp)
+        e3(l) = merge(ds3(l) * sc(l), e3(l), uds(l) > 0.0_sp)
+        tst(l) = merge(0.0_sp, tst(l), uds(l) > 0.0_sp); dr(l) = merge(0.0_sp, dr(l), uds(l) > 0.0_sp)
+        dpar(l) = ds1(l) * e1(l) + ds2(l) * e2(l) + ds3(l) * e3(l)
+        q1(l) = ds1(l) - dpar(l) * e1(l); q2(l) = ds2(l) - dpar(l) * e2(l); q3(l) = ds3(l) - dpar(l) * e3(l)
+        ! 6. branch; a reversal sets T* = T
+        dn(l) = merge(1.0_sp, merge(-1.0_sp, dr(l), dpar(l) < 0.0_sp), dpar(l) > 0.0_sp)
+        tst(l) = merge(smag(l), tst(l), dr(l) * dn(l) < 0.0_sp)
+        dr(l) = dn(l)
+        denom(l) = fmax(l) - dn(l) * tst(l)
+        base(l) = min(1.0_sp - dn(l) * (smag(l) - tst(l)) / merge(denom(l), 1.0_sp, denom(l) > 0.0_sp), 1.0_sp)
+      end do
+
+      if (third) then
+        do l = 1, LB
+          cb(l) = max(base(l), tiny(1.0_sp))
+        end do
+        call cbrt_array_single(LB, cb, kt)
+        do l = 1, LB
+          kt(l) = merge(kt0s * kt(l), 0.0_sp, base(l) > 0.0_sp .and. denom(l) > 0.0_sp)
+        end do
+        do l = 1, LB                             ! bases below the cube root's range (none seen)
+          if (base(l) > 0.0_sp .and. denom(l) > 0.0_sp .and. base(l) < tiny(1.0_sp)) &
+            kt(l) = kt0s * base(l)**gexps
+        end do
+      else
+        do l = 1, LB
+          kt(l) = merge(kt0s * max(base(l), 0.0_sp)**gexps, 0.0_sp, denom(l) > 0.0_sp)
+        end do
+      end if
+
+      do l = 1, LB
+        ! 7. update: S' = S + dS, dS = hm S_proj - (S.n) n + k_t ds_par e + k_t0 ds_perp, summed
+        ! in double (keep = 0: no force yet, S' = dS without the turn)
+        spar(l) = smag(l) + kt(l) * dpar(l)
+        s1(l) = keep(l) * (hm(l) * p1(l) - sn(l) * n1(l)) + kt(l) * dpar(l) * e1(l) + kt0s * q1(l)
+        s2(l) = keep(l) * (hm(l) * p2(l) - sn(l) * n2(l)) + kt(l) * dpar(l) * e2(l) + kt0s * q2(l)
+        s3(l) = keep(l) * (hm(l) * p3(l) - sn(l) * n3(l)) + kt(l) * dpar(l) * e3(l) + kt0s * q3(l)
+        so1(l) = real(keep(l), dp) * so1(l) + real(s1(l), dp)
+        so2(l) = real(keep(l), dp) * so2(l) + real(s2(l), dp)
+        so3(l) = real(keep(l), dp) * so3(l) + real(s3(l), dp)
+        tst(l) = merge(-tst(l), tst(l), spar(l) < 0.0_sp)
+        dr(l) = merge(-dr(l), dr(l), spar(l) < 0.0_sp)
+        ! 8. Coulomb limit (the scaling applied in double)
+        s1(l) = real(so1(l), sp); s2(l) = real(so2(l), sp); s3(l) = real(so3(l), sp)
+        snew2(l) = s1(l) * s1(l) + s2(l) * s2(l) + s3(l) * s3(l)
+        sc(l) = merge(fmax(l) / sqrt(merge(snew2(l), 1.0_sp, snew2(l) > fmax(l) * fmax(l))), 1.0_sp, &
+                      snew2(l) > fmax(l) * fmax(l))
+        sc(l) = sc(l) * ok(l)
+        so1(l) = so1(l) * real(sc(l), dp); so2(l) = so2(l) * real(sc(l), dp); so3(l) = so3(l) * real(sc(l), dp)
+        s1(l) = s1(l) * sc(l); s2(l) = s2(l) * sc(l); s3(l) = s3(l) * sc(l)
+        tst(l) = merge(tst(l), 0.0_sp, fn(l) > 0.0_sp); dr(l) = merge(dr(l), 0.0_sp, fn(l) > 0.0_sp)
+        fc1(l) = fc1(l) + s1(l); fc2(l) = fc2(l) + s2(l); fc3(l) = fc3(l) + s3(l)
+        ! tau_i = R_i n x S, tau_j = R_j n x S (step 9)
+        l1(l) = n2(l) * s3(l) - n3(l) * s2(l)
+        l2(l) = n3(l) * s1(l) - n1(l) * s3(l)
+        l3(l) = n1(l) * s2(l) - n2(l) * s1(l)
+      end do
+
+      ! ---- scatter (threaded kernel: into the contacts' slots)
+      if (slots) then
+        do l = 1, nl
+          kk = c_q(k0 + l - 1); a = aa(l)
+          hd(a) = hdn(l)
+          hs(1, a) = so1(l); hs(2, a) = so2(l); hs(3, a) = so3(l)
+          ht(a) = real(tst(l), dp); hdir(a) = nint(dr(l), ip); hn(a) = real(fn(l), dp)
+          fc_q(1, kk) = real(fc1(l), dp); fc_q(2, kk) = real(fc2(l), dp); fc_q(3, kk) = real(fc3(l), dp)
+          lv_q(1, kk) = real(l1(l), dp); lv_q(2, kk) = real(l2(l), dp); lv_q(3, kk) = real(l3(l), dp)
+        end do
+        return
+      end if
+      do l = 1, nl
+        i = ia(l); j = ja(l); a = aa(l)
+        hd(a) = hdn(l)
+        hs(1, a) = so1(l); hs(2, a) = so2(l); hs(3, a) = so3(l)
+        ht(a) = real(tst(l), dp); hdir(a) = nint(dr(l), ip); hn(a) = real(fn(l), dp)
+        f(1, i) = f(1, i) + real(fc1(l), dp); f(2, i) = f(2, i) + real(fc2(l), dp); f(3, i) = f(3, i) + real(fc3(l), dp)
+        f(1, j) = f(1, j) - real(fc1(l), dp); f(2, j) = f(2, j) - real(fc2(l), dp); f(3, j) = f(3, j) - real(fc3(l), dp)
+        ! the lever's radius in double, as the threaded sums take it
+        tq(1, i) = tq(1, i) + rad(i) * real(l1(l), dp); tq(2, i) = tq(2, i) + rad(i) * real(l2(l), dp)
+        tq(3, i) = tq(3, i) + rad(i) * real(l3(l), dp)
+        tq(1, j) = tq(1, j) + rad(j) * real(l1(l), dp); tq(2, j) = tq(2, j) + rad(j) * real(l2(l), dp)
+        tq(3, j) = tq(3, j) + rad(j) * real(l3(l), dp)
+      end do
+    end subroutine contact_block_single
   end subroutine pair_forces
 
   !> Pass 1 of pair_forces over the whole table: the pairs in contact (c_pair, with their rows
@@ -650,5 +877,41 @@ contains
       cs(l) = c - (c * c * c - x) * (r * r) * (1.0_dp / 3.0_dp)
     end do
   end subroutine cbrt_array
+
+  !> cs = xs**(1/3) in single precision for xs in [2**-126, 2**127] (law_precision = 'single'):
+  !> cbrt_array's first guess and two Newton steps for the inverse cube root (3.4 %, 2.0e-4, then
+  !> single precision's rounding), then one step on the cube root itself. Within 2 ulp of single
+  !> precision (tests/test_kernel.py checks it against libm's pow).
+  pure subroutine cbrt_array_single(m, xs, cs)
+    integer(ip), intent(in) :: m
+    real(sp), intent(in) :: xs(m)
+    real(sp), intent(out) :: cs(m)
+    integer(i4), parameter :: MAGIC = 1419915818_i4     ! z'54A2322A', as in cbrt_array
+    integer(ip) :: l
+    integer(i4) :: b
+    real(sp) :: x, r, h, c
+    do l = 1, m
+      x = xs(l)
+      b = transfer(x, b)
+      b = MAGIC - b / 3_i4
+      r = transfer(b, 1.0_sp)
+      h = 1.0_sp - x * (r * r * r)
+      r = r + r * h * (1.0_sp / 3.0_sp + h * (2.0_sp / 9.0_sp))
+      h = 1.0_sp - x * (r * r * r)
+      r = r + r * h * (1.0_sp / 3.0_sp + h * (2.0_sp / 9.0_sp))
+      c = x * (r * r)
+      cs(l) = c - (c * c * c - x) * (r * r) * (1.0_sp / 3.0_sp)
+    end do
+  end subroutine cbrt_array_single
+
+  !> cbrt_array_single of xs rounded to single precision, widened to double (for its test).
+  subroutine cbrt_single_of_double(m, xs, cs)
+    integer(ip), intent(in) :: m
+    real(dp), intent(in) :: xs(m)
+    real(dp), intent(out) :: cs(m)
+    real(sp) :: c(m)
+    call cbrt_array_single(m, real(xs, sp), c)
+    cs = real(c, dp)
+  end subroutine cbrt_single_of_double
 
 end module tapdem_pair_kernel

@@ -45,11 +45,12 @@ def pair_sim(kernel: str, sc: tapdem.Scene) -> tapdem.Simulation:
     return sim
 
 
-def pair_path(kernel: str, sc: tapdem.Scene, overlap, slip=None):
+def pair_path(kernel: str, sc: tapdem.Scene, overlap, slip=None, frame=(0.0, 0.0, 0.0)):
     """Two spheres of radius R along x (n = +x from sphere 0 to sphere 1) with the prescribed overlaps (m,);
     `slip` (m, 3) are the tangential slip increments of sphere 1's contact point relative to
     sphere 0's, given to sphere 1 as a velocity slip/dt; the normal velocity is the overlap's
-    rate. Returns (forces, torques), (m, 2, 3) each, under the chosen pair kernel."""
+    rate; `frame` [m/s] is a velocity added to both spheres (the law sees only their difference).
+    Returns (forces, torques), (m, 2, 3) each, under the chosen pair kernel."""
     overlap = np.asarray(overlap, dtype=float)
     m = overlap.size
     sim = pair_sim(kernel, sc)
@@ -61,4 +62,5 @@ def pair_path(kernel: str, sc: tapdem.Scene, overlap, slip=None):
     vs[:, 1, 0] = -np.diff(overlap, prepend=0.0) / dt
     if slip is not None:
         vs[:, 1] += np.asarray(slip, dtype=float) / dt
+    vs += np.asarray(frame, dtype=float)
     return drive(sim, xs, vs)

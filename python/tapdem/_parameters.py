@@ -110,6 +110,7 @@ class Param(NamedTuple):
 
 _WALLS = (("periodic", "WALLS_PERIODIC", 0), ("solid", "WALLS_SOLID", 1), ("solid-moving", "WALLS_SOLID_MOVING", 2))
 _TAPDIR = (("vertical", "TAP_VERTICAL", 1), ("horizontal", "TAP_HORIZONTAL", 2), ("alternating", "TAP_ALTERNATING", 3))
+_LAWPREC = (("double", "LAW_DOUBLE", 0), ("single", "LAW_SINGLE", 1))
 _NB = "number of boundary particles in the {} direction at {}"
 _G = "i"  # kind of most ignored names
 
@@ -212,6 +213,11 @@ PARAMETERS: tuple[Param, ...] = (
     P("sleept", "r", "x", "sleep_time", "s", 0.005, "> 0",
       "how long a sphere stays below the `sleep_speed` threshold before it sleeps (used only when "
       "`sleep_speed > 0`)", comment="time below the sleep threshold before a sphere sleeps", omit=True),
+    P("lawprec", "s", "x", "law_precision", "", "double", "",
+      "arithmetic of the pair contact laws in the fast kernel: `'double'`, or `'single'` (docs/model.md "
+      "§10.2: the law's lane arithmetic in single precision; positions, velocities, forces summed into the "
+      "spheres and the contact histories stay double)", comment="double | single: precision of the pair laws",
+      choices=_LAWPREC, omit=True),
     # ---------------------------------------------------------------- used legacy names without a field
     P("np", "i", "u", "", "", -1, "= free particles + nb (§3)",
       "total number of particles in the cell: free particles plus the legacy boundary particles (3456 + 1 in "

@@ -42,7 +42,8 @@ def _choices(legacy: str) -> tuple[str, ...]:
 #: the words of the string fields, in the order of their core codes (the table's choices)
 LATERAL_WALLS = _choices("walls")
 TAP_DIRECTIONS = _choices("tapdir")
-_CHOICES = {"lateral_walls": LATERAL_WALLS, "tap_direction": TAP_DIRECTIONS}
+LAW_PRECISIONS = _choices("lawprec")
+_CHOICES = {"lateral_walls": LATERAL_WALLS, "tap_direction": TAP_DIRECTIONS, "law_precision": LAW_PRECISIONS}
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,9 @@
 """The pair laws in single precision (``law_precision = 'single'``, docs/model.md §10.2) against the
 default double precision: a clear error for a bad value, the namelist text of a default scene
 unchanged, and the same physics to stated tolerances -- one force evaluation of a tapped bed, a
-binary collision's restitution and a sphere sliding on a sphere until it rolls. The energy of
+binary collision's restitution, a sphere sliding on a sphere until it rolls, a contact loaded by
+slips below float32's resolution (at rest and carried at 2 m/s), and a pair turning with its
+tangential force. The energy of
 frictionless elastic spheres is checked in both precisions by test_contact_law.py, and the default
 path itself bit for bit by test_reference.py.
 """

@@ -175,3 +175,41 @@ def test_lammps_runs_the_cycle(tmp_path):
     seconds, steps = run_lammps_cycle(pos, scene, tmp_path, shutil.which("lmp"))
     assert steps == int(np.ceil((scene.tap_duration + scene.relaxation_time) / scene.dt))
     assert seconds > 0
+
+
+# ---------------------------------------------------------------- --set: a knob on the bench bed
+
+
+def test_set_takes_scene_parameters_by_their_python_names():
+    from tapdem.bench import scene_overrides
+    from tapdem.errors import InputError
+
+    got = scene_overrides(["law_precision=single", "sleep_speed=0.01", "steps_per_collision=30"])
+    assert got == {"law_precision": "single", "sleep_speed": 0.01, "steps_per_collision": 30}
+    assert isinstance(got["steps_per_collision"], int) and isinstance(got["sleep_speed"], float)
+    for bad, words in ((["nonsense=1"], ("nonsense", "not a scene parameter")),
+                       (["sleep_speed"], ("NAME=VALUE",)),
+                       (["steps_per_collision=3.5"], ("steps_per_collision", "int")),
+                       (["law_precision=half"], ("law_precision", "single"))):
+        with pytest.raises(InputError) as info:
+            scene_overrides(bad)
+        assert all(w in str(info.value) for w in words), str(info.value)
+
+
+def test_a_knob_is_timed_on_the_same_settled_bed(tmp_path, monkeypatch, capsys):
+    import json
+
+    from tapdem import cli
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    _tiny(steps_per_collision=40, msd=False).to_namelist(str(tmp_path / "bed.in"))
+    runs = {}
+    for label, extra in (("default", []), ("single", ["--set", "law_precision=single"])):
+        assert cli.main(["bench", "--json", "--repeats", "1", "--no-cycle", "--bed", str(tmp_path / "bed.in"),
+                         *extra]) == 0
+        runs[label] = json.loads(capsys.readouterr().out)
+    assert runs["default"]["overrides"] == {} and runs["single"]["overrides"] == {"law_precision": "single"}
+    assert runs["single"]["rest_particle_steps_per_s"] > 0
+    assert len(list((tmp_path / "cache" / "tapdem").glob("settled-*.npy"))) == 1   # settled once, without the knob
+    assert cli.main(["bench", "--json", "--set", "law_precision=single", "--compare-lammps"]) == 2
+    assert "--set" in capsys.readouterr().err

@@ -146,7 +146,8 @@ def machine_info() -> dict:
 
 
 def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True, log=print,
-              threads=(1,), default_input=DEFAULT_INPUT, bed: Scene | None = None) -> dict:
+              threads=(1,), default_input=DEFAULT_INPUT, bed: Scene | None = None,
+              overrides: dict | None = None) -> dict:
     """Measure and return the figures (particle-steps per second, taps per hour).
 
     ``default_input``: the scene file whose default protocol ``taps_per_hour_default`` times
@@ -157,6 +158,9 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
     during a tap is made at every count in turn (interleaved on the same bed, so that the
     machine's load changes hit all counts alike); the result has the medians per count and their
     ratios to the first count's. The headline rates and the tap cycles are those of the first count.
+
+    ``overrides``: scene parameters (``tapdem bench --set``) of the timed runs; the bed is settled
+    without them, so that a knob is timed on the same settled bed as the default.
     """
     threads = [check_threads(t) for t in threads] or [1]
     scene = Scene() if bed is None else bed
@@ -164,6 +168,7 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
         _default_scene(default_input, scene)  # a missing or mismatched file is refused before any timing
     pos = settled_bed(scene, log=log)
     n = len(pos)
+    scene = scene.replace(**(overrides or {}))
     sim = Simulation(scene, pos, threads=threads[0])
     sim.step(3000)  # warm-up: contacts reload and the bed comes back to rest
     rest = {t: [] for t in threads}
@@ -565,6 +570,8 @@ def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
         f"- command: `{command}`",
         f"- bed: {result['particles']} spheres settled, dt = {result['dt']:.4e} s, median of {result['repeats']} runs",
         f"- threads: {', '.join(map(str, threads))} (the tap cycles: {threads[0]})",
+        *([f"- bench bed with: {', '.join(f'{k} = {v}' for k, v in result['overrides'].items())} (`--set`; "
+           "the default-protocol cycle keeps its file's values)"] if result.get("overrides") else []),
         "",
         "| quantity | median | runs |",
         "| --- | --- | --- |",
@@ -633,6 +640,41 @@ def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
         fh.write(text)
 
 
+def scene_overrides(items) -> dict:
+    """``["name=value", ...]`` (``tapdem bench --set``) as Scene fields of the type of their defaults."""
+    from .errors import InputError
+
+    base = Scene()
+    fields = {f.name for f in dataclasses.fields(base)}
+    out = {}
+    for item in items or ():
+        name, eq, text = str(item).partition("=")
+        name = name.strip()
+        if not eq or not name:
+            raise InputError(f"--set: {item!r}: give NAME=VALUE, e.g. law_precision=single")
+        if name not in fields:
+            raise InputError(f"--set: {name!r} is not a scene parameter (the Python names of docs/inputs.md, "
+                             "e.g. law_precision, sleep_speed, steps_per_collision)")
+        default = getattr(base, name)
+        try:
+            if isinstance(default, bool):
+                value = {"true": True, "1": True, "false": False, "0": False}[text.strip().lower()]
+            elif isinstance(default, int):
+                value = int(text)
+            elif isinstance(default, float):
+                value = float(text)
+            elif isinstance(default, str):
+                value = text.strip()
+            else:
+                raise InputError(f"--set: {name} takes a {type(default).__name__}; set it in a scene file instead")
+        except (KeyError, ValueError):
+            raise InputError(f"--set: {name}: {text!r} is not a {type(default).__name__}") from None
+        out[name] = value
+    if out:
+        base.replace(**out)  # validated now (an InputError names the parameter), before any timing
+    return out
+
+
 def main(args) -> int:
     if getattr(args, "sort", False) and not getattr(args, "scaling", False):
         print("tapdem bench: --sort is an option of --scaling (the sorted runs interleaved with the unsorted)",
@@ -667,7 +709,13 @@ def main(args) -> int:
             print(json.dumps({"scaling": rows, "machine": machine_info()}))
         return 0
     bed = Scene.from_namelist(args.bed) if getattr(args, "bed", None) else None
-    result = run_bench(repeats=args.repeats, full_cycle=not args.no_cycle,
+    overrides = scene_overrides(getattr(args, "overrides", None))
+    if overrides:
+        if getattr(args, "compare_lammps", False):
+            print("tapdem bench: --set and --compare-lammps: LAMMPS runs its own law; compare the default bed",
+                  file=sys.stderr)
+            return 2
+    result = run_bench(overrides=overrides, repeats=args.repeats, full_cycle=not args.no_cycle,
                        threads=getattr(args, "threads", None) or [1],
                        default_input=getattr(args, "input", None) or DEFAULT_INPUT, bed=bed,
                        log=(lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print)
@@ -678,6 +726,7 @@ def main(args) -> int:
         except RuntimeError as exc:
             print(f"tapdem bench: {exc}", file=sys.stderr)
             return 2
+    result["overrides"] = {k: v for k, v in overrides.items()}
     if args.json:
         print(json.dumps(result))
     if args.write:

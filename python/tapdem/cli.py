@@ -224,6 +224,9 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--threads", type=_threads_arg, nargs="+", default=[1], metavar="T",
                    help="OpenMP threads of the core (default 1); several counts: the rates at each, "
                         "interleaved in one run, and their ratios to the first")
+    b.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="overrides",
+                   help="a scene parameter of the bench bed, by its Python name (e.g. law_precision=single, "
+                        "sleep_speed=0.01); repeatable. The tap cycle of --input keeps the file's own values")
     b.add_argument("--sort", action="store_true",
                    help="with --scaling: each size also with the spheres sorted in space at the table "
                         "rebuilds, interleaved with the unsorted runs, and the ratio")

@@ -103,14 +103,15 @@ contains
     xo(:, slot_id) = x; io(:, slot_id) = images; vo(:, slot_id) = v; wo(:, slot_id) = w
     fo(:, slot_id) = force; to(:, slot_id) = torque; ro(slot_id) = radius
     call sleep_get(sl)
+    call pack_histories(hr, whr)
     fi = first(1:n + 1); pa = partner(1:npairs); hd = h_dir(1:npairs)
     wl = wall_list; whd = wh_dir; so = slot_id
-    call pack_histories(hr, whr)
   end subroutine get_arrays
 
   !> The real parts of the pair and wall contact histories, packed as get_arrays documents.
   subroutine pack_histories(hr, whr)
     real(dp), intent(out) :: hr(6, npairs), whr(6, N_WALLS, n)
+    call sync_histories()               ! h_dir too is up to date from here
     hr(1, :) = h_dmax(1:npairs); hr(2:4, :) = h_s(:, 1:npairs); hr(5, :) = h_tstar(1:npairs)
     hr(6, :) = h_nold(1:npairs)
     whr(1, :, :) = wh_dmax; whr(2:4, :, :) = wh_s; whr(5, :, :) = wh_tstar; whr(6, :, :) = wh_nold

@@ -13,7 +13,7 @@ module tapdem_forces
                           fast_kernel, inner_list, floor_u, floor_v, wall_u, wall_v, boundary_work, &
                           tangential_model
   use tapdem_contact_law, only: normal_force, tangential_force
-  use tapdem_pair_kernel, only: pair_forces
+  use tapdem_pair_kernel, only: pair_forces, invalidate_histories
   use tapdem_sleep, only: sleep_on, sleep_ensure, awake_i
   use tapdem_neighbours
   implicit none
@@ -66,6 +66,8 @@ contains
     integer(ip) :: i, j, a
     real(dp) :: xi(3), ri, d(3), r2, rs, r, delta, nrm(3), fn, fc(3), vc(3), ds(3), s(3), lev(3)
 
+    call sync_histories()               ! the fused kernel's contact-ordered histories into the table,
+    call invalidate_histories()         ! where this loop changes them
     force = 0.0_dp
     if (tang) torque = 0.0_dp
     do i = 1, n

@@ -12,14 +12,15 @@ module tapdem_neighbours
   use tapdem_state, only: scene_params, n, x, images, v, w, force, torque, radius, inv_mass, inv_inertia, mass, &
                           slot_id, sort_on, n_sorts, box, periodic, fast_kernel, inner_list, floor_u, &
                           wall_u, acc_disp, n_rebuilds
-  use tapdem_pair_kernel, only: invalidate_inner, inner_pairs, omp_threads, thread_range
+  use tapdem_pair_kernel, only: invalidate_inner, inner_pairs, omp_threads, thread_range, flush_histories, &
+                                invalidate_histories
   !$ use omp_lib, only: omp_get_thread_num
   implicit none
   private
   public :: build_tables, free_tables, min_image, count_missed_contacts, pair_overlap
   public :: first, partner, npairs, h_dmax, h_s, h_tstar, h_dir, h_nold
   public :: N_WALLS, wall_active, wall_count, wall_list, wh_dmax, wh_s, wh_tstar, wh_dir, wh_nold
-  public :: allocate_wall_history, permute_extra, slot_hook
+  public :: allocate_wall_history, permute_extra, slot_hook, sync_histories
 
   !> A procedure that permutes per-slot data kept outside this module (tapdem_sleep's counters and
   !> flags): slot s takes what slot order(s) held. permute_slots calls it, when set, with the
@@ -48,6 +49,13 @@ module tapdem_neighbours
   integer(ip), allocatable, save :: wh_dir(:,:)
 
 contains
+
+  !> The pair histories (h_dmax .. h_dir) brought up to date: the pair kernel keeps its contacts'
+  !> histories in contact order between steps (tapdem_pair_kernel's header) and writes them back
+  !> here. Call it before reading the pair histories anywhere else.
+  subroutine sync_histories()
+    if (allocated(h_dmax)) call flush_histories(h_dmax, h_s, h_tstar, h_nold, h_dir)
+  end subroutine sync_histories
 
   !> Minimum-image separation in the periodic directions (positions are wrapped, |d| < L).
   pure subroutine min_image(d)
@@ -111,6 +119,7 @@ contains
     integer(ip) :: ko, kn, ke
 
     ierr = TAPDEM_OK
+    call sync_histories()               ! the histories are carried over (and sorted) from the table
     cutoff = 2.0_dp * maxval(radius) + scene_params%search_distance
     ! ---- cell grid: periodic directions span the box, the others the particles' extent
     do k = 1, 3
@@ -221,7 +230,8 @@ contains
     end do
     n_rebuilds = n_rebuilds + 1
     acc_disp = 0.0_dp
-    call invalidate_inner()             ! the pair indices of the inner list are the old table's
+    call invalidate_inner()             ! the pair indices of the inner list are the old table's,
+    call invalidate_histories()         ! and those of the pair kernel's contact-ordered histories
 
   contains
 

@@ -49,6 +49,7 @@ contains
   real(dp) function elastic_energy() result(e)
     integer(ip) :: i, a, k, q
     real(dp) :: delta, nrm(3), vw(3)
+    call sync_histories()
     e = 0.0_dp
     do i = 1, n
       do a = first(i), first(i + 1) - 1

@@ -15,8 +15,23 @@
 !>     and distinct (module allocatables are reloaded through their descriptors at every access);
 !>   - the magnitude-preserving projection and the force axis share one square root and one
 !>     division (e_S = S_proj/|S_proj|, then S = |S| e_S); the Coulomb test compares squares;
-!>   - with gamma = 1/3 the power is a cube root evaluated without libm (cbrt_array, within 1 ulp).
+!>   - with gamma = 1/3 the power is a cube root evaluated without libm (cbrt_array, within 1 ulp);
+!>   - on one thread pass 2 reads the contacts' histories from a copy kept in contact order
+!>     (hc, below), so that it loads them contiguously instead of gathering them from the table.
 !> These change the last bits of a force, not the model.
+!>
+!> The contact-ordered histories: on one thread pass 2 reads and writes the histories of the
+!> contacts in hc, column by column in the order of the contact list (hc_pair), and not in the
+!> table (hd, hs, ht, hn, hdir). At the next step, if pass 1 lists the same contacts, hc is used as
+!> it is; if not, it is remade from the old one, a run of contacts common to both lists at a time
+!> (a contiguous copy); a new contact's history comes from the table, and a pair that has left the
+!> list has separated, so its history in the table is erased. The table is then up to date for
+!> every pair but those of hc; flush_histories writes hc back into it, and is called before
+!> anything else reads the table (a table rebuild and sorting, checkpoints, the elastic energy,
+!> sleeping spheres, the reference and the threaded kernel). With sleeping spheres on (masked), a
+!> pair of two sleeping spheres leaves the list with its history kept: pass 2 then writes the
+!> table as well (hc stays a copy of it). The values are those the table would hold, so the
+!> forces are bit for bit those of a kernel that reads the table.
 !>
 !> With more than one OpenMP thread (set_threads; docs/performance.md, "Threads") the same two
 !> passes run on static, contiguous shares of the inner list, and pass 2 writes each contact's
@@ -32,13 +47,25 @@ module tapdem_pair_kernel
   implicit none
   private
   public :: pair_forces, cbrt_array, free_scratch, invalidate_inner, note_step_displacement, inner_pairs, &
-            inner_stats, set_threads, omp_threads, MAX_THREADS, thread_range, last_team
+            inner_stats, set_threads, omp_threads, MAX_THREADS, thread_range, last_team, invalidate_histories, &
+            flush_histories
 
   integer, parameter :: LB = 32          !< contacts evaluated together in pass 2
   real(dp), parameter :: CB_LO = 2.0_dp**(-126), CB_HI = 2.0_dp**127   !< the range of cbrt_array
 
   ! ---- scratch of the pair kernel: the pairs in contact (and their rows), the pairs just separated
   integer(ip), allocatable, save :: c_pair(:), c_row(:), s_pair(:)
+
+  ! ---- the contact-ordered histories (see the header): hc(k, :) holds the history of contact
+  ! hc_pair(k) of the last step's contact list (hc_n of them): d_max, S (3), T*, N_old and the
+  ! branch (as a real); LB - 1 zero rows follow, for the lanes of a last block past its contacts.
+  ! hc_new is the buffer the next list's copy is made in.
+  integer, parameter :: NH = 7
+  real(dp), allocatable, save :: hc(:,:), hc_new(:,:)
+  integer(ip), allocatable, save :: hc_pair(:)
+  integer(ip), save :: hc_n = 0
+  logical, save :: hc_valid = .false.     !< hc holds the histories of the pairs of hc_pair
+  logical, save :: hc_dirty = .false.     !< hc is newer than the table (flush_histories)
 
   ! ---- the inner list: the pairs of the Verlet table closer than the inner skin when it was
   ! made (in table order, with their rows). No pair outside it can touch while the accumulated
@@ -76,9 +103,33 @@ contains
   subroutine free_scratch()
     if (allocated(c_pair)) deallocate(c_pair, c_row, s_pair)
     if (allocated(in_pair)) deallocate(in_pair, in_row)
+    if (allocated(hc)) deallocate(hc, hc_new, hc_pair)
     call free_thread_scratch()
     inner_valid = .false.
+    hc_valid = .false.; hc_dirty = .false.
   end subroutine free_scratch
+
+  !> The pair histories of the table were changed or moved outside the one-thread fused kernel
+  !> (a table rebuild, the reference or the threaded kernel), after flush_histories: the
+  !> contact-ordered copy is remade from the table at the next step.
+  subroutine invalidate_histories()
+    hc_valid = .false.; hc_dirty = .false.
+  end subroutine invalidate_histories
+
+  !> Bring the table's pair histories up to date: the contacts' histories of hc written back
+  !> (nothing to do when the table is already current).
+  subroutine flush_histories(hd, hs, ht, hn, hdir)
+    real(dp), intent(inout) :: hd(:), hs(:,:), ht(:), hn(:)
+    integer(ip), intent(inout) :: hdir(:)
+    integer(ip) :: k, a
+    if (.not. (hc_valid .and. hc_dirty)) return
+    do k = 1, hc_n
+      a = hc_pair(k)
+      hd(a) = hc(k, 1); hs(1, a) = hc(k, 2); hs(2, a) = hc(k, 3); hs(3, a) = hc(k, 4)
+      ht(a) = hc(k, 5); hn(a) = hc(k, 6); hdir(a) = nint(hc(k, 7), ip)
+    end do
+    hc_dirty = .false.
+  end subroutine flush_histories
 
   subroutine free_thread_scratch()
     if (allocated(c_q)) deallocate(c_q, touch_q, fc_q, lv_q)
@@ -217,9 +268,13 @@ contains
     ! the threaded kernel works on the inner list; without one (a testing switch) one thread runs
     threaded = omp_threads > 1 .and. skin_in > 0.0_dp
     if (threaded) then
+      call flush_histories(hd, hs, ht, hn, hdir)
+      call invalidate_histories()
       call threaded_forces()
       return
     end if
+    ! sleeping spheres: the table is kept current (pass 1 reads it for pairs that hc may hold)
+    if (masked) call flush_histories(hd, hs, ht, hn, hdir)
     f = 0.0_dp
     if (tang) tq = 0.0_dp
 
@@ -242,10 +297,14 @@ contains
       hd(a) = 0.0_dp; hs(:, a) = 0.0_dp; ht(a) = 0.0_dp; hn(a) = 0.0_dp; hdir(a) = 0
     end do
 
+    ! ---- the contacts' histories in contact order
+    call order_histories(m, nc, c_pair, hd, hs, ht, hn, hdir, .not. masked)
+
     ! ---- pass 2: the laws over the contacts, LB at a time
     do k = 1, nc, LB
       call contact_block(k, min(LB, nc - k + 1), .false.)
     end do
+    hc_dirty = .not. masked
 
   contains
 
@@ -349,8 +408,20 @@ contains
       do l = 1, LB
         ri(l) = rad(ia(l)); rj(l) = rad(ja(l))
         d1(l) = x(1, ja(l)) - x(1, ia(l)); d2(l) = x(2, ja(l)) - x(2, ia(l)); d3(l) = x(3, ja(l)) - x(3, ia(l))
-        dm(l) = hd(aa(l))
       end do
+      ! the pairs' histories: gathered from the table (threaded kernel), or read in contact order
+      if (slots) then
+        do l = 1, LB
+          dm(l) = hd(aa(l))
+          s1(l) = hs(1, aa(l)); s2(l) = hs(2, aa(l)); s3(l) = hs(3, aa(l))
+          tst(l) = ht(aa(l)); no(l) = hn(aa(l)); dr(l) = real(hdir(aa(l)), dp)
+        end do
+      else
+        kk = k0 + LB - 1
+        dm = hc(k0:kk, 1)
+        s1 = hc(k0:kk, 2); s2 = hc(k0:kk, 3); s3 = hc(k0:kk, 4)
+        tst = hc(k0:kk, 5); no = hc(k0:kk, 6); dr = hc(k0:kk, 7)
+      end if
       do l = 1, LB
         d1(l) = nearest_image(d1(l), lx); d3(l) = nearest_image(d3(l), lz)
       end do
@@ -389,24 +460,27 @@ contains
         end if
         do l = 1, nl
           i = ia(l); j = ja(l)
-          hd(aa(l)) = hdn(l)
           f(1, i) = f(1, i) + fc1(l); f(2, i) = f(2, i) + fc2(l); f(3, i) = f(3, i) + fc3(l)
           f(1, j) = f(1, j) - fc1(l); f(2, j) = f(2, j) - fc2(l); f(3, j) = f(3, j) - fc3(l)
         end do
+        hc(k0:k0 + nl - 1, 1) = hdn(1:nl)
+        if (masked) then                ! the table kept current (see the module's header)
+          do l = 1, nl
+            hd(aa(l)) = hdn(l)
+          end do
+        end if
         return
       end if
 
       do l = 1, LB
         ! ---- slip of j's contact point relative to i's, lever arm R (D4; docs/model.md sec. 3.2 step 3)
-        ! (the particles' and the pair's data are read here, not staged: the compiler gathers them)
+        ! (the particles' data are read here, not staged: the compiler gathers them)
         l1(l) = rj(l) * w(1, ja(l)) + ri(l) * w(1, ia(l))
         l2(l) = rj(l) * w(2, ja(l)) + ri(l) * w(2, ia(l))
         l3(l) = rj(l) * w(3, ja(l)) + ri(l) * w(3, ia(l))
         c1(l) = (v(1, ja(l)) - v(1, ia(l))) - (l2(l) * n3(l) - l3(l) * n2(l))
         c2(l) = (v(2, ja(l)) - v(2, ia(l))) - (l3(l) * n1(l) - l1(l) * n3(l))
         c3(l) = (v(3, ja(l)) - v(3, ia(l))) - (l1(l) * n2(l) - l2(l) * n1(l))
-        s1(l) = hs(1, aa(l)); s2(l) = hs(2, aa(l)); s3(l) = hs(3, aa(l))
-        tst(l) = ht(aa(l)); no(l) = hn(aa(l)); dr(l) = real(hdir(aa(l)), dp)
         cn(l) = c1(l) * n1(l) + c2(l) * n2(l) + c3(l) * n3(l)
         ds1(l) = (c1(l) - cn(l) * n1(l)) * slip_dt
         ds2(l) = (c2(l) - cn(l) * n2(l)) * slip_dt
@@ -500,17 +574,103 @@ contains
         return
       end if
       do l = 1, nl
-        i = ia(l); j = ja(l); a = aa(l)
-        hd(a) = hdn(l)
-        hs(1, a) = s1(l); hs(2, a) = s2(l); hs(3, a) = s3(l)
-        ht(a) = tst(l); hdir(a) = nint(dr(l), ip); hn(a) = fn(l)
+        i = ia(l); j = ja(l)
         f(1, i) = f(1, i) + fc1(l); f(2, i) = f(2, i) + fc2(l); f(3, i) = f(3, i) + fc3(l)
         f(1, j) = f(1, j) - fc1(l); f(2, j) = f(2, j) - fc2(l); f(3, j) = f(3, j) - fc3(l)
         tq(1, i) = tq(1, i) + ri(l) * l1(l); tq(2, i) = tq(2, i) + ri(l) * l2(l); tq(3, i) = tq(3, i) + ri(l) * l3(l)
         tq(1, j) = tq(1, j) + rj(l) * l1(l); tq(2, j) = tq(2, j) + rj(l) * l2(l); tq(3, j) = tq(3, j) + rj(l) * l3(l)
       end do
+      kk = k0 + nl - 1                  ! the histories, in contact order
+      hc(k0:kk, 1) = hdn(1:nl)
+      hc(k0:kk, 2) = s1(1:nl); hc(k0:kk, 3) = s2(1:nl); hc(k0:kk, 4) = s3(1:nl)
+      hc(k0:kk, 5) = tst(1:nl); hc(k0:kk, 6) = fn(1:nl); hc(k0:kk, 7) = dr(1:nl)
+      if (masked) then                  ! and in the table, kept current (see the module's header)
+        do l = 1, nl
+          a = aa(l)
+          hd(a) = hdn(l)
+          hs(1, a) = s1(l); hs(2, a) = s2(l); hs(3, a) = s3(l)
+          ht(a) = tst(l); hdir(a) = nint(dr(l), ip); hn(a) = fn(l)
+        end do
+      end if
     end subroutine contact_block
   end subroutine pair_forces
+
+  !> The histories of the contacts c_pair(1:nc) in contact order, in hc (see the module's header):
+  !> kept as they are when the contacts are the last step's, else copied into hc_new and swapped
+  !> in. A run of contacts that follow each other in both lists is one contiguous copy of the old
+  !> rows; a contact that is not in the old list (new, or hc not valid) is read from the table.
+  !> erase: a pair of the old list that is not in the new one has separated (no sleeping spheres),
+  !> and its history is erased in the table, which hc stood in for.
+  subroutine order_histories(m, nc, c_pair, hd, hs, ht, hn, hdir, erase)
+    integer(ip), intent(in) :: m, nc, c_pair(nc)
+    real(dp), intent(inout) :: hd(m), hs(3, m), ht(m), hn(m)
+    integer(ip), intent(inout) :: hdir(m)
+    logical, intent(in) :: erase
+    integer(ip) :: k, k1, i, i1, a, need
+    integer(ip), allocatable :: tp(:)
+    real(dp), allocatable :: th(:,:)
+    logical :: hit
+    need = nc + LB
+    if (.not. allocated(hc)) then
+      allocate(hc(need + need / 4, NH), hc_new(need + need / 4, NH), hc_pair(need + need / 4))
+      hc_valid = .false.; hc_dirty = .false.
+    else if (size(hc, 1) < need) then  ! larger buffers, the old list's rows kept
+      allocate(th(need + need / 4, NH), tp(need + need / 4))
+      if (hc_valid) then
+        th(1:hc_n, :) = hc(1:hc_n, :); tp(1:hc_n) = hc_pair(1:hc_n)
+      end if
+      call move_alloc(th, hc); call move_alloc(tp, hc_pair)
+      deallocate(hc_new); allocate(hc_new(size(hc, 1), NH))
+    end if
+    if (hc_valid .and. nc == hc_n) then
+      if (all(c_pair(1:nc) == hc_pair(1:nc))) return
+    end if
+    if (.not. hc_valid) hc_n = 0
+    i = 1; k = 1
+    do while (k <= nc)
+      a = c_pair(k)
+      do while (i <= hc_n)
+        if (hc_pair(i) >= a) exit
+        if (erase) call erase_pair(hc_pair(i))
+        i = i + 1
+      end do
+      hit = .false.
+      if (i <= hc_n) hit = hc_pair(i) == a
+      if (hit) then
+        k1 = k; i1 = i                  ! the run of contacts common to both lists from here
+        do while (k1 < nc .and. i1 < hc_n)
+          if (c_pair(k1 + 1) /= hc_pair(i1 + 1)) exit
+          k1 = k1 + 1; i1 = i1 + 1
+        end do
+        hc_new(k:k1, :) = hc(i:i1, :)
+        k = k1 + 1; i = i1 + 1
+      else
+        hc_new(k, 1) = hd(a); hc_new(k, 2:4) = hs(:, a); hc_new(k, 5) = ht(a); hc_new(k, 6) = hn(a)
+        hc_new(k, 7) = real(hdir(a), dp)
+        k = k + 1
+      end if
+    end do
+    if (erase) then
+      do i1 = i, hc_n
+        call erase_pair(hc_pair(i1))
+      end do
+    end if
+    hc_new(nc + 1:nc + LB - 1, :) = 0.0_dp
+    call swap(hc, hc_new)
+    hc_pair(1:nc) = c_pair(1:nc)
+    hc_n = nc
+    hc_valid = .true.
+  contains
+    subroutine erase_pair(b)
+      integer(ip), intent(in) :: b
+      hd(b) = 0.0_dp; hs(:, b) = 0.0_dp; ht(b) = 0.0_dp; hn(b) = 0.0_dp; hdir(b) = 0
+    end subroutine erase_pair
+    subroutine swap(p, q)
+      real(dp), allocatable, intent(inout) :: p(:,:), q(:,:)
+      real(dp), allocatable :: t(:,:)
+      call move_alloc(p, t); call move_alloc(q, p); call move_alloc(t, q)
+    end subroutine swap
+  end subroutine order_histories
 
   !> Pass 1 of pair_forces over the whole table: the pairs in contact (c_pair, with their rows
   !> c_row; nc of them), those that have just separated with a history to erase (s_pair, ns of

@@ -15,7 +15,7 @@
 module tapdem_sleep
   use tapdem_kinds, only: dp, ip, i8
   use tapdem_state, only: scene_params, n, v, w, radius, gravity, dt, motion, cyc_phase, floor_v, wall_v
-  use tapdem_neighbours, only: first, partner, h_dmax, wh_dmax, wall_active, N_WALLS, permute_extra
+  use tapdem_neighbours, only: first, partner, h_dmax, wh_dmax, wall_active, N_WALLS, permute_extra, sync_histories
   implicit none
   private
   public :: sleep_on, sleep_ensure, sleep_release, sleep_update, sleep_get, sleep_set, all_asleep, n_asleep, &
@@ -146,6 +146,7 @@ contains
     ! contacts of the last force evaluation: a pair or wall history with dmax > 0 (kept for the
     ! pairs of two sleeping spheres, which are not evaluated), listed in one pass over the table;
     ! the rules below run over that list
+    call sync_histories()
     ncont = 0
     nk = 0
     do i = 1, n

@@ -16,7 +16,7 @@ import pytest
 from scipy.stats import t as student_t
 
 import tapdem
-from tapdem.ensemble import write_statistics
+from tapdem.ensemble import ensemble_spec, run_ensemble, write_statistics
 from tapdem.experiment import Run, RunOptions, gamma_ramp
 from tapdem.runfile import open_run
 
@@ -297,3 +297,21 @@ def test_a_changed_case_is_refused_and_missing_statistics_are_named(scene_file, 
     assert c.seeds == () and c.taps.size == 0
     with pytest.raises(KeyError, match="cases: periodic_vertical_G3"):
         tapdem.open_ensemble(out)["nope"]
+
+
+def test_one_worker_runs_the_realizations_in_realization_major_order(tmp_path):
+    """Seed by seed, every case of a seed (of every spec given together) before the next seed: a
+    partial ensemble (stopped, or still running) then covers every case with the same realizations,
+    as the thesis-bed accuracy study needs (its reference and each knob are specs of their own)."""
+    from distributed import Client, LocalCluster
+
+    small = SCENE.replace(settle_time=0.2)
+    specs = [ensemble_spec(small, realizations=3, taps=1), ensemble_spec(small, realizations=2, taps=1, walls=("solid",))]
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as cluster, \
+            Client(cluster) as client:
+        report = run_ensemble(specs, tmp_path / "ens", client=client)
+    assert report.ok, report.failures
+    ran = [(r["case"], r["seed"]) for r in sorted(report.results, key=lambda r: r["started"])]
+    s1, s2, s3 = specs[0].seeds
+    assert ran == [("periodic_vertical_G3", s1), ("solid_vertical_G3", s1), ("periodic_vertical_G3", s2),
+                   ("solid_vertical_G3", s2), ("periodic_vertical_G3", s3)], ran

@@ -353,6 +353,7 @@ def _realization_task(task: dict, *_dependencies) -> dict:
 
 
 def _run_realization(task: dict) -> dict:
+    task = dict(task, started=_time.time())
     t0 = _time.perf_counter()
     path, target, seed = task["path"], int(task["taps"]), int(task["seed"])
     where = f"case {task['case']} seed {seed}"
@@ -392,6 +393,7 @@ def _run_realization(task: dict) -> dict:
 
 def _summary(task: dict, taps: int, how: str, t0: float) -> dict:
     return {"case": task["case"], "seed": task["seed"], "path": task["path"], "taps": int(taps), "how": how,
+            "started": task.get("started"),
             "wall_seconds": _time.perf_counter() - t0, "host": socket.gethostname(), "pid": os.getpid(),
             "omp_num_threads": os.environ.get("OMP_NUM_THREADS")}
 
@@ -521,6 +523,9 @@ def run_ensemble(spec: EnsembleSpec | Sequence[EnsembleSpec], out, *, scheduler:
                 continue
             seen[task["path"]] = task
             tasks.append(task)
+    # realization-major across the specs too (stable: within a seed, spec order and then case
+    # order, so a branch still follows its source): a partial ensemble covers every case
+    tasks.sort(key=lambda t: t["seed"])
     cluster = None
     own = client is None
     if client is None:

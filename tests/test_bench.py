@@ -172,8 +172,9 @@ def test_lammps_runs_the_cycle(tmp_path):
 
     scene = Scene(box=(0.06, 0.1, 0.06), n_particles=2)
     pos = np.array([[0.01, 0.0101, 0.01], [0.03, 0.0101, 0.03]])
-    seconds, steps = run_lammps_cycle(pos, scene, tmp_path, shutil.which("lmp"))
-    assert steps == int(np.ceil((scene.tap_duration + scene.relaxation_time) / scene.dt))
+    cycle = int(np.ceil((scene.tap_duration + scene.relaxation_time) / scene.dt))
+    seconds, steps = run_lammps_cycle(pos, scene, tmp_path, cycle, shutil.which("lmp"))
+    assert steps == cycle
     assert seconds > 0
 
 

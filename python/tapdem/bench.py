@@ -441,11 +441,10 @@ def run_lammps(pos: np.ndarray, scene: Scene, steps: int, tap: bool, workdir: Pa
     return natoms * nsteps / seconds
 
 
-def run_lammps_cycle(pos: np.ndarray, scene: Scene, workdir: Path, lmp: str = "lmp") -> tuple[float, int]:
+def run_lammps_cycle(pos: np.ndarray, scene: Scene, workdir: Path, cycle: int, lmp: str = "lmp") -> tuple[float, int]:
     """(seconds, steps) of one whole thesis tap cycle in LAMMPS on the same bed, fixed tpour: the
     tap's ``round(tap_duration / dt)`` steps with the floor moving as a half-sine, then the still
-    floor to ``ceil((tap_duration + relaxation_time) / dt)`` steps in all (tapdem's fixed cycle)."""
-    cycle = int(np.ceil((scene.tap_duration + scene.relaxation_time) / scene.dt))
+    floor to ``cycle`` steps in all (tapdem's fixed cycle, :func:`run_bench`'s ``tap_cycle_steps``)."""
     tap_steps = int(round(scene.tap_duration / scene.dt))
     script = _lammps_script(pos, scene, workdir, False, LAMMPS_CYCLE_RUNS,
                             {"tap_steps": tap_steps, "relax_steps": cycle - tap_steps})
@@ -474,7 +473,7 @@ def compare_lammps(result: dict, repeats: int, log=print) -> dict:
             log(f"LAMMPS {kind}: median {statistics.median(runs):.3e} particle-steps/s; tapdem/LAMMPS = "
                 f"{out[f'{kind}_ratio_to_lammps']:.2f}")
         if result.get("tap_cycle_seconds"):  # tapdem timed its fixed cycle: LAMMPS's same cycle, one run too
-            seconds, steps = run_lammps_cycle(pos, scene, Path(tmp), lmp)
+            seconds, steps = run_lammps_cycle(pos, scene, Path(tmp), result["tap_cycle_steps"], lmp)
             out["lammps_tap_cycle_seconds"] = seconds
             out["lammps_tap_cycle_steps"] = steps
             out["lammps_taps_per_hour"] = 3600.0 / seconds
@@ -726,7 +725,7 @@ def main(args) -> int:
         except RuntimeError as exc:
             print(f"tapdem bench: {exc}", file=sys.stderr)
             return 2
-    result["overrides"] = {k: v for k, v in overrides.items()}
+    result["overrides"] = dict(overrides)
     if args.json:
         print(json.dumps(result))
     if args.write:

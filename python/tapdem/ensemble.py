@@ -794,6 +794,25 @@ class EnsembleCase:
         self.values = {k: np.asarray(v[()]) for k, v in g["values"].items()}
         self.pour = {k: np.asarray(v[()]) for k, v in g["pour"].items()}
 
+    @classmethod
+    def empty(cls, spec: CaseSpec, like: "EnsembleCase") -> "EnsembleCase":
+        """The case ``spec`` with no realization yet: zero realizations and zero taps, with the
+        series names of ``like`` (a case of the same ensemble), so that every table row and figure
+        made from it says that it has no runs."""
+        self = cls.__new__(cls)
+        self.name, self.kind, self.walls, self.direction = spec.name, spec.kind, spec.walls, spec.direction
+        self.gamma, self.source, self.source_tap, self.target_taps = spec.gamma, spec.source, spec.source_tap, spec.taps
+        self.gamma_steps = tuple((float(a), int(b)) for a, b in (spec.options.gamma_steps or ())) or None
+        self.taps = np.zeros(0, dtype=np.int64)
+        self.seeds, self.runs = (), ()
+        self.n_taps = np.zeros(0, dtype=np.int64)
+        self.mean = {k: np.zeros(0) for k in like.mean}
+        self.std, self.ci95, self.count = dict(self.mean), dict(self.mean), dict(self.mean)
+        self.values = {k: np.zeros((0, 0)) for k in like.values}
+        self.pour = {k: np.zeros(0) for k in like.pour}
+        self.namelist = spec.namelist
+        return self
+
     @property
     def observables(self) -> tuple[str, ...]:
         return tuple(self.mean)

@@ -996,30 +996,8 @@ def _provenance(ens, names, source) -> str:
             "read from that ensemble; nothing is typed in except the thesis's values.")
 
 
-class _NoRuns:
-    """A case of the chapter that has no realization yet, shaped as an :class:`EnsembleCase` with zero
-    realizations and zero taps, so that every row and figure of its page says so."""
-
-    def __init__(self, spec, ens):
-        like = next(ens[n] for n in ens.cases if len(ens[n].seeds))  # the series names of the ensemble
-        self.name, self.walls, self.direction, self.gamma = spec.name, spec.walls, spec.direction, spec.gamma
-        self.kind, self.source, self.source_tap = spec.kind, spec.source, spec.source_tap
-        self.target_taps, self.namelist = spec.taps, spec.namelist
-        self.seeds, self.runs = (), ()
-        self.n_taps = self.taps = np.zeros(0, dtype=np.int64)
-        self.mean = {k: np.zeros(0) for k in like.mean}
-        self.std, self.ci95, self.count = dict(self.mean), dict(self.mean), dict(self.mean)
-        self.values = {k: np.zeros((0, 0)) for k in like.values}
-        self.pour = {k: np.zeros(0) for k in like.pour}
-        self.diameter = 2.0 * self.scene.radius
-
-    @property
-    def scene(self) -> Scene:
-        return Scene.from_namelist_text(self.namelist)
-
-
 class _WithMissing:
-    """An ensemble with the chapter's cases that have no runs yet added as :class:`_NoRuns`."""
+    """An ensemble with the chapter's cases that have no runs yet added (:meth:`EnsembleCase.empty`)."""
 
     def __init__(self, ens, extra: dict):
         self._ens, self._extra = ens, extra
@@ -1039,7 +1017,7 @@ def write_page(key: str, ens, specs, sc: Scale, *, bed: str, out: str, source: s
     (Chapter 5 compares with Chapter 4's periodic case); ``source``: the directory ``ens`` was read
     from, as the page names it.
     """
-    from .ensemble import EnsembleSpec
+    from .ensemble import EnsembleCase, EnsembleSpec
 
     ch = CHAPTERS[key]
     specs = [specs] if isinstance(specs, EnsembleSpec) else list(specs)
@@ -1049,7 +1027,9 @@ def write_page(key: str, ens, specs, sc: Scale, *, bed: str, out: str, source: s
         raise InputError(f"{key}: the ensemble {ens.directory} has no runs of {', '.join(missing)}; "
                          f"run tapdem reproduce {key} --bed {bed} without --no-run")
     if missing:  # the page still has every row: a case without runs is "not resolved", and named as such
-        ens = _WithMissing(ens, {c.name: _NoRuns(c, ens) for s in specs for c in s.cases if c.name in missing})
+        like = next(ens[n] for n in ens.cases if len(ens[n].seeds))  # the series names of the ensemble
+        ens = _WithMissing(ens, {c.name: EnsembleCase.empty(c, like) for s in specs for c in s.cases
+                                 if c.name in missing})
     with_runs = [n for n in names if n not in missing]
     scene = ens[with_runs[0]].scene  # what ran (the page describes the ensemble, not the request)
     for n in names:

@@ -373,13 +373,21 @@ def test_no_run_writes_the_page_from_the_kept_state_alone(chapter4, tmp_path, mo
     assert rows[0].startswith("| quantity | thesis | tapdem")
     for walls in CHAPTERS["chapter4"].walls:
         runs = sorted((chapter4.work / "runs" / f"{walls}_vertical_G3").glob("seed*.h5"))
-        msd_y = []
+        msd, dts = {ax: [] for ax in "xyz"}, set()
         for p in runs:
             with open_run(p) as r:
-                msd_y.append(np.mean(r.series["msd_y"]) / d * 1e7)
+                for ax in "xyz":
+                    msd[ax].append(np.mean(r.series[f"msd_{ax}"]) / d * 1e7)
+                dts.add(r.scene.dt)
         row = [r for r in rows if r.startswith(f"| MSD_y per tap × 10⁷/d, {walls} walls")]
-        assert len(row) == 1 and row[0].split(" | ")[2].split(" ± ")[0] == f"{np.mean(msd_y):.2f}"
+        assert len(row) == 1 and row[0].split(" | ")[2].split(" ± ")[0] == f"{np.mean(msd['y']):.2f}"
         assert re.search(r"\*\*(agrees|disagrees|not resolved)\*\*", row[0])
+        # the total again at the thesis's dt: the MSD scales with dt (a sum over steps of (v dt)^2)
+        (dt,) = dts
+        total = np.sqrt(sum(np.mean(msd[ax]) ** 2 for ax in "xyz"))
+        row = [r for r in rows if r.startswith("| MSD total per tap × 10⁷/d at the thesis's dt")
+               and r.split(" | ")[0].endswith(f"{walls} walls (Table 4.1)")]
+        assert len(row) == 1 and row[0].split(" | ")[2].split(" ± ")[0] == f"{total * 6.3e-6 / dt:.2f}"
     pours = []
     for p in sorted((chapter4.work / "runs" / "periodic_vertical_G3").glob("seed*.h5")):
         with open_run(p) as r:

@@ -95,6 +95,7 @@ THESIS = {
     "alternating_total_less": 0.38,  # section 5.2: "38% less total mean squared displacement"
     "branch_taps": 6000,  # section 3.2: the branches were tapped at least 6000 taps
     "fig31_taps": 650,  # Figure 3.1: nu after 650 taps against Gamma
+    "dt": 6.3e-6,  # section 2.8: Eq. 2.10 with p = 40 "works out to be around 6.3 x 10^-6" [s]
     # Table 4.1 and Table 5.1: ensemble average of the MSD per tap x 1e7 / d: (x, y, z, total)
     "msd": {
         "periodic_vertical": (0.66, 26.58, 0.68, 26.60),
@@ -573,6 +574,13 @@ def _msd_rows(c, thesis_row, label: str) -> list[Row]:
     rows.append(Row(f"MSD total per tap × 10⁷/d, {label}", f"{t:.2f}", _pm(total, tci, 2), str(n), taps,
                     verdict_value(t, total, tci, tol=0.005, resolution=MSD_RELATIVE_RESOLUTION * t,
                                   taps=_common_taps(c), taps_needed=MSD_TAPS_NEEDED)))
+    # the thesis MSD is a sum over steps of (v dt)^2: for the same motion it scales with dt (docs/model.md
+    # sec. 9; measured on this bed, docs/reproduce/README.md), so it is also compared at the thesis's dt
+    k = THESIS["dt"] / c.scene.dt
+    rows.append(Row(f"MSD total per tap × 10⁷/d at the thesis's dt (tapdem's × {THESIS['dt'] * 1e6:.4g}e-6 s / "
+                    f"{c.scene.dt * 1e6:.4g}e-6 s), {label}", f"{t:.2f}", _pm(k * total, k * tci, 2), str(n), taps,
+                    verdict_value(t, k * total, k * tci, tol=0.005, resolution=MSD_RELATIVE_RESOLUTION * t,
+                                  taps=_common_taps(c), taps_needed=MSD_TAPS_NEEDED)))
     return rows
 
 
@@ -866,8 +874,9 @@ VERDICT_RULES = (
     "the Chapter 3 branches) are compared realization by realization. CIs are Student's t over "
     "realizations; a ratio's CI is propagated to first order. The thesis MSD scales with the time step "
     "(docs/model.md): tapdem's dt is 6.697e-6 s (Eq. 2.10), the thesis quotes about 6.3e-6 s, so "
-    "tapdem's MSD per tap is expected about 6 % above the thesis's for the same motion; the ratios "
-    "do not depend on it.")
+    "tapdem's MSD per tap is expected about 6 % above the thesis's for the same motion (measured on "
+    "this bed: docs/reproduce/README.md, \"The thesis MSD and the time step\"). Each case's total MSD "
+    "is therefore also given at the thesis's dt, scaled by 6.3e-6 s / dt; the ratios do not depend on it.")
 
 
 # ====================================================================== the page

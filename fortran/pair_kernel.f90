@@ -94,6 +94,13 @@ module tapdem_pair_kernel
   ! second sphere (j_first, j_list: inner entries in ascending order)
   integer(ip), allocatable, save :: c_q(:), touch_q(:), in_first(:), j_first(:), j_list(:)
   real(dp), allocatable, save :: fc_q(:,:), lv_q(:,:)
+  ! the threads' shares, cut when the inner list is made (index_inner): thread t (0-based) takes
+  ! the entries in_cut(t) + 1 .. in_cut(t + 1) of the inner list in pass 1 and pass 2, and the
+  ! particles p_cut(t) + 1 .. p_cut(t + 1) in the sums
+  integer(ip), save :: in_cut(0:MAX_THREADS) = 0, p_cut(0:MAX_THREADS) = 0
+  !> the work of a contact in pass 2 against that of an inner-list entry in pass 1 (measured on the
+  !> bench bed at rest: about 45 ns against 6 ns; docs/performance.md, "Threads")
+  integer(i8), parameter :: W_CONTACT = 7
 
 contains
 
@@ -159,13 +166,16 @@ contains
   end subroutine set_threads
 
   !> The threaded kernel's view of a new inner list: its rows (in_first), its entries by second
-  !> sphere in ascending order (j_first, j_list: a counting sort), and the slots of the contact
+  !> sphere in ascending order (j_first, j_list: a counting sort), the slots of the contact
   !> lists with one spare per thread (gap_pass_inner declares its lists one longer than its share,
-  !> so each share's section of k + 1 slots stays clear of the next share's).
-  subroutine index_inner(n, m, partner)
-    integer(ip), intent(in) :: n, m, partner(m)
+  !> so each share's section of k + 1 slots stays clear of the next share's), and the threads'
+  !> shares (cut_entries, cut_particles), from the nc contacts c_pair of the table-wide gap pass
+  !> just made (read before the contact slots may be made longer).
+  subroutine index_inner(n, m, partner, nc)
+    integer(ip), intent(in) :: n, m, partner(m), nc
     integer(ip) :: q, p, j, need
     integer(ip), allocatable :: nxt(:)
+    call cut_entries(nc, c_pair)
     need = n_in + omp_threads + 1
     if (allocated(c_q)) then
       if (size(c_q) < need) deallocate(c_q, touch_q, fc_q, lv_q)
@@ -200,7 +210,58 @@ contains
       j_list(nxt(j)) = q
       nxt(j) = nxt(j) + 1
     end do
+    call cut_particles(n)
   end subroutine index_inner
+
+  !> The threads' shares cut so that their work is balanced, not their lengths. In pass 1 and
+  !> pass 2 an inner-list entry weighs 1, plus W_CONTACT if its pair is one of the nc contacts
+  !> c_pair (ascending, as the inner list is); in the sums a particle weighs 1 plus its entries
+  !> in the inner list (cut_particles). Each share is contiguous and in order, and the cuts depend
+  !> only on the list and the contacts at the time it is made. The forces do not depend on the
+  !> cuts: each contact is evaluated by the same lane code wherever it falls, and each particle's
+  !> sum is taken in the same order by whichever thread.
+  subroutine cut_entries(nc, c_pair)
+    integer(ip), intent(in) :: nc, c_pair(nc)
+    integer(ip) :: q, kc, tcut
+    integer(i8) :: w, total
+    total = int(n_in, i8) + W_CONTACT * nc
+    kc = 1; w = 0; tcut = 1
+    in_cut = n_in; in_cut(0) = 0
+    do q = 1, n_in
+      w = w + 1
+      if (kc <= nc) then
+        if (c_pair(kc) == in_pair(q)) then
+          w = w + W_CONTACT; kc = kc + 1
+        end if
+      end if
+      call advance_cuts(q, w, total, tcut, in_cut)
+    end do
+  end subroutine cut_entries
+
+  subroutine cut_particles(n)
+    integer(ip), intent(in) :: n
+    integer(ip) :: p, tcut
+    integer(i8) :: w, total
+    total = int(n, i8) + 2 * int(n_in, i8)
+    w = 0; tcut = 1
+    p_cut = n; p_cut(0) = 0
+    do p = 1, n
+      w = w + 1 + (in_first(p + 1) - in_first(p)) + (j_first(p + 1) - j_first(p))
+      call advance_cuts(p, w, total, tcut, p_cut)
+    end do
+  end subroutine cut_particles
+
+  !> Items 1 .. i weigh w of the total: they end the shares of the threads before every cut
+  !> tcut, tcut + 1, ... whose part of the total they reach (tcut: the next cut to place).
+  pure subroutine advance_cuts(i, w, total, tcut, cut)
+    integer(ip), intent(in) :: i
+    integer(i8), intent(in) :: w, total
+    integer(ip), intent(inout) :: tcut, cut(0:MAX_THREADS)
+    do while (tcut < omp_threads)
+      if (w * omp_threads < tcut * total) exit
+      cut(tcut) = i; tcut = tcut + 1
+    end do
+  end subroutine advance_cuts
 
   !> The share lo .. hi of 1 .. m that thread t (0-based) of nt takes: contiguous, in order, sizes
   !> differing by at most one (a static partition: the same for every step and every run).
@@ -331,7 +392,7 @@ contains
     !> takes a static share of the inner list for pass 1 and pass 2, and of the particles for the
     !> sums.
     subroutine threaded_forces()
-      integer(ip) :: t, q0, q1, b0, nct, nst, kk, kq, aq, p, e, q
+      integer(ip) :: t, q0, q1, b0, nct, nst, kq, aq, p, e, q
       real(dp) :: s1, s2, s3, t1, t2, t3, rp
       if (.not. (inner_valid .and. inner_acc < 0.5_dp * skin_in)) then
         call gap_pass(n, m, first, partner, x, rad, hd, box, per, skin_in, &
@@ -340,36 +401,27 @@ contains
           a = s_pair(k)
           hd(a) = 0.0_dp; hs(:, a) = 0.0_dp; ht(a) = 0.0_dp; hn(a) = 0.0_dp; hdir(a) = 0
         end do
-        call index_inner(n, m, partner)
+        call index_inner(n, m, partner, nc)
         inner_valid = .true.
         inner_acc = 0.0_dp
         inner_made = inner_made + 1
       end if
 
       !$omp parallel num_threads(omp_threads) default(shared) &
-      !$omp   private(t, q0, q1, b0, nct, nst, kk, kq, aq, p, e, q, s1, s2, s3, t1, t2, t3, rp)
+      !$omp   private(t, q0, q1, b0, nct, nst, kq, aq, p, e, q, s1, s2, s3, t1, t2, t3, rp)
       t = 0
       !$ t = omp_get_thread_num()
       !$ if (t == 0) last_team = omp_get_num_threads()
-      call thread_range(n_in, omp_threads, t, q0, q1)
+      q0 = in_cut(t) + 1; q1 = in_cut(t + 1)
       b0 = q0 + t                       ! this share's slots: b0 .. b0 + (q1 - q0) + 1, the last spare
       ! ---- pass 1 on this thread's share of the inner list: its contacts go to the slots
-      ! c_pair(b0 ..), c_row, with their entries c_q; its separations are erased at once (each
-      ! pair is in one share only)
+      ! c_pair(b0 ..), c_row, with their entries c_q, and every entry's contact flag to touch_q;
+      ! its separations are erased at once (each pair is in one share only)
       call gap_pass_inner(n, m, q1 - q0 + 1, in_pair(q0:), in_row(q0:), partner, x, rad, hd, box, per, &
-                          c_pair(b0:), c_row(b0:), s_pair(b0:), nct, nst, masked, aw)
+                          c_pair(b0:), c_row(b0:), s_pair(b0:), nct, nst, masked, aw, q0 - 1, c_q(b0:), touch_q(q0:))
       do kq = b0, b0 + nst - 1
         aq = s_pair(kq)
         hd(aq) = 0.0_dp; hs(:, aq) = 0.0_dp; ht(aq) = 0.0_dp; hn(aq) = 0.0_dp; hdir(aq) = 0
-      end do
-      touch_q(q0:q1) = 0
-      kk = b0
-      do q = q0, q1                     ! the contacts' entries of the inner list, in order
-        c_q(kk) = q
-        kk = kk + merge(1, 0, kk < b0 + nct .and. c_pair(kk) == in_pair(q))
-      end do
-      do kq = b0, b0 + nct - 1
-        touch_q(c_q(kq)) = 1
       end do
       ! ---- pass 2 on this thread's contacts: the results into their slots
       if (single) then
@@ -383,7 +435,7 @@ contains
       end if
       !$omp barrier
       ! ---- each particle's sums over its contacts' slots, in the order of the one-thread scatter
-      call thread_range(n, omp_threads, t, q0, q1)
+      q0 = p_cut(t) + 1; q1 = p_cut(t + 1)
       do p = q0, q1
         s1 = 0.0_dp; s2 = 0.0_dp; s3 = 0.0_dp; t1 = 0.0_dp; t2 = 0.0_dp; t3 = 0.0_dp
         rp = rad(p)
@@ -952,8 +1004,11 @@ contains
   !> Pass 1 of pair_forces over the inner list only (see gap_pass), in chunks: a loop that
   !> vectorises marks the chunk's contacts and separations, then a short loop lists them.
   !> masked: as in gap_pass, the contact flag becomes touch * max(aw_i, aw_j).
+  !> The threaded kernel also passes ent and touch: each contact's entry in the whole inner list
+  !> (its place in this share plus q_off) is listed in ent, beside c_pair, and every entry's
+  !> contact flag (1 or 0) goes to touch.
   subroutine gap_pass_inner(n, m, ni, in_pair, in_row, partner, x, rad, hd, box, per, c_pair, c_row, s_pair, nc, ns, &
-                            masked, aw)
+                            masked, aw, q_off, ent, touch)
     integer(ip), intent(in) :: n, m, ni
     integer(ip), intent(in) :: in_pair(ni), in_row(ni), partner(m)
     real(dp), intent(in) :: x(3, n), rad(n), hd(m), box(3)
@@ -962,6 +1017,8 @@ contains
     integer(ip), intent(out) :: nc, ns
     logical, intent(in) :: masked
     integer(ip), intent(in) :: aw(n)
+    integer(ip), intent(in), optional :: q_off
+    integer(ip), intent(inout), optional :: ent(ni + 1), touch(ni)
     integer, parameter :: CH = 256
     integer(ip) :: q0, q, l, nq
     integer(ip) :: tf(CH), sf(CH), jq(CH), iq(CH)
@@ -992,6 +1049,17 @@ contains
         do l = 1, nq
           tf(l) = tf(l) * max(aw(iq(l)), aw(jq(l)))
         end do
+      end if
+      if (present(ent)) then            ! the threaded kernel's
+        do l = 1, nq
+          q = q0 + l - 1
+          c_pair(nc + 1) = in_pair(q); c_row(nc + 1) = in_row(q); ent(nc + 1) = q + q_off
+          touch(q) = tf(l)
+          nc = nc + tf(l)
+          s_pair(ns + 1) = in_pair(q)
+          ns = ns + sf(l)
+        end do
+        cycle
       end if
       do l = 1, nq
         q = q0 + l - 1

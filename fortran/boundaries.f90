@@ -5,7 +5,6 @@ module tapdem_boundaries
   use tapdem_params, only: PI, WALLS_PERIODIC, WALLS_SOLID_MOVING, TAP_VERTICAL, TAP_HORIZONTAL
   use tapdem_state, only: scene_params, n, x, images, dt, time, gravity, box, periodic, floor_u, floor_v, &
                           wall_u, wall_v, motion, motion_t0, motion_amp, motion_omega
-  use tapdem_pair_kernel, only: omp_threads
   implicit none
   private
   public :: start_tap_motion, advance_boundaries, wrap_periodic, tap_displacement
@@ -78,12 +77,16 @@ contains
     end if
   end subroutine advance_boundaries
 
-  !> Wrap positions into [0, L) in x and z and count the images.
-  subroutine wrap_periodic()
-    integer(ip) :: i, k
+  !> Wrap positions into [0, L) in x and z and count the images: of every particle, or of the
+  !> particles lo .. hi only (the threaded step wraps each thread's share as it drifts it).
+  subroutine wrap_periodic(lo, hi)
+    integer(ip), intent(in), optional :: lo, hi
+    integer(ip) :: i, k, i0, i1
     if (.not. periodic) return
-    !$omp parallel do num_threads(omp_threads) default(shared) private(i, k) schedule(static) if(omp_threads > 1)
-    do i = 1, n
+    i0 = 1; i1 = n
+    if (present(lo)) i0 = lo
+    if (present(hi)) i1 = hi
+    do i = i0, i1
       do k = 1, 3, 2
         if (x(k, i) < 0.0_dp) then
           x(k, i) = x(k, i) + box(k)
@@ -94,6 +97,5 @@ contains
         end if
       end do
     end do
-    !$omp end parallel do
   end subroutine wrap_periodic
 end module tapdem_boundaries

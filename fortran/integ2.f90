@@ -57,7 +57,7 @@ contains
       time = time + dt
       nstep = nstep + 1
       call advance_boundaries(dbound)
-      call wrap_periodic()
+      if (omp_threads == 1) call wrap_periodic()   ! (kick_threaded wraps its shares)
       dmax = max(sqrt(d2max), dbound)
       acc_disp = acc_disp + dmax
       call note_step_displacement(dmax)
@@ -107,7 +107,8 @@ contains
     if (msd) call msd_sums(n, v, dt, msd_step)
   end subroutine kick_drift
 
-  !> Steps 1-2 on omp_threads threads: each takes a static, contiguous share of the particles.
+  !> Steps 1-2 on omp_threads threads, and step 4, the periodic wrap (which the boundaries of step 3
+  !> do not touch), in the same parallel region: each takes a static, contiguous share of the particles.
   !> The largest squared displacement is the largest of the shares' (exact in any order; a share
   !> that is not finite makes it infinite, so the blow-up check still sees it). The MSD sums are
   !> the shares' partial sums added in thread order: fixed for a given thread count, but not the
@@ -133,6 +134,7 @@ contains
     else
       d2(t + 1) = 0.0_dp; ms(:, t + 1) = 0.0_dp
     end if
+    call wrap_periodic(lo, hi)
     !$omp end parallel
     d2max = 0.0_dp; msd_step = 0.0_dp
     do t = 0, nt - 1

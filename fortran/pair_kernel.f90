@@ -90,10 +90,11 @@ module tapdem_pair_kernel
   integer(ip), save :: omp_threads = 1
   integer(ip), save :: last_team = 0             !< threads that ran the last threaded pair kernel (diagnostic)
   ! scratch of the threaded kernel, per entry q of the inner list: in contact (0/1), the contact
-  ! force on the first sphere and the lever n x S; the inner list by rows (in_first) and by
+  ! force on the first sphere and the lever n x S (sl_q(1:3, q) and sl_q(4:6, q), side by side so
+  ! that the sums read one run of memory per contact); the inner list by rows (in_first) and by
   ! second sphere (j_first, j_list: inner entries in ascending order)
   integer(ip), allocatable, save :: c_q(:), touch_q(:), in_first(:), j_first(:), j_list(:)
-  real(dp), allocatable, save :: fc_q(:,:), lv_q(:,:)
+  real(dp), allocatable, save :: sl_q(:,:)
   ! the threads' shares, cut when the inner list is made (index_inner): thread t (0-based) takes
   ! the entries in_cut(t) + 1 .. in_cut(t + 1) of the inner list in pass 1 and pass 2, and the
   ! particles p_cut(t) + 1 .. p_cut(t + 1) in the sums
@@ -147,7 +148,7 @@ contains
   end subroutine flush_histories
 
   subroutine free_thread_scratch()
-    if (allocated(c_q)) deallocate(c_q, touch_q, fc_q, lv_q)
+    if (allocated(c_q)) deallocate(c_q, touch_q, sl_q)
     if (allocated(in_first)) deallocate(in_first, j_first, j_list)
   end subroutine free_thread_scratch
 
@@ -178,11 +179,11 @@ contains
     call cut_entries(nc, c_pair)
     need = n_in + omp_threads + 1
     if (allocated(c_q)) then
-      if (size(c_q) < need) deallocate(c_q, touch_q, fc_q, lv_q)
+      if (size(c_q) < need) deallocate(c_q, touch_q, sl_q)
     end if
     if (.not. allocated(c_q)) then
-      allocate(c_q(need + need / 4), touch_q(need + need / 4), fc_q(3, need + need / 4), lv_q(3, need + need / 4))
-      fc_q = 0.0_dp; lv_q = 0.0_dp
+      allocate(c_q(need + need / 4), touch_q(need + need / 4), sl_q(6, need + need / 4))
+      sl_q = 0.0_dp
     end if
     if (size(c_pair) < need) then
       deallocate(c_pair, c_row, s_pair)
@@ -394,6 +395,7 @@ contains
     subroutine threaded_forces()
       integer(ip) :: t, q0, q1, b0, nct, nst, kq, aq, p, e, q
       real(dp) :: s1, s2, s3, t1, t2, t3, rp
+      logical :: on
       if (.not. (inner_valid .and. inner_acc < 0.5_dp * skin_in)) then
         call gap_pass(n, m, first, partner, x, rad, hd, box, per, skin_in, &
                       c_pair, c_row, s_pair, nc, ns, in_pair, in_row, n_in, masked, aw)
@@ -408,7 +410,7 @@ contains
       end if
 
       !$omp parallel num_threads(omp_threads) default(shared) &
-      !$omp   private(t, q0, q1, b0, nct, nst, kq, aq, p, e, q, s1, s2, s3, t1, t2, t3, rp)
+      !$omp   private(t, q0, q1, b0, nct, nst, kq, aq, p, e, q, s1, s2, s3, t1, t2, t3, rp, on)
       t = 0
       !$ t = omp_get_thread_num()
       !$ if (t == 0) last_team = omp_get_num_threads()
@@ -434,21 +436,28 @@ contains
         end do
       end if
       !$omp barrier
-      ! ---- each particle's sums over its contacts' slots, in the order of the one-thread scatter
+      ! ---- each particle's sums over its contacts' slots, in the order of the one-thread scatter.
+      ! An entry not in contact adds +0 (a select, not a branch that goes either way at random):
+      ! a sum that starts at +0 is left bit for bit as it is by +0, so these are the sums of the
+      ! contacts alone
       q0 = p_cut(t) + 1; q1 = p_cut(t + 1)
       do p = q0, q1
         s1 = 0.0_dp; s2 = 0.0_dp; s3 = 0.0_dp; t1 = 0.0_dp; t2 = 0.0_dp; t3 = 0.0_dp
         rp = rad(p)
         do e = j_first(p), j_first(p + 1) - 1         ! p is the second sphere (rows before p)
           q = j_list(e)
-          if (touch_q(q) == 0) cycle
-          s1 = s1 - fc_q(1, q); s2 = s2 - fc_q(2, q); s3 = s3 - fc_q(3, q)
-          t1 = t1 + rp * lv_q(1, q); t2 = t2 + rp * lv_q(2, q); t3 = t3 + rp * lv_q(3, q)
+          on = touch_q(q) /= 0
+          s1 = s1 - merge(sl_q(1, q), 0.0_dp, on); s2 = s2 - merge(sl_q(2, q), 0.0_dp, on)
+          s3 = s3 - merge(sl_q(3, q), 0.0_dp, on)
+          t1 = t1 + rp * merge(sl_q(4, q), 0.0_dp, on); t2 = t2 + rp * merge(sl_q(5, q), 0.0_dp, on)
+          t3 = t3 + rp * merge(sl_q(6, q), 0.0_dp, on)
         end do
         do q = in_first(p), in_first(p + 1) - 1       ! p's own row
-          if (touch_q(q) == 0) cycle
-          s1 = s1 + fc_q(1, q); s2 = s2 + fc_q(2, q); s3 = s3 + fc_q(3, q)
-          t1 = t1 + rp * lv_q(1, q); t2 = t2 + rp * lv_q(2, q); t3 = t3 + rp * lv_q(3, q)
+          on = touch_q(q) /= 0
+          s1 = s1 + merge(sl_q(1, q), 0.0_dp, on); s2 = s2 + merge(sl_q(2, q), 0.0_dp, on)
+          s3 = s3 + merge(sl_q(3, q), 0.0_dp, on)
+          t1 = t1 + rp * merge(sl_q(4, q), 0.0_dp, on); t2 = t2 + rp * merge(sl_q(5, q), 0.0_dp, on)
+          t3 = t3 + rp * merge(sl_q(6, q), 0.0_dp, on)
         end do
         f(1, p) = s1; f(2, p) = s2; f(3, p) = s3
         if (tang) then
@@ -530,7 +539,7 @@ contains
           do l = 1, nl
             kk = c_q(k0 + l - 1)
             hd(aa(l)) = hdn(l)
-            fc_q(1, kk) = fc1(l); fc_q(2, kk) = fc2(l); fc_q(3, kk) = fc3(l)
+            sl_q(1, kk) = fc1(l); sl_q(2, kk) = fc2(l); sl_q(3, kk) = fc3(l)
           end do
           return
         end if
@@ -644,8 +653,8 @@ contains
           hd(a) = hdn(l)
           hs(1, a) = s1(l); hs(2, a) = s2(l); hs(3, a) = s3(l)
           ht(a) = tst(l); hdir(a) = nint(dr(l), ip); hn(a) = fn(l)
-          fc_q(1, kk) = fc1(l); fc_q(2, kk) = fc2(l); fc_q(3, kk) = fc3(l)
-          lv_q(1, kk) = l1(l); lv_q(2, kk) = l2(l); lv_q(3, kk) = l3(l)
+          sl_q(1, kk) = fc1(l); sl_q(2, kk) = fc2(l); sl_q(3, kk) = fc3(l)
+          sl_q(4, kk) = l1(l); sl_q(5, kk) = l2(l); sl_q(6, kk) = l3(l)
         end do
         return
       end if
@@ -740,7 +749,7 @@ contains
           do l = 1, nl
             kk = c_q(k0 + l - 1)
             hd(aa(l)) = hdn(l)
-            fc_q(1, kk) = real(fc1(l), dp); fc_q(2, kk) = real(fc2(l), dp); fc_q(3, kk) = real(fc3(l), dp)
+            sl_q(1, kk) = real(fc1(l), dp); sl_q(2, kk) = real(fc2(l), dp); sl_q(3, kk) = real(fc3(l), dp)
           end do
           return
         end if
@@ -857,8 +866,8 @@ contains
           hd(a) = hdn(l)
           hs(1, a) = so1(l); hs(2, a) = so2(l); hs(3, a) = so3(l)
           ht(a) = real(tst(l), dp); hdir(a) = nint(dr(l), ip); hn(a) = real(fn(l), dp)
-          fc_q(1, kk) = real(fc1(l), dp); fc_q(2, kk) = real(fc2(l), dp); fc_q(3, kk) = real(fc3(l), dp)
-          lv_q(1, kk) = real(l1(l), dp); lv_q(2, kk) = real(l2(l), dp); lv_q(3, kk) = real(l3(l), dp)
+          sl_q(1, kk) = real(fc1(l), dp); sl_q(2, kk) = real(fc2(l), dp); sl_q(3, kk) = real(fc3(l), dp)
+          sl_q(4, kk) = real(l1(l), dp); sl_q(5, kk) = real(l2(l), dp); sl_q(6, kk) = real(l3(l), dp)
         end do
         return
       end if

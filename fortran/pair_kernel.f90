@@ -51,7 +51,7 @@
 module tapdem_pair_kernel
   use tapdem_kinds, only: dp, ip, i8
   use, intrinsic :: iso_fortran_env, only: sp => real32, i4 => int32
-  !$ use omp_lib, only: omp_get_thread_num, omp_get_num_threads
+  !$ use omp_lib, only: omp_get_thread_num, omp_get_num_threads, omp_get_wtime
   implicit none
   private
   public :: pair_forces, cbrt_array, cbrt_single_of_double, free_scratch, invalidate_inner, note_step_displacement, &
@@ -95,13 +95,20 @@ module tapdem_pair_kernel
   ! second sphere (j_first, j_list: inner entries in ascending order)
   integer(ip), allocatable, save :: c_q(:), touch_q(:), in_first(:), j_first(:), j_list(:)
   real(dp), allocatable, save :: sl_q(:,:)
-  ! the threads' shares, cut when the inner list is made (index_inner): thread t (0-based) takes
-  ! the entries in_cut(t) + 1 .. in_cut(t + 1) of the inner list in pass 1 and pass 2, and the
-  ! particles p_cut(t) + 1 .. p_cut(t + 1) in the sums
+  ! the threads' shares (cut_shares): thread t (0-based) takes the entries in_cut(t) + 1 ..
+  ! in_cut(t + 1) of the inner list in pass 1 and pass 2, and the particles p_cut(t) + 1 ..
+  ! p_cut(t + 1) in the sums
   integer(ip), save :: in_cut(0:MAX_THREADS) = 0, p_cut(0:MAX_THREADS) = 0
   !> the work of a contact in pass 2 against that of an inner-list entry in pass 1 (measured on the
   !> bench bed at rest: about 45 ns against 6 ns; docs/performance.md, "Threads")
-  integer(i8), parameter :: W_CONTACT = 7
+  integer, parameter :: W_CONTACT = 7
+  !> the shares are cut again every RECUT_STEPS threaded steps (and whenever the inner list is made)
+  integer, parameter :: RECUT_STEPS = 64
+  integer, save :: since_cut = 0
+  ! the threads' speeds since the last cut: busy(1, t), the seconds thread t spent in pass 1 and
+  ! pass 2, on a share of weight busy(3, t) per step; busy(2, t) and busy(4, t), the same for the
+  ! sums (a thread's numbers 64 bytes from the next thread's, so that they share no cache line)
+  real(dp), save :: busy(8, 0:MAX_THREADS - 1) = 0.0_dp
 
 contains
 
@@ -162,6 +169,7 @@ contains
     !$ have_omp = .true.
     ok = nt >= 1 .and. nt <= MAX_THREADS .and. (have_omp .or. nt == 1)
     if (.not. ok) return
+    if (nt /= omp_threads) busy = 0.0_dp   ! speeds measured with another count
     omp_threads = nt
     inner_valid = .false.              ! the threaded scratch is sized for the thread count
   end subroutine set_threads
@@ -169,14 +177,23 @@ contains
   !> The threaded kernel's view of a new inner list: its rows (in_first), its entries by second
   !> sphere in ascending order (j_first, j_list: a counting sort), the slots of the contact
   !> lists with one spare per thread (gap_pass_inner declares its lists one longer than its share,
-  !> so each share's section of k + 1 slots stays clear of the next share's), and the threads'
-  !> shares (cut_entries, cut_particles), from the nc contacts c_pair of the table-wide gap pass
-  !> just made (read before the contact slots may be made longer).
+  !> so each share's section of k + 1 slots stays clear of the next share's), each entry's contact
+  !> flag touch_q from the nc contacts c_pair of the table-wide gap pass just made (ascending, as
+  !> the inner list is; read before the contact slots may be made longer), and the threads' shares.
   subroutine index_inner(n, m, partner, nc)
     integer(ip), intent(in) :: n, m, partner(m), nc
-    integer(ip) :: q, p, j, need
-    integer(ip), allocatable :: nxt(:)
-    call cut_entries(nc, c_pair)
+    integer(ip) :: q, p, j, need, kc
+    integer(ip), allocatable :: nxt(:), flag(:)
+    allocate(flag(n_in))
+    kc = 1
+    do q = 1, n_in
+      flag(q) = 0
+      if (kc <= nc) then
+        if (c_pair(kc) == in_pair(q)) then
+          flag(q) = 1; kc = kc + 1
+        end if
+      end if
+    end do
     need = n_in + omp_threads + 1
     if (allocated(c_q)) then
       if (size(c_q) < need) deallocate(c_q, touch_q, sl_q)
@@ -211,55 +228,85 @@ contains
       j_list(nxt(j)) = q
       nxt(j) = nxt(j) + 1
     end do
-    call cut_particles(n)
+    touch_q(1:n_in) = flag
+    call cut_shares(n)
   end subroutine index_inner
 
-  !> The threads' shares cut so that their work is balanced, not their lengths. In pass 1 and
-  !> pass 2 an inner-list entry weighs 1, plus W_CONTACT if its pair is one of the nc contacts
-  !> c_pair (ascending, as the inner list is); in the sums a particle weighs 1 plus its entries
-  !> in the inner list (cut_particles). Each share is contiguous and in order, and the cuts depend
-  !> only on the list and the contacts at the time it is made. The forces do not depend on the
-  !> cuts: each contact is evaluated by the same lane code wherever it falls, and each particle's
-  !> sum is taken in the same order by whichever thread.
-  subroutine cut_entries(nc, c_pair)
-    integer(ip), intent(in) :: nc, c_pair(nc)
-    integer(ip) :: q, kc, tcut
-    integer(i8) :: w, total
-    total = int(n_in, i8) + W_CONTACT * nc
-    kc = 1; w = 0; tcut = 1
+  !> Cut the threads' shares so that they take the same time, not the same length. In pass 1 and
+  !> pass 2 an inner-list entry weighs 1, plus W_CONTACT if it is in contact (touch_q); in the
+  !> sums a particle weighs 1 plus its entries in the inner list. Each thread's part of the
+  !> weight follows its speed, measured since the last cut (its share's weight over the time it
+  !> took; equal parts before any is measured, and no part outside 1/2 to 3/2 of the equal one): a
+  !> thread that another process slows down gets less. Each share is contiguous and in order. The
+  !> forces do not depend on the cuts, only the time does: each contact is evaluated by the same
+  !> lane code wherever it falls, and each particle's sum is taken in the same order by whichever
+  !> thread, so a run stays bit for bit the same whatever the cuts.
+  subroutine cut_shares(n)
+    integer(ip), intent(in) :: n
+    integer(ip) :: q, p, tcut
+    real(dp) :: w, total, frac(0:MAX_THREADS)
+    call speed_fractions(1, frac)
+    total = 0.0_dp
+    do q = 1, n_in
+      total = total + (1 + W_CONTACT * touch_q(q))
+    end do
+    w = 0.0_dp; tcut = 1
     in_cut = n_in; in_cut(0) = 0
     do q = 1, n_in
-      w = w + 1
-      if (kc <= nc) then
-        if (c_pair(kc) == in_pair(q)) then
-          w = w + W_CONTACT; kc = kc + 1
-        end if
-      end if
-      call advance_cuts(q, w, total, tcut, in_cut)
+      w = w + (1 + W_CONTACT * touch_q(q))
+      call advance_cuts(q, w, total, frac, tcut, in_cut)
     end do
-  end subroutine cut_entries
-
-  subroutine cut_particles(n)
-    integer(ip), intent(in) :: n
-    integer(ip) :: p, tcut
-    integer(i8) :: w, total
-    total = int(n, i8) + 2 * int(n_in, i8)
-    w = 0; tcut = 1
+    call speed_fractions(2, frac)
+    total = real(n, dp) + 2.0_dp * real(n_in, dp)
+    w = 0.0_dp; tcut = 1
     p_cut = n; p_cut(0) = 0
     do p = 1, n
-      w = w + 1 + (in_first(p + 1) - in_first(p)) + (j_first(p + 1) - j_first(p))
-      call advance_cuts(p, w, total, tcut, p_cut)
+      w = w + (1 + (in_first(p + 1) - in_first(p)) + (j_first(p + 1) - j_first(p)))
+      call advance_cuts(p, w, total, frac, tcut, p_cut)
     end do
-  end subroutine cut_particles
+    ! the new shares' weights per step, and their times from now on
+    do q = 0, omp_threads - 1
+      busy(1:2, q) = 0.0_dp
+      busy(3, q) = 0.0_dp; busy(4, q) = 0.0_dp
+      do p = in_cut(q) + 1, in_cut(q + 1)
+        busy(3, q) = busy(3, q) + (1 + W_CONTACT * touch_q(p))
+      end do
+      busy(4, q) = real(p_cut(q + 1) - p_cut(q), dp) + real(in_first(p_cut(q + 1) + 1) - in_first(p_cut(q) + 1), dp) &
+                   + real(j_first(p_cut(q + 1) + 1) - j_first(p_cut(q) + 1), dp)
+    end do
+    since_cut = 0
+  end subroutine cut_shares
+
+  !> frac(0: nt): the part of the weight of phase k (1: passes 1 and 2, 2: the sums) that each
+  !> thread takes next, cumulated (frac(t): that of threads 0 .. t - 1), from the threads' speeds.
+  subroutine speed_fractions(k, frac)
+    integer, intent(in) :: k
+    real(dp), intent(out) :: frac(0:MAX_THREADS)
+    real(dp) :: r(0:MAX_THREADS - 1), eq
+    integer(ip) :: t
+    eq = 1.0_dp / omp_threads
+    if (all(busy(k, 0:omp_threads - 1) > 0.0_dp .and. busy(k + 2, 0:omp_threads - 1) > 0.0_dp)) then
+      r(0:omp_threads - 1) = busy(k + 2, 0:omp_threads - 1) / busy(k, 0:omp_threads - 1)
+      r(0:omp_threads - 1) = r(0:omp_threads - 1) / sum(r(0:omp_threads - 1))
+      r(0:omp_threads - 1) = min(max(r(0:omp_threads - 1), 0.5_dp * eq), 1.5_dp * eq)
+      r(0:omp_threads - 1) = r(0:omp_threads - 1) / sum(r(0:omp_threads - 1))
+    else
+      r(0:omp_threads - 1) = eq
+    end if
+    frac(0) = 0.0_dp
+    do t = 0, omp_threads - 1
+      frac(t + 1) = frac(t) + r(t)
+    end do
+  end subroutine speed_fractions
 
   !> Items 1 .. i weigh w of the total: they end the shares of the threads before every cut
-  !> tcut, tcut + 1, ... whose part of the total they reach (tcut: the next cut to place).
-  pure subroutine advance_cuts(i, w, total, tcut, cut)
+  !> tcut, tcut + 1, ... whose cumulated part frac of the total they reach (tcut: the next cut).
+  pure subroutine advance_cuts(i, w, total, frac, tcut, cut)
     integer(ip), intent(in) :: i
-    integer(i8), intent(in) :: w, total
+    real(dp), intent(in) :: w, total, frac(0:MAX_THREADS)
     integer(ip), intent(inout) :: tcut, cut(0:MAX_THREADS)
     do while (tcut < omp_threads)
-      if (w * omp_threads < tcut * total) exit
+      if (w < frac(tcut) * total) exit
       cut(tcut) = i; tcut = tcut + 1
     end do
   end subroutine advance_cuts
@@ -396,6 +443,7 @@ contains
       integer(ip) :: t, q0, q1, b0, nct, nst, kq, aq, p, e, q
       real(dp) :: s1, s2, s3, t1, t2, t3, rp
       logical :: on
+      real(dp) :: tw
       if (.not. (inner_valid .and. inner_acc < 0.5_dp * skin_in)) then
         call gap_pass(n, m, first, partner, x, rad, hd, box, per, skin_in, &
                       c_pair, c_row, s_pair, nc, ns, in_pair, in_row, n_in, masked, aw)
@@ -410,9 +458,10 @@ contains
       end if
 
       !$omp parallel num_threads(omp_threads) default(shared) &
-      !$omp   private(t, q0, q1, b0, nct, nst, kq, aq, p, e, q, s1, s2, s3, t1, t2, t3, rp, on)
-      t = 0
+      !$omp   private(t, q0, q1, b0, nct, nst, kq, aq, p, e, q, s1, s2, s3, t1, t2, t3, rp, on, tw)
+      t = 0; tw = 0.0_dp
       !$ t = omp_get_thread_num()
+      !$ tw = omp_get_wtime()
       !$ if (t == 0) last_team = omp_get_num_threads()
       q0 = in_cut(t) + 1; q1 = in_cut(t + 1)
       b0 = q0 + t                       ! this share's slots: b0 .. b0 + (q1 - q0) + 1, the last spare
@@ -435,7 +484,9 @@ contains
           call contact_block(kq, min(LB, b0 + nct - kq), .true.)
         end do
       end if
+      !$ busy(1, t) = busy(1, t) + (omp_get_wtime() - tw)
       !$omp barrier
+      !$ tw = omp_get_wtime()
       ! ---- each particle's sums over its contacts' slots, in the order of the one-thread scatter.
       ! An entry not in contact adds +0 (a select, not a branch that goes either way at random):
       ! a sum that starts at +0 is left bit for bit as it is by +0, so these are the sums of the
@@ -464,7 +515,10 @@ contains
           tq(1, p) = t1; tq(2, p) = t2; tq(3, p) = t3
         end if
       end do
+      !$ busy(2, t) = busy(2, t) + (omp_get_wtime() - tw)
       !$omp end parallel
+      since_cut = since_cut + 1
+      if (since_cut >= RECUT_STEPS) call cut_shares(n)
     end subroutine threaded_forces
 
     !> Contacts k0 .. k0+nl-1 of the list. The lanes are independent, so the compiler overlaps

@@ -2,8 +2,9 @@
 
 With one thread the core runs its one-thread code (test_reference.py and test_kernel.py hold it to
 the stored runs and the reference loop). With more, the pair kernel, the integration and the table
-rebuild run on static shares: the same physics, every run the same bit for bit for a given count,
-and a restore continues bit for bit. Bad counts are refused with an error naming ``threads``.
+rebuild run on shares of the work: the same physics, every run the same bit for bit for a given
+count whatever the shares, and a restore continues bit for bit. Bad counts are refused with an
+error naming ``threads``.
 """
 
 from __future__ import annotations
@@ -84,6 +85,19 @@ def test_two_threads_resume_bit_for_bit(fallen):
     sim.close()
     rest, _, _ = _continue(scene, mid_arrays, mid_meta, 2, 600)
     _same(whole, rest)
+
+
+@needs_openmp
+def test_how_the_work_is_shared_changes_nothing(fallen):
+    """The threads' shares are cut by their measured speeds (docs/performance.md, "Threads"), so
+    they differ from run to run; the run must not. Three threads cut the same bed quite otherwise
+    than two (and more than 64 steps cut it again, time and again): through rebuilds and the
+    floor's stroke, every array ends the same bit for bit."""
+    scene, arrays, meta = fallen
+    two, _, rebuilds = _continue(scene, arrays, meta, 2, 1500)
+    three, team, _ = _continue(scene, arrays, meta, 3, 1500)
+    assert team == 3 and rebuilds > 0
+    _same(two, three)
 
 
 def test_one_thread_is_the_default(fallen):

@@ -42,7 +42,8 @@
 !> contact-ordered copy is written back first, and remade when the default block runs again).
 !>
 !> With more than one OpenMP thread (set_threads; docs/performance.md, "Threads") the same two
-!> passes run on static, contiguous shares of the inner list, and pass 2 writes each contact's
+!> passes run on contiguous shares of the inner list (cut by the threads' measured speeds:
+!> cut_shares; the results do not depend on the cuts), and pass 2 writes each contact's
 !> force and lever (n x S) into a slot of its own instead of adding them to the particles. A third
 !> pass over the particles then sums, for each one, the slots of its contacts in the order of the
 !> one-thread scatter (those where it is the second sphere, then those of its own row, each in
@@ -437,8 +438,8 @@ contains
 
     !> pair_forces on omp_threads threads (see the module's header). The inner list is remade on
     !> one thread when needed (gap_pass over the table, separations erased); then each thread
-    !> takes a static share of the inner list for pass 1 and pass 2, and of the particles for the
-    !> sums.
+    !> takes its share of the inner list for pass 1 and pass 2, and of the particles for the sums
+    !> (cut_shares, again every RECUT_STEPS steps).
     subroutine threaded_forces()
       integer(ip) :: t, q0, q1, b0, nct, nst, kq, aq, p, e, q
       real(dp) :: s1, s2, s3, t1, t2, t3, rp

@@ -42,7 +42,8 @@
 !> contact-ordered copy is written back first, and remade when the default block runs again).
 !>
 !> With more than one OpenMP thread (set_threads; docs/performance.md, "Threads") the same two
-!> passes run on static, contiguous shares of the inner list, and pass 2 writes each contact's
+!> passes run on contiguous shares of the inner list (cut by the threads' measured speeds:
+!> cut_shares; the results do not depend on the cuts), and pass 2 writes each contact's
 !> force and lever (n x S) into a slot of its own instead of adding them to the particles. A third
 !> pass over the particles then sums, for each one, the slots of its contacts in the order of the
 !> one-thread scatter (those where it is the second sphere, then those of its own row, each in
@@ -51,7 +52,7 @@
 module tapdem_pair_kernel
   use tapdem_kinds, only: dp, ip, i8
   use, intrinsic :: iso_fortran_env, only: sp => real32, i4 => int32
-  !$ use omp_lib, only: omp_get_thread_num, omp_get_num_threads
+  !$ use omp_lib, only: omp_get_thread_num, omp_get_num_threads, omp_get_wtime
   implicit none
   private
   public :: pair_forces, cbrt_array, cbrt_single_of_double, free_scratch, invalidate_inner, note_step_displacement, &
@@ -90,10 +91,25 @@ module tapdem_pair_kernel
   integer(ip), save :: omp_threads = 1
   integer(ip), save :: last_team = 0             !< threads that ran the last threaded pair kernel (diagnostic)
   ! scratch of the threaded kernel, per entry q of the inner list: in contact (0/1), the contact
-  ! force on the first sphere and the lever n x S; the inner list by rows (in_first) and by
+  ! force on the first sphere and the lever n x S (sl_q(1:3, q) and sl_q(4:6, q), side by side so
+  ! that the sums read one run of memory per contact); the inner list by rows (in_first) and by
   ! second sphere (j_first, j_list: inner entries in ascending order)
   integer(ip), allocatable, save :: c_q(:), touch_q(:), in_first(:), j_first(:), j_list(:)
-  real(dp), allocatable, save :: fc_q(:,:), lv_q(:,:)
+  real(dp), allocatable, save :: sl_q(:,:)
+  ! the threads' shares (cut_shares): thread t (0-based) takes the entries in_cut(t) + 1 ..
+  ! in_cut(t + 1) of the inner list in pass 1 and pass 2, and the particles p_cut(t) + 1 ..
+  ! p_cut(t + 1) in the sums
+  integer(ip), save :: in_cut(0:MAX_THREADS) = 0, p_cut(0:MAX_THREADS) = 0
+  !> the work of a contact in pass 2 against that of an inner-list entry in pass 1 (measured on the
+  !> bench bed at rest: about 45 ns against 6 ns; docs/performance.md, "Threads")
+  integer, parameter :: W_CONTACT = 7
+  !> the shares are cut again every RECUT_STEPS threaded steps (and whenever the inner list is made)
+  integer, parameter :: RECUT_STEPS = 64
+  integer, save :: since_cut = 0
+  ! the threads' speeds since the last cut: busy(1, t), the seconds thread t spent in pass 1 and
+  ! pass 2, on a share of weight busy(3, t) per step; busy(2, t) and busy(4, t), the same for the
+  ! sums (a thread's numbers 64 bytes from the next thread's, so that they share no cache line)
+  real(dp), save :: busy(8, 0:MAX_THREADS - 1) = 0.0_dp
 
 contains
 
@@ -140,7 +156,7 @@ contains
   end subroutine flush_histories
 
   subroutine free_thread_scratch()
-    if (allocated(c_q)) deallocate(c_q, touch_q, fc_q, lv_q)
+    if (allocated(c_q)) deallocate(c_q, touch_q, sl_q)
     if (allocated(in_first)) deallocate(in_first, j_first, j_list)
   end subroutine free_thread_scratch
 
@@ -154,25 +170,38 @@ contains
     !$ have_omp = .true.
     ok = nt >= 1 .and. nt <= MAX_THREADS .and. (have_omp .or. nt == 1)
     if (.not. ok) return
+    if (nt /= omp_threads) busy = 0.0_dp   ! speeds measured with another count
     omp_threads = nt
     inner_valid = .false.              ! the threaded scratch is sized for the thread count
   end subroutine set_threads
 
   !> The threaded kernel's view of a new inner list: its rows (in_first), its entries by second
-  !> sphere in ascending order (j_first, j_list: a counting sort), and the slots of the contact
+  !> sphere in ascending order (j_first, j_list: a counting sort), the slots of the contact
   !> lists with one spare per thread (gap_pass_inner declares its lists one longer than its share,
-  !> so each share's section of k + 1 slots stays clear of the next share's).
-  subroutine index_inner(n, m, partner)
-    integer(ip), intent(in) :: n, m, partner(m)
-    integer(ip) :: q, p, j, need
-    integer(ip), allocatable :: nxt(:)
+  !> so each share's section of k + 1 slots stays clear of the next share's), each entry's contact
+  !> flag touch_q from the nc contacts c_pair of the table-wide gap pass just made (ascending, as
+  !> the inner list is; read before the contact slots may be made longer), and the threads' shares.
+  subroutine index_inner(n, m, partner, nc)
+    integer(ip), intent(in) :: n, m, partner(m), nc
+    integer(ip) :: q, p, j, need, kc
+    integer(ip), allocatable :: nxt(:), flag(:)
+    allocate(flag(n_in))
+    kc = 1
+    do q = 1, n_in
+      flag(q) = 0
+      if (kc <= nc) then
+        if (c_pair(kc) == in_pair(q)) then
+          flag(q) = 1; kc = kc + 1
+        end if
+      end if
+    end do
     need = n_in + omp_threads + 1
     if (allocated(c_q)) then
-      if (size(c_q) < need) deallocate(c_q, touch_q, fc_q, lv_q)
+      if (size(c_q) < need) deallocate(c_q, touch_q, sl_q)
     end if
     if (.not. allocated(c_q)) then
-      allocate(c_q(need + need / 4), touch_q(need + need / 4), fc_q(3, need + need / 4), lv_q(3, need + need / 4))
-      fc_q = 0.0_dp; lv_q = 0.0_dp
+      allocate(c_q(need + need / 4), touch_q(need + need / 4), sl_q(6, need + need / 4))
+      sl_q = 0.0_dp
     end if
     if (size(c_pair) < need) then
       deallocate(c_pair, c_row, s_pair)
@@ -200,7 +229,88 @@ contains
       j_list(nxt(j)) = q
       nxt(j) = nxt(j) + 1
     end do
+    touch_q(1:n_in) = flag
+    call cut_shares(n)
   end subroutine index_inner
+
+  !> Cut the threads' shares so that they take the same time, not the same length. In pass 1 and
+  !> pass 2 an inner-list entry weighs 1, plus W_CONTACT if it is in contact (touch_q); in the
+  !> sums a particle weighs 1 plus its entries in the inner list. Each thread's part of the
+  !> weight follows its speed, measured since the last cut (its share's weight over the time it
+  !> took; equal parts before any is measured, and no part outside 1/2 to 3/2 of the equal one): a
+  !> thread that another process slows down gets less. Each share is contiguous and in order. The
+  !> forces do not depend on the cuts, only the time does: each contact is evaluated by the same
+  !> lane code wherever it falls, and each particle's sum is taken in the same order by whichever
+  !> thread, so a run stays bit for bit the same whatever the cuts.
+  subroutine cut_shares(n)
+    integer(ip), intent(in) :: n
+    integer(ip) :: q, p, tcut
+    real(dp) :: w, total, frac(0:MAX_THREADS)
+    call speed_fractions(1, frac)
+    total = 0.0_dp
+    do q = 1, n_in
+      total = total + (1 + W_CONTACT * touch_q(q))
+    end do
+    w = 0.0_dp; tcut = 1
+    in_cut = n_in; in_cut(0) = 0
+    do q = 1, n_in
+      w = w + (1 + W_CONTACT * touch_q(q))
+      call advance_cuts(q, w, total, frac, tcut, in_cut)
+    end do
+    call speed_fractions(2, frac)
+    total = real(n, dp) + 2.0_dp * real(n_in, dp)
+    w = 0.0_dp; tcut = 1
+    p_cut = n; p_cut(0) = 0
+    do p = 1, n
+      w = w + (1 + (in_first(p + 1) - in_first(p)) + (j_first(p + 1) - j_first(p)))
+      call advance_cuts(p, w, total, frac, tcut, p_cut)
+    end do
+    ! the new shares' weights per step, and their times from now on
+    do q = 0, omp_threads - 1
+      busy(1:2, q) = 0.0_dp
+      busy(3, q) = 0.0_dp; busy(4, q) = 0.0_dp
+      do p = in_cut(q) + 1, in_cut(q + 1)
+        busy(3, q) = busy(3, q) + (1 + W_CONTACT * touch_q(p))
+      end do
+      busy(4, q) = real(p_cut(q + 1) - p_cut(q), dp) + real(in_first(p_cut(q + 1) + 1) - in_first(p_cut(q) + 1), dp) &
+                   + real(j_first(p_cut(q + 1) + 1) - j_first(p_cut(q) + 1), dp)
+    end do
+    since_cut = 0
+  end subroutine cut_shares
+
+  !> frac(0: nt): the part of the weight of phase k (1: passes 1 and 2, 2: the sums) that each
+  !> thread takes next, cumulated (frac(t): that of threads 0 .. t - 1), from the threads' speeds.
+  subroutine speed_fractions(k, frac)
+    integer, intent(in) :: k
+    real(dp), intent(out) :: frac(0:MAX_THREADS)
+    real(dp) :: r(0:MAX_THREADS - 1), eq
+    integer(ip) :: t
+    eq = 1.0_dp / omp_threads
+    if (all(busy(k, 0:omp_threads - 1) > 0.0_dp .and. busy(k + 2, 0:omp_threads - 1) > 0.0_dp)) then
+      r(0:omp_threads - 1) = busy(k + 2, 0:omp_threads - 1) / busy(k, 0:omp_threads - 1)
+      r(0:omp_threads - 1) = r(0:omp_threads - 1) / sum(r(0:omp_threads - 1))
+      r(0:omp_threads - 1) = min(max(r(0:omp_threads - 1), 0.5_dp * eq), 1.5_dp * eq)
+      r(0:omp_threads - 1) = r(0:omp_threads - 1) / sum(r(0:omp_threads - 1))
+    else
+      r(0:omp_threads - 1) = eq
+    end if
+    frac(0) = 0.0_dp
+    do t = 0, omp_threads - 1
+      frac(t + 1) = frac(t) + r(t)
+    end do
+  end subroutine speed_fractions
+
+  !> Items 1 .. i weigh w of the total: they end the shares of the threads before every cut
+  !> tcut, tcut + 1, ... whose cumulated part frac of the total they reach (tcut: the next cut).
+  pure subroutine advance_cuts(i, w, total, frac, tcut, cut)
+    integer(ip), intent(in) :: i
+    real(dp), intent(in) :: w, total, frac(0:MAX_THREADS)
+    integer(ip), intent(inout) :: tcut, cut(0:MAX_THREADS)
+    do while (tcut < omp_threads)
+      if (w < frac(tcut) * total) exit
+      cut(tcut) = i; tcut = tcut + 1
+    end do
+  end subroutine advance_cuts
 
   !> The share lo .. hi of 1 .. m that thread t (0-based) of nt takes: contiguous, in order, sizes
   !> differing by at most one (a static partition: the same for every step and every run).
@@ -328,11 +438,13 @@ contains
 
     !> pair_forces on omp_threads threads (see the module's header). The inner list is remade on
     !> one thread when needed (gap_pass over the table, separations erased); then each thread
-    !> takes a static share of the inner list for pass 1 and pass 2, and of the particles for the
-    !> sums.
+    !> takes its share of the inner list for pass 1 and pass 2, and of the particles for the sums
+    !> (cut_shares, again every RECUT_STEPS steps).
     subroutine threaded_forces()
-      integer(ip) :: t, q0, q1, b0, nct, nst, kk, kq, aq, p, e, q
+      integer(ip) :: t, q0, q1, b0, nct, nst, kq, aq, p, e, q
       real(dp) :: s1, s2, s3, t1, t2, t3, rp
+      logical :: on
+      real(dp) :: tw
       if (.not. (inner_valid .and. inner_acc < 0.5_dp * skin_in)) then
         call gap_pass(n, m, first, partner, x, rad, hd, box, per, skin_in, &
                       c_pair, c_row, s_pair, nc, ns, in_pair, in_row, n_in, masked, aw)
@@ -340,36 +452,28 @@ contains
           a = s_pair(k)
           hd(a) = 0.0_dp; hs(:, a) = 0.0_dp; ht(a) = 0.0_dp; hn(a) = 0.0_dp; hdir(a) = 0
         end do
-        call index_inner(n, m, partner)
+        call index_inner(n, m, partner, nc)
         inner_valid = .true.
         inner_acc = 0.0_dp
         inner_made = inner_made + 1
       end if
 
       !$omp parallel num_threads(omp_threads) default(shared) &
-      !$omp   private(t, q0, q1, b0, nct, nst, kk, kq, aq, p, e, q, s1, s2, s3, t1, t2, t3, rp)
-      t = 0
+      !$omp   private(t, q0, q1, b0, nct, nst, kq, aq, p, e, q, s1, s2, s3, t1, t2, t3, rp, on, tw)
+      t = 0; tw = 0.0_dp
       !$ t = omp_get_thread_num()
+      !$ tw = omp_get_wtime()
       !$ if (t == 0) last_team = omp_get_num_threads()
-      call thread_range(n_in, omp_threads, t, q0, q1)
+      q0 = in_cut(t) + 1; q1 = in_cut(t + 1)
       b0 = q0 + t                       ! this share's slots: b0 .. b0 + (q1 - q0) + 1, the last spare
       ! ---- pass 1 on this thread's share of the inner list: its contacts go to the slots
-      ! c_pair(b0 ..), c_row, with their entries c_q; its separations are erased at once (each
-      ! pair is in one share only)
+      ! c_pair(b0 ..), c_row, with their entries c_q, and every entry's contact flag to touch_q;
+      ! its separations are erased at once (each pair is in one share only)
       call gap_pass_inner(n, m, q1 - q0 + 1, in_pair(q0:), in_row(q0:), partner, x, rad, hd, box, per, &
-                          c_pair(b0:), c_row(b0:), s_pair(b0:), nct, nst, masked, aw)
+                          c_pair(b0:), c_row(b0:), s_pair(b0:), nct, nst, masked, aw, q0 - 1, c_q(b0:), touch_q(q0:))
       do kq = b0, b0 + nst - 1
         aq = s_pair(kq)
         hd(aq) = 0.0_dp; hs(:, aq) = 0.0_dp; ht(aq) = 0.0_dp; hn(aq) = 0.0_dp; hdir(aq) = 0
-      end do
-      touch_q(q0:q1) = 0
-      kk = b0
-      do q = q0, q1                     ! the contacts' entries of the inner list, in order
-        c_q(kk) = q
-        kk = kk + merge(1, 0, kk < b0 + nct .and. c_pair(kk) == in_pair(q))
-      end do
-      do kq = b0, b0 + nct - 1
-        touch_q(c_q(kq)) = 1
       end do
       ! ---- pass 2 on this thread's contacts: the results into their slots
       if (single) then
@@ -381,29 +485,41 @@ contains
           call contact_block(kq, min(LB, b0 + nct - kq), .true.)
         end do
       end if
+      !$ busy(1, t) = busy(1, t) + (omp_get_wtime() - tw)
       !$omp barrier
-      ! ---- each particle's sums over its contacts' slots, in the order of the one-thread scatter
-      call thread_range(n, omp_threads, t, q0, q1)
+      !$ tw = omp_get_wtime()
+      ! ---- each particle's sums over its contacts' slots, in the order of the one-thread scatter.
+      ! An entry not in contact adds +0 (a select, not a branch that goes either way at random):
+      ! a sum that starts at +0 is left bit for bit as it is by +0, so these are the sums of the
+      ! contacts alone
+      q0 = p_cut(t) + 1; q1 = p_cut(t + 1)
       do p = q0, q1
         s1 = 0.0_dp; s2 = 0.0_dp; s3 = 0.0_dp; t1 = 0.0_dp; t2 = 0.0_dp; t3 = 0.0_dp
         rp = rad(p)
         do e = j_first(p), j_first(p + 1) - 1         ! p is the second sphere (rows before p)
           q = j_list(e)
-          if (touch_q(q) == 0) cycle
-          s1 = s1 - fc_q(1, q); s2 = s2 - fc_q(2, q); s3 = s3 - fc_q(3, q)
-          t1 = t1 + rp * lv_q(1, q); t2 = t2 + rp * lv_q(2, q); t3 = t3 + rp * lv_q(3, q)
+          on = touch_q(q) /= 0
+          s1 = s1 - merge(sl_q(1, q), 0.0_dp, on); s2 = s2 - merge(sl_q(2, q), 0.0_dp, on)
+          s3 = s3 - merge(sl_q(3, q), 0.0_dp, on)
+          t1 = t1 + rp * merge(sl_q(4, q), 0.0_dp, on); t2 = t2 + rp * merge(sl_q(5, q), 0.0_dp, on)
+          t3 = t3 + rp * merge(sl_q(6, q), 0.0_dp, on)
         end do
         do q = in_first(p), in_first(p + 1) - 1       ! p's own row
-          if (touch_q(q) == 0) cycle
-          s1 = s1 + fc_q(1, q); s2 = s2 + fc_q(2, q); s3 = s3 + fc_q(3, q)
-          t1 = t1 + rp * lv_q(1, q); t2 = t2 + rp * lv_q(2, q); t3 = t3 + rp * lv_q(3, q)
+          on = touch_q(q) /= 0
+          s1 = s1 + merge(sl_q(1, q), 0.0_dp, on); s2 = s2 + merge(sl_q(2, q), 0.0_dp, on)
+          s3 = s3 + merge(sl_q(3, q), 0.0_dp, on)
+          t1 = t1 + rp * merge(sl_q(4, q), 0.0_dp, on); t2 = t2 + rp * merge(sl_q(5, q), 0.0_dp, on)
+          t3 = t3 + rp * merge(sl_q(6, q), 0.0_dp, on)
         end do
         f(1, p) = s1; f(2, p) = s2; f(3, p) = s3
         if (tang) then
           tq(1, p) = t1; tq(2, p) = t2; tq(3, p) = t3
         end if
       end do
+      !$ busy(2, t) = busy(2, t) + (omp_get_wtime() - tw)
       !$omp end parallel
+      since_cut = since_cut + 1
+      if (since_cut >= RECUT_STEPS) call cut_shares(n)
     end subroutine threaded_forces
 
     !> Contacts k0 .. k0+nl-1 of the list. The lanes are independent, so the compiler overlaps
@@ -478,7 +594,7 @@ contains
           do l = 1, nl
             kk = c_q(k0 + l - 1)
             hd(aa(l)) = hdn(l)
-            fc_q(1, kk) = fc1(l); fc_q(2, kk) = fc2(l); fc_q(3, kk) = fc3(l)
+            sl_q(1, kk) = fc1(l); sl_q(2, kk) = fc2(l); sl_q(3, kk) = fc3(l)
           end do
           return
         end if
@@ -592,8 +708,8 @@ contains
           hd(a) = hdn(l)
           hs(1, a) = s1(l); hs(2, a) = s2(l); hs(3, a) = s3(l)
           ht(a) = tst(l); hdir(a) = nint(dr(l), ip); hn(a) = fn(l)
-          fc_q(1, kk) = fc1(l); fc_q(2, kk) = fc2(l); fc_q(3, kk) = fc3(l)
-          lv_q(1, kk) = l1(l); lv_q(2, kk) = l2(l); lv_q(3, kk) = l3(l)
+          sl_q(1, kk) = fc1(l); sl_q(2, kk) = fc2(l); sl_q(3, kk) = fc3(l)
+          sl_q(4, kk) = l1(l); sl_q(5, kk) = l2(l); sl_q(6, kk) = l3(l)
         end do
         return
       end if
@@ -688,7 +804,7 @@ contains
           do l = 1, nl
             kk = c_q(k0 + l - 1)
             hd(aa(l)) = hdn(l)
-            fc_q(1, kk) = real(fc1(l), dp); fc_q(2, kk) = real(fc2(l), dp); fc_q(3, kk) = real(fc3(l), dp)
+            sl_q(1, kk) = real(fc1(l), dp); sl_q(2, kk) = real(fc2(l), dp); sl_q(3, kk) = real(fc3(l), dp)
           end do
           return
         end if
@@ -805,8 +921,8 @@ contains
           hd(a) = hdn(l)
           hs(1, a) = so1(l); hs(2, a) = so2(l); hs(3, a) = so3(l)
           ht(a) = real(tst(l), dp); hdir(a) = nint(dr(l), ip); hn(a) = real(fn(l), dp)
-          fc_q(1, kk) = real(fc1(l), dp); fc_q(2, kk) = real(fc2(l), dp); fc_q(3, kk) = real(fc3(l), dp)
-          lv_q(1, kk) = real(l1(l), dp); lv_q(2, kk) = real(l2(l), dp); lv_q(3, kk) = real(l3(l), dp)
+          sl_q(1, kk) = real(fc1(l), dp); sl_q(2, kk) = real(fc2(l), dp); sl_q(3, kk) = real(fc3(l), dp)
+          sl_q(4, kk) = real(l1(l), dp); sl_q(5, kk) = real(l2(l), dp); sl_q(6, kk) = real(l3(l), dp)
         end do
         return
       end if
@@ -952,8 +1068,11 @@ contains
   !> Pass 1 of pair_forces over the inner list only (see gap_pass), in chunks: a loop that
   !> vectorises marks the chunk's contacts and separations, then a short loop lists them.
   !> masked: as in gap_pass, the contact flag becomes touch * max(aw_i, aw_j).
+  !> The threaded kernel also passes ent and touch: each contact's entry in the whole inner list
+  !> (its place in this share plus q_off) is listed in ent, beside c_pair, and every entry's
+  !> contact flag (1 or 0) goes to touch.
   subroutine gap_pass_inner(n, m, ni, in_pair, in_row, partner, x, rad, hd, box, per, c_pair, c_row, s_pair, nc, ns, &
-                            masked, aw)
+                            masked, aw, q_off, ent, touch)
     integer(ip), intent(in) :: n, m, ni
     integer(ip), intent(in) :: in_pair(ni), in_row(ni), partner(m)
     real(dp), intent(in) :: x(3, n), rad(n), hd(m), box(3)
@@ -962,6 +1081,8 @@ contains
     integer(ip), intent(out) :: nc, ns
     logical, intent(in) :: masked
     integer(ip), intent(in) :: aw(n)
+    integer(ip), intent(in), optional :: q_off
+    integer(ip), intent(inout), optional :: ent(ni + 1), touch(ni)
     integer, parameter :: CH = 256
     integer(ip) :: q0, q, l, nq
     integer(ip) :: tf(CH), sf(CH), jq(CH), iq(CH)
@@ -992,6 +1113,17 @@ contains
         do l = 1, nq
           tf(l) = tf(l) * max(aw(iq(l)), aw(jq(l)))
         end do
+      end if
+      if (present(ent)) then            ! the threaded kernel's
+        do l = 1, nq
+          q = q0 + l - 1
+          c_pair(nc + 1) = in_pair(q); c_row(nc + 1) = in_row(q); ent(nc + 1) = q + q_off
+          touch(q) = tf(l)
+          nc = nc + tf(l)
+          s_pair(ns + 1) = in_pair(q)
+          ns = ns + sf(l)
+        end do
+        cycle
       end if
       do l = 1, nq
         q = q0 + l - 1

@@ -242,6 +242,41 @@ def test_no_run_rewrites_the_section_byte_identical_from_the_kept_state(study, t
         assert f"(figures/{png})" in once and (clone / "docs" / "figures" / png).stat().st_size > 5000
 
 
+def test_a_knob_is_priced_with_solid_walls_on_request_and_its_row_stays(study, tmp_path):
+    """--solid KNOB: the knob and the reference get solid-wall cases too, paired by seed as the
+    periodic ones; once run, the solid row is on the page even when a later --no-run omits --solid."""
+    specs, pairs = st.study_specs(TINY, ["rest", "p20"], solid=["rest"], realizations=1, taps=1)
+    assert [c.name for c in specs[0].cases] == [REF, "solid_vertical_G3"]
+    assert pairs["rest"] == {"periodic": (f"rest_{REF}", REF), "solid": ("rest_solid_vertical_G3", "solid_vertical_G3")}
+    assert pairs["p20"] == {"periodic": (f"p20_{REF}", REF)}
+    solid = specs[1].case("rest_solid_vertical_G3")
+    assert Scene.from_namelist_text(solid.namelist) == TINY.replace(steps_per_collision=40, lateral_walls="solid")
+    assert solid.options.relax == st.RelaxPolicy(mode="rest")
+    clone = tmp_path / "clone"
+    for d in ("kept", "runs", "kept4"):
+        shutil.copytree(study.root / d, clone / d)
+    shutil.copy(study.root / "tiny.in", clone / "tiny.in")
+    here = os.getcwd()
+    os.chdir(clone)
+    try:
+        common = ["study", "accuracy", "--thesis-bed", "--input", "tiny.in", "--realizations", "2", "--taps", "1",
+                  "--runs", "runs", "--kept", "kept", "--chapter4", "kept4", "--out", "docs/accuracy.md",
+                  "--knobs", "bulk_rest"]
+        assert cli.main(common + ["--solid", "bulk_rest", "--keep", "--workers", "1"]) == 0
+        with_solid = (clone / "docs" / "accuracy.md").read_text(encoding="utf-8")
+        assert cli.main(common + ["--no-run"]) == 0
+        later = (clone / "docs" / "accuracy.md").read_text(encoding="utf-8")
+    finally:
+        os.chdir(here)
+    for seed in (1, 2):
+        for case in ("solid_vertical_G3", "bulk_rest_solid_vertical_G3"):
+            with open_run(clone / "kept" / "runs" / case / f"seed{seed}.h5") as r:
+                assert r.seed == seed and r.n_taps == 1 and r.scene.lateral_walls == "solid"
+    rows = [line for line in later.splitlines() if line.startswith("| bulk_rest |")]
+    assert [r.split(" | ")[2] for r in rows] == ["periodic", "solid"] and "| 2 × 1 |" in rows[1]
+    assert later == with_solid
+
+
 def test_the_two_writers_keep_each_others_sections(tmp_path):
     page = tmp_path / "accuracy.md"
     page.write_text("# A\n\nold\n\n" + END_MARK + "\n\n## By hand\n\ntext\n", encoding="utf-8")
@@ -258,6 +293,7 @@ def test_the_two_writers_keep_each_others_sections(tmp_path):
 
 @pytest.mark.parametrize("extra, option", [
     (["--knobs", "p25"], "--knobs"), (["--knobs", "reference"], "--knobs"), (["--knobs", "p20", "p20"], "--knobs"),
+    (["--knobs", "p20", "--solid", "rest"], "--solid"), (["--solid", "p20", "p20"], "--solid"),
     (["--realizations", "0"], "--realizations"), (["--taps", "-3"], "--taps"), (["--workers", "0"], "--workers"),
 ])
 def test_bad_options_are_refused_naming_the_option(tmp_path, capsys, extra, option):

@@ -186,7 +186,10 @@ def _parser() -> argparse.ArgumentParser:
                     help="the knobs against the thesis protocol on the thesis bed, as ensembles: writes only the "
                          "section 'Validation on the thesis bed' (docs/accuracy.md)")
     tb = st.add_argument_group("--thesis-bed options")
-    tb.add_argument("--knobs", nargs="+", metavar="KNOB", help="knobs to price (default all: bulk_rest rest p20 p30)")
+    tb.add_argument("--knobs", nargs="+", metavar="KNOB",
+                    help="knobs to price (default all: bulk_rest rest p20 p30 sleep single)")
+    tb.add_argument("--solid", nargs="+", metavar="KNOB", help="of those knobs, the ones priced with solid walls "
+                    "too, against a solid-wall reference (as a knob that is on by default always is)")
     tb.add_argument("--realizations", type=int, metavar="R", help="realizations per case (default 8)")
     tb.add_argument("--taps", type=int, metavar="N", help="taps per realization (default 30)")
     tb.add_argument("--runs", metavar="DIR", help="working directory of the runs (default reproduce-runs; the "
@@ -271,8 +274,8 @@ def main(argv=None) -> int:
                 from . import study_thesis
 
                 return study_thesis.main(args)
-            given = [o for o, v in (("--knobs", args.knobs), ("--realizations", args.realizations),
-                                    ("--taps", args.taps), ("--runs", args.runs), ("--kept", args.kept),
+            given = [o for o, v in (("--knobs", args.knobs), ("--solid", args.solid),
+                                    ("--realizations", args.realizations), ("--taps", args.taps), ("--runs", args.runs), ("--kept", args.kept),
                                     ("--chapter4", args.chapter4), ("--keep", args.keep),
                                     ("--no-history", args.no_history), ("--no-run", args.no_run),
                                     ("--input", args.input), ("--scheduler", args.scheduler),

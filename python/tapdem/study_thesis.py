@@ -20,7 +20,8 @@ keeps them (:func:`tapdem.ensemble.seed_from_kept`).
 A new knob is one entry of :data:`KNOBS`: a name, a description, scene overrides (a scene
 parameter, by its Python name) and a :class:`RelaxPolicy` (None: the reference's). A knob marked
 ``default`` (on by default in ``Scene``, ``RelaxPolicy`` or the thesis inputs) gets a solid-wall
-case too, against a solid-wall reference.
+case too, against a solid-wall reference; so does a knob named by ``--solid`` (``solid=``), which
+is how a knob is priced with solid walls before it is made default.
 """
 
 from __future__ import annotations
@@ -119,22 +120,38 @@ def _count(name: str, value, minimum: int = 1) -> int:
     return int(value)
 
 
-def _walls(knob: Knob) -> tuple[str, ...]:
-    return ("periodic", "solid") if knob.default else ("periodic",)
+def _walls(knob: Knob, solid=()) -> tuple[str, ...]:
+    return ("periodic", "solid") if knob.default or knob.name in solid else ("periodic",)
 
 
-def study_specs(base: Scene, knobs=None, *, realizations: int = REQUIRED_REALIZATIONS, taps: int = REQUIRED_TAPS):
+def _solid(names, knobs: list[Knob]) -> tuple[str, ...]:
+    """The knobs of ``--solid``: each one of ``knobs``, named once."""
+    names = tuple(names or ())
+    priced = [k.name for k in knobs]
+    for n in names:
+        if n not in priced:
+            raise InputError(f"--solid: {n!r} is not one of the knobs priced ({', '.join(priced)}); "
+                             "a knob is priced with solid walls as well as periodic ones")
+    if len(set(names)) != len(names):
+        raise InputError(f"--solid: a knob is listed twice ({', '.join(names)})")
+    return names
+
+
+def study_specs(base: Scene, knobs=None, *, solid=(), realizations: int = REQUIRED_REALIZATIONS,
+                taps: int = REQUIRED_TAPS):
     """([EnsembleSpec, ...], {knob name: {walls: (knob case, reference case)}}) of the study.
 
     The reference (first spec) is ``base`` with :data:`REFERENCE`'s overrides and relaxation at
     Gamma = 3, vertical taps; its periodic case is named as ``tapdem reproduce chapter4``'s
-    (``periodic_vertical_G3``), its solid case (when a knob is default) as that chapter's solid
+    (``periodic_vertical_G3``), its solid case (when a knob is default, or named in ``solid``: a
+    knob priced with solid walls before it is made default) as that chapter's solid
     case. A knob's cases are the reference's with the knob's overrides, named ``<knob>_<case>``.
     Realization r of every case has the pour seed ``base.seed + r``.
     """
     from .ensemble import ensemble_spec
 
     knobs = _knobs(knobs)
+    solid = _solid(solid, knobs)
     realizations = _count("--realizations", realizations)
     taps = _count("--taps", taps)
     ref_scene = base.replace(**dict(REFERENCE.scene))
@@ -146,7 +163,7 @@ def study_specs(base: Scene, knobs=None, *, realizations: int = REQUIRED_REALIZA
             return s
         return dataclasses.replace(s, cases=tuple(dataclasses.replace(c, name=f"{prefix}_{c.name}") for c in s.cases))
 
-    ref_walls = ("periodic", "solid") if any(k.default for k in knobs) else ("periodic",)
+    ref_walls = ("periodic", "solid") if any(len(_walls(k, solid)) > 1 for k in knobs) else ("periodic",)
     ref = spec(ref_scene, REFERENCE.relax, ref_walls, None)
     specs, pairs = [ref], {}
     for k in knobs:
@@ -154,7 +171,7 @@ def study_specs(base: Scene, knobs=None, *, realizations: int = REQUIRED_REALIZA
             scene = ref_scene.replace(**dict(k.scene))
         except TypeError as exc:
             raise InputError(f"knob {k.name}: {exc}") from None
-        s = spec(scene, k.relax or REFERENCE.relax, _walls(k), k.name)
+        s = spec(scene, k.relax or REFERENCE.relax, _walls(k, solid), k.name)
         specs.append(s)
         pairs[k.name] = {c.walls: (c.name, ref.case(c.name[len(k.name) + 1:]).name) for c in s.cases}
     return specs, pairs
@@ -357,7 +374,9 @@ def section_lines(ens, pairs: dict, *, source: str, figdir: str | None = None, f
                   "changes the scene, such as p, also pours with its own time step, from the same random start; "
                   "its pour then differs from the reference's, and pairing gains little. The CI is valid either "
                   "way, since realizations of different seeds are independent. A knob that is on by default is "
-                  f"also run with solid walls, against a solid-wall reference ({defaults}).")
+                  f"also run with solid walls, against a solid-wall reference ({defaults}); `--solid KNOB` prices "
+                  "a knob so before it is made default ("
+                  + (", ".join(n for n, by in pairs.items() if "solid" in by) or "none so far") + ").")
     lines += ["", "The reference case is the periodic case of `tapdem reproduce chapter4 --bed thesis` (the same "
               f"scene text and run options). So the study resumes its realizations from the kept "
               f"{CHAPTER4_KEPT.replace(os.sep, '/')} where that has them, instead of running them again"
@@ -447,7 +466,8 @@ def section_lines(ens, pairs: dict, *, source: str, figdir: str | None = None, f
               KEPT_DIR.replace(os.sep, "/") + " alone",
               "tapdem study accuracy --thesis-bed --realizations 16 --taps 60 --scheduler tcp://HOST:8786 --keep",
               "```", "",
-              "`--knobs` takes a subset of " + ", ".join(KNOBS) + "; `--runs DIR` the working directory (default "
+              "`--knobs` takes a subset of " + ", ".join(KNOBS) + "; `--solid KNOB ...` prices those of them with "
+              "solid walls too; `--runs DIR` the working directory (default "
               f"{RUNS_DIR}/{WORK_NAME}); `--workers K` or `--scheduler` where the realizations run (one "
               "single-threaded worker per core). A later run with more realizations or taps extends the kept runs.",
               END]
@@ -486,7 +506,8 @@ def write_section(page, ens, pairs: dict, *, source: str, required=(REQUIRED_REA
 # ====================================================================== the command
 
 
-def run_study(*, input: str = INPUT, knobs=None, realizations: int = REQUIRED_REALIZATIONS, taps: int = REQUIRED_TAPS,
+def run_study(*, input: str = INPUT, knobs=None, solid=(), realizations: int = REQUIRED_REALIZATIONS,
+              taps: int = REQUIRED_TAPS,
               runs: str = RUNS_DIR, kept: str = KEPT_DIR, chapter4: str | None = CHAPTER4_KEPT, no_run: bool = False,
               keep: bool = False, history: bool = True, page: str | None = os.path.join("docs", "accuracy.md"),
               scheduler: str | None = None, workers: int | None = None, client=None, progress_every: float = 30.0,
@@ -500,7 +521,7 @@ def run_study(*, input: str = INPUT, knobs=None, realizations: int = REQUIRED_RE
     if not history and not keep:
         raise InputError("--no-history: only with --keep")
     base = Scene.from_namelist(input)
-    specs, pairs = study_specs(base, knobs, realizations=realizations, taps=taps)
+    specs, pairs = study_specs(base, knobs, solid=solid, realizations=realizations, taps=taps)
     work = os.path.join(runs, WORK_NAME)
     if keep and no_run and not os.path.isfile(os.path.join(work, MANIFEST_NAME)):
         raise InputError(f"--keep --no-run: no study ensemble in {work} to keep (--runs)")
@@ -530,6 +551,12 @@ def run_study(*, input: str = INPUT, knobs=None, realizations: int = REQUIRED_RE
     else:  # --no-run before any run: the section says so, with the commands
         log(f"study: no study ensemble in {kept} or {work} yet; the section gets no numbers")
         ens = None
+    if ens is not None:  # a knob's solid-wall price, once run, stays on the page (a later --no-run without --solid)
+        _, every = study_specs(base, knobs, solid=[k.name for k in _knobs(knobs)], realizations=realizations, taps=taps)
+        for name, by_walls in every.items():
+            kc, rc = by_walls["solid"]
+            if "solid" not in pairs[name] and all(c in ens.cases and len(ens[c].seeds) for c in (kc, rc)):
+                pairs[name]["solid"] = (kc, rc)
     if page is not None:
         write_section(page, ens, pairs, source=source)
         log(f"wrote {page}")
@@ -543,10 +570,12 @@ def main(args) -> int:
         knobs = [k for item in args.knobs for k in item.split(",") if k]
         if not knobs:
             raise InputError(f"--knobs: give one or more of {', '.join(KNOBS)}")
+    if args.solid:
+        args.solid = [k for item in args.solid for k in item.split(",") if k]
     for name, v in (("--realizations", args.realizations), ("--taps", args.taps), ("--workers", args.workers)):
         if v is not None:
             _count(name, v)
-    res = run_study(input=args.input or INPUT, knobs=knobs,
+    res = run_study(input=args.input or INPUT, knobs=knobs, solid=args.solid or (),
                     realizations=REQUIRED_REALIZATIONS if args.realizations is None else args.realizations,
                     taps=REQUIRED_TAPS if args.taps is None else args.taps, runs=args.runs or RUNS_DIR,
                     kept=args.kept or KEPT_DIR, chapter4=args.chapter4 or CHAPTER4_KEPT, no_run=args.no_run,

@@ -315,3 +315,33 @@ def test_one_worker_runs_the_realizations_in_realization_major_order(tmp_path):
     s1, s2, s3 = specs[0].seeds
     assert ran == [("periodic_vertical_G3", s1), ("solid_vertical_G3", s1), ("periodic_vertical_G3", s2),
                    ("solid_vertical_G3", s2), ("periodic_vertical_G3", s3)], ran
+
+
+def test_a_paused_local_worker_is_waited_for_not_replaced():
+    """A worker of the local cluster stopped by SIGSTOP (a suspended job, Ctrl-Z) sends no
+    heartbeat; the scheduler must wait for it instead of closing it after worker-ttl, which would
+    lose the tap in progress. The test shortens the default TTL to 1 s: without the local cluster's
+    own setting, the worker is closed about 5 s into the pause and its nanny starts another."""
+    import os
+
+    import dask
+    import distributed  # noqa: F401  (its configuration defaults, which the next line changes)
+
+    from tapdem.ensemble import _local_client
+
+    with dask.config.set({"distributed.scheduler.worker-ttl": "1s"}):
+        client, cluster = _local_client(1)
+    try:
+        client.wait_for_workers(1, timeout=120)
+        (address, info), = client.scheduler_info()["workers"].items()
+        pid = client.submit(os.getpid, pure=False).result(timeout=60)
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            time.sleep(9)
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        assert client.submit(os.getpid, pure=False).result(timeout=60) == pid   # the same process
+        assert list(client.scheduler_info()["workers"]) == [address]
+    finally:
+        client.close()
+        cluster.close()

@@ -468,9 +468,16 @@ def _local_client(workers: int | None):
 
     n = workers if workers is not None else len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
         else (os.cpu_count() or 1)
+    import dask
+
     os.environ["OMP_NUM_THREADS"] = "1"  # inherited by the worker processes
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=logging.ERROR)
+    # No time to live for a local worker: a worker paused by SIGSTOP (a suspended job, `kill -STOP`,
+    # Ctrl-Z) sends no heartbeat, and after distributed.scheduler.worker-ttl (5 minutes) the
+    # scheduler would close it and lose the tap in progress. A local worker that really dies is
+    # seen by its nanny at once, so nothing is lost by waiting for a paused one.
+    with dask.config.set({"distributed.scheduler.worker-ttl": None}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 

@@ -275,7 +275,8 @@ def main(argv=None) -> int:
 
                 return study_thesis.main(args)
             given = [o for o, v in (("--knobs", args.knobs), ("--solid", args.solid),
-                                    ("--realizations", args.realizations), ("--taps", args.taps), ("--runs", args.runs), ("--kept", args.kept),
+                                    ("--realizations", args.realizations), ("--taps", args.taps),
+                                    ("--runs", args.runs), ("--kept", args.kept),
                                     ("--chapter4", args.chapter4), ("--keep", args.keep),
                                     ("--no-history", args.no_history), ("--no-run", args.no_run),
                                     ("--input", args.input), ("--scheduler", args.scheduler),

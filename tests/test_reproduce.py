@@ -356,6 +356,29 @@ def test_a_chapter_starts_its_cases_from_the_accuracy_studys_kept_reference(chap
         os.path.join("runs", c.name, f"seed{s}.h5") for c in chapter4.spec.cases for s in chapter4.spec.seeds)
 
 
+def test_every_chapter_runs_the_thesis_protocol_whatever_the_defaults(monkeypatch):
+    """The chapters name the thesis's fixed relaxation themselves: with RunOptions' default changed
+    (as a speed knob made default would), their cases, and so the identity of the kept runs, stay."""
+    import tapdem.reproduce as rp
+    from tapdem.experiment import RunOptions
+    from tapdem.simulation import RelaxPolicy
+
+    before = {(k, bed): [(c.name, c.identity()) for s in rp.bed_specs(k, bed, inputs=INPUTS)[0] for c in s.cases]
+              for k in CHAPTERS for bed in ("small", "thesis")}
+    assert all(c.options.relax == RelaxPolicy(mode="fixed") for k in CHAPTERS
+               for s in rp.bed_specs(k, "thesis", inputs=INPUTS)[0] for c in s.cases)
+
+    class Defaults(RunOptions):  # RunOptions() with another default relaxation
+        def __init__(self, **kw):
+            kw.setdefault("relax", RelaxPolicy(mode="rest", rest_region=0.8))
+            super().__init__(**kw)
+
+    monkeypatch.setattr(rp, "RunOptions", Defaults)
+    after = {(k, bed): [(c.name, c.identity()) for s in rp.bed_specs(k, bed, inputs=INPUTS)[0] for c in s.cases]
+             for k in CHAPTERS for bed in ("small", "thesis")}
+    assert after == before
+
+
 def test_no_run_writes_the_page_from_the_kept_state_alone(chapter4, tmp_path, monkeypatch):
     clone = tmp_path / "clone"
     shutil.copytree(chapter4.kept, clone / "reproduce" / "chapter4")

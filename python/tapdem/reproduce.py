@@ -37,6 +37,7 @@ import numpy as np
 from .errors import InputError
 from .experiment import RunOptions
 from .scene import Scene
+from .simulation import RelaxPolicy
 
 __all__ = ["CHAPTERS", "THESIS", "BEDS", "chapter_specs", "bed_specs", "write_page", "verdict_value",
            "verdict_sign", "verdict_interval", "main"]
@@ -110,6 +111,11 @@ THESIS = {
 #: the random close packed level the thesis's rises head for (section 6.3: 0.636 in 50 taps)
 RCP = 0.636
 
+#: the thesis's protocol, which every chapter runs: the fixed relaxation tpour after each tap, set
+#: here and not taken from RelaxPolicy's default, so that a speed knob made default (docs/accuracy.md)
+#: changes neither what a page reproduces nor the identity of the kept runs
+THESIS_OPTIONS = RunOptions(relax=RelaxPolicy(mode="fixed"))
+
 
 def _override(s: Scale, realizations, taps, then_taps) -> Scale:
     for name, v in (("realizations", realizations), ("taps", taps), ("then_taps", then_taps)):
@@ -161,7 +167,7 @@ def chapter_specs(key: str, *, reduced: bool, inputs: str = "inputs", realizatio
     scene = chapter_scene(ch, reduced, inputs)
     spec = ensemble_spec(scene, realizations=sc.realizations, taps=sc.taps, gammas=(ch.gamma,), walls=ch.walls,
                          directions=ch.directions, then_gammas=ch.then_gammas, then_taps=sc.then_taps,
-                         options=RunOptions())
+                         options=THESIS_OPTIONS)
     return spec, sc, scene
 
 
@@ -185,7 +191,7 @@ def bed_specs(key: str, bed: str, *, inputs: str = "inputs", realizations: int |
     specs = [spec]
     if not small and ch.sweep_gammas:
         specs.append(ensemble_spec(scene, realizations=sc.sweep_realizations, taps=sc.taps, gammas=ch.sweep_gammas,
-                                   walls=ch.walls, directions=ch.directions, options=RunOptions()))
+                                   walls=ch.walls, directions=ch.directions, options=THESIS_OPTIONS))
     return specs, sc, scene
 
 

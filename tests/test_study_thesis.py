@@ -164,6 +164,26 @@ def test_the_paired_difference_and_its_ci_are_computed_seed_by_seed(study):
                 f"{m * scale:+.{digits}f} ± {c * scale:.{digits}f}" for m, c in zip(mean, ci)]
 
 
+def test_a_realization_in_progress_does_not_cut_the_common_taps():
+    """Pairs still short of the required taps are left out once others have them (a begun seed 8
+    must not turn 7 x 30 taps into 8 x 5); before any pair has them, every pair counts."""
+    def case(reached, T=4):
+        v = np.full((len(reached), T), np.nan)
+        for i, n in enumerate(reached):
+            v[i, :n] = 0.63 + 1e-3 * i + 1e-4 * np.arange(n)
+        done = np.isfinite(v)
+        return SimpleNamespace(seeds=(1, 2, 3), values={"solids_fraction": v, "msd_y": 1e-6 * v,
+                                                         "wall_seconds": np.where(done, 1.0, np.nan),
+                                                         "steps": np.where(done, 100.0, np.nan)})
+
+    cmp = st.compare({"k": case([4, 4, 1]), "r": case([4, 4, 2])}, "k", "r", required=(2, 3))
+    assert cmp["seeds"] == [1, 2] and cmp["left_out"] == [3]
+    assert (cmp["realizations"], cmp["common_taps"]) == (2, 4)
+    assert list(cmp["quantities"][NU]["n"]) == [2, 2, 2, 2]
+    cmp = st.compare({"k": case([2, 2, 1]), "r": case([2, 2, 2])}, "k", "r", required=(2, 3))
+    assert cmp["seeds"] == [1, 2, 3] and cmp["left_out"] == [] and cmp["common_taps"] == 1
+
+
 def test_too_few_realizations_are_not_resolved(study):
     ens = open_ensemble(study.root / "kept")
     cmp = st.compare(ens, f"p20_{REF}", REF)

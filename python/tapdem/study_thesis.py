@@ -180,10 +180,11 @@ def study_specs(base: Scene, knobs=None, *, solid=(), realizations: int = REQUIR
 # ====================================================================== the numbers
 
 
-def _paired(a, b, q: str):
+def _paired(a, b, q: str, seeds=None):
     """(seeds, knob values, reference values) of ``q`` (realizations x taps) over the seeds both
-    cases have, cut to the taps both have; NaN where either realization has not reached a tap."""
-    seeds = [s for s in a.seeds if s in b.seeds]
+    cases have (or ``seeds`` of them), cut to the taps both have; NaN where either realization has
+    not reached a tap."""
+    seeds = [s for s in a.seeds if s in b.seeds and (seeds is None or s in seeds)]
     ia, ib = [a.seeds.index(s) for s in seeds], [b.seeds.index(s) for s in seeds]
     va, vb = np.asarray(a.values[q], dtype=float)[ia], np.asarray(b.values[q], dtype=float)[ib]
     t = min(va.shape[1], vb.shape[1])
@@ -202,6 +203,10 @@ def compare(ens, knob_case: str, ref_case: str, *, required=(REQUIRED_REALIZATIO
     freedom) and its family-wise half-width (the same with the 95 % shared by every comparison
     of the verdict: Bonferroni over 2 x the common taps). Also the taps every paired realization
     reached (``common_taps``), the cost per tap of each case and the :func:`verdict`.
+
+    Once some pairs have reached the required taps, the pairs still short of them (a realization
+    in progress) are left out (``left_out``) until they get there, so that one begun realization
+    does not cut the taps that every pair has to its own.
     """
     from scipy.stats import t as student_t
 
@@ -209,8 +214,12 @@ def compare(ens, knob_case: str, ref_case: str, *, required=(REQUIRED_REALIZATIO
 
     a, b = ens[knob_case], ens[ref_case]
     out = {"knob_case": knob_case, "ref_case": ref_case, "quantities": {}}
+    every, va, _ = _paired(a, b, "solids_fraction")
+    reached = np.isfinite(va).sum(axis=1) if va.ndim == 2 else np.zeros(len(every), dtype=int)
+    use = [s for s, r in zip(every, reached) if r >= required[1]] or every
+    out["left_out"] = [s for s in every if s not in use]
     for q in ("solids_fraction", "msd_y"):
-        seeds, va, vb = _paired(a, b, q)
+        seeds, va, vb = _paired(a, b, q, use)
         if not seeds or va.shape[1] == 0:
             out["quantities"][q] = None
             continue
@@ -219,7 +228,7 @@ def compare(ens, knob_case: str, ref_case: str, *, required=(REQUIRED_REALIZATIO
         out["quantities"][q] = {"knob": statistics(va)[0], "reference": statistics(vb)[0], "diff": mean,
                                 "std": sd, "ci95": ci, "n": n}
     nu = out["quantities"]["solids_fraction"]
-    out["seeds"] = [s for s in a.seeds if s in b.seeds]
+    out["seeds"] = list(use)
     out["realizations"] = len(out["seeds"])
     full = np.flatnonzero(nu["n"] < out["realizations"]) if nu else np.zeros(1, dtype=int)
     out["common_taps"] = 0 if nu is None or out["realizations"] == 0 else int(full[0] if full.size else nu["n"].size)
@@ -438,7 +447,10 @@ def section_lines(ens, pairs: dict, *, source: str, figdir: str | None = None, f
             continue
         nu, msd = cmp["quantities"]["solids_fraction"], cmp["quantities"]["msd_y"]
         lines += [f"### {name}" + ("" if walls == "periodic" else f", {walls} walls") + " against the reference", "",
-                  f"Seeds {_seed_list(cmp['seeds'])}; n: realizations of both that reached the tap.", "",
+                  f"Seeds {_seed_list(cmp['seeds'])}; n: realizations of both that reached the tap."
+                  + ((" Seed " if len(cmp["left_out"]) == 1 else " Seeds ") + _seed_list(cmp["left_out"])
+                     + (" is" if len(cmp["left_out"]) == 1 else " are")
+                     + f" left out until both cases reach {t_req} taps there." if cmp["left_out"] else ""), "",
                   f"| tap | n | ν knob | ν reference | Δν ± 95 % CI | CI ≤ {NU_RESOLUTION} | 0 in CI | "
                   "MSD_y × 10⁷/d knob | reference | ΔMSD_y ± 95 % CI | 0 in CI |",
                   "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]

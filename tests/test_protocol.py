@@ -125,7 +125,7 @@ def test_the_rest_region_is_part_of_a_mid_tap_checkpoint(poured):
 
 def test_fixed_relaxation_lasts_tpour(poured):
     sim = restored(poured)
-    rec = sim.tap()
+    rec = sim.tap(relax=tapdem.THESIS_RELAX)
     dt = sim.dt
     assert rec.relax_time == pytest.approx(SCENE.relaxation_time, abs=dt) and rec.at_rest == 0
     assert rec.steps == rec.relax_steps + int(np.ceil(1 / (2 * SCENE.tap_frequency) / dt))
@@ -134,7 +134,7 @@ def test_fixed_relaxation_lasts_tpour(poured):
 
 def test_relaxation_until_rest_stops_early_and_the_bed_is_really_at_rest(poured):
     sim = restored(poured)
-    policy = RelaxPolicy(mode="rest")
+    policy = RelaxPolicy(mode="rest", rest_region=1.0)
     rec = sim.tap(relax=policy, relax_time=1.0)
     assert rec.at_rest == 1 and rec.relax_time < 1.0
     assert 0 < rec.rest_ke < policy.rest_ke            # never exactly zero (docs/model.md §2)

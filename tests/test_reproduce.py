@@ -78,7 +78,7 @@ def test_bed_thesis_is_the_full_scale_chapter_at_this_machines_realizations_and_
     assert sc == CHAPTERS["chapter4"].thesis == Scale(4, 60) and len(specs) == 1
     assert [c.name for c in specs[0].cases] == ["periodic_vertical_G3", "solid_vertical_G3",
                                                 "solid-moving_vertical_G3"]
-    assert all(c.options == tapdem.RunOptions() for c in specs[0].cases)
+    assert all(c.options == tapdem.RunOptions(relax=tapdem.THESIS_RELAX) for c in specs[0].cases)
     specs, sc, _ = bed_specs("chapter5", "thesis", inputs=INPUTS)
     assert [c.name for c in specs[0].cases] == ["solid_vertical_G3", "solid_horizontal_G3", "solid_alternating_G3"]
     assert specs[0].seeds == (1, 2, 3, 4) and {c.taps for c in specs[0].cases} == {60}
@@ -365,12 +365,12 @@ def test_every_chapter_runs_the_thesis_protocol_whatever_the_defaults(monkeypatc
 
     before = {(k, bed): [(c.name, c.identity()) for s in rp.bed_specs(k, bed, inputs=INPUTS)[0] for c in s.cases]
               for k in CHAPTERS for bed in ("small", "thesis")}
-    assert all(c.options.relax == RelaxPolicy(mode="fixed") for k in CHAPTERS
+    assert all(c.options.relax == RelaxPolicy(mode="fixed", rest_region=1.0) for k in CHAPTERS
                for s in rp.bed_specs(k, "thesis", inputs=INPUTS)[0] for c in s.cases)
 
     class Defaults(RunOptions):  # RunOptions() with another default relaxation
         def __init__(self, **kw):
-            kw.setdefault("relax", RelaxPolicy(mode="rest", rest_region=0.8))
+            kw.setdefault("relax", RelaxPolicy(mode="rest", rest_region=0.5))
             super().__init__(**kw)
 
     monkeypatch.setattr(rp, "RunOptions", Defaults)

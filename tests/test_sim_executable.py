@@ -152,9 +152,9 @@ def taps_table(path: Path) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def demo_run(sim, tmp_path_factory):
-    """tapdem-sim on the demo scene, 3 short taps: (stdout, output prefix)."""
+    """tapdem-sim on the demo scene, 3 short taps of the thesis protocol (fixed tpour): (stdout, output prefix)."""
     out = tmp_path_factory.mktemp("demo") / "demo"
-    proc = run(sim, DEMO, "nrcg=3", f"tpour={TPOUR}", "-o", out, timeout=300)
+    proc = run(sim, DEMO, "nrcg=3", f"tpour={TPOUR}", "--relax", "fixed", "-o", out, timeout=300)
     assert proc.returncode == 0, proc.stderr
     return proc.stdout, out
 
@@ -169,6 +169,7 @@ def test_demo_runs_the_protocol_and_reports_each_tap(demo_run):
     assert literal["imsd"] == "1"
     tbump, tpour, t2move = float(literal["tbump"]), TPOUR, float(literal["t2move"])
     assert re.search(rf"^\s+particles {int(literal['np'])}, walls periodic, taps vertical, gamma  3\.000, dt ", out, re.M)
+    assert "relaxation fixed tpour" in out
     dt = float(re.search(r"dt\s+(\S+) s", out).group(1))
     assert dt == pytest.approx(tapdem.Scene.from_namelist(DEMO).dt, rel=1e-5)
     taps = re.findall(r"^\s+tap (\d+)\s+t\s+(\S+) s", out, re.M)
@@ -213,10 +214,10 @@ def test_zmsd_has_the_thesis_columns(demo_run):
 def test_restart_continues_bit_for_bit(sim, demo_run, tmp_path):
     _, prefix = demo_run
     part = tmp_path / "part"
-    proc = run(sim, DEMO, "nrcg=1", f"tpour={TPOUR}", "-o", part, timeout=300)
+    proc = run(sim, DEMO, "nrcg=1", f"tpour={TPOUR}", "--relax", "fixed", "-o", part, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    proc = run(sim, DEMO, "nrcg=3", f"tpour={TPOUR}", "-o", part, "--restart", part.with_suffix(".restart"),
-               timeout=300)
+    proc = run(sim, DEMO, "nrcg=3", f"tpour={TPOUR}", "--relax", "fixed", "-o", part, "--restart",
+               part.with_suffix(".restart"), timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert "restarted" in proc.stdout
     whole = prefix.with_suffix(".taps").read_text().splitlines()

@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from tapdem import Scene, cli
+from tapdem import THESIS_RELAX, Scene, cli
 from tapdem import study_thesis as st
 from tapdem.ensemble import compact_ensemble, ensemble_spec, open_ensemble, run_ensemble, seed_from_kept
 from tapdem.experiment import RunOptions
@@ -27,7 +27,7 @@ REPO = Path(__file__).resolve().parents[1]
 TINY = Scene.from_namelist(str(REPO / "inputs" / "ch4_periodic.in")).replace(
     n_particles=32, box=(0.08, 0.2, 0.08), settle_time=0.25, relaxation_time=0.06)
 NU, REF = "solids_fraction", "periodic_vertical_G3"
-RUN = ("p20", "bulk_rest")  #: the knobs run here (one of each kind); the registry is checked without runs
+RUN = ("p20", "rest")  #: the knobs run here (one of each kind, neither default); the registry is checked without runs
 T_975_1 = math.tan(math.pi * 0.475)  # Student's t quantile 0.975 at 1 degree of freedom (the Cauchy quantile)
 
 
@@ -55,7 +55,7 @@ def study(tmp_path_factory):
         cluster, client = _client()
         with cluster, client:
             spec4 = ensemble_spec(TINY, realizations=1, taps=1, gammas=(3.0,), walls=("periodic",),
-                                  directions=("vertical",), options=RunOptions())
+                                  directions=("vertical",), options=RunOptions(relax=THESIS_RELAX))
             assert run_ensemble(spec4, "work4", client=client, command="tapdem reproduce chapter4 --bed thesis").ok
             compact_ensemble("work4", "kept4")
             args = ["study", "accuracy", "--thesis-bed", "--input", "tiny.in", "--realizations", "2", "--taps", "2",
@@ -79,14 +79,14 @@ def test_each_knob_is_the_reference_with_one_thing_changed():
     ref = specs[0]
     assert [c.name for c in ref.cases] == [REF] and ref.seeds == (1, 2, 3)
     scene = Scene.from_namelist_text(ref.cases[0].namelist)
-    assert scene == TINY.replace(steps_per_collision=40) and ref.cases[0].options == RunOptions()
+    assert scene == TINY.replace(steps_per_collision=40) and ref.cases[0].options == RunOptions(relax=THESIS_RELAX)
     assert ref.cases[0].gamma == 3.0 and ref.cases[0].direction == "vertical" and ref.cases[0].taps == 4
     by = {s.cases[0].name: s.cases[0] for s in specs[1:]}
     assert set(by) == {f"{k}_{REF}" for k in st.KNOBS} and all(s.seeds == ref.seeds for s in specs)
     assert pairs == {k: {"periodic": (f"{k}_{REF}", REF)} for k in st.KNOBS}  # no solid case: no knob is default
     for k, p in (("p20", 20), ("p30", 30)):
         assert Scene.from_namelist_text(by[f"{k}_{REF}"].namelist) == scene.replace(steps_per_collision=p)
-        assert by[f"{k}_{REF}"].options == RunOptions()
+        assert by[f"{k}_{REF}"].options == RunOptions(relax=THESIS_RELAX)
     for k, region in (("rest", 1.0), ("bulk_rest", 0.8)):
         assert by[f"{k}_{REF}"].namelist == ref.cases[0].namelist
         assert by[f"{k}_{REF}"].options.relax == st.RelaxPolicy(mode="rest", rest_region=region)
@@ -105,7 +105,7 @@ def test_the_knobs_ran_with_the_reference_seeds(study):
     for c in ens:
         assert c.seeds == (1, 2) and list(c.n_taps) == [3, 3]
     # same seed: a relaxation knob starts from the reference's very pour; a p knob pours at its own p
-    np.testing.assert_array_equal(ens[f"bulk_rest_{REF}"].pour[NU], ens[REF].pour[NU])
+    np.testing.assert_array_equal(ens[f"rest_{REF}"].pour[NU], ens[REF].pour[NU])
     np.testing.assert_allclose(ens[f"p20_{REF}"].pour["steps"] / ens[REF].pour["steps"], 0.5, atol=1e-4)
     # p = 20 takes half the steps of p = 40 per fixed cycle
     steps = ens[f"p20_{REF}"].mean["steps"] / ens[REF].mean["steps"]
@@ -148,7 +148,7 @@ def test_a_later_run_extends_the_realizations(study):
 def test_the_paired_difference_and_its_ci_are_computed_seed_by_seed(study):
     root = study.root / "kept" / "runs"
     ens = open_ensemble(study.root / "kept")
-    for knob in ("p20", "bulk_rest"):
+    for knob in RUN:
         for q, scale, digits in ((NU, 1.0, 4), ("msd_y", 1e7 / (2 * TINY.radius), 2)):
             d = np.array([_series(root / f"{knob}_{REF}" / f"seed{s}.h5", q) - _series(root / REF / f"seed{s}.h5", q)
                           for s in (1, 2)])
@@ -271,7 +271,7 @@ def test_a_knob_is_priced_with_solid_walls_on_request_and_its_row_stays(study, t
     assert pairs["p20"] == {"periodic": (f"p20_{REF}", REF)}
     solid = specs[1].case("rest_solid_vertical_G3")
     assert Scene.from_namelist_text(solid.namelist) == TINY.replace(steps_per_collision=40, lateral_walls="solid")
-    assert solid.options.relax == st.RelaxPolicy(mode="rest")
+    assert solid.options.relax == st.RelaxPolicy(mode="rest", rest_region=1.0)
     clone = tmp_path / "clone"
     for d in ("kept", "runs", "kept4"):
         shutil.copytree(study.root / d, clone / d)
@@ -281,18 +281,18 @@ def test_a_knob_is_priced_with_solid_walls_on_request_and_its_row_stays(study, t
     try:
         common = ["study", "accuracy", "--thesis-bed", "--input", "tiny.in", "--realizations", "2", "--taps", "1",
                   "--runs", "runs", "--kept", "kept", "--chapter4", "kept4", "--out", "docs/accuracy.md",
-                  "--knobs", "bulk_rest"]
-        assert cli.main(common + ["--solid", "bulk_rest", "--keep", "--workers", "1"]) == 0
+                  "--knobs", "rest"]
+        assert cli.main(common + ["--solid", "rest", "--keep", "--workers", "1"]) == 0
         with_solid = (clone / "docs" / "accuracy.md").read_text(encoding="utf-8")
         assert cli.main(common + ["--no-run"]) == 0
         later = (clone / "docs" / "accuracy.md").read_text(encoding="utf-8")
     finally:
         os.chdir(here)
     for seed in (1, 2):
-        for case in ("solid_vertical_G3", "bulk_rest_solid_vertical_G3"):
+        for case in ("solid_vertical_G3", "rest_solid_vertical_G3"):
             with open_run(clone / "kept" / "runs" / case / f"seed{seed}.h5") as r:
                 assert r.seed == seed and r.n_taps == 1 and r.scene.lateral_walls == "solid"
-    rows = [line for line in later.splitlines() if line.startswith("| bulk_rest |")]
+    rows = [line for line in later.splitlines() if line.startswith("| rest |")]
     assert [r.split(" | ")[2] for r in rows] == ["periodic", "solid"] and "| 2 × 1 |" in rows[1]
     assert later == with_solid
 
@@ -340,3 +340,38 @@ def test_no_run_before_any_run_writes_the_section_without_numbers(tmp_path, monk
     assert st.HEADING in text and "no study ensemble has run yet" in text and not (tmp_path / "figures").exists()
     for k in st.KNOBS:
         assert f"| {k} | {st.KNOBS[k].description} | periodic | no runs |" in text
+
+
+def test_the_defaults_are_the_thesis_protocol_changed_only_by_knobs_that_pass():
+    """The rule of the defaults (docs/accuracy.md): a knob is on by default only when its price,
+    measured on the thesis bed against the thesis protocol with periodic and with solid walls, lies
+    within the ensemble CI: judged here from the kept study (reproduce/accuracy) with the study's
+    own verdict. Everything a knob changes is, by default (RelaxPolicy(), Scene() and the thesis
+    scenes of inputs/), the reference's value unless a knob on by default sets it."""
+    from tapdem import RelaxPolicy
+
+    defaults = [k for k in st.KNOBS.values() if k.default]
+    if defaults:
+        ens = open_ensemble(REPO / st.KEPT_DIR)
+        _, pairs = st.study_specs(Scene.from_namelist(str(REPO / st.INPUT)), [k.name for k in defaults])
+        for k in defaults:
+            assert set(pairs[k.name]) == {"periodic", "solid"}
+            for walls, (kc, rc) in pairs[k.name].items():
+                assert kc in ens.cases and len(ens[kc].seeds) and len(ens[rc].seeds), \
+                    f"{k.name} is on by default, but its case {kc} or {rc} ({walls} walls) has no kept run"
+                v, why = st.verdict(st.compare(ens, kc, rc))
+                assert v == st.PASSES, f"{k.name} with {walls} walls is on by default but {v}: {why}"
+    relax = [k.relax for k in defaults if k.relax is not None]
+    assert len(relax) <= 1 and RelaxPolicy() == (relax[0] if relax else st.REFERENCE.relax)
+    assert RunOptions().relax == RelaxPolicy() and st.REFERENCE.relax == THESIS_RELAX and THESIS_RELAX.mode == "fixed"
+    ref = dict(st.REFERENCE.scene)
+    thesis = Scene.from_namelist(str(REPO / st.INPUT))
+    for name in {n for k in st.KNOBS.values() for n, _ in k.scene}:
+        on = [v for k in defaults for n, v in k.scene if n == name]
+        expected = on[0] if on else ref.get(name, getattr(thesis, name))
+        files = sorted((REPO / "inputs").glob("ch[345]_*.in"))
+        assert len(files) == 9
+        for where, value in [("Scene()", getattr(Scene(), name))] + [
+                (f.name, getattr(Scene.from_namelist(str(f)), name)) for f in files]:
+            assert value == expected, f"{where}: {name} = {value!r}, but the thesis protocol and the knobs on by " \
+                                      f"default give {expected!r}"

@@ -15,7 +15,7 @@ import sys
 
 import numpy as np
 
-from tapdem import Simulation
+from tapdem import THESIS_RELAX, Simulation
 from tapdem.runfile import open_run
 
 path, taps, dts = sys.argv[1], int(sys.argv[2]), [float(s) for s in sys.argv[3].split(",")]
@@ -30,7 +30,7 @@ for dt in dts:
     sc = scene.replace(time_step=dt) if dt else scene
     sim = Simulation(sc, *state)
     sim.step(int(round(0.05 / sc.dt)))
-    recs = [sim.tap() for _ in range(taps)]
+    recs = [sim.tap(relax=THESIS_RELAX) for _ in range(taps)]
     row = {"dt": sc.dt, "after_tap": tap, "steps": [x.steps for x in recs],
            "nu": [x.solids_fraction for x in recs],
            **{f"msd_{k}": [getattr(x, f"msd_{k}") * 1e7 / d for x in recs] for k in ("x", "y", "z")}}

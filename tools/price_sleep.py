@@ -6,7 +6,7 @@ spheres"): one tap cycle (fixed tpour, Gamma = 3) from
 one restored state, with sleep off and on at several thresholds; CPU time, nu after the tap, the
 mean fraction asleep, and the thesis MSD_y of the tap."""
 import json, sys, time
-from tapdem import Simulation
+from tapdem import THESIS_RELAX, Simulation
 from tapdem.runfile import open_run
 
 path, speeds = sys.argv[1], [float(s) for s in sys.argv[2].split(",")]
@@ -22,7 +22,7 @@ for c in speeds:
     sc = scene.replace(**over) if c else scene
     sim = Simulation.restore(sc, arrays, meta["simulation"])
     t0 = time.process_time()
-    rec = sim.tap()
+    rec = sim.tap(relax=THESIS_RELAX)
     cpu = time.process_time() - t0
     row = {"sleep_speed": c, "sleep_time": sc.sleep_time if hasattr(sc, "sleep_time") else None,
            "cpu_seconds": cpu, "nu": rec.solids_fraction, "msd_y": rec.msd_y,

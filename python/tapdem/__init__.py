@@ -37,7 +37,7 @@ from .errors import (
     TapdemMemoryError,
 )
 from .scene import Scene
-from .simulation import PourRecord, RelaxPolicy, Simulation, TapRecord
+from .simulation import THESIS_RELAX, PourRecord, RelaxPolicy, Simulation, TapRecord
 from .runfile import open_run
 from .experiment import Run, RunInterrupted, RunOptions, gamma_ramp
 from .ensemble import open_ensemble
@@ -48,6 +48,7 @@ __all__ = [
     "Scene",
     "Simulation",
     "RelaxPolicy",
+    "THESIS_RELAX",
     "TapRecord",
     "PourRecord",
     "Run",

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .scene import Scene
-from .simulation import RelaxPolicy, Simulation, check_threads
+from .simulation import THESIS_RELAX, RelaxPolicy, Simulation, check_threads
 
 __all__ = ["run_bench", "settled_bed", "machine_info", "rest_fractions", "rest_fractions_table", "default_protocol",
            "DEFAULT_INPUT"]
@@ -232,7 +232,7 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
         sim.step(int(0.3 / sim.dt))
         arrays, meta = sim.checkpoint()
         state = (sim.positions, sim.velocities, sim.angular_velocities)
-        for key, what, policy in (("rest", "the next tap relaxed until rest", RelaxPolicy(mode="rest")),
+        for key, what, policy in (("rest", "the next tap relaxed until rest", RelaxPolicy(mode="rest", rest_region=1.0)),
                                   ("bulk_rest", "the same tap relaxed until the bulk is at rest (rest_region = 0.8)",
                                    RelaxPolicy(mode="rest", rest_region=0.8))):
             sim = Simulation.restore(scene, arrays, meta, threads=t1)
@@ -311,7 +311,7 @@ def rest_fractions(scene: Scene | None = None, arrays: dict | None = None, meta:
             slow[k].append(sl[k])
 
     record(0)
-    sim.begin_tap(relax=RelaxPolicy())
+    sim.begin_tap(relax=THESIS_RELAX)
     done = False
     while not done:
         before = sim.step_count

@@ -143,7 +143,9 @@ class RunOptions:
     @classmethod
     def from_json(cls, d: dict) -> "RunOptions":
         d = dict(d)
-        d["relax"] = RelaxPolicy(**d["relax"])
+        # a file written before a field existed meant that field's default of its day (the fixed
+        # tpour, every sphere), whatever RelaxPolicy's defaults are now
+        d["relax"] = RelaxPolicy(**{"mode": "fixed", "rest_region": 1.0, **d["relax"]})
         return cls(**d)
 
 

@@ -37,7 +37,7 @@ import numpy as np
 from .errors import InputError
 from .experiment import RunOptions
 from .scene import Scene
-from .simulation import RelaxPolicy
+from .simulation import THESIS_RELAX
 
 __all__ = ["CHAPTERS", "THESIS", "BEDS", "chapter_specs", "bed_specs", "write_page", "verdict_value",
            "verdict_sign", "verdict_interval", "main"]
@@ -114,7 +114,7 @@ RCP = 0.636
 #: the thesis's protocol, which every chapter runs: the fixed relaxation tpour after each tap, set
 #: here and not taken from RelaxPolicy's default, so that a speed knob made default (docs/accuracy.md)
 #: changes neither what a page reproduces nor the identity of the kept runs
-THESIS_OPTIONS = RunOptions(relax=RelaxPolicy(mode="fixed"))
+THESIS_OPTIONS = RunOptions(relax=THESIS_RELAX)
 
 
 def _override(s: Scale, realizations, taps, then_taps) -> Scale:

@@ -21,8 +21,8 @@ from . import _parameters as _table
 from .errors import InputError, StateError
 from .scene import Scene
 
-__all__ = ["Simulation", "TAP_DIRECTION_CODES", "RelaxPolicy", "TapRecord", "PourRecord", "MAX_THREADS",
-           "check_threads", "check_sort"]
+__all__ = ["Simulation", "TAP_DIRECTION_CODES", "RelaxPolicy", "THESIS_RELAX", "POUR_RELAX", "TapRecord",
+           "PourRecord", "MAX_THREADS", "check_threads", "check_sort"]
 
 #: tap direction name -> core code, from the table of parameters (the choices of tapdir, whose
 #: Fortran constants TAP_VERTICAL and TAP_HORIZONTAL are generated from the same rows)
@@ -62,7 +62,8 @@ class RelaxPolicy:
     lowest ``rest_region`` of the fill height above the floor (the energy scale too): 1, the
     default, takes every sphere; 0.8 takes the region where the bulk solids fraction is measured
     (D9) and leaves out the spheres that roll on the free surface after the packing has stopped
-    changing. Rotation is left out on purpose: a sphere spinning about its contact normal feels no
+    changing. The thesis protocol, a fixed ``tpour``, is :data:`THESIS_RELAX`: code that means it
+    names it, so that a speed knob made default here changes nothing it measures. Rotation is left out on purpose: a sphere spinning about its contact normal feels no
     torque in the thesis model and never stops. Every check also stops
     the run with :class:`tapdem.NumericalError` if a position or velocity is not finite, a centre
     is below the floor, outside a solid wall or above ``ycell``, or an overlap exceeds
@@ -93,6 +94,13 @@ class RelaxPolicy:
                 and 0 < self.rest_region <= 1):
             raise InputError(f"rest_region: must be in (0, 1] (fraction of the fill height; 1 = every sphere), "
                              f"got {self.rest_region!r}")
+
+
+#: the thesis protocol: a fixed relaxation of tpour after every tap (rest_region then decides only
+#: the at-rest flag of the records: 1, every sphere)
+THESIS_RELAX = RelaxPolicy(mode="fixed", rest_region=1.0)
+#: the pour's settling, until every sphere is at rest
+POUR_RELAX = RelaxPolicy(mode="rest", rest_region=1.0)
 
 
 @dataclass(frozen=True)
@@ -334,7 +342,7 @@ class Simulation:
         seed = self._scene.seed if seed is None else seed
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not -2**31 < seed < 2**31:
             raise InputError(f"seed: must be a 32-bit integer, got {seed!r}")
-        relax = RelaxPolicy(mode="rest") if relax is None else relax
+        relax = POUR_RELAX if relax is None else relax
         t_max = self._scene.settle_time if max_time is None else float(max_time)
         if not (math.isfinite(t_max) and t_max >= 0):
             raise InputError(f"max_time: settling time bound must be >= 0 s, got {max_time!r}")
@@ -352,7 +360,7 @@ class Simulation:
              max_time: float | None = None) -> PourRecord:
         """Seeded random pour: the spheres start at random non-overlapping places in a column of
         solids fraction 0.30 over the whole cross-section, with small random velocities, and
-        settle under gravity until at rest (``relax``, default ``RelaxPolicy(mode="rest")``), at
+        settle under gravity until at rest (``relax``, default :data:`POUR_RELAX`: every sphere), at
         most ``max_time`` (default ``scene.settle_time``, the namelist's ``t2move``). The same
         seed gives the same bed bit for bit. ``seed`` defaults to ``scene.seed``.
         """
@@ -366,7 +374,8 @@ class Simulation:
         """Begin the next tap: a half-sine of the floor (vertical) or of the floor and walls in x
         (horizontal) of intensity ``gamma`` (default ``scene.gamma``), then a relaxation of
         ``relax_time`` (default ``scene.relaxation_time``, the thesis's ``tpour``) ended by
-        ``relax`` (default fixed length). ``direction`` defaults to ``scene.tap_direction``;
+        ``relax`` (default ``RelaxPolicy()``, today the thesis's fixed length, :data:`THESIS_RELAX`).
+        ``direction`` defaults to ``scene.tap_direction``;
         "alternating" taps vertically on odd and horizontally on even tap numbers.
         """
         self._live()

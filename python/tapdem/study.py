@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .scene import Scene
-from .simulation import RelaxPolicy, Simulation
+from .simulation import THESIS_RELAX, RelaxPolicy, Simulation
 
 __all__ = ["impact", "energy_drift", "tapped_bed", "search_study", "p_ensemble_study", "relax_ensemble_study",
            "rest_stop_study", "write_accuracy_page", "P_VALUES"]
@@ -128,7 +128,7 @@ def tapped_bed(p: int, seed: int = 3, taps: int = 2) -> dict | None:
         return None
     sim = Simulation(scene)
     sim.pour(seed=seed)
-    recs = [sim.tap() for _ in range(taps)]
+    recs = [sim.tap(relax=THESIS_RELAX) for _ in range(taps)]
     sim.close()
     return {"p": p, "max_overlap": max(r.max_overlap for r in recs), "nu": recs[-1].solids_fraction,
             "seconds_per_tap": float(np.median([r.wall_seconds for r in recs])),
@@ -142,7 +142,7 @@ def search_study(search: float, seed: int = 3, audit_every: int = 200) -> dict:
     scene = _small_bed(search_distance=search)
     sim = Simulation(scene)
     sim.pour(seed=seed)
-    sim.begin_tap(relax=RelaxPolicy())
+    sim.begin_tap(relax=THESIS_RELAX)
     missed, audits, pairs, seconds = 0, 0, [], 0.0
     done = False
     while not done:
@@ -160,8 +160,12 @@ def search_study(search: float, seed: int = 3, audit_every: int = 200) -> dict:
 
 
 def _ensemble(scene: Scene, out: str, realizations: int, taps: int, options=None):
+    """One case of ``realizations`` x ``taps``; ``options`` by default the thesis protocol (fixed tpour),
+    against which every knob of this study is measured."""
     from .ensemble import ensemble_spec, open_ensemble, run_ensemble
+    from .experiment import RunOptions
 
+    options = RunOptions(relax=THESIS_RELAX) if options is None else options
     spec = ensemble_spec(scene, realizations=realizations, taps=taps, options=options)
     report = run_ensemble(spec, out, progress_every=1e9)
     if not report.ok:
@@ -200,7 +204,7 @@ def relax_ensemble_study(root, realizations: int = 8, taps: int = 15, scene: Sce
     from .experiment import RunOptions
 
     scene = _small_bed(relaxation_time=0.52, seed=1, msd=True) if scene is None else scene
-    policy = RelaxPolicy(mode="rest") if policy is None else policy
+    policy = RelaxPolicy(mode="rest", rest_region=1.0) if policy is None else policy
     fixed = _ensemble(scene, f"{root}/fixed-{name}", realizations, taps)
     rest = _ensemble(scene, f"{root}/{name}", realizations, taps, options=RunOptions(relax=policy))
     out = {"realizations": realizations, "taps": taps}
@@ -245,7 +249,7 @@ def rest_stop_study(taps: int = 6, region: float = 0.8, small: bool = False, log
     for k in range(taps):
         arrays, meta = sim.checkpoint()
         t0 = time.process_time()
-        rec_all = sim.tap(relax=RelaxPolicy(mode="rest"))
+        rec_all = sim.tap(relax=RelaxPolicy(mode="rest", rest_region=1.0))
         cpu_all = time.process_time() - t0
         sim.close()
         sim = Simulation.restore(scene, arrays, meta)

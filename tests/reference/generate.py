@@ -20,6 +20,7 @@ import numpy as np
 import tapdem
 from tapdem import _buildinfo
 from tapdem.experiment import Run, RunOptions
+from tapdem.simulation import THESIS_RELAX
 from tapdem.runfile import open_run
 
 HERE = Path(__file__).resolve().parent
@@ -52,7 +53,9 @@ def run_case(name: str, workdir: Path) -> dict:
     """Run one case and return its record (what the JSON file holds)."""
     scene = scene_of(name)
     path = workdir / f"{name}.h5"
-    with Run.create(scene, path, options=RunOptions(snapshot_every=0, voronoi=False), overwrite=True) as run:
+    # the thesis protocol (fixed tpour), whatever RelaxPolicy's default is
+    options = RunOptions(relax=THESIS_RELAX, snapshot_every=0, voronoi=False)
+    with Run.create(scene, path, options=options, overwrite=True) as run:
         run.run(CASES[name]["taps"])
     with open_run(path) as r:
         series = {k: np.asarray(v).tolist() for k, v in r.series.items() if k != "wall_seconds"}

@@ -62,9 +62,10 @@ class RelaxPolicy:
     lowest ``rest_region`` of the fill height above the floor (the energy scale too): 1, the
     default, takes every sphere; 0.8 takes the region where the bulk solids fraction is measured
     (D9) and leaves out the spheres that roll on the free surface after the packing has stopped
-    changing. The thesis protocol, a fixed ``tpour``, is :data:`THESIS_RELAX`: code that means it
-    names it, so that a speed knob made default here changes nothing it measures. Rotation is left out on purpose: a sphere spinning about its contact normal feels no
-    torque in the thesis model and never stops. Every check also stops
+    changing. Rotation is left out on purpose: a sphere spinning about its contact normal feels no
+    torque in the thesis model and never stops. The thesis protocol, a fixed ``tpour``, is
+    :data:`THESIS_RELAX`: code that means it names it, so that a speed knob made default here
+    changes nothing it measures. Every check also stops
     the run with :class:`tapdem.NumericalError` if a position or velocity is not finite, a centre
     is below the floor, outside a solid wall or above ``ycell``, or an overlap exceeds
     ``overlap_limit`` times the smaller radius.

@@ -592,9 +592,10 @@ contains
       write(text, '(3(a,i0))') 'vertical=', TAP_VERTICAL, ' horizontal=', TAP_HORIZONTAL, ' alternating=', &
            TAP_ALTERNATING
     case ('relax')
-      write(text, '(a,es24.17,a,es24.17,a,es24.17,a,i0,a,es24.17)') 'rest_ke=', REST_KE_DEFAULT, &
+      write(text, '(a,es24.17,a,es24.17,a,es24.17,a,i0,a,es24.17,a,a,a,es24.17)') 'rest_ke=', REST_KE_DEFAULT, &
            ' rest_speed=', REST_SPEED_DEFAULT, ' check_interval=', CHECK_INTERVAL_DEFAULT, &
-           ' rest_checks=', REST_CHECKS_DEFAULT, ' overlap_limit=', OVERLAP_LIMIT_DEFAULT
+           ' rest_checks=', REST_CHECKS_DEFAULT, ' overlap_limit=', OVERLAP_LIMIT_DEFAULT, &
+           ' mode=', trim(merge('rest ', 'fixed', RELAX_MODE_DEFAULT == 1)), ' rest_region=', REST_REGION_DEFAULT
     case default
       text = ''
     end select

@@ -31,6 +31,7 @@ module tapdem_cycle
   private
   public :: cycle_begin, cycle_advance, cycle_check, PHASE_IDLE, PHASE_MOVING, PHASE_RELAXING, PHASE_DONE
   public :: REST_KE_DEFAULT, REST_SPEED_DEFAULT, CHECK_INTERVAL_DEFAULT, REST_CHECKS_DEFAULT, OVERLAP_LIMIT_DEFAULT
+  public :: RELAX_MODE_DEFAULT, REST_REGION_DEFAULT
 
   integer(ip), parameter :: PHASE_IDLE = 0, PHASE_MOVING = 1, PHASE_RELAXING = 2, PHASE_DONE = 3
   !> The rest criterion and fault limit by default (docs/protocol.md): tapdem-sim uses them, and
@@ -38,6 +39,12 @@ module tapdem_cycle
   real(dp), parameter :: REST_KE_DEFAULT = 1.0e-6_dp, REST_SPEED_DEFAULT = 0.05_dp, CHECK_INTERVAL_DEFAULT = 0.01_dp, &
                          OVERLAP_LIMIT_DEFAULT = 0.2_dp
   integer(ip), parameter :: REST_CHECKS_DEFAULT = 3
+  !> How a tap's relaxation ends by default, in tapdem-sim and in RelaxPolicy(): mode 0, the
+  !> thesis's fixed tpour, or 1, until at rest (tpour the bound); and, in mode 1, the lowest
+  !> fraction of the fill height whose spheres must be at rest (1: every sphere). Only a speed
+  !> knob priced on the thesis bed may change them (docs/accuracy.md, "Validation on the thesis bed").
+  integer(ip), parameter :: RELAX_MODE_DEFAULT = 0
+  real(dp), parameter :: REST_REGION_DEFAULT = 1.0_dp
 
 contains
 

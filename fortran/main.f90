@@ -7,9 +7,11 @@
 !> file). Then, the whole protocol: a seeded random pour (seed) settled until at rest, at most t2move
 !> seconds -- or the state of a restart file written by an earlier run -- followed by taps up to
 !> number nrcg (each a half-sine of the floor and a relaxation of tpour, fixed or, with
-!> --relax rest, until at rest), stopping before a tap that would pass tmax. --rest-region F takes
-!> the rest measures over the spheres in the lowest fraction F of the fill height (default 1: all;
-!> 0.8: the bulk measuring region, docs/protocol.md). --threads N runs the core's step on N OpenMP
+!> --relax rest, until at rest; by default as tapdem.RelaxPolicy(), RELAX_MODE_DEFAULT of
+!> tapdem_cycle), stopping before a tap that would pass tmax. --rest-region F takes the rest
+!> measures over the spheres in the lowest fraction F of the fill height (default with --relax rest
+!> REST_REGION_DEFAULT, 1: all; 0.8: the bulk measuring region, docs/protocol.md; with --relax fixed
+!> it decides only the at-rest column, default 1). --threads N runs the core's step on N OpenMP
 !> threads (default 1; docs/performance.md, "Threads"). --sort sorts the spheres in space at every
 !> Verlet-table rebuild (off by default; a memory layout that changes the last bits only,
 !> docs/performance.md, "Spatial sorting"); a restart file keeps the order of the core's slots, so a
@@ -33,7 +35,7 @@ program tapdem_sim
   use tapdem_protocol, only: setup_simulation, pour_positions, release_simulation
   use tapdem_cycle, only: cycle_begin, cycle_advance, REST_KE => REST_KE_DEFAULT, REST_SPEED => REST_SPEED_DEFAULT, &
                           CHECK_EVERY => CHECK_INTERVAL_DEFAULT, OVERLAP_LIMIT => OVERLAP_LIMIT_DEFAULT, &
-                          REST_CHECKS => REST_CHECKS_DEFAULT
+                          REST_CHECKS => REST_CHECKS_DEFAULT, RELAX_MODE_DEFAULT, REST_REGION_DEFAULT
   use tapdem_checkpoint, only: write_checkpoint_file, read_checkpoint_file
   use tapdem_observables, only: kinetic_energy, contact_stats, bulk_solids_fraction
   use tapdem_pair_kernel, only: set_threads, MAX_THREADS
@@ -58,7 +60,9 @@ program tapdem_sim
 
   nargs = command_argument_count()
   if (nargs < 1) call usage()
-  path = ''; prefix = ''; restart = ''; overrides = ''; relax_mode = 0; nover = 0; rest_region = 1.0_dp
+  ! relax_mode, rest_region: tapdem.RelaxPolicy's defaults (tapdem_cycle); rest_region < 0 until given
+  path = ''; prefix = ''; restart = ''; overrides = ''; relax_mode = int(RELAX_MODE_DEFAULT); nover = 0
+  rest_region = -1.0_dp
   nthreads = 1
   k = 1
   do while (k <= nargs)
@@ -117,6 +121,8 @@ program tapdem_sim
     end select
     k = k + 1
   end do
+  ! not given: the default region until rest; every sphere with a fixed tpour (the at-rest column only)
+  if (rest_region < 0.0_dp) rest_region = merge(REST_REGION_DEFAULT, REST_REGION_ALL, relax_mode == 1)
   if (len(path) == 0) call usage()
   if (len(prefix) == 0) prefix = default_prefix(path)
   have_restart = len(restart) > 0

@@ -137,3 +137,6 @@ def test_directions_and_relax_defaults_are_the_cores():
     assert (policy.rest_ke, policy.rest_speed, policy.check_interval, policy.rest_checks, policy.overlap_limit) \
         == (1.0e-6, 0.05, 0.01, 3, 0.2)
     assert policy.rest_ke == float(relax["rest_ke"]) and policy.rest_checks == int(relax["rest_checks"])
+    # how a relaxation ends by default: one definition (tapdem_cycle), for RelaxPolicy() and tapdem-sim
+    assert (policy.mode, policy.rest_region) == (relax["mode"], float(relax["rest_region"]))
+    assert relax["mode"] in ("fixed", "rest") and 0 < float(relax["rest_region"]) <= 1

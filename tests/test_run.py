@@ -211,13 +211,23 @@ def test_progress_bar_shows_tap_nu_and_seconds_per_tap(scene_file, tmp_path):
     assert "poured: nu = 0." in res.stderr
 
 
-def test_relax_rest_is_recorded(scene_file, tmp_path):
-    path = tmp_path / "rest.h5"
-    res = cli("run", scene_file, "-o", path, "--taps", 2, "--relax", "rest", "--no-progress")
-    assert res.returncode == 0, res.stderr
-    with open_run(path) as r:
-        assert "'mode': 'rest'" in r.provenance["option_relax"]
-        assert np.all(r.series["relax_time"] <= SCENE.relaxation_time + 1e-9)
+def test_the_relaxation_is_recorded_and_left_out_it_is_relaxpolicys_default(scene_file, tmp_path):
+    default = tapdem.RelaxPolicy()
+    cases = (((), default.mode, default.rest_region if default.mode == "rest" else 1.0),
+             (("--relax", "fixed"), "fixed", 1.0),
+             (("--relax", "rest"), "rest", default.rest_region),
+             (("--relax", "rest", "--rest-region", "0.8"), "rest", 0.8))
+    for k, (args, mode, region) in enumerate(cases):
+        path = tmp_path / f"run{k}.h5"
+        res = cli("run", scene_file, "-o", path, "--taps", 2, *args, "--no-progress")
+        assert res.returncode == 0, res.stderr
+        with open_run(path) as r:
+            assert f"'mode': '{mode}'" in r.provenance["option_relax"], args
+            assert f"'rest_region': {region}" in r.provenance["option_relax"], args
+            if mode == "fixed":
+                assert r.series["relax_time"] == pytest.approx(SCENE.relaxation_time, abs=SCENE.dt)
+            else:
+                assert np.all(r.series["relax_time"] <= SCENE.relaxation_time + 1e-9)
 
 
 @pytest.mark.parametrize("args, message", [

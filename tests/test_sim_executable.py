@@ -143,6 +143,19 @@ def test_overrides_apply_after_the_file_and_its_finis(sim, tmp_path):
     assert len(re.findall(r"^\s+tap \d+ ", out, re.M)) == 1
 
 
+def test_the_relaxation_left_out_is_relaxpolicys_default(sim, tmp_path):
+    """tapdem-sim and tapdem.RelaxPolicy() share one default (tapdem_cycle's constants); with
+    --relax fixed the at-rest column is over every sphere, as the thesis protocol THESIS_RELAX."""
+    default = tapdem.RelaxPolicy()
+    expect = {"fixed": "relaxation fixed tpour", "rest": "relaxation until rest (tpour = bound)"}[default.mode]
+    if default.mode == "rest" and default.rest_region < 1:
+        expect = f"relaxation until rest of the lowest {default.rest_region:.3f} of the fill height (tpour = bound)"
+    for args, line in (((), expect), (("--relax", "fixed"), "relaxation fixed tpour")):
+        proc = run(sim, DEMO, "nrcg=0", "t2move=0.02", *args, "-o", tmp_path / "o")
+        assert proc.returncode == 0, proc.stderr
+        assert re.search(rf"^\s+{re.escape(line)}, output ", proc.stdout, re.M), (args, proc.stdout)
+
+
 TPOUR = 0.2  # shorter relaxations than the demo's 0.52 s keep the tests quick
 
 

@@ -58,11 +58,12 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--direction", choices=("vertical", "horizontal", "alternating"), help="tap direction")
     r.add_argument("--walls", choices=("periodic", "solid", "solid-moving"), help="lateral walls")
     r.add_argument("--seed", type=int, help="seed of the random pour (overrides the scene)")
-    r.add_argument("--relax", choices=("fixed", "rest"), default="fixed",
-                   help="relaxation after each tap: fixed tpour, or until at rest (tpour = bound)")
-    r.add_argument("--rest-region", type=float, default=1.0, metavar="F",
+    r.add_argument("--relax", choices=("fixed", "rest"),
+                   help="relaxation after each tap: fixed tpour (the thesis protocol), or until at rest "
+                        "(tpour = bound); default RelaxPolicy()'s (docs/protocol.md)")
+    r.add_argument("--rest-region", type=float, metavar="F",
                    help="with --relax rest: rest measured over the spheres in the lowest fraction F of the "
-                        "fill height (default 1: all; 0.8: the bulk measuring region)")
+                        "fill height (default RelaxPolicy()'s; 1: all; 0.8: the bulk measuring region)")
     r.add_argument("--snapshot-every", type=int, default=10, metavar="K", help="snapshot every K taps (0: none)")
     r.add_argument("--checkpoint-every", type=int, default=1, metavar="K", help="checkpoint every K taps")
     r.add_argument("--no-voronoi", action="store_true", help="no local (Voronoi) solids fraction on snapshots")
@@ -98,9 +99,11 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--taps-per-step", type=int, metavar="K", help="taps at each Gamma of the ramp")
     e.add_argument("--ramp-up-only", action="store_true", help="ramp from START to STOP only")
     e.add_argument("--seed", type=int, help="pour seed of the first realization (default: the scene's)")
-    e.add_argument("--relax", choices=("fixed", "rest"), default="fixed", help="relaxation after each tap")
-    e.add_argument("--rest-region", type=float, default=1.0, metavar="F",
-                   help="with --relax rest: rest measured over the lowest fraction F of the fill height")
+    e.add_argument("--relax", choices=("fixed", "rest"),
+                   help="relaxation after each tap (default RelaxPolicy()'s; fixed: the thesis protocol)")
+    e.add_argument("--rest-region", type=float, metavar="F",
+                   help="with --relax rest: rest measured over the lowest fraction F of the fill height "
+                        "(default RelaxPolicy()'s)")
     e.add_argument("--snapshot-every", type=int, default=10, metavar="K", help="snapshot every K taps (0: none)")
     e.add_argument("--no-voronoi", action="store_true", help="no local (Voronoi) solids fraction on snapshots")
     e.add_argument("--msd", action="store_true", help="accumulate the thesis MSD (as imsd = 1 in the scene)")
@@ -234,6 +237,18 @@ def _parser() -> argparse.ArgumentParser:
                    help="with --scaling: each size also with the spheres sorted in space at the table "
                         "rebuilds, interleaved with the unsorted runs, and the ratio")
     return p
+
+
+def _relax(args):
+    """The RelaxPolicy of --relax and --rest-region. Either left out takes RelaxPolicy()'s default;
+    --relax fixed without --rest-region is the thesis protocol, THESIS_RELAX (its at-rest flag over
+    every sphere)."""
+    from .simulation import THESIS_RELAX, RelaxPolicy
+
+    mode = RelaxPolicy().mode if args.relax is None else args.relax
+    if args.rest_region is None:
+        return RelaxPolicy(mode="rest") if mode == "rest" else THESIS_RELAX
+    return RelaxPolicy(mode=mode, rest_region=args.rest_region)
 
 
 def main(argv=None) -> int:
@@ -394,7 +409,6 @@ def _run(args, parser) -> int:
 
     from .experiment import Run, RunOptions
     from .scene import Scene
-    from .simulation import RelaxPolicy
 
     if args.taps < 0:
         parser.error("--taps must be >= 0")
@@ -446,7 +460,7 @@ def _run(args, parser) -> int:
             changes["msd"] = True
         if changes:
             scene = scene.replace(**changes)
-        options = RunOptions(relax=RelaxPolicy(mode=args.relax, rest_region=args.rest_region),
+        options = RunOptions(relax=_relax(args),
                              snapshot_every=args.snapshot_every,
                              checkpoint_every=args.checkpoint_every, voronoi=not args.no_voronoi,
                              threads=1 if args.threads is None else args.threads, sort=args.sort)
@@ -498,7 +512,6 @@ def _ensemble(args, parser) -> int:
     from . import ensemble as E
     from .experiment import RunOptions
     from .scene import Scene
-    from .simulation import RelaxPolicy
 
     modes = [m for m in ("scene", "resume", "stats_only") if getattr(args, m)]
     if len(modes) != 1:
@@ -525,7 +538,7 @@ def _ensemble(args, parser) -> int:
         scene = Scene.from_namelist(args.scene)
         if args.msd:
             scene = scene.replace(msd=True)
-        options = RunOptions(relax=RelaxPolicy(mode=args.relax, rest_region=args.rest_region),
+        options = RunOptions(relax=_relax(args),
                              snapshot_every=args.snapshot_every, voronoi=not args.no_voronoi)
         spec = E.ensemble_spec(scene, realizations=args.realizations, taps=args.taps, gammas=args.gamma,
                                walls=args.walls, directions=args.direction, seed=args.seed,

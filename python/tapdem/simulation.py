@@ -46,7 +46,7 @@ def check_sort(sort) -> bool:
     return bool(sort)
 
 
-#: the rest criterion and fault limit by default, those of tapdem-sim (fortran/cycle.f90)
+#: the relaxation, rest criterion and fault limit by default, those of tapdem-sim (fortran/cycle.f90)
 _RELAX_DEFAULTS = _backend.codes("relax")
 
 
@@ -71,13 +71,13 @@ class RelaxPolicy:
     ``overlap_limit`` times the smaller radius.
     """
 
-    mode: str = "fixed"
+    mode: str = _RELAX_DEFAULTS["mode"]
     rest_ke: float = float(_RELAX_DEFAULTS["rest_ke"])
     rest_speed: float = float(_RELAX_DEFAULTS["rest_speed"])
     check_interval: float = float(_RELAX_DEFAULTS["check_interval"])
     rest_checks: int = int(_RELAX_DEFAULTS["rest_checks"])
     overlap_limit: float = float(_RELAX_DEFAULTS["overlap_limit"])
-    rest_region: float = 1.0
+    rest_region: float = float(_RELAX_DEFAULTS["rest_region"])
 
     def __post_init__(self):
         if self.mode not in ("fixed", "rest"):

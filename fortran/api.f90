@@ -8,7 +8,7 @@ module tapdem_api
   use tapdem_namelist_io
   use tapdem_scene_store, only: store_scene, fetch_scene, fetch_ignored, free_scene
   use tapdem_state, only: initialised, n, x, images, v, w, force, torque, radius, dt, time, nstep, box, &
-                          shortcuts, msd_on, fast_kernel, inner_list, floor_u, wall_u, motion, msd_sum, &
+                          shortcuts, msd_on, fast_kernel, fast_walls, inner_list, floor_u, wall_u, motion, msd_sum, &
                           msd_steps, n_rebuilds, boundary_work, cyc_phase, cyc_label, cyc_steps, &
                           cyc_relax_steps, cyc_relax_max, cyc_at_rest, cyc_max_overlap, cyc_last_ke, &
                           cyc_last_speed, slot_id, sort_on, n_sorts
@@ -28,7 +28,8 @@ module tapdem_api
   public :: api_scene_parse, api_scene_free, api_scene_ignored, api_error_message, api_get_real, api_get_int, &
             api_get_str, api_names, api_time_step, &
             api_stability, api_lattice, api_setup, api_step, api_get_state, api_get_forces, api_scalars, &
-            api_start_tap, api_msd, api_set_shortcuts, api_set_kernel, api_set_inner_list, api_inner_list_stats, &
+            api_start_tap, api_msd, api_set_shortcuts, api_set_kernel, api_set_wall_kernel, api_set_inner_list, &
+            api_inner_list_stats, &
             api_cbrt, api_cbrt_single, api_check_table, &
             api_tangential_path, api_contact_path, api_release, &
             api_clocks, api_pour, api_cycle_begin, api_cycle_advance, api_cycle_state, &
@@ -298,6 +299,13 @@ contains
     integer(ip), intent(in) :: flag
     fast_kernel = flag /= 0
   end subroutine api_set_kernel
+
+  !> Wall contacts: 1 wall by wall (tapdem_forces's wall_forces, default), 0 the reference loop of
+  !> one wall_contact per list entry. Bit for bit the same; tests compare the two.
+  subroutine api_set_wall_kernel(flag)
+    integer(ip), intent(in) :: flag
+    fast_walls = flag /= 0
+  end subroutine api_set_wall_kernel
 
   !> Fused kernel only: 1 gaps over the inner list (default), 0 over the whole Verlet table at
   !> every step. Bit for bit the same forces; tests compare the two.

@@ -10,7 +10,7 @@ module tapdem_forces
   use tapdem_state, only: scene_params, n, x, v, w, force, torque, radius, k1_pair, k1_wall, &
                           unload_ratio_pair, unload_ratio_wall, kt0_pair, kt0_wall, mu_pair, mu_wall, &
                           tangential_exponent, slope_pair, slope_wall, slope_mode, box, periodic, &
-                          fast_kernel, inner_list, floor_u, floor_v, wall_u, wall_v, boundary_work, &
+                          fast_kernel, fast_walls, inner_list, floor_u, floor_v, wall_u, wall_v, boundary_work, &
                           tangential_model
   use tapdem_contact_law, only: normal_force, tangential_force
   use tapdem_params, only: LAW_SINGLE
@@ -47,16 +47,20 @@ contains
       call reference_pair_forces(slip_dt, tang, sleeping)
     end if
 
-    do k = 1, N_WALLS
-      if (.not. wall_active(k)) cycle
-      do q = 1, wall_count(k)
-        i = wall_list(q, k)
-        if (sleeping) then
-          if (awake_i(i) == 0) cycle
-        end if
-        call wall_contact(k, i, slip_dt, tang)
+    if (fast_walls) then
+      call wall_forces(slip_dt, tang, sleeping)
+    else
+      do k = 1, N_WALLS
+        if (.not. wall_active(k)) cycle
+        do q = 1, wall_count(k)
+          i = wall_list(q, k)
+          if (sleeping) then
+            if (awake_i(i) == 0) cycle
+          end if
+          call wall_contact(k, i, slip_dt, tang)
+        end do
       end do
-    end do
+    end if
   end subroutine compute_forces
 
   !> The pair loop through the scalar kernels of tapdem_contact_law: the reference that
@@ -114,25 +118,75 @@ contains
     end do
   end subroutine reference_pair_forces
 
+  !> Wall k as the contact laws see it: the axis c of its normal, whether it bounds the spheres
+  !> from below along c (the floor, x-low, z-low: the gap is x(c) - ref) or from above (x-high,
+  !> z-high: the gap is ref - x(c)), its position ref along c, the normal nrm (particle -> wall)
+  !> and its velocity vw.
+  pure subroutine wall_frame(k, c, low, ref, nrm, vw)
+    integer, intent(in) :: k
+    integer, intent(out) :: c
+    logical, intent(out) :: low
+    real(dp), intent(out) :: ref, nrm(3), vw(3)
+    nrm = 0.0_dp
+    vw = wall_v
+    select case (k)
+    case (1)
+      c = 2; low = .true.; ref = floor_u(2); vw = floor_v
+    case (2)
+      c = 1; low = .true.; ref = wall_u(1)
+    case (3)
+      c = 1; low = .false.; ref = box(1) + wall_u(1)
+    case (4)
+      c = 3; low = .true.; ref = wall_u(3)
+    case default
+      c = 3; low = .false.; ref = box(3) + wall_u(3)
+    end select
+    nrm(c) = merge(-1.0_dp, 1.0_dp, low)
+  end subroutine wall_frame
+
   !> Overlap and normal (particle -> wall) of sphere i with wall k, and the wall's velocity.
   pure subroutine wall_geometry(k, i, delta, nrm, vw)
     integer, intent(in) :: k
     integer(ip), intent(in) :: i
     real(dp), intent(out) :: delta, nrm(3), vw(3)
-    nrm = 0.0_dp
-    select case (k)
-    case (1)
-      delta = radius(i) - (x(2, i) - floor_u(2)); nrm(2) = -1.0_dp; vw = floor_v
-    case (2)
-      delta = radius(i) - (x(1, i) - wall_u(1)); nrm(1) = -1.0_dp; vw = wall_v
-    case (3)
-      delta = radius(i) - (box(1) + wall_u(1) - x(1, i)); nrm(1) = 1.0_dp; vw = wall_v
-    case (4)
-      delta = radius(i) - (x(3, i) - wall_u(3)); nrm(3) = -1.0_dp; vw = wall_v
-    case default
-      delta = radius(i) - (box(3) + wall_u(3) - x(3, i)); nrm(3) = 1.0_dp; vw = wall_v
-    end select
+    integer :: c
+    logical :: low
+    real(dp) :: ref
+    call wall_frame(k, c, low, ref, nrm, vw)
+    if (low) then
+      delta = radius(i) - (x(c, i) - ref)
+    else
+      delta = radius(i) - (ref - x(c, i))
+    end if
   end subroutine wall_geometry
+
+  !> The sphere-wall contacts of the near-wall lists, wall by wall (the default path): each wall's
+  !> frame (its normal's axis, position, normal and velocity) once, then its list, entry for entry
+  !> the arithmetic of wall_contact (the reference, api_set_wall_kernel), bit for bit.
+  subroutine wall_forces(slip_dt, tang, sleeping)
+    real(dp), intent(in) :: slip_dt
+    logical, intent(in) :: tang, sleeping
+    integer :: k, c
+    integer(ip) :: q, i
+    logical :: low
+    real(dp) :: ref, nrm(3), vw(3), delta
+    do k = 1, N_WALLS
+      if (.not. wall_active(k)) cycle
+      call wall_frame(k, c, low, ref, nrm, vw)
+      do q = 1, wall_count(k)
+        i = wall_list(q, k)
+        if (sleeping) then
+          if (awake_i(i) == 0) cycle
+        end if
+        if (low) then
+          delta = radius(i) - (x(c, i) - ref)
+        else
+          delta = radius(i) - (ref - x(c, i))
+        end if
+        call wall_law(k, i, delta, nrm, vw, slip_dt, tang)
+      end do
+    end do
+  end subroutine wall_forces
 
   !> One sphere-wall contact: the same law with the boundary parameters, m* = m (D5).
   subroutine wall_contact(k, i, slip_dt, tang)
@@ -140,8 +194,18 @@ contains
     integer(ip), intent(in) :: i
     real(dp), intent(in) :: slip_dt
     logical, intent(in) :: tang
-    real(dp) :: delta, nrm(3), vw(3), fn, fc(3), vc(3), ds(3), s(3)
+    real(dp) :: delta, nrm(3), vw(3)
     call wall_geometry(k, i, delta, nrm, vw)
+    call wall_law(k, i, delta, nrm, vw, slip_dt, tang)
+  end subroutine wall_contact
+
+  !> The law of sphere i on wall k at overlap delta (<= 0: none, the history is erased).
+  subroutine wall_law(k, i, delta, nrm, vw, slip_dt, tang)
+    integer, intent(in) :: k
+    integer(ip), intent(in) :: i
+    real(dp), intent(in) :: delta, nrm(3), vw(3), slip_dt
+    logical, intent(in) :: tang
+    real(dp) :: fn, fc(3), vc(3), ds(3), s(3), rw(3)
     if (delta <= 0.0_dp) then
       if (wh_dmax(k, i) /= 0.0_dp) then
         wh_dmax(k, i) = 0.0_dp; wh_s(:, k, i) = 0.0_dp; wh_tstar(k, i) = 0.0_dp; wh_nold(k, i) = 0.0_dp
@@ -152,7 +216,8 @@ contains
     call normal_force(delta, k1_wall, unload_ratio_wall, slope_mode, slope_wall, wh_dmax(k, i), fn)
     fc = -fn * nrm
     if (tang) then
-      vc = vw - v(:, i) - cross(radius(i) * w(:, i), nrm)
+      rw = radius(i) * w(:, i)
+      vc = vw - v(:, i) - cross(rw, nrm)
       ds = (vc - (vc(1)*nrm(1) + vc(2)*nrm(2) + vc(3)*nrm(3)) * nrm) * slip_dt
       s = wh_s(:, k, i)
       call tangential_force(nrm, ds, fn, mu_wall, kt0_wall, tangential_exponent, s, wh_tstar(k, i), wh_dir(k, i), wh_nold(k, i))
@@ -163,7 +228,7 @@ contains
     ! power of the boundary on the sphere, over the step that brought it here (zero at rest)
     boundary_work = boundary_work + (fc(1)*vw(1) + fc(2)*vw(2) + fc(3)*vw(3)) * slip_dt
     force(:, i) = force(:, i) + fc
-  end subroutine wall_contact
+  end subroutine wall_law
 
   pure function cross(a, b) result(c)
     real(dp), intent(in) :: a(3), b(3)

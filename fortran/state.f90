@@ -8,7 +8,7 @@ module tapdem_state
   public :: scene_params, initialised, n, x, images, v, w, force, torque, radius, inv_mass, inv_inertia, &
             mass, dt, time, nstep, k1_pair, k1_wall, unload_ratio_pair, unload_ratio_wall, kt0_pair, &
             kt0_wall, mu_pair, mu_wall, tangential_exponent, slope_pair, slope_wall, slope_mode, gravity, &
-            box, periodic, tangential_on, shortcuts, msd_on, fast_kernel, inner_list, floor_u, floor_v, &
+            box, periodic, tangential_on, shortcuts, msd_on, fast_kernel, fast_walls, inner_list, floor_u, floor_v, &
             wall_u, wall_v, motion, motion_t0, motion_amp, motion_omega, msd_sum, msd_steps, acc_disp, &
             n_rebuilds, boundary_work, cyc_phase, cyc_mode, cyc_label, cyc_steps, cyc_relax_steps, &
             cyc_relax_max, cyc_check_steps, cyc_rest_count, cyc_rest_needed, cyc_at_rest, cyc_rest_ke, &
@@ -59,6 +59,7 @@ module tapdem_state
   logical, save :: shortcuts = .true.              !< false: evaluate the full model even where it is known zero
   logical, save :: msd_on = .false.
   logical, save :: fast_kernel = .true.            !< false: the reference pair loop (testing switch)
+  logical, save :: fast_walls = .true.            !< false: the reference wall loop, wall_contact (testing switch)
   logical, save :: inner_list = .true.             !< fused kernel: gaps over the inner list (testing switch)
 
   ! ---- boundary: floor and lateral walls as rigid bodies with a prescribed displacement

@@ -247,6 +247,10 @@ def set_kernel(fused: bool) -> None:
     _api.api_set_kernel(int(bool(fused)))
 
 
+def set_wall_kernel(fast: bool) -> None:
+    _api.api_set_wall_kernel(int(bool(fast)))
+
+
 def set_threads(threads: int) -> None:
     """OpenMP threads of the core (1 .. MAX_THREADS; above 1 only in a build with OpenMP)."""
     check(_api.api_set_threads(int(threads)))

@@ -669,6 +669,15 @@ class Simulation:
         self._live()
         _backend.set_kernel(kernel == "fused")
 
+    def _set_wall_kernel(self, kernel: str) -> None:
+        """Testing aid: the wall contacts ``"fast"`` (the default: wall by wall, fortran/forces.f90's
+        ``wall_forces``) or ``"reference"`` (one ``wall_contact`` per near-wall entry). Bit for bit
+        the same."""
+        if kernel not in ("fast", "reference"):
+            raise ValueError(f"wall kernel: must be 'fast' or 'reference', got {kernel!r}")
+        self._live()
+        _backend.set_wall_kernel(kernel == "fast")
+
     def _set_threads(self, threads: int) -> None:
         """Benchmark aid: change the thread count of a live simulation (``tapdem bench --threads 1 2``
         interleaves counts on one bed). The last bits may change with the count."""

@@ -153,12 +153,21 @@ contains
     logical :: low
     real(dp) :: ref
     call wall_frame(k, c, low, ref, nrm, vw)
+    delta = wall_overlap(i, c, low, ref)
+  end subroutine wall_geometry
+
+  !> Overlap of sphere i with the wall of frame (c, low, ref) (wall_frame); <= 0: a gap.
+  pure real(dp) function wall_overlap(i, c, low, ref) result(delta)
+    integer(ip), intent(in) :: i
+    integer, intent(in) :: c
+    logical, intent(in) :: low
+    real(dp), intent(in) :: ref
     if (low) then
       delta = radius(i) - (x(c, i) - ref)
     else
       delta = radius(i) - (ref - x(c, i))
     end if
-  end subroutine wall_geometry
+  end function wall_overlap
 
   !> The sphere-wall contacts of the near-wall lists, wall by wall (the default path): each wall's
   !> frame (its normal's axis, position, normal and velocity) once, then its list, entry for entry
@@ -169,7 +178,7 @@ contains
     integer :: k, c
     integer(ip) :: q, i
     logical :: low
-    real(dp) :: ref, nrm(3), vw(3), delta
+    real(dp) :: ref, nrm(3), vw(3)
     do k = 1, N_WALLS
       if (.not. wall_active(k)) cycle
       call wall_frame(k, c, low, ref, nrm, vw)
@@ -178,12 +187,7 @@ contains
         if (sleeping) then
           if (awake_i(i) == 0) cycle
         end if
-        if (low) then
-          delta = radius(i) - (x(c, i) - ref)
-        else
-          delta = radius(i) - (ref - x(c, i))
-        end if
-        call wall_law(k, i, delta, nrm, vw, slip_dt, tang)
+        call wall_law(k, i, wall_overlap(i, c, low, ref), nrm, vw, slip_dt, tang)
       end do
     end do
   end subroutine wall_forces

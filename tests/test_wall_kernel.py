@@ -36,10 +36,13 @@ _BED = []
 
 def _bed(changes):
     """The case's scene and a checkpoint of the bed fallen from the lattice and settling (0.54 s;
-    about 110 wall contacts, 80 of them on the lateral walls), settled once under the base scene."""
+    about 110 wall contacts, 80 of them on the lateral walls), settled once under the base scene
+    through the reference wall loop."""
     if not _BED:
         sim = tapdem.Simulation.on_lattice(_scene())
+        sim._set_wall_kernel("reference")     # the bed does not depend on the path under test
         sim.step(80000)
+        sim._set_wall_kernel("fast")
         _BED.append(sim.checkpoint())
         sim.close()
     return _scene(**changes), _BED[0]
@@ -53,6 +56,7 @@ def _run(scene, arrays, meta, kernel, direction, steps):
     sim.step(steps)
     out, _ = sim.checkpoint()
     scalars = sim.scalars()
+    sim._set_wall_kernel("fast")                # the default, for whatever runs next
     sim.close()
     return out, scalars
 

@@ -1,0 +1,80 @@
+"""Two builds of tapdem in one process, stepping the same bed in alternating bursts: the step rate
+of each burst and the ratio of the two builds, both under the same load of the machine
+(docs/performance.md, "Wall contacts").
+
+    python tools/compare_builds.py OLD NEW [--walls solid] [--bursts 80] [--burst-steps 500] [--tap vertical]
+
+OLD and NEW are directories that each hold an installed ``tapdem`` package (a venv's
+site-packages, or a copy of one taken before a change). Each is loaded under its own name, with
+its own Fortran core. The bed is the thesis bed (3456 spheres, 12 d x 12 d, p = 40) settled with
+the given lateral walls (``tapdem.bench.settled_bed``, cached), after 3000 steps of warm-up with
+the NEW build; its checkpoint is restored into both. With ``--tap`` a tap starts at the first
+burst. The bursts alternate (old, new), (new, old), ... on one thread. The JSON printed holds the
+median rate of each build, the median and quartiles of the per-burst ratios new / old (the
+figure to quote: the bed's rate changes during a tap, the two builds' ratio does not), and
+whether both builds end with the same positions bit for bit.
+"""
+import argparse
+import importlib
+import json
+import os
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+
+os.environ["OMP_NUM_THREADS"] = "1"
+
+
+def _load(site, name, into):
+    shutil.copytree(os.path.join(site, "tapdem"), os.path.join(into, name))
+    return importlib.import_module(name)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("old")
+    ap.add_argument("new")
+    ap.add_argument("--walls", default="solid", choices=("periodic", "solid", "solid-moving"))
+    ap.add_argument("--bursts", type=int, default=80)
+    ap.add_argument("--burst-steps", type=int, default=500)
+    ap.add_argument("--tap", choices=("vertical", "horizontal"))
+    args = ap.parse_args()
+    tmp = tempfile.mkdtemp(prefix="tapdem-builds-")
+    sys.path.insert(0, tmp)
+    try:
+        pkgs = {"old": _load(args.old, "tapdem_old", tmp), "new": _load(args.new, "tapdem_new", tmp)}
+        new = pkgs["new"]
+        scene = new.Scene(lateral_walls=args.walls)
+        bed = importlib.import_module("tapdem_new.bench").settled_bed(scene, log=lambda *a: print(*a, file=sys.stderr))
+        sim = new.Simulation(scene, bed)
+        sim.step(3000)
+        arrays, meta = sim.checkpoint()
+        sim.close()
+        sims = {}
+        for name, pkg in pkgs.items():
+            sims[name] = pkg.Simulation.restore(pkg.Scene(lateral_walls=args.walls), arrays, meta)
+            if args.tap:
+                sims[name].start_tap(args.tap)
+        n = sims["new"].n_particles
+        rates = {name: [] for name in sims}
+        for b in range(args.bursts):
+            for name in (("old", "new") if b % 2 == 0 else ("new", "old")):
+                t0 = time.perf_counter()
+                sims[name].step(args.burst_steps)
+                rates[name].append(n * args.burst_steps / (time.perf_counter() - t0))
+        ratios = [a / b for a, b in zip(rates["new"], rates["old"])]
+        print(json.dumps({
+            "walls": args.walls, "tap": args.tap, "bursts": args.bursts, "burst_steps": args.burst_steps,
+            "median_rate": {name: statistics.median(r) for name, r in rates.items()},
+            "median_ratio_new_over_old": statistics.median(ratios),
+            "ratio_quartiles": statistics.quantiles(ratios, n=4),
+            "same_positions": bool((sims["old"].positions == sims["new"].positions).all()),
+        }, indent=1))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -214,3 +214,27 @@ def test_a_knob_is_timed_on_the_same_settled_bed(tmp_path, monkeypatch, capsys):
     assert len(list((tmp_path / "cache" / "tapdem").glob("settled-*.npy"))) == 1   # settled once, without the knob
     assert cli.main(["bench", "--json", "--set", "law_precision=single", "--compare-lammps"]) == 2
     assert "--set" in capsys.readouterr().err
+
+
+def test_a_wall_override_is_timed_on_a_bed_settled_with_those_walls(tmp_path, monkeypatch):
+    """tapdem bench --set lateral_walls=solid: a bed settled with periodic walls has spheres across
+    the place of a solid wall, so it would be timed far from rest. The bench settles with the
+    walls of --set (SETTLE_WITH), and times a knob (law_precision) on the default's settled bed."""
+    import numpy as np
+
+    from tapdem import bench
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    bed = _tiny(steps_per_collision=40, msd=False)
+    lines = []
+    for overrides in ({}, {"law_precision": "single"}, {"lateral_walls": "solid"}):
+        bench.run_bench(repeats=1, rest_steps=50, full_cycle=False, bed=bed, overrides=overrides, log=lines.append)
+    files = sorted((tmp_path / "cache").rglob("settled-*.npy"))
+    assert len(files) == 2                                  # the knob took the default's bed; the walls their own
+    assert any("settled with lateral_walls = solid" in m for m in lines)
+    solid = bench.settled_bed(bed.replace(lateral_walls="solid"), log=lines.append)
+    periodic = bench.settled_bed(bed, log=lines.append)
+    r = bed.radius
+    for c in (0, 2):                                        # x and z: within the solid walls, up to an overlap
+        assert np.all((solid[:, c] > 0.9 * r) & (solid[:, c] < bed.box[c] - 0.9 * r))
+    assert not np.array_equal(solid, periodic)

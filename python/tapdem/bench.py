@@ -44,6 +44,11 @@ def _cache_dir() -> Path:
     return Path(base) / "tapdem"
 
 
+#: scene parameters of ``tapdem bench --set`` that change the bed itself: the bench settles its bed
+#: with them (the other overrides are knobs, timed on the default's settled bed)
+SETTLE_WITH = frozenset({"lateral_walls", "n_particles", "radius"})
+
+
 def settled_bed(scene: Scene, settle_time: float = 0.6, log=print) -> np.ndarray:
     """Positions of the scene's spheres after a lattice start settled for ``settle_time`` s."""
     key = hashlib.sha256((scene.to_namelist_text() + f"{settle_time!r}").encode()).hexdigest()[:16]
@@ -159,14 +164,20 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
     machine's load changes hit all counts alike); the result has the medians per count and their
     ratios to the first count's. The headline rates and the tap cycles are those of the first count.
 
-    ``overrides``: scene parameters (``tapdem bench --set``) of the timed runs; the bed is settled
-    without them, so that a knob is timed on the same settled bed as the default.
+    ``overrides``: scene parameters (``tapdem bench --set``) of the timed runs. A knob is timed on
+    the same settled bed as the default: the bed is settled without it. A parameter of the bed
+    itself (:data:`SETTLE_WITH`: the lateral walls, the number and size of the spheres) is settled
+    with, since the bed of another such scene is not at rest (periodic-settled spheres straddle
+    the place of a solid wall).
     """
     threads = [check_threads(t) for t in threads] or [1]
     scene = Scene() if bed is None else bed
     if full_cycle:
         _default_scene(default_input, scene)  # a missing or mismatched file is refused before any timing
-    pos = settled_bed(scene, log=log)
+    bed_overrides = {k: v for k, v in (overrides or {}).items() if k in SETTLE_WITH}
+    if bed_overrides:
+        log(f"the bed settled with {', '.join(f'{k} = {v}' for k, v in bed_overrides.items())} (--set)")
+    pos = settled_bed(scene.replace(**bed_overrides), log=log)
     n = len(pos)
     scene = scene.replace(**(overrides or {}))
     sim = Simulation(scene, pos, threads=threads[0])

@@ -37,7 +37,7 @@ from .errors import (
     TapdemMemoryError,
 )
 from .scene import Scene
-from .simulation import THESIS_RELAX, PourRecord, RelaxPolicy, Simulation, TapRecord
+from .simulation import ALL_AT_REST, THESIS_RELAX, PourRecord, RelaxPolicy, Simulation, TapRecord
 from .runfile import open_run
 from .experiment import Run, RunInterrupted, RunOptions, gamma_ramp
 from .ensemble import open_ensemble
@@ -49,6 +49,7 @@ __all__ = [
     "Simulation",
     "RelaxPolicy",
     "THESIS_RELAX",
+    "ALL_AT_REST",
     "TapRecord",
     "PourRecord",
     "Run",

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .scene import Scene
-from .simulation import THESIS_RELAX, RelaxPolicy, Simulation, check_threads
+from .simulation import ALL_AT_REST, THESIS_RELAX, RelaxPolicy, Simulation, check_threads
 
 __all__ = ["run_bench", "settled_bed", "machine_info", "rest_fractions", "rest_fractions_table", "default_protocol",
            "DEFAULT_INPUT"]
@@ -243,7 +243,7 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
         sim.step(int(0.3 / sim.dt))
         arrays, meta = sim.checkpoint()
         state = (sim.positions, sim.velocities, sim.angular_velocities)
-        for key, what, policy in (("rest", "the next tap relaxed until rest", RelaxPolicy(mode="rest", rest_region=1.0)),
+        for key, what, policy in (("rest", "the next tap relaxed until rest", ALL_AT_REST),
                                   ("bulk_rest", "the same tap relaxed until the bulk is at rest (rest_region = 0.8)",
                                    RelaxPolicy(mode="rest", rest_region=0.8))):
             sim = Simulation.restore(scene, arrays, meta, threads=t1)

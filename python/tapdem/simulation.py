@@ -21,7 +21,7 @@ from . import _parameters as _table
 from .errors import InputError, StateError
 from .scene import Scene
 
-__all__ = ["Simulation", "TAP_DIRECTION_CODES", "RelaxPolicy", "THESIS_RELAX", "POUR_RELAX", "TapRecord",
+__all__ = ["Simulation", "TAP_DIRECTION_CODES", "RelaxPolicy", "THESIS_RELAX", "ALL_AT_REST", "TapRecord",
            "PourRecord", "MAX_THREADS", "check_threads", "check_sort"]
 
 #: tap direction name -> core code, from the table of parameters (the choices of tapdir, whose
@@ -100,8 +100,9 @@ class RelaxPolicy:
 #: the thesis protocol: a fixed relaxation of tpour after every tap (rest_region then decides only
 #: the at-rest flag of the records: 1, every sphere)
 THESIS_RELAX = RelaxPolicy(mode="fixed", rest_region=1.0)
-#: the pour's settling, until every sphere is at rest
-POUR_RELAX = RelaxPolicy(mode="rest", rest_region=1.0)
+#: relaxation until every sphere is at rest, tpour the bound: the pour's settling, and the accuracy
+#: study's ``rest`` knob
+ALL_AT_REST = RelaxPolicy(mode="rest", rest_region=1.0)
 
 
 @dataclass(frozen=True)
@@ -343,7 +344,7 @@ class Simulation:
         seed = self._scene.seed if seed is None else seed
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not -2**31 < seed < 2**31:
             raise InputError(f"seed: must be a 32-bit integer, got {seed!r}")
-        relax = POUR_RELAX if relax is None else relax
+        relax = ALL_AT_REST if relax is None else relax
         t_max = self._scene.settle_time if max_time is None else float(max_time)
         if not (math.isfinite(t_max) and t_max >= 0):
             raise InputError(f"max_time: settling time bound must be >= 0 s, got {max_time!r}")
@@ -361,7 +362,7 @@ class Simulation:
              max_time: float | None = None) -> PourRecord:
         """Seeded random pour: the spheres start at random non-overlapping places in a column of
         solids fraction 0.30 over the whole cross-section, with small random velocities, and
-        settle under gravity until at rest (``relax``, default :data:`POUR_RELAX`: every sphere), at
+        settle under gravity until at rest (``relax``, default :data:`ALL_AT_REST`: every sphere), at
         most ``max_time`` (default ``scene.settle_time``, the namelist's ``t2move``). The same
         seed gives the same bed bit for bit. ``seed`` defaults to ``scene.seed``.
         """

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .scene import Scene
-from .simulation import THESIS_RELAX, RelaxPolicy, Simulation
+from .simulation import ALL_AT_REST, THESIS_RELAX, RelaxPolicy, Simulation
 
 __all__ = ["impact", "energy_drift", "tapped_bed", "search_study", "p_ensemble_study", "relax_ensemble_study",
            "rest_stop_study", "write_accuracy_page", "P_VALUES"]
@@ -204,7 +204,7 @@ def relax_ensemble_study(root, realizations: int = 8, taps: int = 15, scene: Sce
     from .experiment import RunOptions
 
     scene = _small_bed(relaxation_time=0.52, seed=1, msd=True) if scene is None else scene
-    policy = RelaxPolicy(mode="rest", rest_region=1.0) if policy is None else policy
+    policy = ALL_AT_REST if policy is None else policy
     fixed = _ensemble(scene, f"{root}/fixed-{name}", realizations, taps)
     rest = _ensemble(scene, f"{root}/{name}", realizations, taps, options=RunOptions(relax=policy))
     out = {"realizations": realizations, "taps": taps}
@@ -249,7 +249,7 @@ def rest_stop_study(taps: int = 6, region: float = 0.8, small: bool = False, log
     for k in range(taps):
         arrays, meta = sim.checkpoint()
         t0 = time.process_time()
-        rec_all = sim.tap(relax=RelaxPolicy(mode="rest", rest_region=1.0))
+        rec_all = sim.tap(relax=ALL_AT_REST)
         cpu_all = time.process_time() - t0
         sim.close()
         sim = Simulation.restore(scene, arrays, meta)

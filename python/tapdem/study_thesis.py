@@ -36,7 +36,7 @@ import numpy as np
 from .errors import InputError
 from .experiment import RunOptions
 from .scene import Scene
-from .simulation import THESIS_RELAX, RelaxPolicy
+from .simulation import ALL_AT_REST, THESIS_RELAX, RelaxPolicy
 
 __all__ = ["Knob", "KNOBS", "REFERENCE", "study_specs", "compare", "verdict", "write_section", "run_study", "main",
            "PASSES", "FAILS", "NOT_RESOLVED"]
@@ -86,7 +86,7 @@ KNOBS = {k.name: k for k in (
          "rest_region=0.8): the lowest 0.8 of the fill height and the sphere setting it)",
          relax=RelaxPolicy(mode="rest", rest_region=0.8)),
     Knob("rest", "relaxation until every sphere is at rest, tpour the bound (RelaxPolicy(mode='rest', "
-         "rest_region=1))", relax=RelaxPolicy(mode="rest", rest_region=1.0)),
+         "rest_region=1))", relax=ALL_AT_REST),
     Knob("p20", "p = 20 steps per collision (steps_per_collision, thesis Eq. 2.10)", (("steps_per_collision", 20),)),
     Knob("p30", "p = 30 steps per collision (steps_per_collision, thesis Eq. 2.10)", (("steps_per_collision", 30),)),
     Knob("sleep", "sleeping spheres, sleep_speed = 0.01 and sleep_time = 0.005 s (docs/model.md sec. 10.1)",

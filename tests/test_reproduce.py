@@ -285,6 +285,23 @@ def test_nothing_kept_names_a_path_of_the_machine(tmp_path):
     assert portable_text("a tcp://10.0.0.1:8786 b/c /x/y/z.in", start="/x") == "a tcp://10.0.0.1:8786 b/c y/z.in"
 
 
+def test_keeping_again_rewrites_only_the_runs_that_advanced(chapter4, tmp_path):
+    kept = tmp_path / "kept"
+    shutil.copytree(chapter4.kept, kept)
+    with open_run(kept / "runs" / "periodic_vertical_G3" / "seed21.h5") as r:
+        assert "python/history" in r.checkpoint()[1]  # kept with the bulk-movement window
+    before = {p: p.read_bytes() for p in kept.rglob("*.h5") if p.parent.parent.name == "runs"}
+    assert compact_ensemble(chapter4.work, kept, history=False) == {}  # nothing advanced: nothing rewritten
+    assert {p: p.read_bytes() for p in before} == before
+    work = tmp_path / "work"
+    shutil.copytree(chapter4.work, work)
+    with Run.resume(work / "runs" / "periodic_vertical_G3" / "seed21.h5") as run:
+        run.run(1)
+    assert list(compact_ensemble(work, kept, history=False)) == ["runs/periodic_vertical_G3/seed21.h5"]
+    with open_run(kept / "runs" / "periodic_vertical_G3" / "seed21.h5") as r:
+        assert r.n_taps == 4 and "python/history" not in r.checkpoint()[1]
+
+
 def test_a_working_directory_seeded_from_the_kept_state_continues_it(chapter4, tmp_path):
     work = tmp_path / "chapter4"
     copied = seed_from_kept(str(chapter4.kept), str(work), [chapter4.spec])

@@ -989,8 +989,9 @@ def compact_ensemble(src, dst, *, history: bool = True) -> dict[str, int]:
     ``dst`` gets the manifest (recorded commands made :func:`portable_text`, relative to ``src``),
     every run file of ``src`` as :func:`compact_run`, and statistics written from them
     (:func:`write_statistics`); ``history`` as for :func:`compact_run`. What ``dst`` had is kept where ``src`` has nothing newer: its cases,
-    seeds and commands are merged with ``src``'s, and a run file of ``dst`` with more taps than
-    ``src``'s is left as it is.
+    seeds and commands are merged with ``src``'s, and a run file of ``dst`` with as many taps as
+    ``src``'s or more is left as it is, byte for byte, so that keeping again rewrites only the runs
+    that advanced (in git: no new copy of an unchanged run, whatever ``history`` is).
     """
     src = os.path.abspath(os.fspath(src))
     dst = os.path.abspath(os.fspath(dst))
@@ -1016,8 +1017,8 @@ def compact_ensemble(src, dst, *, history: bool = True) -> dict[str, int]:
             target = _run_path(dst, name, seed)
             if os.path.exists(target):
                 with open_run(target) as a, open_run(path) as b:
-                    if a.n_taps > b.n_taps:
-                        continue  # the kept run is ahead (extended elsewhere)
+                    if a.n_taps >= b.n_taps:
+                        continue  # the kept run is as far or ahead (the same seed: the same trajectory)
             sizes[os.path.relpath(target, dst)] = compact_run(path, target, root=src, history=history)
     os.makedirs(dst, exist_ok=True)
     _write_json_atomic(os.path.join(dst, MANIFEST_NAME), merged)

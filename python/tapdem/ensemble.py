@@ -1017,8 +1017,8 @@ def compact_ensemble(src, dst, *, history: bool = True) -> dict[str, int]:
             target = _run_path(dst, name, seed)
             if os.path.exists(target):
                 with open_run(target) as a, open_run(path) as b:
-                    if a.n_taps >= b.n_taps:
-                        continue  # the kept run is as far or ahead (the same seed: the same trajectory)
+                    if a.n_taps >= b.n_taps and (a.namelist, a.seed) == (b.namelist, b.seed):
+                        continue  # the kept run is as far or ahead on the same trajectory
             sizes[os.path.relpath(target, dst)] = compact_run(path, target, root=src, history=history)
     os.makedirs(dst, exist_ok=True)
     _write_json_atomic(os.path.join(dst, MANIFEST_NAME), merged)

@@ -285,6 +285,35 @@ def test_nothing_kept_names_a_path_of_the_machine(tmp_path):
     assert portable_text("a tcp://10.0.0.1:8786 b/c /x/y/z.in", start="/x") == "a tcp://10.0.0.1:8786 b/c y/z.in"
 
 
+def test_the_msd_of_realizations_of_unequal_length_is_averaged_over_the_same_taps(chapter4, tmp_path, monkeypatch):
+    # one periodic realization two taps ahead of the others: every MSD row averages taps 1-3 of each
+    work = tmp_path / "work"
+    shutil.copytree(chapter4.work, work)
+    with Run.resume(work / "runs" / "periodic_vertical_G3" / "seed21.h5") as run:
+        run.run(2)
+    clone = tmp_path / "clone"
+    compact_ensemble(work, clone / "reproduce" / "chapter4")
+    monkeypatch.chdir(clone)
+    assert cli.main(["reproduce", "chapter4", "--bed", "thesis", "--no-run", "--inputs", INPUTS,
+                     "--out", "pages", "--runs", "nowhere"]) == 0
+    rows = (clone / "pages" / "chapter4.md").read_text(encoding="utf-8").splitlines()
+    d = 2 * SCENE.radius
+    msd = {}
+    for walls in ("periodic", "solid"):
+        per_run = []
+        for p in sorted((work / "runs" / f"{walls}_vertical_G3").glob("seed*.h5")):
+            with open_run(p) as r:
+                assert r.n_taps == (5 if p.name == "seed21.h5" and walls == "periodic" else 3)
+                per_run.append(np.mean(r.series["msd_y"][:3]) / d * 1e7)
+        msd[walls] = per_run
+        row = [r for r in rows if r.startswith(f"| MSD_y per tap × 10⁷/d, {walls} walls")]
+        assert len(row) == 1 and row[0].split(" | ")[2].split(" ± ")[0] == f"{np.mean(per_run):.2f}"
+        assert row[0].split(" | ")[4] == "1–3 of each (thesis: its last 10)"
+    ratio = [r for r in rows if r.startswith("| MSD_y periodic ÷ solid walls")]
+    assert len(ratio) == 1 and ratio[0].split(" | ")[2].split(" ± ")[0] == f"{np.mean(msd['periodic']) / np.mean(msd['solid']):.2f}"
+    assert ratio[0].split(" | ")[4] == "1–3 of each (thesis: its last 10)"
+
+
 def test_keeping_again_rewrites_only_the_runs_that_advanced(chapter4, tmp_path):
     kept = tmp_path / "kept"
     shutil.copytree(chapter4.kept, kept)

@@ -367,12 +367,16 @@ def _start_nu(ens, c):
     return c.pour["solids_fraction"]
 
 
-def _msd_last(c, last=10):
-    """Per realization, the mean thesis MSD per tap over its last ``last`` taps, x 1e7 / d: (R, 3)."""
+def _msd_last(c, last=10, end=None):
+    """Per realization, the mean thesis MSD per tap over the ``last`` taps up to tap ``end``, x 1e7 / d:
+    (R, 3). ``end``: by default the taps that every realization of ``c`` has reached, so that every
+    realization is averaged over the same taps (:func:`_last10` names them); 0 (a realization still
+    at its pour): each realization's own last taps."""
     d = float(c.diameter)
+    end = _common_taps(c) if end is None else end
     out = []
     for r in range(len(c.seeds)):
-        n = int(c.n_taps[r])
+        n = int(c.n_taps[r]) if end == 0 else end
         row = []
         for ax in "xyz":
             v = c.values[f"msd_{ax}"][r, max(0, n - last):n]
@@ -590,9 +594,10 @@ def _msd_rows(c, thesis_row, label: str) -> list[Row]:
     return rows
 
 
-def _msd_mean(c, j):
-    """mean, CI of component j (0..2 = x, y, z; 3 = total) of the MSD per tap over the realizations."""
-    m = _msd_last(c)
+def _msd_mean(c, j, end=None):
+    """mean, CI of component j (0..2 = x, y, z; 3 = total) of the MSD per tap over the realizations
+    (the taps as for :func:`_msd_last`)."""
+    m = _msd_last(c, end=end)
     v = np.sqrt(np.sum(m * m, axis=1)) if j == 3 else m[:, j]
     mean, ci, _ = _ci(v)
     return mean, ci
@@ -605,12 +610,15 @@ def _ratio(a, b):
     return r, abs(r) * math.sqrt((ca / ma) ** 2 + (cb / mb) ** 2)
 
 
-def _row_msd_ratio(what: str, a, b, taps: str) -> Row:
-    """The ratio of two MSD components; ``a``, ``b``: (case, its THESIS["msd"] key, component 0..3 = x, y, z, total)."""
+def _row_msd_ratio(what: str, a, b) -> Row:
+    """The ratio of two MSD components, both over the same taps (the last 10 that every realization
+    of both cases has reached); ``a``, ``b``: (case, its THESIS["msd"] key, component 0..3 = x, y, z, total)."""
     (ca, ka, ja), (cb, kb, jb) = a, b
     ta, tb = THESIS["msd"][ka][ja], THESIS["msd"][kb][jb]
-    r, ci = _ratio(_msd_mean(ca, ja), _msd_mean(cb, jb))
-    return Row(what, f"{ta / tb:.2f} ({ta:.2f} / {tb:.2f})", _pm(r, ci, 2), f"{len(ca.seeds)} + {len(cb.seeds)}", taps,
+    end = _common_taps(ca, cb)
+    r, ci = _ratio(_msd_mean(ca, ja, end), _msd_mean(cb, jb, end))
+    return Row(what, f"{ta / tb:.2f} ({ta:.2f} / {tb:.2f})", _pm(r, ci, 2), f"{len(ca.seeds)} + {len(cb.seeds)}",
+               _last10(ca, cb),
                verdict_value(round(ta / tb, 2), r, ci, tol=0.005, resolution=RATIO_RESOLUTION,
                              taps=_common_taps(ca, cb), taps_needed=MSD_TAPS_NEEDED))
 
@@ -768,11 +776,10 @@ def _rows_chapter4(ens, names, others) -> list[Row]:
     for c, key, label in ((per, "periodic_vertical", "periodic"), (sol, "solid_vertical", "solid"),
                           (mov, "solid-moving_vertical", "solid-moving")):
         rows += _msd_rows(c, t[key], f"{label} walls (Table 4.1)")
-    taps = _last10(per, sol, mov)
     rows.append(_row_msd_ratio("MSD_y periodic ÷ solid walls (Table 4.1)", (per, "periodic_vertical", 1),
-                               (sol, "solid_vertical", 1), taps))
+                               (sol, "solid_vertical", 1)))
     rows.append(_row_msd_ratio("MSD_y periodic ÷ solid-moving walls (Table 4.1)", (per, "periodic_vertical", 1),
-                               (mov, "solid-moving_vertical", 1), taps))
+                               (mov, "solid-moving_vertical", 1)))
     return rows
 
 
@@ -791,14 +798,14 @@ def _rows_chapter5(ens, names, others) -> list[Row]:
     for c, key, label in ((ver, "solid_vertical_ch5", "vertical"), (hor, "solid_horizontal", "horizontal"),
                           (alt, "solid_alternating", "alternating")):
         rows += _msd_rows(c, t[key], f"{label} taps (Table 5.1)")
-    taps = _last10(ver, hor, alt)
     rows.append(_row_msd_ratio("MSD_x of horizontal taps ÷ MSD_y of vertical taps (§5.2, Table 5.1)",
-                               (hor, "solid_horizontal", 0), (ver, "solid_vertical_ch5", 1), taps))
-    r, rci = _ratio(_msd_mean(alt, 3), _msd_mean(ver, 3))
+                               (hor, "solid_horizontal", 0), (ver, "solid_vertical_ch5", 1)))
+    end = _common_taps(alt, ver)
+    r, rci = _ratio(_msd_mean(alt, 3, end), _msd_mean(ver, 3, end))
     less = THESIS["alternating_total_less"]
     rows.append(Row("total MSD of alternating taps below vertical ones, 1 − alternating ÷ vertical (§5.2)",
                     f"{100 * less:.0f} % (12.18 vs 19.74)", _pm(100 * (1 - r), 100 * rci, 1) + " %",
-                    f"{len(alt.seeds)} + {len(ver.seeds)}", taps,
+                    f"{len(alt.seeds)} + {len(ver.seeds)}", _last10(alt, ver),
                     verdict_value(less, 1 - r, rci, tol=0.005, resolution=0.05,
                                   taps=_common_taps(alt, ver), taps_needed=MSD_TAPS_NEEDED)))
     per = others.get("chapter4", ens)

@@ -42,9 +42,10 @@ module tapdem_cycle
   !> How a tap's relaxation ends by default, in tapdem-sim and in RelaxPolicy(): mode 0, the
   !> thesis's fixed tpour, or 1, until at rest (tpour the bound); and, in mode 1, the lowest
   !> fraction of the fill height whose spheres must be at rest (1: every sphere). Only a speed
-  !> knob priced on the thesis bed may change them (docs/accuracy.md, "Validation on the thesis bed").
-  integer(ip), parameter :: RELAX_MODE_DEFAULT = 0
-  real(dp), parameter :: REST_REGION_DEFAULT = 1.0_dp
+  !> knob priced on the thesis bed may change them (docs/accuracy.md, "Validation on the thesis bed"):
+  !> relaxation until the bulk (the lowest 0.8) is at rest is one, with periodic and solid walls.
+  integer(ip), parameter :: RELAX_MODE_DEFAULT = 1
+  real(dp), parameter :: REST_REGION_DEFAULT = 0.8_dp
 
 contains
 

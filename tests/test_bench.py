@@ -84,10 +84,12 @@ def test_taps_per_hour_default_taps_the_input_file_as_it_is(tmp_path, monkeypatc
     assert res["taps_per_hour_default"] == 3600.0 / res["tap_cycle_default_seconds"]
     dp = res["default_protocol"]
     assert dp["steps_per_collision"] == 30 and dp["dt"] == shipped.dt != res["dt"]
-    assert dp["relax"]["mode"] == "fixed" and dp["msd"]        # RelaxPolicy()'s default; the file's imsd = 1
-    # a fixed relaxation: the whole cycle tbump + tpour at the file's time step, as Simulation.tap runs it
+    # RelaxPolicy()'s default, relaxation until the bulk is at rest; the file's imsd = 1
+    assert (dp["relax"]["mode"], dp["relax"]["rest_region"]) == ("rest", 0.8) and dp["msd"]
+    # at most the whole cycle tbump + tpour at the file's time step (tpour the bound)
     cycle = shipped.tap_duration + shipped.relaxation_time
-    assert abs(res["tap_cycle_default_steps"] - cycle / shipped.dt) <= 2
+    assert res["tap_cycle_default_steps"] <= cycle / shipped.dt + 2
+    assert res["tap_cycle_default_relax_time"] <= shipped.relaxation_time + shipped.dt
     assert abs(res["tap_cycle_steps"] - cycle / res["dt"]) <= 2     # the bench bed's own cycle, p = 40
 
 
@@ -95,12 +97,14 @@ def test_taps_per_hour_default_starts_from_the_bench_checkpoint_when_it_fits(tmp
     shipped = _tiny(steps_per_collision=40)
     res = _bench_json(tmp_path, monkeypatch, capsys, shipped)
     assert res["default_protocol"]["start"] == "checkpoint" and res["taps_per_hour_default"] > 0
-    # from this state a relaxation until rest stops early (the bench's own rest tap), so the default
-    # tap's whole fixed cycle shows that the default RelaxPolicy, not a rest policy, ended it
-    assert res["tap_cycle_rest_reached_rest"] and res["tap_cycle_rest_relax_time"] < 0.9 * shipped.relaxation_time
+    # from this state the bench's own taps until rest stop early; the default tap, from the very same
+    # checkpoint, is the bench's tap until the bulk is at rest (the default RelaxPolicy), not the
+    # fixed cycle (on so small a bed every sphere may come to rest at the same step as the bulk)
+    assert res["tap_cycle_bulk_rest_reached_rest"] and res["tap_cycle_default_reached_rest"]
+    assert res["tap_cycle_bulk_rest_relax_time"] < 0.9 * shipped.relaxation_time
+    assert res["tap_cycle_default_relax_time"] == res["tap_cycle_bulk_rest_relax_time"]
     cycle = shipped.tap_duration + shipped.relaxation_time
-    assert abs(res["tap_cycle_default_steps"] - cycle / shipped.dt) <= 2
-    assert res["tap_cycle_default_relax_time"] == pytest.approx(shipped.relaxation_time, abs=2 * shipped.dt)
+    assert res["tap_cycle_default_steps"] < 0.9 * cycle / shipped.dt
 
 
 def test_a_bench_input_of_another_bed_is_refused(tmp_path, monkeypatch, capsys):

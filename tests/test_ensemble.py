@@ -287,7 +287,7 @@ def test_a_changed_case_is_refused_and_missing_statistics_are_named(scene_file, 
     from tapdem.ensemble import _merge_manifest, ensemble_spec
 
     _merge_manifest(str(out), [ensemble_spec(SCENE, realizations=1, taps=2)], "test")
-    res = cli("ensemble", scene_file, "--out", out, "--realizations", 1, "--taps", 2, "--msd", "--relax", "rest")
+    res = cli("ensemble", scene_file, "--out", out, "--realizations", 1, "--taps", 2, "--msd", "--relax", "fixed")
     assert res.returncode == 2 and "case periodic_vertical_G3 is already in this ensemble with different options" \
         in res.stderr, res.stderr
     with pytest.raises(tapdem.TapdemIOError, match="tapdem ensemble --stats-only"):

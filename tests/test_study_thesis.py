@@ -77,13 +77,17 @@ def test_each_knob_is_the_reference_with_one_thing_changed():
     base = TINY.replace(steps_per_collision=25)                  # the reference is p = 40 whatever the file says
     specs, pairs = st.study_specs(base, realizations=3, taps=4)
     ref = specs[0]
-    assert [c.name for c in ref.cases] == [REF] and ref.seeds == (1, 2, 3)
+    assert [c.name for c in ref.cases] == [REF, "solid_vertical_G3"] and ref.seeds == (1, 2, 3)
     scene = Scene.from_namelist_text(ref.cases[0].namelist)
     assert scene == TINY.replace(steps_per_collision=40) and ref.cases[0].options == RunOptions(relax=THESIS_RELAX)
     assert ref.cases[0].gamma == 3.0 and ref.cases[0].direction == "vertical" and ref.cases[0].taps == 4
     by = {s.cases[0].name: s.cases[0] for s in specs[1:]}
     assert set(by) == {f"{k}_{REF}" for k in st.KNOBS} and all(s.seeds == ref.seeds for s in specs)
-    assert pairs == {k: {"periodic": (f"{k}_{REF}", REF)} for k in st.KNOBS}  # no solid case: no knob is default
+    # the knobs on by default (bulk_rest) are priced with solid walls too; the others with periodic ones
+    assert [k for k in st.KNOBS if st.KNOBS[k].default] == ["bulk_rest"]
+    assert pairs == {k: {"periodic": (f"{k}_{REF}", REF),
+                         **({"solid": (f"{k}_solid_vertical_G3", "solid_vertical_G3")} if k == "bulk_rest" else {})}
+                     for k in st.KNOBS}
     for k, p in (("p20", 20), ("p30", 30)):
         assert Scene.from_namelist_text(by[f"{k}_{REF}"].namelist) == scene.replace(steps_per_collision=p)
         assert by[f"{k}_{REF}"].options == RunOptions(relax=THESIS_RELAX)

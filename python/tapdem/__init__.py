@@ -14,7 +14,8 @@ The experiment of the thesis, one realization (docs/protocol.md)::
 
     sim = tapdem.Simulation(scene)
     sim.pour(seed=3)                       # seeded random pour, settled until at rest
-    record = sim.tap()                     # one tap: TapRecord of the observables
+    record = sim.tap()                     # one tap, relaxed until the bulk is at rest: TapRecord
+    record = sim.tap(relax=tapdem.THESIS_RELAX)    # the thesis's fixed tpour
     run = tapdem.Run.create(scene, "run.h5")   # the same, written to HDF5 with checkpoints
     run.run(100)
     tapdem.open_run("run.h5").series["solids_fraction"]

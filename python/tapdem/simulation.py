@@ -59,13 +59,17 @@ class RelaxPolicy:
     at ``rest_checks`` consecutive checks ``check_interval`` apart, the translational kinetic
     energy is below ``rest_ke * sum_i(m_i |g| d_i)`` and the largest sphere speed below
     ``rest_speed * sqrt(|g| d_max)``. Both are taken over the spheres whose centres lie in the
-    lowest ``rest_region`` of the fill height above the floor (the energy scale too): 1, the
-    default, takes every sphere; 0.8 takes the region where the bulk solids fraction is measured
-    (D9) and leaves out the spheres that roll on the free surface after the packing has stopped
-    changing. Rotation is left out on purpose: a sphere spinning about its contact normal feels no
-    torque in the thesis model and never stops. The thesis protocol, a fixed ``tpour``, is
-    :data:`THESIS_RELAX`: code that means it names it, so that a speed knob made default here
-    changes nothing it measures. Every check also stops
+    lowest ``rest_region`` of the fill height above the floor (the energy scale too): 1 takes every
+    sphere; 0.8 takes the region where the bulk solids fraction is measured (D9) and leaves out the
+    spheres that roll on the free surface after the packing has stopped changing. Rotation is left
+    out on purpose: a sphere spinning about its contact normal feels no torque in the thesis model
+    and never stops.
+
+    The default, ``RelaxPolicy()``, is relaxation until the bulk is at rest (``mode="rest"``,
+    ``rest_region=0.8``; the constants of fortran/cycle.f90): a speed knob priced on the thesis bed
+    against the thesis protocol, with periodic and solid walls, within the ensemble CI of nu and
+    MSD_y at every tap (docs/accuracy.md, "Validation on the thesis bed"). The thesis protocol, a
+    fixed ``tpour``, is :data:`THESIS_RELAX`: code that means it names it. Every check also stops
     the run with :class:`tapdem.NumericalError` if a position or velocity is not finite, a centre
     is below the floor, outside a solid wall or above ``ycell``, or an overlap exceeds
     ``overlap_limit`` times the smaller radius.
@@ -376,7 +380,8 @@ class Simulation:
         """Begin the next tap: a half-sine of the floor (vertical) or of the floor and walls in x
         (horizontal) of intensity ``gamma`` (default ``scene.gamma``), then a relaxation of
         ``relax_time`` (default ``scene.relaxation_time``, the thesis's ``tpour``) ended by
-        ``relax`` (default ``RelaxPolicy()``, today the thesis's fixed length, :data:`THESIS_RELAX`).
+        ``relax`` (default ``RelaxPolicy()``: until the bulk is at rest, ``relax_time`` the bound;
+        :data:`THESIS_RELAX` for the thesis's fixed length).
         ``direction`` defaults to ``scene.tap_direction``;
         "alternating" taps vertically on odd and horizontally on even tap numbers.
         """

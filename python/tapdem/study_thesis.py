@@ -84,7 +84,7 @@ REFERENCE = Knob("reference", "the thesis protocol: fixed tpour, p = 40", (("ste
 KNOBS = {k.name: k for k in (
     Knob("bulk_rest", "relaxation until the bulk is at rest, tpour the bound (RelaxPolicy(mode='rest', "
          "rest_region=0.8): the lowest 0.8 of the fill height and the sphere setting it)",
-         relax=RelaxPolicy(mode="rest", rest_region=0.8)),
+         relax=RelaxPolicy(mode="rest", rest_region=0.8), default=True),
     Knob("rest", "relaxation until every sphere is at rest, tpour the bound (RelaxPolicy(mode='rest', "
          "rest_region=1))", relax=ALL_AT_REST),
     Knob("p20", "p = 20 steps per collision (steps_per_collision, thesis Eq. 2.10)", (("steps_per_collision", 20),)),

@@ -285,12 +285,18 @@ def test_nothing_kept_names_a_path_of_the_machine(tmp_path):
     assert portable_text("a tcp://10.0.0.1:8786 b/c /x/y/z.in", start="/x") == "a tcp://10.0.0.1:8786 b/c y/z.in"
 
 
-def test_the_msd_of_realizations_of_unequal_length_is_averaged_over_the_same_taps(chapter4, tmp_path, monkeypatch):
-    # one periodic realization two taps ahead of the others: every MSD row averages taps 1-3 of each
+def _one_run_ahead(chapter4, tmp_path, taps: int):
+    """A copy of the Chapter 4 working ensemble whose periodic seed 21 has run ``taps`` taps further."""
     work = tmp_path / "work"
     shutil.copytree(chapter4.work, work)
     with Run.resume(work / "runs" / "periodic_vertical_G3" / "seed21.h5") as run:
-        run.run(2)
+        run.run(taps)
+    return work
+
+
+def test_the_msd_of_realizations_of_unequal_length_is_averaged_over_the_same_taps(chapter4, tmp_path, monkeypatch):
+    # one periodic realization two taps ahead of the others: every MSD row averages taps 1-3 of each
+    work = _one_run_ahead(chapter4, tmp_path, 2)
     clone = tmp_path / "clone"
     compact_ensemble(work, clone / "reproduce" / "chapter4")
     monkeypatch.chdir(clone)
@@ -322,10 +328,7 @@ def test_keeping_again_rewrites_only_the_runs_that_advanced(chapter4, tmp_path):
     before = {p: p.read_bytes() for p in kept.rglob("*.h5") if p.parent.parent.name == "runs"}
     assert compact_ensemble(chapter4.work, kept, history=False) == {}  # nothing advanced: nothing rewritten
     assert {p: p.read_bytes() for p in before} == before
-    work = tmp_path / "work"
-    shutil.copytree(chapter4.work, work)
-    with Run.resume(work / "runs" / "periodic_vertical_G3" / "seed21.h5") as run:
-        run.run(1)
+    work = _one_run_ahead(chapter4, tmp_path, 1)
     assert list(compact_ensemble(work, kept, history=False)) == ["runs/periodic_vertical_G3/seed21.h5"]
     with open_run(kept / "runs" / "periodic_vertical_G3" / "seed21.h5") as r:
         assert r.n_taps == 4 and "python/history" not in r.checkpoint()[1]

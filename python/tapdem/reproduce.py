@@ -620,7 +620,7 @@ def _row_msd_ratio(what: str, a, b) -> Row:
     return Row(what, f"{ta / tb:.2f} ({ta:.2f} / {tb:.2f})", _pm(r, ci, 2), f"{len(ca.seeds)} + {len(cb.seeds)}",
                _last10(ca, cb),
                verdict_value(round(ta / tb, 2), r, ci, tol=0.005, resolution=RATIO_RESOLUTION,
-                             taps=_common_taps(ca, cb), taps_needed=MSD_TAPS_NEEDED))
+                             taps=end, taps_needed=MSD_TAPS_NEEDED))
 
 
 def _passage(c, level: float, offset: int = 0):
@@ -800,14 +800,13 @@ def _rows_chapter5(ens, names, others) -> list[Row]:
         rows += _msd_rows(c, t[key], f"{label} taps (Table 5.1)")
     rows.append(_row_msd_ratio("MSD_x of horizontal taps ÷ MSD_y of vertical taps (§5.2, Table 5.1)",
                                (hor, "solid_horizontal", 0), (ver, "solid_vertical_ch5", 1)))
-    end = _common_taps(alt, ver)
-    r, rci = _ratio(_msd_mean(alt, 3, end), _msd_mean(ver, 3, end))
+    r, rci = _ratio(_msd_mean(alt, 3, T), _msd_mean(ver, 3, T))  # T: the taps both reached
     less = THESIS["alternating_total_less"]
     rows.append(Row("total MSD of alternating taps below vertical ones, 1 − alternating ÷ vertical (§5.2)",
                     f"{100 * less:.0f} % (12.18 vs 19.74)", _pm(100 * (1 - r), 100 * rci, 1) + " %",
                     f"{len(alt.seeds)} + {len(ver.seeds)}", _last10(alt, ver),
                     verdict_value(less, 1 - r, rci, tol=0.005, resolution=0.05,
-                                  taps=_common_taps(alt, ver), taps_needed=MSD_TAPS_NEEDED)))
+                                  taps=T, taps_needed=MSD_TAPS_NEEDED)))
     per = others.get("chapter4", ens)
     if "periodic_vertical_G3" in per.cases:
         rows.append(_row_taps_ratio(per["periodic_vertical_G3"], alt))

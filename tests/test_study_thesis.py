@@ -153,9 +153,12 @@ def test_the_paired_difference_and_its_ci_are_computed_seed_by_seed(study):
     root = study.root / "kept" / "runs"
     ens = open_ensemble(study.root / "kept")
     for knob in RUN:
+        # the thesis MSD is proportional to dt: a knob that changes it (p20) is compared at the reference's
+        at_ref_dt = {NU: 1.0, "msd_y": ens[REF].scene.dt / ens[f"{knob}_{REF}"].scene.dt}
+        assert (at_ref_dt["msd_y"] == 1.0) == (knob != "p20")
         for q, scale, digits in ((NU, 1.0, 4), ("msd_y", 1e7 / (2 * TINY.radius), 2)):
-            d = np.array([_series(root / f"{knob}_{REF}" / f"seed{s}.h5", q) - _series(root / REF / f"seed{s}.h5", q)
-                          for s in (1, 2)])
+            d = np.array([_series(root / f"{knob}_{REF}" / f"seed{s}.h5", q) * at_ref_dt[q]
+                          - _series(root / REF / f"seed{s}.h5", q) for s in (1, 2)])
             mean, ci = d.mean(axis=0), T_975_1 * d.std(axis=0, ddof=1) / math.sqrt(2)
             got = st.compare(ens, f"{knob}_{REF}", REF)["quantities"][q]
             np.testing.assert_allclose(got["diff"], mean, rtol=1e-12, atol=1e-18)
@@ -176,9 +179,10 @@ def test_a_realization_in_progress_does_not_cut_the_common_taps():
         for i, n in enumerate(reached):
             v[i, :n] = 0.63 + 1e-3 * i + 1e-4 * np.arange(n)
         done = np.isfinite(v)
-        return SimpleNamespace(seeds=(1, 2, 3), values={"solids_fraction": v, "msd_y": 1e-6 * v,
-                                                         "wall_seconds": np.where(done, 1.0, np.nan),
-                                                         "steps": np.where(done, 100.0, np.nan)})
+        return SimpleNamespace(seeds=(1, 2, 3), scene=SimpleNamespace(dt=1e-5),
+                               values={"solids_fraction": v, "msd_y": 1e-6 * v,
+                                       "wall_seconds": np.where(done, 1.0, np.nan),
+                                       "steps": np.where(done, 100.0, np.nan)})
 
     cmp = st.compare({"k": case([4, 4, 1]), "r": case([4, 4, 2])}, "k", "r", required=(2, 3))
     assert cmp["seeds"] == [1, 2] and cmp["left_out"] == [3]
@@ -186,6 +190,42 @@ def test_a_realization_in_progress_does_not_cut_the_common_taps():
     assert list(cmp["quantities"][NU]["n"]) == [2, 2, 2, 2]
     cmp = st.compare({"k": case([2, 2, 1]), "r": case([2, 2, 2])}, "k", "r", required=(2, 3))
     assert cmp["seeds"] == [1, 2, 3] and cmp["left_out"] == [] and cmp["common_taps"] == 1
+
+
+def test_a_knob_that_changes_the_time_step_has_its_msd_compared_at_the_reference_time_step():
+    """The thesis MSD per tap (Eq. 2.8) sums (v dt)^2 over the tap's steps: the same motion at twice
+    the time step gives twice the MSD. A knob that doubles dt and moves the bed exactly as the
+    reference does passes; compared unscaled it would fail on MSD_y at every tap. The page names
+    the factor and the unscaled ratio it replaces."""
+    rng = np.random.default_rng(7)
+    n, t = 8, 30
+    nu = 0.62 + 1e-3 * rng.standard_normal((n, t))
+    msd = 2.5e-6 * (1 + 0.02 * rng.standard_normal((n, t)))        # the reference's MSD_y per tap
+
+    def case(dt, nu, msd):
+        ones = np.ones((n, t))
+        return SimpleNamespace(seeds=tuple(range(1, n + 1)), scene=SimpleNamespace(dt=dt),
+                               values={NU: nu, "msd_y": msd, "wall_seconds": ones, "steps": ones})
+
+    noise = 1 + 0.02 * rng.standard_normal((n, t))                   # another realization of the same motion
+    ens = {"k": case(2e-5, nu + 3e-4 * rng.standard_normal((n, t)), 2.0 * msd * noise), "r": case(1e-5, nu, msd)}
+    cmp = st.compare(ens, "k", "r")
+    assert cmp["msd_dt_scale"] == 0.5 and cmp["verdict"] == st.PASSES, cmp["reason"]
+    np.testing.assert_allclose(cmp["quantities"]["msd_y"]["diff"], np.mean(msd * noise - msd, axis=0), rtol=1e-12)
+    mean, sd, count = cmp["msd_unscaled_ratio"]
+    assert count == n * t and abs(mean - 2.0) < 0.01 and 0.01 < sd < 0.05
+    # unscaled (the same knob with the reference's dt): the MSD_y doubles, and the verdict says so
+    ens["k"].scene.dt = 1e-5
+    v, why = st.verdict(st.compare(ens, "k", "r"))
+    assert v == st.FAILS and "MSD_y" in why and "tap 1:" in why
+    # a knob that keeps dt is compared unscaled, and the page then has no scaling note
+    same = st.compare({"k": case(1e-5, nu, msd), "r": case(1e-5, nu, msd)}, "k", "r")
+    assert same["msd_dt_scale"] == 1.0 and same["msd_unscaled_ratio"] is None
+    assert st._dt_note("same", same, None) == ""
+    ens["k"].scene.dt = 2e-5
+    note = st._dt_note("p20", cmp, ens)
+    assert "multiplied by dt_reference / dt_knob = 0.5000" in note and f"mean of {mean:.4f}" in note
+    assert "ratio of the time steps is 2.0000" in note
 
 
 def test_too_few_realizations_are_not_resolved(study):

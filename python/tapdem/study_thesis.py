@@ -207,6 +207,14 @@ def compare(ens, knob_case: str, ref_case: str, *, required=(REQUIRED_REALIZATIO
     Once some pairs have reached the required taps, the pairs still short of them (a realization
     in progress) are left out (``left_out``) until they get there, so that one begun realization
     does not cut the taps that every pair has to its own.
+
+    The thesis MSD per tap (Eq. 2.8) sums the squared displacement of each step, (v dt)^2, over the
+    tap's steps, so for the same motion it is proportional to dt. A knob that changes the time step
+    (p) is therefore compared at the reference's: its MSD_y is multiplied by ``msd_dt_scale`` =
+    dt_reference / dt_knob (exactly 1 for every other knob, which leaves their numbers as they
+    were). ``msd_unscaled_ratio`` is then the mean and standard deviation, over every realization
+    and common tap, of the unscaled ratio knob / reference, the measurement that says the scaling
+    is the whole of the difference (None when the time steps are the same).
     """
     from scipy.stats import t as student_t
 
@@ -218,11 +226,16 @@ def compare(ens, knob_case: str, ref_case: str, *, required=(REQUIRED_REALIZATIO
     reached = np.isfinite(va).sum(axis=1) if va.ndim == 2 else np.zeros(len(every), dtype=int)
     use = [s for s, r in zip(every, reached) if r >= required[1]] or every
     out["left_out"] = [s for s in every if s not in use]
+    out["msd_dt_scale"] = float(b.scene.dt) / float(a.scene.dt)
+    unscaled = None
     for q in ("solids_fraction", "msd_y"):
         seeds, va, vb = _paired(a, b, q, use)
         if not seeds or va.shape[1] == 0:
             out["quantities"][q] = None
             continue
+        if q == "msd_y" and out["msd_dt_scale"] != 1.0:
+            unscaled = (va, vb)
+            va = va * out["msd_dt_scale"]
         d = va - vb
         mean, sd, ci, n = statistics(d)
         out["quantities"][q] = {"knob": statistics(va)[0], "reference": statistics(vb)[0], "diff": mean,
@@ -232,6 +245,13 @@ def compare(ens, knob_case: str, ref_case: str, *, required=(REQUIRED_REALIZATIO
     out["realizations"] = len(out["seeds"])
     full = np.flatnonzero(nu["n"] < out["realizations"]) if nu else np.zeros(1, dtype=int)
     out["common_taps"] = 0 if nu is None or out["realizations"] == 0 else int(full[0] if full.size else nu["n"].size)
+    out["msd_unscaled_ratio"] = None
+    if unscaled is not None and out["common_taps"]:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = (unscaled[0] / unscaled[1])[:, :out["common_taps"]]
+        ratio = ratio[np.isfinite(ratio)]
+        if ratio.size >= 2:
+            out["msd_unscaled_ratio"] = (float(np.mean(ratio)), float(np.std(ratio, ddof=1)), int(ratio.size))
     m = 2 * max(out["common_taps"], 1)
     for q, r in out["quantities"].items():
         if r is None:
@@ -343,6 +363,22 @@ def _figure(rows, q: str, scale: float, ylabel: str, path: str, band: float | No
     plt.close(fig)
 
 
+def _dt_note(name: str, cmp: dict, ens) -> str:
+    """The sentence that says how a knob that changes the time step has its MSD_y scaled ('' when it does not)."""
+    f = cmp["msd_dt_scale"]
+    if f == 1.0:
+        return ""
+    dk, dr = float(ens[cmp["knob_case"]].scene.dt), float(ens[cmp["ref_case"]].scene.dt)
+    text = (f" {name} changes the time step ({dk:.5g} s against the reference's {dr:.5g} s), so its MSD_y is "
+            f"multiplied by dt_reference / dt_knob = {f:.4f} here.")
+    r = cmp["msd_unscaled_ratio"]
+    if r is not None:
+        text += (f" Unscaled, its MSD_y divided by the reference's, realization by realization over taps 1–"
+                 f"{cmp['common_taps']} ({r[2]} values), has a mean of {r[0]:.4f} and a standard deviation of "
+                 f"{r[1]:.4f}; the ratio of the time steps is {1.0 / f:.4f}.")
+    return text
+
+
 def section_lines(ens, pairs: dict, *, source: str, figdir: str | None = None, figprefix: str = "figures/",
                   required=(REQUIRED_REALIZATIONS, REQUIRED_TAPS)) -> list[str]:
     """The section's lines (between :data:`BEGIN` and :data:`END`), from the ensemble ``ens`` alone;
@@ -430,18 +466,25 @@ def section_lines(ens, pairs: dict, *, source: str, figdir: str | None = None, f
               "the 95 % CI' counts the per-tap intervals, which a knob without a price leaves out about one tap in "
               "twenty. Taps per core-hour: 3600 s over the mean wall time per tap that the run files record "
               "(`wall_seconds`: the tap's compute in its single-threaded worker process, one worker per core, on a "
-              "machine shared with other work); steps per tap do not depend on the machine.", ""]
+              "machine shared with other work); steps per tap do not depend on the machine.", "",
+              "The thesis MSD per tap (Eq. 2.8) is a sum over the tap's steps of the squared displacement in one "
+              "step, (v dt)²: for the same motion it is proportional to dt, so it measures the time step as well as "
+              "the bed. The MSD_y of a knob that changes the time step (p) is therefore compared at the reference's "
+              "time step: multiplied by dt_reference / dt_knob, in every table, figure and verdict of this section "
+              "(the chapter pages compare tapdem with the thesis's time step the same way). Each such knob's section "
+              "below gives the factor and the unscaled ratio it replaces.", ""]
     if figdir is not None and any(c for _, _, c in rows):
         os.makedirs(figdir, exist_ok=True)
         _figure(rows, "solids_fraction", 1.0, "ν knob − ν reference (paired)",
                 os.path.join(figdir, "accuracy_thesis_bed_nu.png"), band=NU_RESOLUTION)
-        _figure(rows, "msd_y", MSD_SCALE / d, "MSD_y knob − reference × 10⁷ / d",
+        _figure(rows, "msd_y", MSD_SCALE / d, "MSD_y knob − reference × 10⁷ / d\n(at the reference's dt)",
                 os.path.join(figdir, "accuracy_thesis_bed_msd.png"))
         lines += [f"![difference in nu per tap]({figprefix}accuracy_thesis_bed_nu.png)", "",
                   f"Paired difference in ν per tap, knob minus reference, with its 95 % CI band; dotted: "
                   f"± {NU_RESOLUTION}.", "",
                   f"![difference in MSD_y per tap]({figprefix}accuracy_thesis_bed_msd.png)", "",
-                  "The same for the thesis MSD_y per tap (Eq. 2.8, summed over the tap's steps) × 10⁷ / d.", ""]
+                  "The same for the thesis MSD_y per tap (Eq. 2.8, summed over the tap's steps) × 10⁷ / d, "
+                  "a knob that changes the time step taken at the reference's.", ""]
     for name, walls, cmp in rows:
         if cmp is None:
             continue
@@ -450,9 +493,11 @@ def section_lines(ens, pairs: dict, *, source: str, figdir: str | None = None, f
                   f"Seeds {_seed_list(cmp['seeds'])}; n: realizations of both that reached the tap."
                   + ((" Seed " if len(cmp["left_out"]) == 1 else " Seeds ") + _seed_list(cmp["left_out"])
                      + (" is" if len(cmp["left_out"]) == 1 else " are")
-                     + f" left out until both cases reach {t_req} taps there." if cmp["left_out"] else ""), "",
+                     + f" left out until both cases reach {t_req} taps there." if cmp["left_out"] else "")
+                  + _dt_note(name, cmp, ens), "",
                   f"| tap | n | ν knob | ν reference | Δν ± 95 % CI | CI ≤ {NU_RESOLUTION} | 0 in CI | "
-                  "MSD_y × 10⁷/d knob | reference | ΔMSD_y ± 95 % CI | 0 in CI |",
+                  "MSD_y × 10⁷/d knob" + ("" if cmp["msd_dt_scale"] == 1.0 else " × dt_ref/dt") +
+                  " | reference | ΔMSD_y ± 95 % CI | 0 in CI |",
                   "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for k in range(nu["diff"].size):
             def cell(r, digits, scale=1.0):

@@ -1,7 +1,7 @@
 !> tapdem-sim: the standalone executable, for batch use without Python.
 !>
-!>   tapdem-sim INPUT [-o PREFIX] [--restart FILE] [--relax fixed|rest] [--rest-region F] [--threads N]
-!>              [--sort] [name=value ...]
+!>   tapdem-sim INPUT [-o PREFIX] [--restart FILE] [--relax fixed|rest] [--rest-region F]
+!>              [--thesis-protocol] [--threads N] [--sort] [name=value ...]
 !>
 !> Reads a namelist file and applies the overrides (each one a record `&var name=value /` after the
 !> file). Then, the whole protocol: a seeded random pour (seed) settled until at rest, at most t2move
@@ -11,10 +11,12 @@
 !> tapdem_cycle), stopping before a tap that would pass tmax. --rest-region F takes the rest
 !> measures over the spheres in the lowest fraction F of the fill height (default with --relax rest
 !> REST_REGION_DEFAULT, 1: all; 0.8: the bulk measuring region, docs/protocol.md; with --relax fixed
-!> it decides only the at-rest column, default 1). --threads N runs the core's step on N OpenMP
-!> threads (default 1; docs/performance.md, "Threads"). --sort sorts the spheres in space at every
-!> Verlet-table rebuild (off by default; a memory layout that changes the last bits only,
-!> docs/performance.md, "Spatial sorting"); a restart file keeps the order of the core's slots, so a
+!> it decides only the at-rest column, default 1). --thesis-protocol is the thesis protocol as it
+!> was, whatever the defaults: a fixed tpour and ntcol = 40 (THESIS_NTCOL, over the file's ntcol;
+!> tapdem.thesis_protocol); not with --relax, --rest-region or an ntcol override. --threads N runs
+!> the core's step on N OpenMP threads (default 1; docs/performance.md, "Threads"). --sort sorts
+!> the spheres in space at every Verlet-table rebuild (off by default; a memory layout that changes
+!> the last bits only, docs/performance.md, "Spatial sorting"); a restart file keeps the order of the core's slots, so a
 !> run restarted with the same choice continues bit for bit.
 !> Writes, next to PREFIX (default: the input's name without its extension, in the current
 !> directory):
@@ -29,6 +31,7 @@ program tapdem_sim
   use tapdem_kinds, only: dp, ip, i8
   use tapdem_errors, only: TAPDEM_OK, last_error
   use tapdem_params
+  use tapdem_param_table, only: lower
   use tapdem_namelist_io, only: read_namelist_file
   use tapdem_state, only: n, dt, time, nstep, msd_on, msd_sum, msd_steps, cyc_label, cyc_steps, &
                           cyc_relax_steps, cyc_at_rest, cyc_max_overlap, sort_on
@@ -44,11 +47,13 @@ program tapdem_sim
 
   ! the rest criterion and fault limits: those of tapdem.RelaxPolicy's defaults (tapdem_cycle)
   real(dp), parameter :: REST_REGION_ALL = 1.0_dp   !< the pour's settling: every sphere at rest
+  !> p of thesis Eq. 2.10 in the thesis protocol (Appendix B), tapdem.THESIS_STEPS_PER_COLLISION
+  integer, parameter :: THESIS_NTCOL = 40
 
   type(params_t) :: p
   character(len=:), allocatable :: path, overrides, arg, prefix, restart, val
   integer :: nargs, k, utap, umsd, relax_mode, nover, ios, nthreads
-  logical :: threads_ok
+  logical :: threads_ok, thesis_protocol, relax_given, ntcol_given
   real(dp) :: rest_region
   integer(ip) :: ierr, np, tap, dir, done, first_tap
   real(dp), allocatable :: x0(:,:), v0(:,:), r0(:)
@@ -64,6 +69,7 @@ program tapdem_sim
   path = ''; prefix = ''; restart = ''; overrides = ''; relax_mode = int(RELAX_MODE_DEFAULT); nover = 0
   rest_region = -1.0_dp
   nthreads = 1
+  thesis_protocol = .false.; relax_given = .false.; ntcol_given = .false.
   k = 1
   do while (k <= nargs)
     arg = argument(k)
@@ -77,6 +83,7 @@ program tapdem_sim
     case ('--relax')
       if (k == nargs) call fail_msg('option --relax needs a value: fixed or rest')
       k = k + 1
+      relax_given = .true.
       select case (argument(k))
       case ('fixed'); relax_mode = 0
       case ('rest'); relax_mode = 1
@@ -85,6 +92,7 @@ program tapdem_sim
     case ('--rest-region')
       if (k == nargs) call fail_msg('option --rest-region needs a value: a fraction of the fill height in (0, 1]')
       k = k + 1
+      relax_given = .true.
       val = argument(k)
       read(val, *, iostat=ios) rest_region
       if (ios /= 0 .or. .not. (rest_region > 0.0_dp .and. rest_region <= 1.0_dp)) &
@@ -107,6 +115,8 @@ program tapdem_sim
       end if
     case ('--sort')
       sort_on = .true.
+    case ('--thesis-protocol')
+      thesis_protocol = .true.
     case ('-h', '--help')
       call usage()
     case default
@@ -115,12 +125,21 @@ program tapdem_sim
         path = arg
       else
         if (index(arg, '=') == 0) call fail_msg('override "' // arg // '" is not of the form name=value')
+        if (lower(adjustl(trim(arg(1:index(arg, '=') - 1)))) == 'ntcol') ntcol_given = .true.
         overrides = overrides // '&var ' // quoted_if_string(arg) // ' /command-line override' // new_line('a')
         nover = nover + 1
       end if
     end select
     k = k + 1
   end do
+  if (thesis_protocol) then
+    if (relax_given) call fail_msg('option --thesis-protocol sets the relaxation (a fixed tpour); ' // &
+                                   'not allowed with --relax or --rest-region')
+    if (ntcol_given) call fail_msg('option --thesis-protocol sets ntcol = ' // itoa(THESIS_NTCOL) // &
+                                   '; not allowed with an ntcol override')
+    relax_mode = 0
+    overrides = overrides // '&var ntcol = ' // itoa(THESIS_NTCOL) // ' /--thesis-protocol' // new_line('a')
+  end if
   ! not given: the default region until rest; every sphere with a fixed tpour (the at-rest column only)
   if (rest_region < 0.0_dp) rest_region = merge(REST_REGION_DEFAULT, REST_REGION_ALL, relax_mode == 1)
   if (len(path) == 0) call usage()
@@ -289,7 +308,7 @@ contains
 
   subroutine usage()
     write(error_unit, '(a)') 'usage: tapdem-sim INPUT [-o PREFIX] [--restart FILE] [--relax fixed|rest] ' // &
-         '[--rest-region F] [name=value ...] [--threads N] [--sort]'
+         '[--rest-region F] [--thesis-protocol] [name=value ...] [--threads N] [--sort]'
     stop 2, quiet=.true.
   end subroutine usage
 

@@ -29,10 +29,11 @@ APPENDIX_B = REPO / "inputs" / "thesis_appendix_b_gamma2.75.in"
 
 
 def small_scene(**overrides) -> tapdem.Scene:
-    """The thesis scene reduced to 144 spheres in a 6 d x 6 d periodic box 0.4 m high, settled for
-    1.5 s: a pour of about a second; ``overrides`` are Scene fields (``box`` included)."""
+    """The thesis scene reduced to 144 spheres in a 6 d x 6 d periodic box 0.4 m high, at the
+    thesis's p = 40, settled for 1.5 s: a pour of about a second; ``overrides`` are Scene fields
+    (``box`` included)."""
     return tapdem.Scene().replace(**{"n_particles": 144, "box": (0.12, 0.4, 0.12), "settle_time": 1.5,
-                                     **overrides})
+                                     "steps_per_collision": tapdem.THESIS_STEPS_PER_COLLISION, **overrides})
 
 
 def poured_bed(scene: tapdem.Scene, seed: int):

@@ -25,8 +25,9 @@ CONTACT = dict(
 
 
 def scene(**changes) -> tapdem.Scene:
-    """A small box with solid walls and no gravity; `changes` override any field."""
-    base = dict(CONTACT, gravity=(0.0, 0.0, 0.0), n_particles=2, box=(0.1, 0.1, 0.1), lateral_walls="solid")
+    """A small box with solid walls and no gravity, at the thesis's p = 40; `changes` override any field."""
+    base = dict(CONTACT, gravity=(0.0, 0.0, 0.0), n_particles=2, box=(0.1, 0.1, 0.1), lateral_walls="solid",
+                steps_per_collision=tapdem.THESIS_STEPS_PER_COLLISION)
     base.update(changes)
     return tapdem.Scene(**base)
 

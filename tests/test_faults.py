@@ -17,7 +17,7 @@ import tapdem
 from tapdem import _backend
 from tapdem.simulation import RelaxPolicy
 
-ONE = tapdem.Scene().replace(n_particles=1, box=(0.12, 0.4, 0.12))
+ONE = tapdem.Scene(steps_per_collision=tapdem.THESIS_STEPS_PER_COLLISION).replace(n_particles=1, box=(0.12, 0.4, 0.12))
 R = ONE.radius
 EVERY_STEP = RelaxPolicy(check_interval=1e-9)   # a check after every step
 #: a speed that crosses more than a radius in one step (dt = 6.7e-6 s): no contact force can stop it

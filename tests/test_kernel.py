@@ -15,7 +15,8 @@ from tapdem import _backend
 
 
 def _scene(**kw):
-    base = dict(n_particles=180, box=(0.12, 0.5, 0.12), friction=0.1, wall_friction=0.3)
+    base = dict(n_particles=180, box=(0.12, 0.5, 0.12), friction=0.1, wall_friction=0.3,
+                steps_per_collision=tapdem.THESIS_STEPS_PER_COLLISION)
     base.update(kw)
     return tapdem.Scene(**base)
 

@@ -242,6 +242,12 @@ def test_the_relaxation_is_recorded_and_left_out_it_is_relaxpolicys_default(scen
     (["run", "--resume", "{scene}", "--taps", "1"], "small.in"),
     (["run", "--resume", "{tmp}/x.h5", "--taps", "1", "--gamma", "3"], "not allowed with it: --gamma"),
     (["run", "{scene}", "--taps", "1"], "a new run needs SCENE.in and -o RUN.h5"),
+    (["run", "{scene}", "-o", "{tmp}/x.h5", "--taps", "1", "--thesis-protocol", "--relax", "fixed"],
+     "--thesis-protocol sets the relaxation (a fixed tpour); not allowed with it: --relax"),
+    (["run", "--resume", "{tmp}/x.h5", "--taps", "1", "--thesis-protocol"], "not allowed with it: --thesis-protocol"),
+    (["ensemble", "{scene}", "--out", "{tmp}/e", "--realizations", "1", "--taps", "1", "--thesis-protocol",
+      "--rest-region", "0.8"], "--thesis-protocol sets the relaxation (a fixed tpour); not allowed with it: "
+                               "--rest-region"),
     (["run", "{scene}", "-o", "{tmp}/x.h5", "--taps", "-2"], "--taps must be >= 0"),
 ])
 def test_bad_input_is_one_clear_line(args, message, scene_file, tmp_path):
@@ -249,6 +255,22 @@ def test_bad_input_is_one_clear_line(args, message, scene_file, tmp_path):
     res = cli(*args, timeout=60)
     assert res.returncode == 2, (res.stdout, res.stderr)
     assert message in res.stderr and "Traceback" not in res.stderr
+
+
+def test_thesis_protocol_runs_p40_and_a_fixed_tpour_over_the_scenes_defaults(tmp_path):
+    """tapdem run --thesis-protocol: the run file stores the scene at p = 40 and the fixed tpour,
+    whatever the scene file's ntcol and RelaxPolicy()'s default (a run without it keeps both)."""
+    p20 = SCENE.replace(steps_per_collision=20, settle_time=0.05)
+    p20.to_namelist(str(tmp_path / "p20.in"))
+    for extra, (p, relax) in (((), (20, tapdem.RelaxPolicy())),
+                              (("--thesis-protocol",), (40, tapdem.THESIS_RELAX))):
+        out = tmp_path / f"p{p}.h5"
+        res = cli("run", tmp_path / "p20.in", "-o", out, "--taps", "0", "--no-progress", *extra, timeout=120)
+        assert res.returncode == 0, res.stderr
+        with open_run(out) as r:
+            assert r.scene == p20.replace(steps_per_collision=p)
+            assert RunOptions.from_json(r.checkpoint()[2]["options"]).relax == relax
+    assert tapdem.RelaxPolicy() != tapdem.THESIS_RELAX
 
 
 def test_an_existing_run_file_is_never_overwritten_silently(reference, scene_file):

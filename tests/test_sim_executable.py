@@ -128,7 +128,7 @@ def test_no_arguments_prints_usage(sim):
     proc = run(sim)
     assert proc.returncode == 2
     assert ("usage: tapdem-sim INPUT [-o PREFIX] [--restart FILE] [--relax fixed|rest] [--rest-region F] "
-            "[name=value ...]") in proc.stderr
+            "[--thesis-protocol] [name=value ...]") in proc.stderr
 
 
 def test_overrides_apply_after_the_file_and_its_finis(sim, tmp_path):
@@ -154,6 +154,26 @@ def test_the_relaxation_left_out_is_relaxpolicys_default(sim, tmp_path):
         proc = run(sim, DEMO, "nrcg=0", "t2move=0.02", *args, "-o", tmp_path / "o")
         assert proc.returncode == 0, proc.stderr
         assert re.search(rf"^\s+{re.escape(line)}, output ", proc.stdout, re.M), (args, proc.stdout)
+
+
+def test_thesis_protocol_is_p40_and_a_fixed_tpour_over_the_files_ntcol(sim, tmp_path):
+    """--thesis-protocol runs the thesis protocol whatever the file and the defaults say: ntcol = 40
+    (over the file's, here the default 20) and a fixed tpour; the same as tapdem.thesis_protocol."""
+    text, n = re.subn(r"^&var ntcol = 40 ", "&var ntcol = 20 ", demo_text(), flags=re.M)
+    assert n == 1
+    path = tmp_path / "p20.in"
+    path.write_text(text)
+    scene = tapdem.Scene.from_namelist(str(path))
+    thesis, options = tapdem.thesis_protocol(scene)
+    assert scene.steps_per_collision == 20 and options.relax == tapdem.THESIS_RELAX
+    for args, want, relax in (((), scene, "relaxation until rest of the lowest"),
+                              (("--thesis-protocol",), thesis, "relaxation fixed tpour, output ")):
+        proc = run(sim, path, "nrcg=0", "t2move=0.02", *args, "-o", tmp_path / "o")
+        assert proc.returncode == 0, proc.stderr
+        dt = float(re.search(r"dt\s+(\S+) s", proc.stdout).group(1))
+        assert dt == pytest.approx(want.dt, rel=1e-5), (args, proc.stdout)
+        assert relax in proc.stdout, (args, proc.stdout)
+    assert thesis.dt == pytest.approx(scene.dt / 2, rel=1e-14)
 
 
 TPOUR = 0.2  # shorter relaxations than the demo's 0.52 s keep the tests quick
@@ -254,6 +274,11 @@ def test_restart_file_that_is_not_a_checkpoint(sim, tmp_path):
     (["--rest-region", "most"], 'option --rest-region: must be a number in (0, 1] (a fraction of the fill height), '
                                 'got "most"'),
     (["--frobnicate"], 'unknown option "--frobnicate"'),
+    (["--thesis-protocol", "--relax", "rest"], "option --thesis-protocol sets the relaxation (a fixed tpour); "
+                                                "not allowed with --relax or --rest-region"),
+    (["--rest-region", "0.5", "--thesis-protocol"], "option --thesis-protocol sets the relaxation (a fixed tpour); "
+                                                     "not allowed with --relax or --rest-region"),
+    (["--thesis-protocol", "NTCOL=30"], "option --thesis-protocol sets ntcol = 40; not allowed with an ntcol override"),
     (["-o"], "option -o needs a value (the output prefix)"),
 ])
 def test_bad_options(sim, args, message):

@@ -10,7 +10,8 @@ import pytest
 import tapdem
 
 R = 0.01
-SMALL = tapdem.Scene(box=(0.1, 0.2, 0.1), friction=0.0, wall_friction=0.0)   # its own count: 3456
+SMALL = tapdem.Scene(box=(0.1, 0.2, 0.1), friction=0.0, wall_friction=0.0,
+                     steps_per_collision=tapdem.THESIS_STEPS_PER_COLLISION)   # its own count: 3456
 TWO = [[0.03, R, 0.05], [0.07, R, 0.05]]
 
 

@@ -30,8 +30,9 @@ from tapdem.errors import InputError
 
 R = tapdem.Scene().radius
 #: a small periodic box; friction on both kinds of contact, so spins and tangential histories matter
-GAS = tapdem.Scene(n_particles=48, box=(0.1, 0.2, 0.1), friction=0.3, wall_friction=0.3)
-BED = tapdem.Scene(n_particles=120, box=(0.08, 0.4, 0.08), friction=0.3, wall_friction=0.3)
+P40 = tapdem.THESIS_STEPS_PER_COLLISION
+GAS = tapdem.Scene(n_particles=48, box=(0.1, 0.2, 0.1), friction=0.3, wall_friction=0.3, steps_per_collision=P40)
+BED = tapdem.Scene(n_particles=120, box=(0.08, 0.4, 0.08), friction=0.3, wall_friction=0.3, steps_per_collision=P40)
 
 
 def _shuffled_gas():

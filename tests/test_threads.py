@@ -27,7 +27,8 @@ from tapdem.runfile import open_run
 needs_openmp = pytest.mark.skipif(_buildinfo.OPENMP != "enabled", reason="this build has no OpenMP")
 
 #: a small bed with friction on both kinds of contact
-SCENE = tapdem.Scene(n_particles=144, box=(0.12, 0.4, 0.12), friction=0.1, wall_friction=0.3)
+SCENE = tapdem.Scene(n_particles=144, box=(0.12, 0.4, 0.12), friction=0.1, wall_friction=0.3,
+                     steps_per_collision=tapdem.THESIS_STEPS_PER_COLLISION)
 
 
 @pytest.fixture(scope="module")

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .scene import Scene
+from .scene import THESIS_STEPS_PER_COLLISION, Scene
 from .simulation import ALL_AT_REST, THESIS_RELAX, RelaxPolicy, Simulation, check_threads
 
 __all__ = ["run_bench", "settled_bed", "machine_info", "rest_fractions", "rest_fractions_table", "default_protocol",
@@ -37,6 +37,10 @@ __all__ = ["run_bench", "settled_bed", "machine_info", "rest_fractions", "rest_f
 #: the shipped thesis input whose default protocol ``taps_per_hour_default`` times (relative to
 #: the repository root, where ``make bench`` runs)
 DEFAULT_INPUT = os.path.join("inputs", "ch4_periodic.in")
+#: the bench bed: the thesis bed at the thesis's time step (p = 40), so that ``taps_per_hour``, the
+#: rates at rest and in a tap and the LAMMPS comparison keep their meaning whatever ``Scene()``'s
+#: default p is; ``taps_per_hour_default`` times the shipped file as it is
+BENCH_BED = Scene(steps_per_collision=THESIS_STEPS_PER_COLLISION)
 
 
 def _cache_dir() -> Path:
@@ -157,7 +161,7 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
 
     ``default_input``: the scene file whose default protocol ``taps_per_hour_default`` times
     (:func:`default_protocol`), from the state of the bench's other relaxed taps. ``bed``: the
-    bench bed (default the thesis bed, ``Scene()``; a small one for tests).
+    bench bed (default :data:`BENCH_BED`, the thesis bed at p = 40; a small one for tests).
 
     ``threads``: the core's OpenMP thread counts. With several, each timed run at rest and
     during a tap is made at every count in turn (interleaved on the same bed, so that the
@@ -171,7 +175,7 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
     the place of a solid wall).
     """
     threads = [check_threads(t) for t in threads] or [1]
-    scene = Scene() if bed is None else bed
+    scene = BENCH_BED if bed is None else bed
     if full_cycle:
         _default_scene(default_input, scene)  # a missing or mismatched file is refused before any timing
     bed_overrides = {k: v for k, v in (overrides or {}).items() if k in SETTLE_WITH}
@@ -289,7 +293,7 @@ def rest_fractions(scene: Scene | None = None, arrays: dict | None = None, meta:
       ends at each sample: the share of the cycle's particle-steps spent on such spheres.
     """
     if scene is None:
-        scene = Scene()
+        scene = BENCH_BED
         sim = Simulation(scene, settled_bed(scene, log=log), threads=threads)
         sim.step(3000)
         arrays, meta = sim.checkpoint()
@@ -472,7 +476,7 @@ def compare_lammps(result: dict, repeats: int, log=print) -> dict:
     if lmp is None:
         raise RuntimeError("--compare-lammps: no LAMMPS executable (lmp) on PATH; install it with "
                            "apt-get install lammps")
-    scene = Scene()
+    scene = BENCH_BED
     pos = settled_bed(scene, log=log)
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -525,7 +529,7 @@ def run_scaling(sizes=(1000, 10000, 100000, 1000000), steps: int = 20, log=print
         side = max(2, int(round(np.sqrt(n_target / (4 * layers)))))
         pos, box = lattice("fcc", (side, layers, side), a, offset=(0.0, r, 0.0))
         n = len(pos)
-        scene = Scene().replace(n_particles=n, box=(float(box[0]), 1.0, float(box[2])))
+        scene = BENCH_BED.replace(n_particles=n, box=(float(box[0]), 1.0, float(box[2])))
         unsorted = None
         runs = [("lattice", False)]
         if sort:

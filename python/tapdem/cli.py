@@ -1,8 +1,8 @@
 """The ``tapdem`` command: thin over the Python API.
 
     tapdem run SCENE.in -o RUN.h5 --taps N [--gamma G] [--direction D] [--walls W] [--seed S]
-               [--relax fixed|rest] [--snapshot-every K] [--checkpoint-every K] [--msd] [--overwrite]
-               [--threads T] [--sort]
+               [--relax fixed|rest | --thesis-protocol] [--snapshot-every K] [--checkpoint-every K] [--msd]
+               [--overwrite] [--threads T] [--sort]
     tapdem run --resume RUN.h5 --taps M [--threads T]
     tapdem ensemble SCENE.in --realizations R --taps N --out DIR [--gamma G ...] [--walls W ...]
                [--direction D ...] [--then-gamma G ... --then-taps M] [--ramp START STOP STEP
@@ -64,6 +64,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--rest-region", type=float, metavar="F",
                    help="with --relax rest: rest measured over the spheres in the lowest fraction F of the "
                         "fill height (default RelaxPolicy()'s; 1: all; 0.8: the bulk measuring region)")
+    r.add_argument("--thesis-protocol", action="store_true",
+                   help="the thesis protocol as it was: p = 40 steps per collision (overriding the scene's "
+                        "ntcol) and a fixed tpour (tapdem.thesis_protocol; not with --relax, --rest-region)")
     r.add_argument("--snapshot-every", type=int, default=10, metavar="K", help="snapshot every K taps (0: none)")
     r.add_argument("--checkpoint-every", type=int, default=1, metavar="K", help="checkpoint every K taps")
     r.add_argument("--no-voronoi", action="store_true", help="no local (Voronoi) solids fraction on snapshots")
@@ -104,6 +107,9 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--rest-region", type=float, metavar="F",
                    help="with --relax rest: rest measured over the lowest fraction F of the fill height "
                         "(default RelaxPolicy()'s)")
+    e.add_argument("--thesis-protocol", action="store_true",
+                   help="the thesis protocol as it was: p = 40 steps per collision (overriding the scene's "
+                        "ntcol) and a fixed tpour (tapdem.thesis_protocol; not with --relax, --rest-region)")
     e.add_argument("--snapshot-every", type=int, default=10, metavar="K", help="snapshot every K taps (0: none)")
     e.add_argument("--no-voronoi", action="store_true", help="no local (Voronoi) solids fraction on snapshots")
     e.add_argument("--msd", action="store_true", help="accumulate the thesis MSD (as imsd = 1 in the scene)")
@@ -239,11 +245,17 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _relax(args):
+def _relax(args, parser):
     """The RelaxPolicy of --relax and --rest-region. Either left out takes RelaxPolicy()'s default;
-    --relax fixed without --rest-region is the thesis protocol, THESIS_RELAX (its at-rest flag over
-    every sphere)."""
+    --relax fixed without --rest-region is the thesis's relaxation, THESIS_RELAX (its at-rest flag
+    over every sphere). --thesis-protocol sets it, so neither is allowed with it."""
     from .simulation import THESIS_RELAX, RelaxPolicy
+
+    if getattr(args, "thesis_protocol", False):
+        given = [o for o, v in (("--relax", args.relax), ("--rest-region", args.rest_region)) if v is not None]
+        if given:
+            parser.error(f"--thesis-protocol sets the relaxation (a fixed tpour); not allowed with it: "
+                         f"{', '.join(given)}")
 
     mode = RelaxPolicy().mode if args.relax is None else args.relax
     if args.rest_region is None:
@@ -407,7 +419,7 @@ def _order(args) -> int:
 def _run(args, parser) -> int:
     from tqdm import tqdm
 
-    from .experiment import Run, RunOptions
+    from .experiment import Run, RunOptions, thesis_protocol
     from .scene import Scene
 
     if args.taps < 0:
@@ -436,7 +448,7 @@ def _run(args, parser) -> int:
 
     if args.resume:
         given = [f"--{k.replace('_', '-')}" for k in ("scene", "output", "gamma", "direction", "walls", "seed",
-                                                       "overwrite")
+                                                       "overwrite", "thesis_protocol")
                  if getattr(args, k) not in (None, False)]
         if args.sort:
             given.append("--sort")
@@ -460,10 +472,12 @@ def _run(args, parser) -> int:
             changes["msd"] = True
         if changes:
             scene = scene.replace(**changes)
-        options = RunOptions(relax=_relax(args),
+        options = RunOptions(relax=_relax(args, parser),
                              snapshot_every=args.snapshot_every,
                              checkpoint_every=args.checkpoint_every, voronoi=not args.no_voronoi,
                              threads=1 if args.threads is None else args.threads, sort=args.sort)
+        if args.thesis_protocol:
+            scene, options = thesis_protocol(scene, options)
         run = Run.create(scene, args.output, options=options, overwrite=args.overwrite,
                          command=" ".join(["tapdem"] + sys.argv[1:]), progress=pour_progress)
         if bar is not None:
@@ -510,7 +524,7 @@ def _ensemble(args, parser) -> int:
     import signal
 
     from . import ensemble as E
-    from .experiment import RunOptions
+    from .experiment import RunOptions, thesis_protocol
     from .scene import Scene
 
     modes = [m for m in ("scene", "resume", "stats_only") if getattr(args, m)]
@@ -523,7 +537,8 @@ def _ensemble(args, parser) -> int:
     command = " ".join(["tapdem"] + sys.argv[1:])
     if args.resume:
         given = [f"--{k.replace('_', '-')}" for k in ("out", "realizations", "taps", "gamma", "walls", "direction",
-                                                       "then_taps", "ramp", "taps_per_step", "seed", "msd")
+                                                       "then_taps", "ramp", "taps_per_step", "seed", "msd",
+                                                       "thesis_protocol")
                  if getattr(args, k) not in (None, False)]
         if args.then_gamma:
             given.append("--then-gamma")
@@ -538,8 +553,10 @@ def _ensemble(args, parser) -> int:
         scene = Scene.from_namelist(args.scene)
         if args.msd:
             scene = scene.replace(msd=True)
-        options = RunOptions(relax=_relax(args),
+        options = RunOptions(relax=_relax(args, parser),
                              snapshot_every=args.snapshot_every, voronoi=not args.no_voronoi)
+        if args.thesis_protocol:
+            scene, options = thesis_protocol(scene, options)
         spec = E.ensemble_spec(scene, realizations=args.realizations, taps=args.taps, gammas=args.gamma,
                                walls=args.walls, directions=args.direction, seed=args.seed,
                                then_gammas=args.then_gamma, then_taps=args.then_taps,

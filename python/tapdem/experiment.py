@@ -30,10 +30,10 @@ import numpy as np
 from . import _buildinfo
 from .errors import InputError, StateError, TapdemError
 from .runfile import RunWriter, open_run
-from .scene import Scene
-from .simulation import RelaxPolicy, Simulation, TapRecord, check_sort, check_threads, series_dtypes
+from .scene import THESIS_STEPS_PER_COLLISION, Scene
+from .simulation import THESIS_RELAX, RelaxPolicy, Simulation, TapRecord, check_sort, check_threads, series_dtypes
 
-__all__ = ["Run", "RunInterrupted", "RunOptions", "gamma_ramp", "provenance", "snapshot_fields"]
+__all__ = ["Run", "RunInterrupted", "RunOptions", "gamma_ramp", "provenance", "snapshot_fields", "thesis_protocol"]
 
 #: steps per advance() chunk: the granularity of progress and of the signal check
 CHUNK_STEPS = 2000
@@ -147,6 +147,18 @@ class RunOptions:
         # tpour, every sphere), whatever RelaxPolicy's defaults are now
         d["relax"] = RelaxPolicy(**{"mode": "fixed", "rest_region": 1.0, **d["relax"]})
         return cls(**d)
+
+
+def thesis_protocol(scene: Scene, options: RunOptions | None = None) -> tuple[Scene, RunOptions]:
+    """``(scene, options)`` on the thesis protocol as it was: p = 40 steps per collision
+    (:data:`tapdem.scene.THESIS_STEPS_PER_COLLISION`) and a fixed relaxation of ``tpour`` after every
+    tap (:data:`tapdem.THESIS_RELAX`); everything else as given (``options`` default
+    ``RunOptions()``). The defaults differ from it only by the speed knobs that passed on the
+    thesis bed (docs/accuracy.md). This is
+    ``--thesis-protocol`` of ``tapdem run``, ``tapdem ensemble`` and ``tapdem-sim``."""
+    options = RunOptions() if options is None else options
+    return (scene.replace(steps_per_collision=THESIS_STEPS_PER_COLLISION),
+            dataclasses.replace(options, relax=THESIS_RELAX))
 
 
 def _check_steps(steps) -> tuple[tuple[float, int], ...]:

@@ -36,7 +36,7 @@ import numpy as np
 
 from .errors import InputError
 from .experiment import RunOptions
-from .scene import Scene
+from .scene import THESIS_STEPS_PER_COLLISION, Scene
 from .simulation import THESIS_RELAX
 
 __all__ = ["CHAPTERS", "THESIS", "BEDS", "chapter_specs", "bed_specs", "write_page", "verdict_value",
@@ -145,11 +145,15 @@ def chapter_scene(ch: Chapter, reduced: bool, inputs: str) -> Scene:
     On the thesis bed, :data:`SHARED_FIELDS` come from :data:`SHARED_CHAPTER`'s input, so that the
     cases two chapters have in common are the same runs, namelist for namelist: Chapter 4's solid
     walls are Chapter 5's vertical taps, and Chapter 4's periodic walls are Chapter 3's Gamma = 3
-    base (:func:`_seed_from_shared` starts them from the other chapter's kept runs)."""
+    base (:func:`_seed_from_shared` starts them from the other chapter's kept runs).
+
+    Either bed runs at the thesis's p = 40 (:data:`THESIS_STEPS_PER_COLLISION`), whatever the
+    input's ntcol: the pages reproduce the thesis protocol, with :data:`THESIS_OPTIONS`."""
+    thesis_p = {"steps_per_collision": THESIS_STEPS_PER_COLLISION}
     if reduced:
         # one scene for all chapters, so that they can share realizations
-        return Scene.from_namelist(os.path.join(inputs, "ch4_periodic.in")).replace(**REDUCED_BED)
-    scene = Scene.from_namelist(os.path.join(inputs, ch.input))
+        return Scene.from_namelist(os.path.join(inputs, "ch4_periodic.in")).replace(**REDUCED_BED, **thesis_p)
+    scene = Scene.from_namelist(os.path.join(inputs, ch.input)).replace(**thesis_p)
     if ch.key != SHARED_CHAPTER:
         shared = Scene.from_namelist(os.path.join(inputs, CHAPTERS[SHARED_CHAPTER].input))
         scene = scene.replace(**{k: getattr(shared, k) for k in SHARED_FIELDS})

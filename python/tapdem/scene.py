@@ -31,7 +31,12 @@ from . import _backend
 from . import _parameters as _table
 from .errors import InputError
 
-__all__ = ["Scene", "FIELDS", "LATERAL_WALLS", "TAP_DIRECTIONS"]
+__all__ = ["Scene", "FIELDS", "LATERAL_WALLS", "TAP_DIRECTIONS", "THESIS_STEPS_PER_COLLISION"]
+
+#: p of thesis Eq. 2.10 in the thesis protocol (Appendix B: ntcol = 40). Code that means the
+#: thesis's time step names this, whatever ``Scene()``'s default is (a knob that passes on the
+#: thesis bed may change it: docs/accuracy.md, "Validation on the thesis bed").
+THESIS_STEPS_PER_COLLISION = 40
 
 
 
@@ -131,7 +136,8 @@ class Scene(_SceneFields):
 
     The fields, their defaults and their legacy names come from the table of scene parameters
     (``tapdem._parameters``; docs/inputs.md has it in full). The defaults are the thesis values of
-    Appendix B with periodic walls and Gamma = 3. Invalid values raise :class:`tapdem.InputError`
+    Appendix B with periodic walls and Gamma = 3 (:func:`tapdem.thesis_protocol` gives the thesis
+    protocol as it was). Invalid values raise :class:`tapdem.InputError`
     naming the field, its legacy name and the allowed range. Use :meth:`replace` for a modified
     copy. ``radius`` and ``n_particles`` are group 1; ``extra_groups`` holds groups 2.. as
     ``(count, radius)`` pairs.

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scene import Scene
+from .scene import THESIS_STEPS_PER_COLLISION, Scene
 from .simulation import ALL_AT_REST, THESIS_RELAX, RelaxPolicy, Simulation
 
 __all__ = ["impact", "energy_drift", "tapped_bed", "search_study", "p_ensemble_study", "relax_ensemble_study",
@@ -36,6 +36,9 @@ P_VALUES = (10, 15, 20, 30, 40, 60, 80)
 PHASES = (0.05, 0.2, 0.35, 0.5, 0.65, 0.8, 0.95)
 R = 0.01
 _FREE = dict(gravity=(0.0, 0.0, 0.0), friction=0.0, wall_friction=0.0)
+#: the scenes of these studies: the thesis's, at its p = 40 (each knob is priced against the thesis
+#: protocol, whatever Scene()'s default p is)
+_THESIS = Scene(steps_per_collision=THESIS_STEPS_PER_COLLISION)
 
 
 @dataclass(frozen=True)
@@ -114,7 +117,7 @@ def energy_drift(p: int, n_steps: int = 20000) -> float | None:
 
 def _small_bed(**changes) -> Scene:
     base = dict(n_particles=144, box=(0.12, 0.6, 0.12), settle_time=1.5, relaxation_time=0.3)
-    return Scene().replace(**{**base, **changes})
+    return _THESIS.replace(**{**base, **changes})
 
 
 def tapped_bed(p: int, seed: int = 3, taps: int = 2) -> dict | None:
@@ -241,7 +244,7 @@ def rest_stop_study(taps: int = 6, region: float = 0.8, small: bool = False, log
         sim = Simulation(scene)
         sim.pour(seed=3)
     else:
-        scene = Scene()
+        scene = _THESIS
         sim = Simulation(scene, settled_bed(scene, log=log))
         sim.step(int(round(0.3 / sim.dt)))
     d = 2.0 * float(np.max(sim.radii))
@@ -393,7 +396,7 @@ def write_accuracy_page(path, quick: bool = False, log=print, ensembles_dir: str
         log("ensembles fixed against rest ...")
         rel = relax_ensemble_study(root, realizations=3 if quick else 8, taps=4 if quick else 15)
         log("ensembles fixed against bulk rest, 864 spheres ...")
-        mid = Scene().replace(**MID_BED, seed=1, msd=True)
+        mid = _THESIS.replace(**MID_BED, seed=1, msd=True)
         bulk = relax_ensemble_study(root, realizations=2 if quick else 8, taps=3 if quick else 12, scene=mid,
                                     policy=RelaxPolicy(mode="rest", rest_region=0.8), name="bulk")
     lines += ["", "## Steps per collision p: ensembles", "",

@@ -190,6 +190,9 @@ def test_a_realization_in_progress_does_not_cut_the_common_taps():
     assert list(cmp["quantities"][NU]["n"]) == [2, 2, 2, 2]
     cmp = st.compare({"k": case([2, 2, 1]), "r": case([2, 2, 2])}, "k", "r", required=(2, 3))
     assert cmp["seeds"] == [1, 2, 3] and cmp["left_out"] == [] and cmp["common_taps"] == 1
+    # a realization begun but without a tap (still pouring) does not cut the others' taps to 0
+    cmp = st.compare({"k": case([2, 0, 2]), "r": case([2, 2, 2])}, "k", "r", required=(2, 3))
+    assert cmp["seeds"] == [1, 3] and cmp["left_out"] == [2] and cmp["common_taps"] == 2
 
 
 def test_a_knob_that_changes_the_time_step_has_its_msd_compared_at_the_reference_time_step():
@@ -226,6 +229,33 @@ def test_a_knob_that_changes_the_time_step_has_its_msd_compared_at_the_reference
     note = st._dt_note("p20", cmp, ens)
     assert "multiplied by dt_reference / dt_knob = 0.5000" in note and f"mean of {mean:.4f}" in note
     assert "ratio of the time steps is 2.0000" in note
+
+
+def test_a_knob_whose_only_realization_has_no_tap_yet_gets_its_row_and_no_section():
+    """A kept knob case whose realization is still pouring (0 taps) has no tap to compare: the page
+    names it not resolved and writes the other knobs' sections (it once raised a TypeError)."""
+    n, t = 8, 30
+    rng = np.random.default_rng(3)
+
+    def case(values, seeds):
+        scene = SimpleNamespace(dt=1e-5, radius=0.01, total_particles=32, box=(0.08, 0.2, 0.08),
+                                relaxation_time=0.52, steps_per_collision=40)
+        return SimpleNamespace(seeds=seeds, runs=["missing.h5"] * len(seeds), scene=scene, values=values)
+
+    def vals(v):
+        ones = np.ones_like(v)
+        return {NU: v, "msd_y": 1e-6 * ones, "wall_seconds": ones, "steps": ones}
+
+    class Ens(dict):
+        cases = property(lambda self: tuple(self))
+
+    ref = case(vals(0.62 + 1e-4 * rng.standard_normal((n, t))), tuple(range(1, n + 1)))
+    ens = Ens({REF: ref, f"p30_{REF}": case(vals(np.full((1, 0), np.nan)), (1,)),     # begun: no tap yet
+               f"rest_{REF}": case(vals(ref.values[NU] + 1e-5), ref.seeds)})
+    pairs = {"p30": {"periodic": (f"p30_{REF}", REF)}, "rest": {"periodic": (f"rest_{REF}", REF)}}
+    text = "\n".join(st.section_lines(ens, pairs, source="kept"))
+    assert "| p30 |" in text and "### rest against the reference" in text
+    assert "### p30 against the reference" not in text
 
 
 def test_too_few_realizations_are_not_resolved(study):

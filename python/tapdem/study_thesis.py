@@ -207,7 +207,8 @@ def compare(ens, knob_case: str, ref_case: str, *, required=(REQUIRED_REALIZATIO
 
     Once some pairs have reached the required taps, the pairs still short of them (a realization
     in progress) are left out (``left_out``) until they get there, so that one begun realization
-    does not cut the taps that every pair has to its own.
+    does not cut the taps that every pair has to its own; before that, only the pairs without a
+    common tap (a realization still pouring) are left out.
 
     The thesis MSD per tap (Eq. 2.8) sums the squared displacement of each step, (v dt)^2, over the
     tap's steps, so for the same motion it is proportional to dt. A knob that changes the time step
@@ -225,7 +226,8 @@ def compare(ens, knob_case: str, ref_case: str, *, required=(REQUIRED_REALIZATIO
     out = {"knob_case": knob_case, "ref_case": ref_case, "quantities": {}}
     every, va, _ = _paired(a, b, "solids_fraction")
     reached = np.isfinite(va).sum(axis=1) if va.ndim == 2 else np.zeros(len(every), dtype=int)
-    use = [s for s, r in zip(every, reached) if r >= required[1]] or every
+    use = ([s for s, r in zip(every, reached) if r >= required[1]] or [s for s, r in zip(every, reached) if r > 0]
+           or every)
     out["left_out"] = [s for s in every if s not in use]
     out["msd_dt_scale"] = float(b.scene.dt) / float(a.scene.dt)
     unscaled = None
@@ -453,9 +455,9 @@ def section_lines(ens, pairs: dict, *, source: str, figdir: str | None = None, f
         reason = f" ({cmp['reason']})" if cmp["reason"] else ""
         lines.append(
             f"| {name} | {knob_desc} | {walls} | {cmp['realizations']} × {t} | {_f(widest)} | "
-            f"{outside(nu)} / {outside(msd)} of {t} | {cmp['knob_steps_per_tap']:.0f} / "
-            f"{cmp['reference_steps_per_tap']:.0f} | {cmp['knob_taps_per_core_hour']:.0f} / "
-            f"{cmp['reference_taps_per_core_hour']:.0f} | **{cmp['verdict']}**{reason} |")
+            f"{outside(nu)} / {outside(msd)} of {t} | {_f(cmp['knob_steps_per_tap'], 0)} / "
+            f"{_f(cmp['reference_steps_per_tap'], 0)} | {_f(cmp['knob_taps_per_core_hour'], 0)} / "
+            f"{_f(cmp['reference_taps_per_core_hour'], 0)} | **{cmp['verdict']}**{reason} |")
     lines += ["",
               f"Verdicts (`tapdem.study_thesis.verdict`), on taps 1 to the last tap every paired realization "
               f"reached: **{NOT_RESOLVED}** with fewer than {r_req} paired realizations or {t_req} taps (the issue's "
@@ -487,8 +489,8 @@ def section_lines(ens, pairs: dict, *, source: str, figdir: str | None = None, f
                   "The same for the thesis MSD_y per tap (Eq. 2.8, summed over the tap's steps) × 10⁷ / d, "
                   "a knob that changes the time step taken at the reference's.", ""]
     for name, walls, cmp in rows:
-        if cmp is None:
-            continue
+        if cmp is None or cmp["quantities"]["solids_fraction"] is None:
+            continue  # no runs, or no tap that both cases reached (a realization begun, still pouring)
         nu, msd = cmp["quantities"]["solids_fraction"], cmp["quantities"]["msd_y"]
         lines += [f"### {name}" + ("" if walls == "periodic" else f", {walls} walls") + " against the reference", "",
                   f"Seeds {_seed_list(cmp['seeds'])}; n: realizations of both that reached the tap."

@@ -67,6 +67,9 @@ def test_bed_thesis_is_the_full_scale_chapter_at_this_machines_realizations_and_
         assert full.seeds == (1, 2, 3, 4)
         text = tapdem.Scene.from_namelist(os.path.join(INPUTS, CHAPTERS[key].input)).to_namelist_text()
         base = tapdem.Scene.from_namelist_text(text)
+        # the thesis protocol's p = 40, whatever the input's ntcol (the default, a speed knob)
+        assert base.steps_per_collision != tapdem.THESIS_STEPS_PER_COLLISION  # so that the replace is seen
+        base = base.replace(steps_per_collision=tapdem.THESIS_STEPS_PER_COLLISION)
         if key != "chapter4":  # the fields that change no trajectory come from Chapter 4's input
             ch4 = tapdem.Scene.from_namelist(os.path.join(INPUTS, CHAPTERS["chapter4"].input))
             assert (base.n_taps, base.msd) != (ch4.n_taps, ch4.msd)  # so that the replace below is seen

@@ -35,7 +35,7 @@ THESIS = dict(
     unloading_slope=1.0e5,
     wall_unloading_slope=1.0e5,
     slope_mode=False,  # D2: constant k2 = k1/e^2 by default
-    steps_per_collision=40,
+    steps_per_collision=40,  # the thesis's p; Scene()'s default is the p20 knob (DEFAULTS below)
     time_step=0.0,
     search_distance=0.008,
     gamma=3.0,
@@ -54,13 +54,21 @@ THESIS = dict(
 )
 
 
+#: Scene()'s defaults: the thesis values but for the speed knobs that passed on the thesis bed
+#: (docs/accuracy.md; test_study_thesis guards that rule against the kept verdicts)
+DEFAULTS = {**THESIS, "steps_per_collision": 20}
+
+
 def fields(scene: Scene) -> dict:
     return {f.name: getattr(scene, f.name) for f in dataclasses.fields(scene) if f.compare}
 
 
 def test_defaults_are_the_thesis_values():
-    assert fields(Scene()) == THESIS
+    assert fields(Scene()) == DEFAULTS
     assert Scene().ignored == ()
+    thesis, options = tapdem.thesis_protocol(Scene())
+    assert fields(thesis) == THESIS and tapdem.THESIS_STEPS_PER_COLLISION == 40
+    assert options == tapdem.RunOptions(relax=tapdem.THESIS_RELAX)
 
 
 def test_fortran_defaults_equal_python_defaults():
@@ -239,8 +247,9 @@ def eq_2_10(e, k1, p, density, radius):
 
 
 def test_dt_is_thesis_eq_2_10():
-    scene = Scene()
+    scene = Scene(steps_per_collision=40)
     assert scene.dt == pytest.approx(eq_2_10(0.9, 2.8e5, 40, 1200.0, 0.01), rel=1e-13)
+    assert Scene().dt == pytest.approx(2.0 * scene.dt, rel=1e-15)                 # the default p = 20
     # D6 (docs/model.md §6): 6.697e-6 s for the thesis values (the thesis text's "about 6.3e-6" is not used)
     assert scene.dt == pytest.approx(6.697e-6, abs=5e-10)
     for kw in (dict(restitution=0.5), dict(steps_per_collision=80), dict(normal_stiffness=1e6), dict(density=2500.0)):
@@ -252,7 +261,7 @@ def test_dt_is_thesis_eq_2_10():
 
 def test_dt_uses_the_smallest_sphere_and_an_explicit_time_step():
     poly = Scene(n_particles=100, extra_groups=((50, 0.005),), box=(0.2, 0.5, 0.2))
-    assert poly.dt == pytest.approx(eq_2_10(0.9, 2.8e5, 40, 1200.0, 0.005), rel=1e-13)
+    assert poly.dt == pytest.approx(eq_2_10(0.9, 2.8e5, 20, 1200.0, 0.005), rel=1e-13)
     assert Scene(time_step=5e-6).dt == 5e-6
 
 
@@ -297,7 +306,7 @@ def test_replace_validates_and_copies():
     changed = scene.replace(restitution=0.8, n_particles=216, box=(0.12, 0.5, 0.12))
     assert changed.restitution == 0.8 and changed.n_particles == 216 and changed.box == (0.12, 0.5, 0.12)
     assert scene == Scene()  # the original is untouched
-    assert fields(changed) == {**THESIS, "restitution": 0.8, "n_particles": 216, "box": (0.12, 0.5, 0.12)}
+    assert fields(changed) == {**DEFAULTS, "restitution": 0.8, "n_particles": 216, "box": (0.12, 0.5, 0.12)}
     with pytest.raises(tapdem.InputError, match=r"restitution \(elast\)"):
         scene.replace(restitution=2.0)
     with pytest.raises(tapdem.InputError, match="n_particles"):

@@ -24,10 +24,11 @@ from tapdem.runfile import open_run
 from tapdem.study import END_MARK, write_generated_part
 
 REPO = Path(__file__).resolve().parents[1]
+#: the thesis input at the thesis's p (the reference's: Chapter 4's kept runs are at p = 40)
 TINY = Scene.from_namelist(str(REPO / "inputs" / "ch4_periodic.in")).replace(
-    n_particles=32, box=(0.08, 0.2, 0.08), settle_time=0.25, relaxation_time=0.06)
+    n_particles=32, box=(0.08, 0.2, 0.08), settle_time=0.25, relaxation_time=0.06, steps_per_collision=40)
 NU, REF = "solids_fraction", "periodic_vertical_G3"
-RUN = ("p20", "rest")  #: the knobs run here (one of each kind, neither default); the registry is checked without runs
+RUN = ("p30", "rest")  #: the knobs run here (one of each kind, neither default); the registry is checked without runs
 T_975_1 = math.tan(math.pi * 0.475)  # Student's t quantile 0.975 at 1 degree of freedom (the Cauchy quantile)
 
 
@@ -83,10 +84,11 @@ def test_each_knob_is_the_reference_with_one_thing_changed():
     assert ref.cases[0].gamma == 3.0 and ref.cases[0].direction == "vertical" and ref.cases[0].taps == 4
     by = {s.cases[0].name: s.cases[0] for s in specs[1:]}
     assert set(by) == {f"{k}_{REF}" for k in st.KNOBS} and all(s.seeds == ref.seeds for s in specs)
-    # the knobs on by default (bulk_rest) are priced with solid walls too; the others with periodic ones
-    assert [k for k in st.KNOBS if st.KNOBS[k].default] == ["bulk_rest"]
+    # the knobs on by default (bulk_rest, p20) are priced with solid walls too; the others with periodic ones
+    assert [k for k in st.KNOBS if st.KNOBS[k].default] == ["bulk_rest", "p20"]
     assert pairs == {k: {"periodic": (f"{k}_{REF}", REF),
-                         **({"solid": (f"{k}_solid_vertical_G3", "solid_vertical_G3")} if k == "bulk_rest" else {})}
+                         **({"solid": (f"{k}_solid_vertical_G3", "solid_vertical_G3")} if st.KNOBS[k].default
+                            else {})}
                      for k in st.KNOBS}
     for k, p in (("p20", 20), ("p30", 30)):
         assert Scene.from_namelist_text(by[f"{k}_{REF}"].namelist) == scene.replace(steps_per_collision=p)
@@ -110,10 +112,10 @@ def test_the_knobs_ran_with_the_reference_seeds(study):
         assert c.seeds == (1, 2) and list(c.n_taps) == [3, 3]
     # same seed: a relaxation knob starts from the reference's very pour; a p knob pours at its own p
     np.testing.assert_array_equal(ens[f"rest_{REF}"].pour[NU], ens[REF].pour[NU])
-    np.testing.assert_allclose(ens[f"p20_{REF}"].pour["steps"] / ens[REF].pour["steps"], 0.5, atol=1e-4)
-    # p = 20 takes half the steps of p = 40 per fixed cycle
-    steps = ens[f"p20_{REF}"].mean["steps"] / ens[REF].mean["steps"]
-    assert np.allclose(steps, 0.5, atol=1e-3)
+    np.testing.assert_allclose(ens[f"p30_{REF}"].pour["steps"] / ens[REF].pour["steps"], 0.75, atol=1e-4)
+    # p = 30 takes 3/4 of the steps of p = 40 per fixed cycle
+    steps = ens[f"p30_{REF}"].mean["steps"] / ens[REF].mean["steps"]
+    assert np.allclose(steps, 0.75, atol=1e-3)
 
 
 def test_the_reference_is_seeded_from_the_kept_chapter4_runs(study):
@@ -153,9 +155,9 @@ def test_the_paired_difference_and_its_ci_are_computed_seed_by_seed(study):
     root = study.root / "kept" / "runs"
     ens = open_ensemble(study.root / "kept")
     for knob in RUN:
-        # the thesis MSD is proportional to dt: a knob that changes it (p20) is compared at the reference's
+        # the thesis MSD is proportional to dt: a knob that changes it (p30) is compared at the reference's
         at_ref_dt = {NU: 1.0, "msd_y": ens[REF].scene.dt / ens[f"{knob}_{REF}"].scene.dt}
-        assert (at_ref_dt["msd_y"] == 1.0) == (knob != "p20")
+        assert (at_ref_dt["msd_y"] == 1.0) == (knob == "rest")
         for q, scale, digits in ((NU, 1.0, 4), ("msd_y", 1e7 / (2 * TINY.radius), 2)):
             d = np.array([_series(root / f"{knob}_{REF}" / f"seed{s}.h5", q) * at_ref_dt[q]
                           - _series(root / REF / f"seed{s}.h5", q) for s in (1, 2)])
@@ -260,10 +262,10 @@ def test_a_knob_whose_only_realization_has_no_tap_yet_gets_its_row_and_no_sectio
 
 def test_too_few_realizations_are_not_resolved(study):
     ens = open_ensemble(study.root / "kept")
-    cmp = st.compare(ens, f"p20_{REF}", REF)
+    cmp = st.compare(ens, f"p30_{REF}", REF)
     assert cmp["realizations"] == 2 and cmp["common_taps"] == 3
     assert cmp["verdict"] == st.NOT_RESOLVED and "needs 8 x 30" in cmp["reason"]
-    assert f"| p20 | {st.KNOBS['p20'].description} | periodic | 2 × 3 |" in study.page3
+    assert f"| p30 | {st.KNOBS['p30'].description} | periodic | 2 × 3 |" in study.page3
 
 
 def test_a_knob_that_changes_nothing_passes_with_difference_zero(study, tmp_path):
@@ -339,10 +341,10 @@ def test_no_run_rewrites_the_section_byte_identical_from_the_kept_state(study, t
 def test_a_knob_is_priced_with_solid_walls_on_request_and_its_row_stays(study, tmp_path):
     """--solid KNOB: the knob and the reference get solid-wall cases too, paired by seed as the
     periodic ones; once run, the solid row is on the page even when a later --no-run omits --solid."""
-    specs, pairs = st.study_specs(TINY, ["rest", "p20"], solid=["rest"], realizations=1, taps=1)
+    specs, pairs = st.study_specs(TINY, ["rest", "p30"], solid=["rest"], realizations=1, taps=1)
     assert [c.name for c in specs[0].cases] == [REF, "solid_vertical_G3"]
     assert pairs["rest"] == {"periodic": (f"rest_{REF}", REF), "solid": ("rest_solid_vertical_G3", "solid_vertical_G3")}
-    assert pairs["p20"] == {"periodic": (f"p20_{REF}", REF)}
+    assert pairs["p30"] == {"periodic": (f"p30_{REF}", REF)}
     solid = specs[1].case("rest_solid_vertical_G3")
     assert Scene.from_namelist_text(solid.namelist) == TINY.replace(steps_per_collision=40, lateral_walls="solid")
     assert solid.options.relax == st.RelaxPolicy(mode="rest", rest_region=1.0)

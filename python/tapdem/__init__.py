@@ -4,7 +4,7 @@ A Fortran core (Walton-Braun normal and Walton tangential contacts, velocity-Ver
 with the thesis's trigger distance) driven from Python. See docs/architecture.md.
 
 >>> import tapdem
->>> scene = tapdem.Scene()                      # the thesis bed: 3456 spheres, 12 d x 12 d, periodic
+>>> scene = tapdem.Scene()                      # the thesis bed: 3456 spheres, 12 d x 12 d, periodic, p = 20
 >>> sim = tapdem.Simulation.on_lattice(scene.replace(n_particles=144, box=(0.12, 0.4, 0.12)))
 >>> sim.step(100)
 >>> sim.positions.shape

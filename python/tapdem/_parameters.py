@@ -170,8 +170,9 @@ PARAMETERS: tuple[Param, ...] = (
     P("fmub", "r", "u", "wall_friction", "", 0.3, ">= 0",
       "friction against the floor and walls (boundary and fixed particles in the thesis)",
       comment="friction coefficient against walls and floor"),
-    P("ntcol", "i", "u", "steps_per_collision", "", 40, ">= 1",
-      "number of time steps during a collision, `p` of thesis Eq. 2.10 (and the stability rule, §5)",
+    P("ntcol", "i", "u", "steps_per_collision", "", 20, ">= 1",
+      "number of time steps during a collision, `p` of thesis Eq. 2.10 (and the stability rule, §5); the default "
+      "20 is a speed knob priced on the thesis bed (docs/accuracy.md), the thesis used 40",
       comment="p of thesis Eq. 2.10"),
     P("dt", "r", "u", "time_step", "s", 0.0, ">= 0",
       "time step; 0 means `dt = pi*e*sqrt(m/(2*k1))/ntcol` (thesis Eq. 2.10) with `m` the mass of the "

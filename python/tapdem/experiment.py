@@ -154,7 +154,7 @@ def thesis_protocol(scene: Scene, options: RunOptions | None = None) -> tuple[Sc
     (:data:`tapdem.scene.THESIS_STEPS_PER_COLLISION`) and a fixed relaxation of ``tpour`` after every
     tap (:data:`tapdem.THESIS_RELAX`); everything else as given (``options`` default
     ``RunOptions()``). The defaults differ from it only by the speed knobs that passed on the
-    thesis bed (docs/accuracy.md). This is
+    thesis bed (docs/accuracy.md): relaxation until the bulk is at rest and p = 20. This is
     ``--thesis-protocol`` of ``tapdem run``, ``tapdem ensemble`` and ``tapdem-sim``."""
     options = RunOptions() if options is None else options
     return (scene.replace(steps_per_collision=THESIS_STEPS_PER_COLLISION),

@@ -33,9 +33,9 @@ from .errors import InputError
 
 __all__ = ["Scene", "FIELDS", "LATERAL_WALLS", "TAP_DIRECTIONS", "THESIS_STEPS_PER_COLLISION"]
 
-#: p of thesis Eq. 2.10 in the thesis protocol (Appendix B: ntcol = 40). Code that means the
-#: thesis's time step names this, whatever ``Scene()``'s default is (a knob that passes on the
-#: thesis bed may change it: docs/accuracy.md, "Validation on the thesis bed").
+#: p of thesis Eq. 2.10 in the thesis protocol (Appendix B: ntcol = 40). ``Scene()``'s default is
+#: 20, a speed knob that passed on the thesis bed (docs/accuracy.md, "Validation on the thesis
+#: bed"); code that means the thesis's time step names this.
 THESIS_STEPS_PER_COLLISION = 40
 
 
@@ -136,9 +136,10 @@ class Scene(_SceneFields):
 
     The fields, their defaults and their legacy names come from the table of scene parameters
     (``tapdem._parameters``; docs/inputs.md has it in full). The defaults are the thesis values of
-    Appendix B with periodic walls and Gamma = 3 (:func:`tapdem.thesis_protocol` gives the thesis
-    protocol as it was). Invalid values raise :class:`tapdem.InputError`
-    naming the field, its legacy name and the allowed range. Use :meth:`replace` for a modified
+    Appendix B with periodic walls and Gamma = 3, except ``steps_per_collision``: 20, a speed knob
+    priced on the thesis bed, where the thesis has 40 (:data:`THESIS_STEPS_PER_COLLISION`;
+    :func:`tapdem.thesis_protocol` gives the thesis protocol as it was). Invalid values raise
+    :class:`tapdem.InputError` naming the field, its legacy name and the allowed range. Use :meth:`replace` for a modified
     copy. ``radius`` and ``n_particles`` are group 1; ``extra_groups`` holds groups 2.. as
     ``(count, radius)`` pairs.
     """

@@ -88,7 +88,8 @@ KNOBS = {k.name: k for k in (
          relax=RelaxPolicy(mode="rest", rest_region=0.8), default=True),
     Knob("rest", "relaxation until every sphere is at rest, tpour the bound (RelaxPolicy(mode='rest', "
          "rest_region=1))", relax=ALL_AT_REST),
-    Knob("p20", "p = 20 steps per collision (steps_per_collision, thesis Eq. 2.10)", (("steps_per_collision", 20),)),
+    Knob("p20", "p = 20 steps per collision (steps_per_collision, thesis Eq. 2.10)", (("steps_per_collision", 20),),
+         default=True),
     Knob("p30", "p = 30 steps per collision (steps_per_collision, thesis Eq. 2.10)", (("steps_per_collision", 30),)),
     Knob("sleep", "sleeping spheres, sleep_speed = 0.01 and sleep_time = 0.005 s (docs/model.md sec. 10.1)",
          (("sleep_speed", 0.01), ("sleep_time", 0.005))),

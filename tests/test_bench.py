@@ -128,7 +128,13 @@ def test_the_record_carries_taps_per_hour_default(tmp_path):
     write_record(res, tmp_path / "p.md", "tapdem bench")
     row = [r for r in (tmp_path / "p.md").read_text().splitlines() if "taps_per_hour_default" in r]
     assert len(row) == 1 and "`inputs/ch4_periodic.in`" in row[0] and "p = 40, relax fixed;" in row[0]
-    assert "24.0 s = 150 taps/hour" in row[0]
+    assert "24.0 s = 150 taps/hour" in row[0] and "rebuilt" not in row[0]
+    # a file of another time step starts from the state, not the checkpoint: the record says so
+    res["default_protocol"] = dict(res["default_protocol"], steps_per_collision=20,
+                                   start="positions, velocities and spins (contact histories rebuilt: another time step)")
+    write_record(res, tmp_path / "q.md", "tapdem bench")
+    row = [r for r in (tmp_path / "q.md").read_text().splitlines() if "taps_per_hour_default" in r]
+    assert "p = 20, relax fixed;" in row[0] and "the contact histories rebuilt: another time step)" in row[0]
 
 
 # ---------------------------------------------------------------- LAMMPS's own tap cycle

@@ -640,7 +640,10 @@ def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
             f"{dp['steps_per_collision']}, relax {dp['relax']['mode']}"
             + (f", rest_region {dp['relax']['rest_region']:g}" if dp['relax']['mode'] == "rest" else "")
             + f"; {result['tap_cycle_default_steps']} steps, {reached} after "
-            f"{result['tap_cycle_default_relax_time']:.3f} s) | {result['tap_cycle_default_seconds']:.1f} s = "
+            f"{result['tap_cycle_default_relax_time']:.3f} s"
+            + ("" if dp.get("start", "checkpoint") == "checkpoint" else
+               "; from the same positions, velocities and spins, the contact histories rebuilt: another time step")
+            + f") | {result['tap_cycle_default_seconds']:.1f} s = "
             f"{result['taps_per_hour_default']:.0f} taps/hour | 1 run |"
         )
     text = "\n".join(lines) + "\n"

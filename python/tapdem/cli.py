@@ -251,7 +251,7 @@ def _relax(args, parser):
     over every sphere). --thesis-protocol sets it, so neither is allowed with it."""
     from .simulation import THESIS_RELAX, RelaxPolicy
 
-    if getattr(args, "thesis_protocol", False):
+    if args.thesis_protocol:
         given = [o for o, v in (("--relax", args.relax), ("--rest-region", args.rest_region)) if v is not None]
         if given:
             parser.error(f"--thesis-protocol sets the relaxation (a fixed tpour); not allowed with it: "

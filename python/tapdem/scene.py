@@ -139,9 +139,9 @@ class Scene(_SceneFields):
     Appendix B with periodic walls and Gamma = 3, except ``steps_per_collision``: 20, a speed knob
     priced on the thesis bed, where the thesis has 40 (:data:`THESIS_STEPS_PER_COLLISION`;
     :func:`tapdem.thesis_protocol` gives the thesis protocol as it was). Invalid values raise
-    :class:`tapdem.InputError` naming the field, its legacy name and the allowed range. Use :meth:`replace` for a modified
-    copy. ``radius`` and ``n_particles`` are group 1; ``extra_groups`` holds groups 2.. as
-    ``(count, radius)`` pairs.
+    :class:`tapdem.InputError` naming the field, its legacy name and the allowed range. Use
+    :meth:`replace` for a modified copy. ``radius`` and ``n_particles`` are group 1;
+    ``extra_groups`` holds groups 2.. as ``(count, radius)`` pairs.
     """
 
     #: ignored legacy names that the namelist file this scene came from assigned (not compared)

@@ -36,8 +36,9 @@ P_VALUES = (10, 15, 20, 30, 40, 60, 80)
 PHASES = (0.05, 0.2, 0.35, 0.5, 0.65, 0.8, 0.95)
 R = 0.01
 _FREE = dict(gravity=(0.0, 0.0, 0.0), friction=0.0, wall_friction=0.0)
-#: the scenes of these studies: the thesis's, at its p = 40 (each knob is priced against the thesis
-#: protocol, whatever Scene()'s default p is)
+#: the base of these studies' small beds: the thesis scene at its p = 40 (each knob is priced
+#: against the thesis protocol, whatever Scene()'s default p is; the thesis bed itself is
+#: tapdem.bench.BENCH_BED)
 _THESIS = Scene(steps_per_collision=THESIS_STEPS_PER_COLLISION)
 
 
@@ -237,14 +238,14 @@ def rest_stop_study(taps: int = 6, region: float = 0.8, small: bool = False, log
     Compute time is process CPU time.
     """
     from .analysis import bulk_packing
-    from .bench import settled_bed
+    from .bench import BENCH_BED, settled_bed
 
     if small:
         scene = _small_bed(relaxation_time=0.52)
         sim = Simulation(scene)
         sim.pour(seed=3)
     else:
-        scene = _THESIS
+        scene = BENCH_BED
         sim = Simulation(scene, settled_bed(scene, log=log))
         sim.step(int(round(0.3 / sim.dt)))
     d = 2.0 * float(np.max(sim.radii))

@@ -12,8 +12,9 @@
 !> measures over the spheres in the lowest fraction F of the fill height (default with --relax rest
 !> REST_REGION_DEFAULT, 1: all; 0.8: the bulk measuring region, docs/protocol.md; with --relax fixed
 !> it decides only the at-rest column, default 1). --thesis-protocol is the thesis protocol as it
-!> was, whatever the defaults: a fixed tpour and ntcol = 40 (THESIS_NTCOL, over the file's ntcol;
-!> tapdem.thesis_protocol); not with --relax, --rest-region or an ntcol override. --threads N runs
+!> was, whatever the defaults: a fixed tpour, ntcol = 40 (THESIS_NTCOL, over the file's ntcol), no
+!> sleeping spheres and double-precision laws (THESIS_KNOBS, as tapdem.THESIS_KNOBS and
+!> tapdem.thesis_protocol); not with --relax, --rest-region or an override of one of those knobs. --threads N runs
 !> the core's step on N OpenMP threads (default 1; docs/performance.md, "Threads"). --sort sorts
 !> the spheres in space at every Verlet-table rebuild (off by default; a memory layout that changes
 !> the last bits only, docs/performance.md, "Spatial sorting"); a restart file keeps the order of the core's slots, so a
@@ -49,11 +50,14 @@ program tapdem_sim
   real(dp), parameter :: REST_REGION_ALL = 1.0_dp   !< the pour's settling: every sphere at rest
   !> p of thesis Eq. 2.10 in the thesis protocol (Appendix B), tapdem.THESIS_STEPS_PER_COLLISION
   integer, parameter :: THESIS_NTCOL = 40
+  !> the namelist records of every speed knob at its thesis value (tapdem.THESIS_KNOBS)
+  character(len=*), parameter :: THESIS_KNOBS = 'ntcol = 40, sleepv = 0, lawprec = double'
 
   type(params_t) :: p
   character(len=:), allocatable :: path, overrides, arg, prefix, restart, val
   integer :: nargs, k, utap, umsd, relax_mode, nover, ios, nthreads
-  logical :: threads_ok, thesis_protocol, relax_given, ntcol_given
+  logical :: threads_ok, thesis_protocol, relax_given
+  character(len=:), allocatable :: knob_given
   real(dp) :: rest_region
   integer(ip) :: ierr, np, tap, dir, done, first_tap
   real(dp), allocatable :: x0(:,:), v0(:,:), r0(:)
@@ -69,7 +73,7 @@ program tapdem_sim
   path = ''; prefix = ''; restart = ''; overrides = ''; relax_mode = int(RELAX_MODE_DEFAULT); nover = 0
   rest_region = -1.0_dp
   nthreads = 1
-  thesis_protocol = .false.; relax_given = .false.; ntcol_given = .false.
+  thesis_protocol = .false.; relax_given = .false.; knob_given = ''
   k = 1
   do while (k <= nargs)
     arg = argument(k)
@@ -125,7 +129,8 @@ program tapdem_sim
         path = arg
       else
         if (index(arg, '=') == 0) call fail_msg('override "' // arg // '" is not of the form name=value')
-        if (lower(adjustl(trim(arg(1:index(arg, '=') - 1)))) == 'ntcol') ntcol_given = .true.
+        val = lower(trim(adjustl(arg(1:index(arg, '=') - 1))))
+        if (val == 'ntcol' .or. val == 'sleepv' .or. val == 'lawprec') knob_given = val
         overrides = overrides // '&var ' // quoted_if_string(arg) // ' /command-line override' // new_line('a')
         nover = nover + 1
       end if
@@ -135,10 +140,12 @@ program tapdem_sim
   if (thesis_protocol) then
     if (relax_given) call fail_msg('option --thesis-protocol sets the relaxation (a fixed tpour); ' // &
                                    'not allowed with --relax or --rest-region')
-    if (ntcol_given) call fail_msg('option --thesis-protocol sets ntcol = ' // itoa(THESIS_NTCOL) // &
-                                   '; not allowed with an ntcol override')
+    if (len(knob_given) > 0) call fail_msg('option --thesis-protocol sets ' // THESIS_KNOBS // &
+                                           '; not allowed with an override of ' // knob_given)
     relax_mode = 0
-    overrides = overrides // '&var ntcol = ' // itoa(THESIS_NTCOL) // ' /--thesis-protocol' // new_line('a')
+    overrides = overrides // '&var ntcol = ' // itoa(THESIS_NTCOL) // ' /--thesis-protocol' // new_line('a') // &
+                '&var sleepv = 0 /--thesis-protocol' // new_line('a') // &
+                "&var lawprec = 'double' /--thesis-protocol" // new_line('a')
   end if
   ! not given: the default region until rest; every sphere with a fixed tpour (the at-rest column only)
   if (rest_region < 0.0_dp) rest_region = merge(REST_REGION_DEFAULT, REST_REGION_ALL, relax_mode == 1)

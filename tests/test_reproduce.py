@@ -431,6 +431,29 @@ def test_every_chapter_runs_the_thesis_protocol_whatever_the_defaults(monkeypatc
     assert after == before
 
 
+def test_every_chapter_turns_off_every_speed_knob_its_inputs_turn_on(tmp_path):
+    """The chapters run the thesis protocol whatever the scene files say: with every knob of the
+    accuracy study switched on in every input (as a knob made default would be), the cases, and so
+    the identity of the kept runs, are the same as from the shipped inputs."""
+    import tapdem.reproduce as rp
+    from tapdem.study_thesis import KNOBS
+
+    on = {name: value for k in KNOBS.values() for name, value in k.scene if name in tapdem.THESIS_KNOBS}
+    assert set(on) == set(tapdem.THESIS_KNOBS)  # p, sleeping spheres, single precision
+    inputs = tmp_path / "inputs"
+    shutil.copytree(INPUTS, inputs)
+    for f in inputs.glob("ch[345]_*.in"):
+        scene = tapdem.Scene.from_namelist(str(f))
+        assert all(getattr(scene, n) != v for n, v in on.items()), f.name  # so that the knobs are seen
+        scene.replace(**on).to_namelist(str(f))
+
+    def cases(where):
+        return {(k, bed): [(c.name, c.identity()) for s in rp.bed_specs(k, bed, inputs=str(where))[0]
+                           for c in s.cases] for k in CHAPTERS for bed in ("small", "thesis")}
+
+    assert cases(inputs) == cases(INPUTS)
+
+
 def test_no_run_writes_the_page_from_the_kept_state_alone(chapter4, tmp_path, monkeypatch):
     clone = tmp_path / "clone"
     shutil.copytree(chapter4.kept, clone / "reproduce" / "chapter4")

@@ -176,6 +176,27 @@ def test_thesis_protocol_is_p40_and_a_fixed_tpour_over_the_files_ntcol(sim, tmp_
     assert thesis.dt == pytest.approx(scene.dt / 2, rel=1e-14)
 
 
+def test_thesis_protocol_turns_off_every_speed_knob_of_the_file(sim, tmp_path):
+    """--thesis-protocol on a file with every knob on (p = 20, sleeping spheres, single-precision
+    laws) runs the thesis protocol bit for bit as the demo file does (p = 40, no knob) with a fixed
+    tpour; the knobs' file at p = 40 without it runs otherwise (so that the comparison sees them)."""
+    text = re.sub(r"^&var ntcol = 40 ", "&var ntcol = 20 ", demo_text(), flags=re.M)
+    assert "&var finis" in text and "sleepv" not in text and "lawprec" not in text
+    knobs = tmp_path / "knobs.in"
+    knobs.write_text(text.replace("&var finis", "&var sleepv = 0.01 /\n&var lawprec = 'single' /\n&var finis"))
+    assert (tapdem.thesis_protocol(tapdem.Scene.from_namelist(str(knobs)))[0]
+            == tapdem.Scene.from_namelist(str(DEMO)))
+    short = ("nrcg=2", "tpour=0.1", "t2move=0.2")
+    out = {}
+    for name, path, args in (("thesis", knobs, ("--thesis-protocol",)), ("demo", DEMO, ("--relax", "fixed")),
+                             ("knobs", knobs, ("ntcol=40", "--relax", "fixed"))):
+        proc = run(sim, path, *short, *args, "-o", tmp_path / name)
+        assert proc.returncode == 0, proc.stderr
+        out[name] = [(tmp_path / f"{name}.{ext}").read_text() for ext in ("taps", "zmsd")]
+    assert out["thesis"] == out["demo"]
+    assert out["knobs"][0] != out["demo"][0]
+
+
 TPOUR = 0.2  # shorter relaxations than the demo's 0.52 s keep the tests quick
 
 
@@ -278,7 +299,10 @@ def test_restart_file_that_is_not_a_checkpoint(sim, tmp_path):
                                                 "not allowed with --relax or --rest-region"),
     (["--rest-region", "0.5", "--thesis-protocol"], "option --thesis-protocol sets the relaxation (a fixed tpour); "
                                                      "not allowed with --relax or --rest-region"),
-    (["--thesis-protocol", "NTCOL=30"], "option --thesis-protocol sets ntcol = 40; not allowed with an ntcol override"),
+    (["--thesis-protocol", "NTCOL=30"], "option --thesis-protocol sets ntcol = 40, sleepv = 0, lawprec = double; "
+                                        "not allowed with an override of ntcol"),
+    (["lawprec=single", "--thesis-protocol"], "option --thesis-protocol sets ntcol = 40, sleepv = 0, "
+                                              "lawprec = double; not allowed with an override of lawprec"),
     (["-o"], "option -o needs a value (the output prefix)"),
 ])
 def test_bad_options(sim, args, message):

@@ -16,6 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+import tapdem
 from tapdem import THESIS_RELAX, Scene, cli
 from tapdem import study_thesis as st
 from tapdem.ensemble import compact_ensemble, ensemble_spec, open_ensemble, run_ensemble, seed_from_kept
@@ -416,6 +417,26 @@ def test_no_run_before_any_run_writes_the_section_without_numbers(tmp_path, monk
     assert st.HEADING in text and "no study ensemble has run yet" in text and not (tmp_path / "figures").exists()
     for k in st.KNOBS:
         assert f"| {k} | {st.KNOBS[k].description} | periodic | no runs |" in text
+
+
+def test_the_thesis_protocol_and_the_reference_turn_every_knob_off():
+    """Every scene field a knob changes is one of tapdem.THESIS_KNOBS, whose values are the thesis's
+    (Appendix B, as transcribed); so tapdem.thesis_protocol, the study's reference and the bench bed
+    undo any knob, whichever is made default."""
+    from tapdem.bench import BENCH_BED
+
+    appendix = Scene.from_namelist(str(REPO / "inputs" / "thesis_appendix_b_gamma2.75.in"))
+    assert {n: getattr(appendix, n) for n in tapdem.THESIS_KNOBS} == dict(tapdem.THESIS_KNOBS)
+    assert dict(st.REFERENCE.scene) == dict(tapdem.THESIS_KNOBS)
+    assert all(getattr(BENCH_BED, n) == v for n, v in tapdem.THESIS_KNOBS.items())
+    thesis, options = tapdem.thesis_protocol(Scene())
+    assert options.relax == THESIS_RELAX and all(getattr(thesis, n) == v for n, v in tapdem.THESIS_KNOBS.items())
+    for k in st.KNOBS.values():
+        # what a knob changes is a knob of THESIS_KNOBS (sleep_time, the sleep knob's parameter, stays)
+        assert {n for n, v in k.scene if getattr(thesis, n) != v} <= set(tapdem.THESIS_KNOBS), k.name
+        on = thesis.replace(**dict(k.scene))
+        assert on != thesis or k.relax is not None, k.name  # the knob is seen
+        assert tapdem.thesis_protocol(on) == (thesis, options), k.name
 
 
 def test_the_defaults_are_the_thesis_protocol_changed_only_by_knobs_that_pass():

@@ -16,7 +16,7 @@ The experiment of the thesis, one realization (docs/protocol.md)::
     sim.pour(seed=3)                       # seeded random pour, settled until at rest
     record = sim.tap()                     # one tap, relaxed until the bulk is at rest: TapRecord
     record = sim.tap(relax=tapdem.THESIS_RELAX)    # the thesis's fixed tpour
-    thesis, options = tapdem.thesis_protocol(scene)  # the thesis protocol as it was: p = 40, fixed tpour
+    thesis, options = tapdem.thesis_protocol(scene)  # the thesis protocol as it was: p = 40, fixed tpour, no knob
     run = tapdem.Run.create(scene, "run.h5")   # the same, written to HDF5 with checkpoints
     run.run(100)
     tapdem.open_run("run.h5").series["solids_fraction"]
@@ -38,7 +38,7 @@ from .errors import (
     TapdemIOError,
     TapdemMemoryError,
 )
-from .scene import THESIS_STEPS_PER_COLLISION, Scene
+from .scene import THESIS_KNOBS, THESIS_STEPS_PER_COLLISION, Scene
 from .simulation import ALL_AT_REST, THESIS_RELAX, PourRecord, RelaxPolicy, Simulation, TapRecord
 from .runfile import open_run
 from .experiment import Run, RunInterrupted, RunOptions, gamma_ramp, thesis_protocol
@@ -51,6 +51,7 @@ __all__ = [
     "Simulation",
     "RelaxPolicy",
     "THESIS_RELAX",
+    "THESIS_KNOBS",
     "THESIS_STEPS_PER_COLLISION",
     "thesis_protocol",
     "ALL_AT_REST",

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .scene import THESIS_STEPS_PER_COLLISION, Scene
+from .scene import THESIS_KNOBS, Scene
 from .simulation import ALL_AT_REST, THESIS_RELAX, RelaxPolicy, Simulation, check_threads
 
 __all__ = ["run_bench", "settled_bed", "machine_info", "rest_fractions", "rest_fractions_table", "default_protocol",
@@ -40,7 +40,7 @@ DEFAULT_INPUT = os.path.join("inputs", "ch4_periodic.in")
 #: the bench bed: the thesis bed at the thesis's time step (p = 40), so that ``taps_per_hour``, the
 #: rates at rest and in a tap and the LAMMPS comparison keep their meaning whatever ``Scene()``'s
 #: default p is; ``taps_per_hour_default`` times the shipped file as it is
-BENCH_BED = Scene(steps_per_collision=THESIS_STEPS_PER_COLLISION)
+BENCH_BED = Scene(**THESIS_KNOBS)
 
 
 def _cache_dir() -> Path:

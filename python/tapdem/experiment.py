@@ -30,7 +30,7 @@ import numpy as np
 from . import _buildinfo
 from .errors import InputError, StateError, TapdemError
 from .runfile import RunWriter, open_run
-from .scene import THESIS_STEPS_PER_COLLISION, Scene
+from .scene import THESIS_KNOBS, Scene
 from .simulation import THESIS_RELAX, RelaxPolicy, Simulation, TapRecord, check_sort, check_threads, series_dtypes
 
 __all__ = ["Run", "RunInterrupted", "RunOptions", "gamma_ramp", "provenance", "snapshot_fields", "thesis_protocol"]
@@ -150,14 +150,15 @@ class RunOptions:
 
 
 def thesis_protocol(scene: Scene, options: RunOptions | None = None) -> tuple[Scene, RunOptions]:
-    """``(scene, options)`` on the thesis protocol as it was: p = 40 steps per collision
-    (:data:`tapdem.scene.THESIS_STEPS_PER_COLLISION`) and a fixed relaxation of ``tpour`` after every
-    tap (:data:`tapdem.THESIS_RELAX`); everything else as given (``options`` default
-    ``RunOptions()``). The defaults differ from it only by the speed knobs that passed on the
-    thesis bed (docs/accuracy.md): relaxation until the bulk is at rest and p = 20. This is
+    """``(scene, options)`` on the thesis protocol as it was: every speed knob of the scene at its
+    thesis value (:data:`tapdem.THESIS_KNOBS`: p = 40 steps per collision, no sleeping spheres,
+    double-precision laws) and a fixed relaxation of ``tpour`` after every tap
+    (:data:`tapdem.THESIS_RELAX`); everything else as given (``options`` default ``RunOptions()``).
+    The defaults differ from it only by the speed knobs that passed on the thesis bed
+    (docs/accuracy.md): relaxation until the bulk is at rest and p = 20. This is
     ``--thesis-protocol`` of ``tapdem run``, ``tapdem ensemble`` and ``tapdem-sim``."""
     options = RunOptions() if options is None else options
-    return (scene.replace(steps_per_collision=THESIS_STEPS_PER_COLLISION),
+    return (scene.replace(**THESIS_KNOBS),
             dataclasses.replace(options, relax=THESIS_RELAX))
 
 

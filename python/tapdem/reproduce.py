@@ -36,7 +36,7 @@ import numpy as np
 
 from .errors import InputError
 from .experiment import RunOptions
-from .scene import THESIS_STEPS_PER_COLLISION, Scene
+from .scene import THESIS_KNOBS, Scene
 from .simulation import THESIS_RELAX
 
 __all__ = ["CHAPTERS", "THESIS", "BEDS", "chapter_specs", "bed_specs", "write_page", "verdict_value",
@@ -147,13 +147,12 @@ def chapter_scene(ch: Chapter, reduced: bool, inputs: str) -> Scene:
     walls are Chapter 5's vertical taps, and Chapter 4's periodic walls are Chapter 3's Gamma = 3
     base (:func:`_seed_from_shared` starts them from the other chapter's kept runs).
 
-    Either bed runs at the thesis's p = 40 (:data:`THESIS_STEPS_PER_COLLISION`), whatever the
-    input's ntcol: the pages reproduce the thesis protocol, with :data:`THESIS_OPTIONS`."""
-    thesis_p = {"steps_per_collision": THESIS_STEPS_PER_COLLISION}
+    Either bed runs with the thesis's p = 40 and no other speed knob (:data:`THESIS_KNOBS`), whatever
+    the input says: the pages reproduce the thesis protocol, with :data:`THESIS_OPTIONS`."""
     if reduced:
         # one scene for all chapters, so that they can share realizations
-        return Scene.from_namelist(os.path.join(inputs, "ch4_periodic.in")).replace(**REDUCED_BED, **thesis_p)
-    scene = Scene.from_namelist(os.path.join(inputs, ch.input)).replace(**thesis_p)
+        return Scene.from_namelist(os.path.join(inputs, "ch4_periodic.in")).replace(**REDUCED_BED, **THESIS_KNOBS)
+    scene = Scene.from_namelist(os.path.join(inputs, ch.input)).replace(**THESIS_KNOBS)
     if ch.key != SHARED_CHAPTER:
         shared = Scene.from_namelist(os.path.join(inputs, CHAPTERS[SHARED_CHAPTER].input))
         scene = scene.replace(**{k: getattr(shared, k) for k in SHARED_FIELDS})

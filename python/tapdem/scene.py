@@ -23,6 +23,7 @@ import dataclasses
 import math
 import os
 import re
+import types
 import weakref
 from dataclasses import dataclass, field
 from typing import Iterable
@@ -31,12 +32,20 @@ from . import _backend
 from . import _parameters as _table
 from .errors import InputError
 
-__all__ = ["Scene", "FIELDS", "LATERAL_WALLS", "TAP_DIRECTIONS", "THESIS_STEPS_PER_COLLISION"]
+__all__ = ["Scene", "FIELDS", "LATERAL_WALLS", "TAP_DIRECTIONS", "THESIS_KNOBS", "THESIS_STEPS_PER_COLLISION"]
 
 #: p of thesis Eq. 2.10 in the thesis protocol (Appendix B: ntcol = 40). ``Scene()``'s default is
 #: 20, a speed knob that passed on the thesis bed (docs/accuracy.md, "Validation on the thesis
 #: bed"); code that means the thesis's time step names this.
 THESIS_STEPS_PER_COLLISION = 40
+
+#: every scene field that is a speed knob (docs/accuracy.md), at its value in the thesis protocol:
+#: p of Eq. 2.10, no sleeping spheres, the pair laws in double precision. ``Scene()`` differs from
+#: these only by the knobs that passed on the thesis bed; :func:`tapdem.thesis_protocol` and the
+#: runs that mean the thesis protocol (``tapdem reproduce``, the accuracy study's reference, the
+#: bench bed) set all of them, so that a knob made default later does not enter them.
+THESIS_KNOBS = types.MappingProxyType({"steps_per_collision": THESIS_STEPS_PER_COLLISION, "sleep_speed": 0.0,
+                                       "law_precision": "double"})
 
 
 

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scene import THESIS_STEPS_PER_COLLISION, Scene
+from .scene import THESIS_KNOBS, Scene
 from .simulation import ALL_AT_REST, THESIS_RELAX, RelaxPolicy, Simulation
 
 __all__ = ["impact", "energy_drift", "tapped_bed", "search_study", "p_ensemble_study", "relax_ensemble_study",
@@ -39,7 +39,7 @@ _FREE = dict(gravity=(0.0, 0.0, 0.0), friction=0.0, wall_friction=0.0)
 #: the base of these studies' small beds: the thesis scene at its p = 40 (each knob is priced
 #: against the thesis protocol, whatever Scene()'s default p is; the thesis bed itself is
 #: tapdem.bench.BENCH_BED)
-_THESIS = Scene(steps_per_collision=THESIS_STEPS_PER_COLLISION)
+_THESIS = Scene(**THESIS_KNOBS)
 
 
 @dataclass(frozen=True)

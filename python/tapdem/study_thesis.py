@@ -35,7 +35,7 @@ import numpy as np
 
 from .errors import InputError
 from .experiment import RunOptions
-from .scene import THESIS_STEPS_PER_COLLISION, Scene
+from .scene import THESIS_KNOBS, Scene
 from .simulation import ALL_AT_REST, THESIS_RELAX, RelaxPolicy
 
 __all__ = ["Knob", "KNOBS", "REFERENCE", "study_specs", "compare", "verdict", "write_section", "run_study", "main",
@@ -79,7 +79,7 @@ class Knob:
 
 #: the thesis protocol every knob is compared with: fixed tpour at p = 40
 REFERENCE = Knob("reference", "the thesis protocol: fixed tpour, p = 40",
-                 (("steps_per_collision", THESIS_STEPS_PER_COLLISION),),
+                 tuple(THESIS_KNOBS.items()),
                  THESIS_RELAX)
 
 KNOBS = {k.name: k for k in (

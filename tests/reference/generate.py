@@ -26,7 +26,7 @@ from tapdem.runfile import open_run
 HERE = Path(__file__).resolve().parent
 BASE = tapdem.Scene().replace(n_particles=144, box=(0.12, 0.4, 0.12), msd=True, settle_time=1.5,
                               relaxation_time=0.25, seed=21,
-                              steps_per_collision=tapdem.THESIS_STEPS_PER_COLLISION)   # the thesis's p
+                              **tapdem.THESIS_KNOBS)   # the thesis's p, no other speed knob
 
 #: name -> the scene's changes, the taps, and what the case guards (shown when it fails)
 CASES = {

@@ -17,7 +17,11 @@
 !>     division (e_S = S_proj/|S_proj|, then S = |S| e_S); the Coulomb test compares squares;
 !>   - with gamma = 1/3 the power is a cube root evaluated without libm (cbrt_array, within 1 ulp);
 !>   - on one thread pass 2 reads the contacts' histories from a copy kept in contact order
-!>     (hc, below), so that it loads them contiguously instead of gathering them from the table.
+!>     (hc, below), so that it loads them contiguously instead of gathering them from the table;
+!>   - on one thread the scatter keeps the sums of the row's sphere in registers while its row
+!>     lasts (the same additions in the same order) and stores them once; lane copies are loops,
+!>     not array sections, which gfortran turns into rep movsq (docs/performance-history.md,
+!>     "The eighth step").
 !> These change the last bits of a force, not the model.
 !>
 !> The contact-ordered histories: on one thread pass 2 reads and writes the histories of the
@@ -530,12 +534,13 @@ contains
       logical, intent(in) :: slots      !< threaded kernel: results into the contacts' slots (c_q)
       integer(ip) :: l, kk, i, j, a
       integer(ip) :: ia(LB), ja(LB), aa(LB)
-      real(dp), dimension(LB) :: ri, rj, d1, d2, d3, r, rinv, delta, n1, n2, n3, fn, fu, dm, k2
-      real(dp), dimension(LB) :: l1, l2, l3, c1, c2, c3, cn, ds1, ds2, ds3, s1, s2, s3, ss, sn
-      real(dp), dimension(LB) :: p1, p2, p3, pp, smag, e1, e2, e3, tst, no, fmax, dsm2, dpar
-      real(dp), dimension(LB) :: q1, q2, q3, denom, base, kt, spar, snew2, sc, dr, dn, hdn
-      real(dp), dimension(LB) :: fc1, fc2, fc3, cb
-      real(dp), dimension(LB) :: ok, uds
+      real(dp), dimension(LB) :: ri, rj, d1, d2, d3, delta, n1, n2, n3, fn, fu, dm
+      real(dp), dimension(LB) :: l1, l2, l3, s1, s2, s3, smag, e1, e2, e3, tst, no, fmax, dpar
+      real(dp), dimension(LB) :: q1, q2, q3, denom, base, kt, dr, hdn, fc1, fc2, fc3, cb, ok
+      ! what lives within one loop's lane only: scalars, which the compiler keeps in registers
+      ! (the lane arrays above carry what a later loop or the scatter reads)
+      real(dp) :: r, rinv, k2, w1, w2, w3, c1, c2, c3, cn, ds1, ds2, ds3, ss, sn, p1, p2, p3, pp
+      real(dp) :: sc, dsm2, uds, dn, spar, snew2, odd, a1, a2, a3, t1, t2, t3
 
       ! ---- the lanes' pairs; their data are read in the loops below (the compiler gathers them)
       do l = 1, LB
@@ -556,11 +561,13 @@ contains
           s1(l) = hs(1, aa(l)); s2(l) = hs(2, aa(l)); s3(l) = hs(3, aa(l))
           tst(l) = ht(aa(l)); no(l) = hn(aa(l)); dr(l) = real(hdir(aa(l)), dp)
         end do
-      else
-        kk = k0 + LB - 1
-        dm = hc(k0:kk, 1)
-        s1 = hc(k0:kk, 2); s2 = hc(k0:kk, 3); s3 = hc(k0:kk, 4)
-        tst = hc(k0:kk, 5); no = hc(k0:kk, 6); dr = hc(k0:kk, 7)
+      else                              ! (loops, not array sections: those become rep movsq)
+        do l = 1, LB
+          kk = k0 + l - 1
+          dm(l) = hc(kk, 1)
+          s1(l) = hc(kk, 2); s2(l) = hc(kk, 3); s3(l) = hc(kk, 4)
+          tst(l) = hc(kk, 5); no(l) = hc(kk, 6); dr(l) = hc(kk, 7)
+        end do
       end if
       do l = 1, LB
         d1(l) = nearest_image(d1(l), lx); d3(l) = nearest_image(d3(l), lz)
@@ -568,15 +575,15 @@ contains
 
       ! ---- Walton-Braun normal force (docs/model.md sec. 2)
       do l = 1, LB
-        r(l) = sqrt(d1(l) * d1(l) + d2(l) * d2(l) + d3(l) * d3(l))
-        rinv(l) = 1.0_dp / r(l)
-        delta(l) = (ri(l) + rj(l)) - r(l)
-        n1(l) = d1(l) * rinv(l); n2(l) = d2(l) * rinv(l); n3(l) = d3(l) * rinv(l)
+        r = sqrt(d1(l) * d1(l) + d2(l) * d2(l) + d3(l) * d3(l))
+        rinv = 1.0_dp / r
+        delta(l) = (ri(l) + rj(l)) - r
+        n1(l) = d1(l) * rinv; n2(l) = d2(l) * rinv; n3(l) = d3(l) * rinv
       end do
       if (slope_mode) then
         do l = 1, LB
-          k2(l) = k1 + slope * k1 * dm(l)
-          fu(l) = max(0.0_dp, k2(l) * (delta(l) - dm(l) * (1.0_dp - k1 / k2(l))))
+          k2 = k1 + slope * k1 * dm(l)
+          fu(l) = max(0.0_dp, k2 * (delta(l) - dm(l) * (1.0_dp - k1 / k2)))
         end do
       else
         do l = 1, LB
@@ -615,48 +622,48 @@ contains
       do l = 1, LB
         ! ---- slip of j's contact point relative to i's, lever arm R (D4; docs/model.md sec. 3.2 step 3)
         ! (the particles' data are read here, not staged: the compiler gathers them)
-        l1(l) = rj(l) * w(1, ja(l)) + ri(l) * w(1, ia(l))
-        l2(l) = rj(l) * w(2, ja(l)) + ri(l) * w(2, ia(l))
-        l3(l) = rj(l) * w(3, ja(l)) + ri(l) * w(3, ia(l))
-        c1(l) = (v(1, ja(l)) - v(1, ia(l))) - (l2(l) * n3(l) - l3(l) * n2(l))
-        c2(l) = (v(2, ja(l)) - v(2, ia(l))) - (l3(l) * n1(l) - l1(l) * n3(l))
-        c3(l) = (v(3, ja(l)) - v(3, ia(l))) - (l1(l) * n2(l) - l2(l) * n1(l))
-        cn(l) = c1(l) * n1(l) + c2(l) * n2(l) + c3(l) * n3(l)
-        ds1(l) = (c1(l) - cn(l) * n1(l)) * slip_dt
-        ds2(l) = (c2(l) - cn(l) * n2(l)) * slip_dt
-        ds3(l) = (c3(l) - cn(l) * n3(l)) * slip_dt
+        w1 = rj(l) * w(1, ja(l)) + ri(l) * w(1, ia(l))
+        w2 = rj(l) * w(2, ja(l)) + ri(l) * w(2, ia(l))
+        w3 = rj(l) * w(3, ja(l)) + ri(l) * w(3, ia(l))
+        c1 = (v(1, ja(l)) - v(1, ia(l))) - (w2 * n3(l) - w3 * n2(l))
+        c2 = (v(2, ja(l)) - v(2, ia(l))) - (w3 * n1(l) - w1 * n3(l))
+        c3 = (v(3, ja(l)) - v(3, ia(l))) - (w1 * n2(l) - w2 * n1(l))
+        cn = c1 * n1(l) + c2 * n2(l) + c3 * n3(l)
+        ds1 = (c1 - cn * n1(l)) * slip_dt
+        ds2 = (c2 - cn * n2(l)) * slip_dt
+        ds3 = (c3 - cn * n3(l)) * slip_dt
         ! ---- Walton's tangential law (steps 2-8)
         ! 2. into the tangent plane, magnitude kept: S = |S| e_S with e_S = S_proj/|S_proj|
-        ss(l) = s1(l) * s1(l) + s2(l) * s2(l) + s3(l) * s3(l)
-        sn(l) = s1(l) * n1(l) + s2(l) * n2(l) + s3(l) * n3(l)
-        p1(l) = s1(l) - sn(l) * n1(l); p2(l) = s2(l) - sn(l) * n2(l); p3(l) = s3(l) - sn(l) * n3(l)
-        pp(l) = p1(l) * p1(l) + p2(l) * p2(l) + p3(l) * p3(l)
-        smag(l) = merge(sqrt(ss(l)), 0.0_dp, pp(l) > 0.0_dp)
-        sc(l) = 1.0_dp / sqrt(merge(pp(l), 1.0_dp, pp(l) > 0.0_dp))
-        e1(l) = p1(l) * sc(l); e2(l) = p2(l) * sc(l); e3(l) = p3(l) * sc(l)
+        ss = s1(l) * s1(l) + s2(l) * s2(l) + s3(l) * s3(l)
+        sn = s1(l) * n1(l) + s2(l) * n2(l) + s3(l) * n3(l)
+        p1 = s1(l) - sn * n1(l); p2 = s2(l) - sn * n2(l); p3 = s3(l) - sn * n3(l)
+        pp = p1 * p1 + p2 * p2 + p3 * p3
+        smag(l) = merge(sqrt(ss), 0.0_dp, pp > 0.0_dp)
+        sc = 1.0_dp / sqrt(merge(pp, 1.0_dp, pp > 0.0_dp))
+        e1(l) = p1 * sc; e2(l) = p2 * sc; e3(l) = p3 * sc
         ! 4. T* follows N (D3)
         tst(l) = merge(tst(l) * (fn(l) / merge(no(l), 1.0_dp, no(l) > 0.0_dp)), tst(l), no(l) > 0.0_dp)
         fmax(l) = mu * fn(l)
         ! 5. no force yet: the slip sets the axis
-        dsm2(l) = ds1(l) * ds1(l) + ds2(l) * ds2(l) + ds3(l) * ds3(l)
+        dsm2 = ds1 * ds1 + ds2 * ds2 + ds3 * ds3
         ! uds = 1: the axis comes from the slip; ok = 1: the contact carries a tangential force
         ! (nested selects: a vectorisable form of .and. and .or.)
-        uds(l) = merge(0.0_dp, merge(1.0_dp, 0.0_dp, dsm2(l) > 0.0_dp), pp(l) > 0.0_dp)
-        ok(l) = merge(merge(1.0_dp, uds(l), pp(l) > 0.0_dp), 0.0_dp, fn(l) > 0.0_dp)
-        sc(l) = 1.0_dp / sqrt(merge(dsm2(l), 1.0_dp, uds(l) > 0.0_dp))
-        e1(l) = merge(ds1(l) * sc(l), e1(l), uds(l) > 0.0_dp)
-        e2(l) = merge(ds2(l) * sc(l), e2(l), uds(l) > 0.0_dp)
-        e3(l) = merge(ds3(l) * sc(l), e3(l), uds(l) > 0.0_dp)
-        tst(l) = merge(0.0_dp, tst(l), uds(l) > 0.0_dp); dr(l) = merge(0.0_dp, dr(l), uds(l) > 0.0_dp)
-        dpar(l) = ds1(l) * e1(l) + ds2(l) * e2(l) + ds3(l) * e3(l)
-        q1(l) = ds1(l) - dpar(l) * e1(l); q2(l) = ds2(l) - dpar(l) * e2(l); q3(l) = ds3(l) - dpar(l) * e3(l)
+        uds = merge(0.0_dp, merge(1.0_dp, 0.0_dp, dsm2 > 0.0_dp), pp > 0.0_dp)
+        ok(l) = merge(merge(1.0_dp, uds, pp > 0.0_dp), 0.0_dp, fn(l) > 0.0_dp)
+        sc = 1.0_dp / sqrt(merge(dsm2, 1.0_dp, uds > 0.0_dp))
+        e1(l) = merge(ds1 * sc, e1(l), uds > 0.0_dp)
+        e2(l) = merge(ds2 * sc, e2(l), uds > 0.0_dp)
+        e3(l) = merge(ds3 * sc, e3(l), uds > 0.0_dp)
+        tst(l) = merge(0.0_dp, tst(l), uds > 0.0_dp); dr(l) = merge(0.0_dp, dr(l), uds > 0.0_dp)
+        dpar(l) = ds1 * e1(l) + ds2 * e2(l) + ds3 * e3(l)
+        q1(l) = ds1 - dpar(l) * e1(l); q2(l) = ds2 - dpar(l) * e2(l); q3(l) = ds3 - dpar(l) * e3(l)
         ! 6. branch; a reversal sets T* = T
-        dn(l) = merge(1.0_dp, merge(-1.0_dp, dr(l), dpar(l) < 0.0_dp), dpar(l) > 0.0_dp)
-        tst(l) = merge(smag(l), tst(l), dr(l) * dn(l) < 0.0_dp)    ! dn = -dr /= 0
-        dr(l) = dn(l)
-        denom(l) = fmax(l) - dn(l) * tst(l)
+        dn = merge(1.0_dp, merge(-1.0_dp, dr(l), dpar(l) < 0.0_dp), dpar(l) > 0.0_dp)
+        tst(l) = merge(smag(l), tst(l), dr(l) * dn < 0.0_dp)    ! dn = -dr /= 0
+        dr(l) = dn
+        denom(l) = fmax(l) - dn * tst(l)
         ! the base clipped to at most 1 (D3: k_t <= k_t0); below 0 is cut off by the selects below
-        base(l) = min(1.0_dp - dn(l) * (smag(l) - tst(l)) / merge(denom(l), 1.0_dp, denom(l) > 0.0_dp), 1.0_dp)
+        base(l) = min(1.0_dp - dn * (smag(l) - tst(l)) / merge(denom(l), 1.0_dp, denom(l) > 0.0_dp), 1.0_dp)
       end do
 
       if (third) then
@@ -667,10 +674,18 @@ contains
         do l = 1, LB
           kt(l) = merge(kt0 * kt(l), 0.0_dp, base(l) > 0.0_dp .and. denom(l) > 0.0_dp)
         end do
-        do l = 1, LB                             ! bases the cube root does not cover (none seen)
-          if (base(l) > 0.0_dp .and. denom(l) > 0.0_dp .and. (base(l) < CB_LO .or. base(l) > CB_HI)) &
-            kt(l) = kt0 * base(l)**gexp
+        ! bases the cube root does not cover (none seen): counted in a vectorised loop (cb /= base
+        ! only outside its range), then, if any, taken with pow
+        odd = 0.0_dp
+        do l = 1, LB
+          odd = odd + merge(merge(1.0_dp, 0.0_dp, cb(l) /= base(l)), 0.0_dp, base(l) > 0.0_dp .and. denom(l) > 0.0_dp)
         end do
+        if (odd > 0.0_dp) then
+          do l = 1, LB
+            if (base(l) > 0.0_dp .and. denom(l) > 0.0_dp .and. (base(l) < CB_LO .or. base(l) > CB_HI)) &
+              kt(l) = kt0 * base(l)**gexp
+          end do
+        end if
       else
         do l = 1, LB
           kt(l) = merge(kt0 * max(base(l), 0.0_dp)**gexp, 0.0_dp, denom(l) > 0.0_dp)
@@ -679,20 +694,20 @@ contains
 
       do l = 1, LB
         ! 7. update; sideways with k_t0
-        spar(l) = smag(l) + kt(l) * dpar(l)
-        s1(l) = spar(l) * e1(l) + kt0 * q1(l)
-        s2(l) = spar(l) * e2(l) + kt0 * q2(l)
-        s3(l) = spar(l) * e3(l) + kt0 * q3(l)
-        tst(l) = merge(-tst(l), tst(l), spar(l) < 0.0_dp)
-        dr(l) = merge(-dr(l), dr(l), spar(l) < 0.0_dp)
+        spar = smag(l) + kt(l) * dpar(l)
+        s1(l) = spar * e1(l) + kt0 * q1(l)
+        s2(l) = spar * e2(l) + kt0 * q2(l)
+        s3(l) = spar * e3(l) + kt0 * q3(l)
+        tst(l) = merge(-tst(l), tst(l), spar < 0.0_dp)
+        dr(l) = merge(-dr(l), dr(l), spar < 0.0_dp)
         ! 8. Coulomb limit
-        snew2(l) = s1(l) * s1(l) + s2(l) * s2(l) + s3(l) * s3(l)
-        sc(l) = merge(fmax(l) / sqrt(merge(snew2(l), 1.0_dp, snew2(l) > fmax(l) * fmax(l))), 1.0_dp, &
-                      snew2(l) > fmax(l) * fmax(l))
+        snew2 = s1(l) * s1(l) + s2(l) * s2(l) + s3(l) * s3(l)
+        sc = merge(fmax(l) / sqrt(merge(snew2, 1.0_dp, snew2 > fmax(l) * fmax(l))), 1.0_dp, &
+                   snew2 > fmax(l) * fmax(l))
         ! a force-separated contact keeps no tangential state (without an axis, ds = 0: T* and
         ! the branch are left as they were)
-        sc(l) = sc(l) * ok(l)
-        s1(l) = s1(l) * sc(l); s2(l) = s2(l) * sc(l); s3(l) = s3(l) * sc(l)
+        sc = sc * ok(l)
+        s1(l) = s1(l) * sc; s2(l) = s2(l) * sc; s3(l) = s3(l) * sc
         tst(l) = merge(tst(l), 0.0_dp, fn(l) > 0.0_dp); dr(l) = merge(dr(l), 0.0_dp, fn(l) > 0.0_dp)
         fc1(l) = fc1(l) + s1(l); fc2(l) = fc2(l) + s2(l); fc3(l) = fc3(l) + s3(l)
         ! tau_i = R_i n x S, tau_j = R_j n x S (step 9)
@@ -713,17 +728,39 @@ contains
         end do
         return
       end if
+      ! the row's sphere i (contacts come row by row) sums in registers and is stored once per row,
+      ! in the same order of additions; its partners j /= i are updated in memory
+      i = ia(1)
+      a1 = f(1, i); a2 = f(2, i); a3 = f(3, i); t1 = tq(1, i); t2 = tq(2, i); t3 = tq(3, i)
       do l = 1, nl
-        i = ia(l); j = ja(l)
-        f(1, i) = f(1, i) + fc1(l); f(2, i) = f(2, i) + fc2(l); f(3, i) = f(3, i) + fc3(l)
+        if (ia(l) /= i) then
+          f(1, i) = a1; f(2, i) = a2; f(3, i) = a3; tq(1, i) = t1; tq(2, i) = t2; tq(3, i) = t3
+          i = ia(l)
+          a1 = f(1, i); a2 = f(2, i); a3 = f(3, i); t1 = tq(1, i); t2 = tq(2, i); t3 = tq(3, i)
+        end if
+        j = ja(l)
+        a1 = a1 + fc1(l); a2 = a2 + fc2(l); a3 = a3 + fc3(l)
         f(1, j) = f(1, j) - fc1(l); f(2, j) = f(2, j) - fc2(l); f(3, j) = f(3, j) - fc3(l)
-        tq(1, i) = tq(1, i) + ri(l) * l1(l); tq(2, i) = tq(2, i) + ri(l) * l2(l); tq(3, i) = tq(3, i) + ri(l) * l3(l)
+        t1 = t1 + ri(l) * l1(l); t2 = t2 + ri(l) * l2(l); t3 = t3 + ri(l) * l3(l)
         tq(1, j) = tq(1, j) + rj(l) * l1(l); tq(2, j) = tq(2, j) + rj(l) * l2(l); tq(3, j) = tq(3, j) + rj(l) * l3(l)
       end do
-      kk = k0 + nl - 1                  ! the histories, in contact order
-      hc(k0:kk, 1) = hdn(1:nl)
-      hc(k0:kk, 2) = s1(1:nl); hc(k0:kk, 3) = s2(1:nl); hc(k0:kk, 4) = s3(1:nl)
-      hc(k0:kk, 5) = tst(1:nl); hc(k0:kk, 6) = fn(1:nl); hc(k0:kk, 7) = dr(1:nl)
+      f(1, i) = a1; f(2, i) = a2; f(3, i) = a3; tq(1, i) = t1; tq(2, i) = t2; tq(3, i) = t3
+      ! the histories, in contact order (a full block as its own loop, which vectorises)
+      if (nl == LB) then
+        do l = 1, LB
+          kk = k0 + l - 1
+          hc(kk, 1) = hdn(l)
+          hc(kk, 2) = s1(l); hc(kk, 3) = s2(l); hc(kk, 4) = s3(l)
+          hc(kk, 5) = tst(l); hc(kk, 6) = fn(l); hc(kk, 7) = dr(l)
+        end do
+      else
+        do l = 1, nl
+          kk = k0 + l - 1
+          hc(kk, 1) = hdn(l)
+          hc(kk, 2) = s1(l); hc(kk, 3) = s2(l); hc(kk, 4) = s3(l)
+          hc(kk, 5) = tst(l); hc(kk, 6) = fn(l); hc(kk, 7) = dr(l)
+        end do
+      end if
       if (masked) then                  ! and in the table, kept current (see the module's header)
         do l = 1, nl
           a = aa(l)
@@ -753,7 +790,8 @@ contains
       real(sp), dimension(LB) :: p1, p2, p3, pp, smag, e1, e2, e3, tst, no, fmax, dsm2, dpar, u, hm
       real(sp), dimension(LB) :: q1, q2, q3, denom, base, kt, spar, snew2, sc, dr, dn
       real(sp), dimension(LB) :: fc1, fc2, fc3, cb, ok, uds, keep
-      real(sp) :: k1s, unls, slopes, kt0s, mus, gexps
+      real(sp) :: k1s, unls, slopes, kt0s, mus, gexps, odd
+      real(dp) :: a1, a2, a3, t1, t2, t3
 
       k1s = real(k1, sp); unls = real(unl, sp); slopes = real(slope, sp)
       kt0s = real(kt0, sp); mus = real(mu, sp); gexps = real(gexp, sp)
@@ -876,10 +914,17 @@ contains
         do l = 1, LB
           kt(l) = merge(kt0s * kt(l), 0.0_sp, base(l) > 0.0_sp .and. denom(l) > 0.0_sp)
         end do
-        do l = 1, LB                             ! bases below the cube root's range (none seen)
-          if (base(l) > 0.0_sp .and. denom(l) > 0.0_sp .and. base(l) < tiny(1.0_sp)) &
-            kt(l) = kt0s * base(l)**gexps
+        ! bases below the cube root's range (none seen): counted in a vectorised loop, then taken
+        odd = 0.0_sp
+        do l = 1, LB
+          odd = odd + merge(merge(1.0_sp, 0.0_sp, base(l) < tiny(1.0_sp)), 0.0_sp, base(l) > 0.0_sp .and. denom(l) > 0.0_sp)
         end do
+        if (odd > 0.0_sp) then
+          do l = 1, LB
+            if (base(l) > 0.0_sp .and. denom(l) > 0.0_sp .and. base(l) < tiny(1.0_sp)) &
+              kt(l) = kt0s * base(l)**gexps
+          end do
+        end if
       else
         do l = 1, LB
           kt(l) = merge(kt0s * max(base(l), 0.0_sp)**gexps, 0.0_sp, denom(l) > 0.0_sp)
@@ -926,19 +971,28 @@ contains
         end do
         return
       end if
+      ! the row's sphere i summed in registers, stored once per row (as in contact_block)
+      i = ia(1)
+      a1 = f(1, i); a2 = f(2, i); a3 = f(3, i); t1 = tq(1, i); t2 = tq(2, i); t3 = tq(3, i)
       do l = 1, nl
-        i = ia(l); j = ja(l); a = aa(l)
+        if (ia(l) /= i) then
+          f(1, i) = a1; f(2, i) = a2; f(3, i) = a3; tq(1, i) = t1; tq(2, i) = t2; tq(3, i) = t3
+          i = ia(l)
+          a1 = f(1, i); a2 = f(2, i); a3 = f(3, i); t1 = tq(1, i); t2 = tq(2, i); t3 = tq(3, i)
+        end if
+        j = ja(l); a = aa(l)
         hd(a) = hdn(l)
         hs(1, a) = so1(l); hs(2, a) = so2(l); hs(3, a) = so3(l)
         ht(a) = real(tst(l), dp); hdir(a) = nint(dr(l), ip); hn(a) = real(fn(l), dp)
-        f(1, i) = f(1, i) + real(fc1(l), dp); f(2, i) = f(2, i) + real(fc2(l), dp); f(3, i) = f(3, i) + real(fc3(l), dp)
+        a1 = a1 + real(fc1(l), dp); a2 = a2 + real(fc2(l), dp); a3 = a3 + real(fc3(l), dp)
         f(1, j) = f(1, j) - real(fc1(l), dp); f(2, j) = f(2, j) - real(fc2(l), dp); f(3, j) = f(3, j) - real(fc3(l), dp)
         ! the lever's radius in double, as the threaded sums take it
-        tq(1, i) = tq(1, i) + rad(i) * real(l1(l), dp); tq(2, i) = tq(2, i) + rad(i) * real(l2(l), dp)
-        tq(3, i) = tq(3, i) + rad(i) * real(l3(l), dp)
+        t1 = t1 + rad(i) * real(l1(l), dp); t2 = t2 + rad(i) * real(l2(l), dp)
+        t3 = t3 + rad(i) * real(l3(l), dp)
         tq(1, j) = tq(1, j) + rad(j) * real(l1(l), dp); tq(2, j) = tq(2, j) + rad(j) * real(l2(l), dp)
         tq(3, j) = tq(3, j) + rad(j) * real(l3(l), dp)
       end do
+      f(1, i) = a1; f(2, i) = a2; f(3, i) = a3; tq(1, i) = t1; tq(2, i) = t2; tq(3, i) = t3
     end subroutine contact_block_single
   end subroutine pair_forces
 

@@ -3,11 +3,12 @@ of each burst and the ratio of the two builds, both under the same load of the m
 (docs/performance.md, "Wall contacts").
 
     python tools/compare_builds.py OLD NEW [--walls solid] [--bursts 80] [--burst-steps 500] [--tap vertical]
+                                   [--set law_precision=single ...]
 
 OLD and NEW are directories that each hold an installed ``tapdem`` package (a venv's
 site-packages, or a copy of one taken before a change). Each is loaded under its own name, with
 its own Fortran core. The bed is the thesis bed (3456 spheres, 12 d x 12 d, p = 40) settled with
-the given lateral walls (``tapdem.bench.settled_bed``, cached), after 3000 steps of warm-up with
+the given lateral walls and the ``--set`` scene fields (``tapdem.bench.settled_bed``, cached), after 3000 steps of warm-up with
 the NEW build; its checkpoint is restored into both. With ``--tap`` a tap starts at the first
 burst. The bursts alternate (old, new), (new, old), ... on one thread. The JSON printed holds the
 median rate of each build, the median and quartiles of the per-burst ratios new / old (the
@@ -15,6 +16,7 @@ figure to quote: the bed's rate changes during a tap, the two builds' ratio does
 whether both builds end with the same positions bit for bit.
 """
 import argparse
+import ast
 import importlib
 import json
 import os
@@ -40,13 +42,22 @@ def main():
     ap.add_argument("--bursts", type=int, default=80)
     ap.add_argument("--burst-steps", type=int, default=500)
     ap.add_argument("--tap", choices=("vertical", "horizontal"))
+    ap.add_argument("--set", nargs="+", default=[], metavar="NAME=VALUE",
+                    help="scene fields over the bench bed's, e.g. law_precision=single (values as Python literals)")
     args = ap.parse_args()
+    fields = {"lateral_walls": args.walls, "steps_per_collision": 40}   # the bench bed: the thesis's p
+    for item in args.set:
+        name, _, value = item.partition("=")
+        try:
+            fields[name] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            fields[name] = value
     tmp = tempfile.mkdtemp(prefix="tapdem-builds-")
     sys.path.insert(0, tmp)
     try:
         pkgs = {"old": _load(args.old, "tapdem_old", tmp), "new": _load(args.new, "tapdem_new", tmp)}
         new = pkgs["new"]
-        scene = new.Scene(lateral_walls=args.walls)
+        scene = new.Scene(**fields)
         bed = importlib.import_module("tapdem_new.bench").settled_bed(scene, log=lambda *a: print(*a, file=sys.stderr))
         sim = new.Simulation(scene, bed)
         sim.step(3000)
@@ -54,7 +65,7 @@ def main():
         sim.close()
         sims = {}
         for name, pkg in pkgs.items():
-            sims[name] = pkg.Simulation.restore(pkg.Scene(lateral_walls=args.walls), arrays, meta)
+            sims[name] = pkg.Simulation.restore(pkg.Scene(**fields), arrays, meta)
             if args.tap:
                 sims[name].start_tap(args.tap)
         n = sims["new"].n_particles
@@ -66,6 +77,7 @@ def main():
                 rates[name].append(n * args.burst_steps / (time.perf_counter() - t0))
         ratios = [a / b for a, b in zip(rates["new"], rates["old"])]
         print(json.dumps({
+            "scene": {k: v for k, v in fields.items() if k != "lateral_walls"},
             "walls": args.walls, "tap": args.tap, "bursts": args.bursts, "burst_steps": args.burst_steps,
             "median_rate": {name: statistics.median(r) for name, r in rates.items()},
             "median_ratio_new_over_old": statistics.median(ratios),

@@ -22,11 +22,10 @@ def _rate(steps: int, start, out) -> None:
     import os
 
     os.environ["OMP_NUM_THREADS"] = "1"
-    from tapdem.bench import settled_bed
-    from tapdem.scene import Scene
+    from tapdem.bench import BENCH_BED, settled_bed
     from tapdem.simulation import Simulation
 
-    scene = Scene()
+    scene = BENCH_BED   # the bench bed, p = 40
     pos = settled_bed(scene, log=lambda *a, **k: None)
     sim = Simulation(scene, pos, threads=1)
     sim.step(3000)  # warm-up, as tapdem bench's

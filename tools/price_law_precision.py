@@ -12,13 +12,12 @@ import json
 import sys
 import time
 
-from tapdem.bench import settled_bed
-from tapdem.scene import Scene
+from tapdem.bench import BENCH_BED, settled_bed
 from tapdem.simulation import Simulation
 
 repeats, precision = int(sys.argv[1]), sys.argv[2]
-pos = settled_bed(Scene(), log=lambda *a: None)   # the same bed for both precisions
-scene = Scene(law_precision=precision)
+pos = settled_bed(BENCH_BED, log=lambda *a: None)   # the same bed (p = 40) for both precisions
+scene = BENCH_BED.replace(law_precision=precision)
 n = len(pos)
 sim = Simulation(scene, pos, threads=1)
 sim.step(3000)

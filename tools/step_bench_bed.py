@@ -11,13 +11,12 @@ import sys
 
 os.environ["OMP_NUM_THREADS"] = "1"
 
-from tapdem.bench import settled_bed  # noqa: E402
-from tapdem.scene import Scene  # noqa: E402
+from tapdem.bench import BENCH_BED, settled_bed  # noqa: E402
 from tapdem.simulation import Simulation  # noqa: E402
 
 if len(sys.argv) != 3 or sys.argv[1] not in ("rest", "tap"):
     sys.exit(__doc__)
-scene = Scene()
+scene = BENCH_BED   # the bench bed: the thesis bed at the thesis's p = 40
 sim = Simulation(scene, settled_bed(scene, log=lambda *a, **k: None), threads=1)
 sim.step(3000)  # warm-up, as tapdem bench's
 if sys.argv[1] == "rest":

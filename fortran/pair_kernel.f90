@@ -745,22 +745,15 @@ contains
         tq(1, j) = tq(1, j) + rj(l) * l1(l); tq(2, j) = tq(2, j) + rj(l) * l2(l); tq(3, j) = tq(3, j) + rj(l) * l3(l)
       end do
       f(1, i) = a1; f(2, i) = a2; f(3, i) = a3; tq(1, i) = t1; tq(2, i) = t2; tq(3, i) = t3
-      ! the histories, in contact order (a full block as its own loop, which vectorises)
-      if (nl == LB) then
-        do l = 1, LB
-          kk = k0 + l - 1
-          hc(kk, 1) = hdn(l)
-          hc(kk, 2) = s1(l); hc(kk, 3) = s2(l); hc(kk, 4) = s3(l)
-          hc(kk, 5) = tst(l); hc(kk, 6) = fn(l); hc(kk, 7) = dr(l)
-        end do
-      else
-        do l = 1, nl
-          kk = k0 + l - 1
-          hc(kk, 1) = hdn(l)
-          hc(kk, 2) = s1(l); hc(kk, 3) = s2(l); hc(kk, 4) = s3(l)
-          hc(kk, 5) = tst(l); hc(kk, 6) = fn(l); hc(kk, 7) = dr(l)
-        end do
-      end if
+      ! the histories, in contact order: all LB lanes, a loop of fixed length, which vectorises (in
+      ! the last block the lanes past nl go to the spare rows past nc, which order_histories keeps
+      ! and nothing reads as a history: the block's reads above take them for those lanes only)
+      do l = 1, LB
+        kk = k0 + l - 1
+        hc(kk, 1) = hdn(l)
+        hc(kk, 2) = s1(l); hc(kk, 3) = s2(l); hc(kk, 4) = s3(l)
+        hc(kk, 5) = tst(l); hc(kk, 6) = fn(l); hc(kk, 7) = dr(l)
+      end do
       if (masked) then                  ! and in the table, kept current (see the module's header)
         do l = 1, nl
           a = aa(l)

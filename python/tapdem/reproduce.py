@@ -335,9 +335,10 @@ def _portable(path: str) -> str:
 # ====================================================================== the numbers
 
 
-#: seconds per tap cycle of the full thesis bed on one core (docs/performance-history.md, record of
-#: 2026-12-12 22:11 UTC, fixed tpour)
-FULL_TAP_SECONDS = 27.4
+#: seconds per tap cycle of the full thesis bed on one idle core, fixed tpour at p = 40
+#: (docs/performance.md, record of 2026-12-18 06:42 UTC, commit e9acb70, the AMD EPYC machine;
+#: 27.4 s on the Intel Xeon machine with the kernel of 2026-12-12)
+FULL_TAP_SECONDS = 31.1
 
 MSD_SCALE = 1e7  # thesis Tables 4.1 / 5.1: MSD per tap x 1e7 / d
 

@@ -530,7 +530,10 @@ def section_lines(ens, pairs: dict, *, source: str, figdir: str | None = None, f
               "`--knobs` takes a subset of " + ", ".join(KNOBS) + "; `--solid KNOB ...` prices those of them with "
               "solid walls too; `--runs DIR` the working directory (default "
               f"{RUNS_DIR}/{WORK_NAME}); `--workers K` or `--scheduler` where the realizations run (one "
-              "single-threaded worker per core). A later run with more realizations or taps extends the kept runs.",
+              "single-threaded worker per core). A later run with more realizations or taps extends the kept runs. "
+              "One call runs its realizations seed by seed across all its cases (a partial run covers every "
+              "knob), so no knob has a verdict before the end; to finish one knob first, give one per call "
+              "(`--knobs p30`, then `--knobs sleep`).",
               END]
     return lines
 

@@ -14,8 +14,9 @@
 !> it decides only the at-rest column, default 1). --thesis-protocol is the thesis protocol as it
 !> was, whatever the defaults: a fixed tpour, ntcol = 40 (THESIS_NTCOL, over the file's ntcol), no
 !> sleeping spheres and double-precision laws (THESIS_KNOBS, as tapdem.THESIS_KNOBS and
-!> tapdem.thesis_protocol); not with --relax, --rest-region or an override of one of those knobs. --threads N runs
-!> the core's step on N OpenMP threads (default 1; docs/performance.md, "Threads"). --sort sorts
+!> tapdem.thesis_protocol); not with --relax, --rest-region or an override of one of those
+!> knobs. --threads N runs the core's step on N OpenMP threads (default 1; docs/performance.md,
+!> "Threads"). --sort sorts
 !> the spheres in space at every Verlet-table rebuild (off by default; a memory layout that changes
 !> the last bits only, docs/performance.md, "Spatial sorting"); a restart file keeps the order of the core's slots, so a
 !> run restarted with the same choice continues bit for bit.

@@ -610,7 +610,9 @@ contains
           f(1, i) = f(1, i) + fc1(l); f(2, i) = f(2, i) + fc2(l); f(3, i) = f(3, i) + fc3(l)
           f(1, j) = f(1, j) - fc1(l); f(2, j) = f(2, j) - fc2(l); f(3, j) = f(3, j) - fc3(l)
         end do
-        hc(k0:k0 + nl - 1, 1) = hdn(1:nl)
+        do l = 1, LB                    ! as below: all lanes, the spare ones into the spare rows
+          hc(k0 + l - 1, 1) = hdn(l)
+        end do
         if (masked) then                ! the table kept current (see the module's header)
           do l = 1, nl
             hd(aa(l)) = hdn(l)

@@ -17,6 +17,7 @@ whether both builds end with the same positions bit for bit.
 """
 import argparse
 import ast
+import dataclasses
 import importlib
 import json
 import os
@@ -48,6 +49,8 @@ def main():
     fields = {"lateral_walls": args.walls, "steps_per_collision": 40}   # the bench bed: the thesis's p
     for item in args.set:
         name, _, value = item.partition("=")
+        if not value or name not in {f.name for f in dataclasses.fields(importlib.import_module("tapdem").Scene)}:
+            ap.error(f"--set {item}: expected NAME=VALUE with NAME a field of tapdem.Scene")
         try:
             fields[name] = ast.literal_eval(value)
         except (ValueError, SyntaxError):

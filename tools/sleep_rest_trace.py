@@ -17,8 +17,11 @@ import numpy as np  # noqa: E402
 import tapdem  # noqa: E402
 from tapdem.bench import BENCH_BED, settled_bed  # noqa: E402
 
-c = float(sys.argv[1]) if len(sys.argv) > 1 else 0.01
-p = int(sys.argv[2]) if len(sys.argv) > 2 else 20
+try:
+    c = float(sys.argv[1]) if len(sys.argv) > 1 else 0.01
+    p = int(sys.argv[2]) if len(sys.argv) > 2 else 20
+except ValueError:
+    sys.exit(__doc__)
 base = BENCH_BED.replace(steps_per_collision=p)
 scene = base.replace(sleep_speed=c)
 sim = tapdem.Simulation(scene, settled_bed(base, log=lambda *a: None))

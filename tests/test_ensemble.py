@@ -345,3 +345,40 @@ def test_a_paused_local_worker_is_waited_for_not_replaced():
     finally:
         client.close()
         cluster.close()
+
+
+def test_a_realization_cut_before_its_first_checkpoint_is_started_again(tmp_path):
+    """A run file stopped between its creation and its tap-0 checkpoint holds nothing finished: keeping
+    the ensemble leaves it out with a message, and running the ensemble again pours that realization
+    anew, as if the file had never been there (not: a resume that fails for ever)."""
+    from distributed import Client, LocalCluster
+
+    from tapdem.ensemble import _merge_manifest, compact_ensemble
+    from tapdem.runfile import RunWriter
+
+    small = SCENE.replace(settle_time=0.2)
+    spec = ensemble_spec(small, realizations=1, taps=1)
+    case, seed = spec.cases[0], spec.seeds[0]
+    out = tmp_path / "ens"
+    _merge_manifest(str(out), [spec], "test")
+    path = out / "runs" / case.name / f"seed{seed}.h5"
+    path.parent.mkdir(parents=True)
+    RunWriter.create(path, namelist=case.namelist, scene_fields={}, provenance={}, seed=seed,
+                     series={"tap": np.int64}, snapshot_fields={"x": (np.float64, (2,))}).close()
+    with open_run(path) as r:
+        assert r.n_taps == 0 and not r.has_checkpoint
+    said = []
+    assert compact_ensemble(out, tmp_path / "kept", log=said.append) == {}
+    assert len(said) == 1 and str(path) in said[0] and "no checkpoint" in said[0]
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as cluster, \
+            Client(cluster) as client:
+        report = run_ensemble(spec, out, client=client)
+        assert report.ok, report.failures
+        assert report.results[0]["how"] == "created again (its file had no checkpoint)"
+        fresh = run_ensemble(spec, tmp_path / "fresh", client=client)
+        assert fresh.ok, fresh.failures
+    with open_run(path) as r, open_run(tmp_path / "fresh" / "runs" / case.name / f"seed{seed}.h5") as f:
+        assert r.n_taps == 1 and r.has_checkpoint
+        for name in ("solids_fraction", "msd_y"):
+            np.testing.assert_array_equal(r.series[name], f.series[name])
+    assert list(compact_ensemble(out, tmp_path / "kept")) == [f"runs/{case.name}/seed{seed}.h5"]

@@ -359,17 +359,23 @@ def _run_realization(task: dict) -> dict:
     where = f"case {task['case']} seed {seed}"
     os.makedirs(os.path.dirname(path), exist_ok=True)
     how = "created"
+    run = None
     if os.path.exists(path):
         with open_run(path) as f:
             if f.namelist != task["namelist"] or f.seed != seed:
                 raise InputError(f"{path}: this run file holds another scene or seed than {where}; "
                                  "move it away or use a new --out directory")
             done = f.n_taps
-        if done >= target:
+            cut = done == 0 and not f.has_checkpoint
+        if cut:  # stopped between its creation and its tap-0 checkpoint: nothing in it was finished
+            os.remove(path)
+            how = "created again (its file had no checkpoint)"
+        elif done >= target:
             return _summary(task, done, "finished before", t0)
-        run = Run.resume(path)
-        how = "resumed"
-    elif task.get("branch"):
+        else:
+            run = Run.resume(path)
+            how = "resumed"
+    if run is None and task.get("branch"):
         b = task["branch"]
         with open_run(b["source"]) as src:
             ck = src.checkpoint()
@@ -381,7 +387,7 @@ def _run_realization(task: dict) -> dict:
         run = Run.branch(b["source"], path, gamma=b["gamma"], options=RunOptions.from_json(task["options"]),
                          command=task["command"])
         how = "branched"
-    else:
+    elif run is None:
         scene = Scene.from_namelist_text(task["namelist"])
         run = Run.create(scene, path, seed=seed, options=RunOptions.from_json(task["options"]),
                          command=task["command"])
@@ -982,9 +988,13 @@ def compact_run(src, dst, *, root=None, history: bool = True) -> int:
     return os.path.getsize(dst)
 
 
-def compact_ensemble(src, dst, *, history: bool = True) -> dict[str, int]:
+def compact_ensemble(src, dst, *, history: bool = True, log=None) -> dict[str, int]:
     """Copy the ensemble directory ``src`` into the compact ensemble directory ``dst``; returns
     ``{run file relative to dst: size in bytes}`` of the run files written.
+
+    A run file of ``src`` without a checkpoint (stopped between its creation and its tap-0
+    checkpoint: it holds no finished tap, and running the ensemble again starts it over) is left
+    out, and ``log(message)`` is told so if given.
 
     ``dst`` gets the manifest (recorded commands made :func:`portable_text`, relative to ``src``),
     every run file of ``src`` as :func:`compact_run`, and statistics written from them
@@ -1014,6 +1024,12 @@ def compact_ensemble(src, dst, *, history: bool = True) -> dict[str, int]:
             path = _run_path(src, name, seed)
             if not os.path.exists(path):
                 continue
+            with open_run(path) as r:
+                if not r.has_checkpoint:
+                    if log is not None:
+                        log(f"{path}: not kept: no checkpoint yet (stopped before its first one; "
+                            "running the ensemble again starts it over)")
+                    continue
             target = _run_path(dst, name, seed)
             if os.path.exists(target):
                 with open_run(target) as a, open_run(path) as b:

@@ -288,7 +288,8 @@ def main(args) -> int:
     if args.keep:
         for key in keys:
             specs, sc, scene, work, kept = plans[key]
-            sizes = compact_ensemble(work, kept, history=not args.no_history)
+            sizes = compact_ensemble(work, kept, history=not args.no_history,
+                                     log=lambda m: print(f"reproduce: {m}", file=sys.stderr))
             print(f"kept {work} in {kept}: {len(sizes)} run files, {sum(sizes.values()) / 1e6:.1f} MB",
                   file=sys.stderr)
     if args.no_pages:

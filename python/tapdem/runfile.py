@@ -731,6 +731,12 @@ class RunFile:
         return self._commit.n_rows
 
     @property
+    def has_checkpoint(self) -> bool:
+        """Whether a checkpoint was committed (a run file made by :class:`tapdem.Run` has one from
+        tap 0 on, unless it was cut between its creation and that first checkpoint)."""
+        return self._commit.slot >= 0
+
+    @property
     def series(self) -> Mapping[str, np.ndarray]:
         """Read-only mapping ``name -> array`` of the per-tap observables (element k is tap k + 1)."""
         return self._series

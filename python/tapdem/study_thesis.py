@@ -606,7 +606,7 @@ def run_study(*, input: str = INPUT, knobs=None, solid=(), realizations: int = R
         for case, seed, message in report.failures:
             log(f"tapdem: error: case {case} seed {seed}: {message}")
     if keep:
-        sizes = compact_ensemble(work, kept, history=history)
+        sizes = compact_ensemble(work, kept, history=history, log=lambda m: log(f"study: {m}"))
         log(f"kept {work} in {kept}: {len(sizes)} run files, {sum(sizes.values()) / 1e6:.1f} MB")
     from_kept = (keep or no_run) and os.path.isfile(os.path.join(kept, MANIFEST_NAME))
     source = kept if from_kept else work

@@ -3,7 +3,7 @@ of each burst and the ratio of the two builds, both under the same load of the m
 (docs/performance.md, "Wall contacts").
 
     python tools/compare_builds.py OLD NEW [--walls solid] [--bursts 80] [--burst-steps 500] [--tap vertical]
-                                   [--set law_precision=single ...]
+                                   [--set law_precision=single ...] [--new-set NAME=VALUE ...]
 
 OLD and NEW are directories that each hold an installed ``tapdem`` package (a venv's
 site-packages, or a copy of one taken before a change). Each is loaded under its own name, with
@@ -13,7 +13,9 @@ after 3000 steps of warm-up with the NEW build; its checkpoint is restored into 
 burst. The bursts alternate (old, new), (new, old), ... on one thread. The JSON printed holds the
 median rate of each build, the median and quartiles of the per-burst ratios new / old (the
 figure to quote: the bed's rate changes during a tap, the two builds' ratio does not), and
-whether both builds end with the same positions bit for bit.
+whether both builds end with the same positions bit for bit. ``--new-set`` gives scene fields for
+the NEW side only, so that OLD = NEW prices a knob in one process (e.g. ``--new-set
+law_precision=single``; the knob must keep the time step, so that the checkpoint fits).
 """
 import argparse
 import ast
@@ -45,16 +47,26 @@ def main():
     ap.add_argument("--tap", choices=("vertical", "horizontal"))
     ap.add_argument("--set", nargs="+", default=[], metavar="NAME=VALUE",
                     help="scene fields over the bench bed's, e.g. law_precision=single (values as Python literals)")
+    ap.add_argument("--new-set", nargs="+", default=[], metavar="NAME=VALUE",
+                    help="scene fields for the NEW side only (a knob priced against OLD = NEW)")
     args = ap.parse_args()
+    names = {f.name for f in dataclasses.fields(importlib.import_module("tapdem").Scene)}
+
+    def parse(option, items):
+        out = {}
+        for item in items:
+            name, _, value = item.partition("=")
+            if not value or name not in names:
+                ap.error(f"{option} {item}: expected NAME=VALUE with NAME a field of tapdem.Scene")
+            try:
+                out[name] = ast.literal_eval(value)
+            except (ValueError, SyntaxError):
+                out[name] = value
+        return out
+
     fields = {"lateral_walls": args.walls, "steps_per_collision": 40}   # the bench bed: the thesis's p
-    for item in args.set:
-        name, _, value = item.partition("=")
-        if not value or name not in {f.name for f in dataclasses.fields(importlib.import_module("tapdem").Scene)}:
-            ap.error(f"--set {item}: expected NAME=VALUE with NAME a field of tapdem.Scene")
-        try:
-            fields[name] = ast.literal_eval(value)
-        except (ValueError, SyntaxError):
-            fields[name] = value
+    fields.update(parse("--set", args.set))
+    new_fields = {**fields, **parse("--new-set", args.new_set)}
     tmp = tempfile.mkdtemp(prefix="tapdem-builds-")
     sys.path.insert(0, tmp)
     try:
@@ -68,7 +80,7 @@ def main():
         sim.close()
         sims = {}
         for name, pkg in pkgs.items():
-            sims[name] = pkg.Simulation.restore(pkg.Scene(**fields), arrays, meta)
+            sims[name] = pkg.Simulation.restore(pkg.Scene(**(new_fields if name == "new" else fields)), arrays, meta)
             if args.tap:
                 sims[name].start_tap(args.tap)
         n = sims["new"].n_particles
@@ -81,6 +93,7 @@ def main():
         ratios = [a / b for a, b in zip(rates["new"], rates["old"])]
         print(json.dumps({
             "scene": {k: v for k, v in fields.items() if k != "lateral_walls"},
+            "new_only": {k: v for k, v in new_fields.items() if fields.get(k, object()) != v},
             "walls": args.walls, "tap": args.tap, "bursts": args.bursts, "burst_steps": args.burst_steps,
             "median_rate": {name: statistics.median(r) for name, r in rates.items()},
             "median_ratio_new_over_old": statistics.median(ratios),

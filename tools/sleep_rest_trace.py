@@ -60,21 +60,22 @@ def line(t, i):
             f"({asleep} asleep), energy per mass {e * 1e3:.5f} mJ/kg")
 
 
-steps = 0
+steps = 0     # since the floor stopped
 for k in range(50):
     sim.step(check)
     steps += check
     s = sim.scalars()
     speed = np.linalg.norm(sim.velocities, axis=1)
     i = int(np.argmax(speed))
-    print(f"t - t_stop = {(k + 1) * 0.01:.2f} s: asleep {int(s['sleeping'])}, KE {s['kinetic_energy']:.3e} J, "
+    print(f"t - t_stop = {steps * sim.dt:.2f} s: asleep {int(s['sleeping'])}, KE {s['kinetic_energy']:.3e} J, "
           f"above the rest speed {(speed > v_rest).sum()}, above a fifth of it {(speed > 0.2 * v_rest).sum()}; "
-          f"fastest: " + line((k + 1) * 0.01, i).split(": ", 1)[1], flush=True)
-    if follow is not None and k == 28:
+          f"fastest: " + line(steps * sim.dt, i).split(": ", 1)[1], flush=True)
+    if follow is not None and k == 29:
         break
 if follow is not None:
     sub = max(1, int(round(0.001 / sim.dt)))
     for k in range(100):
         sim.step(sub)
-        print(line(0.29 + (k + 1) * sub * sim.dt, follow), flush=True)
+        steps += sub
+        print(line(steps * sim.dt, follow), flush=True)
 sim.close()

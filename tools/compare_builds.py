@@ -18,8 +18,6 @@ the NEW side only, so that OLD = NEW prices a knob in one process (e.g. ``--new-
 law_precision=single``; the knob must keep the time step, so that the checkpoint fits).
 """
 import argparse
-import ast
-import dataclasses
 import importlib
 import json
 import os
@@ -46,23 +44,18 @@ def main():
     ap.add_argument("--burst-steps", type=int, default=500)
     ap.add_argument("--tap", choices=("vertical", "horizontal"))
     ap.add_argument("--set", nargs="+", default=[], metavar="NAME=VALUE",
-                    help="scene fields over the bench bed's, e.g. law_precision=single (values as Python literals)")
+                    help="scene fields over the bench bed's, e.g. law_precision=single (as tapdem bench --set)")
     ap.add_argument("--new-set", nargs="+", default=[], metavar="NAME=VALUE",
                     help="scene fields for the NEW side only (a knob priced against OLD = NEW)")
     args = ap.parse_args()
-    names = {f.name for f in dataclasses.fields(importlib.import_module("tapdem").Scene)}
+    from tapdem.bench import scene_overrides   # as tapdem bench --set reads them
+    from tapdem.errors import InputError
 
     def parse(option, items):
-        out = {}
-        for item in items:
-            name, _, value = item.partition("=")
-            if not value or name not in names:
-                ap.error(f"{option} {item}: expected NAME=VALUE with NAME a field of tapdem.Scene")
-            try:
-                out[name] = ast.literal_eval(value)
-            except (ValueError, SyntaxError):
-                out[name] = value
-        return out
+        try:
+            return scene_overrides(items)
+        except InputError as e:
+            ap.error(f"{option}: " + str(e).removeprefix("--set: "))
 
     fields = {"lateral_walls": args.walls, "steps_per_collision": 40}   # the bench bed: the thesis's p
     fields.update(parse("--set", args.set))

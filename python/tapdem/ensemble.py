@@ -358,8 +358,7 @@ def _run_realization(task: dict) -> dict:
     path, target, seed = task["path"], int(task["taps"]), int(task["seed"])
     where = f"case {task['case']} seed {seed}"
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    how = "created"
-    run = None
+    again = ""
     if os.path.exists(path):
         with open_run(path) as f:
             if f.namelist != task["namelist"] or f.seed != seed:
@@ -369,13 +368,13 @@ def _run_realization(task: dict) -> dict:
             cut = done == 0 and not f.has_checkpoint
         if cut:  # stopped between its creation and its tap-0 checkpoint: nothing in it was finished
             os.remove(path)
-            how = "created again (its file had no checkpoint)"
+            again = " again (its file had no checkpoint)"
         elif done >= target:
             return _summary(task, done, "finished before", t0)
-        else:
-            run = Run.resume(path)
-            how = "resumed"
-    if run is None and task.get("branch"):
+    if os.path.exists(path):
+        run = Run.resume(path)
+        how = "resumed"
+    elif task.get("branch"):
         b = task["branch"]
         with open_run(b["source"]) as src:
             ck = src.checkpoint()
@@ -386,11 +385,12 @@ def _run_realization(task: dict) -> dict:
                              "is gone or not there yet")
         run = Run.branch(b["source"], path, gamma=b["gamma"], options=RunOptions.from_json(task["options"]),
                          command=task["command"])
-        how = "branched"
-    elif run is None:
+        how = "branched" + again
+    else:
         scene = Scene.from_namelist_text(task["namelist"])
         run = Run.create(scene, path, seed=seed, options=RunOptions.from_json(task["options"]),
                          command=task["command"])
+        how = "created" + again
     with run:
         run.run(target - run.n_taps)
         done = run.n_taps
@@ -1024,17 +1024,17 @@ def compact_ensemble(src, dst, *, history: bool = True, log=None) -> dict[str, i
             path = _run_path(src, name, seed)
             if not os.path.exists(path):
                 continue
-            with open_run(path) as r:
-                if not r.has_checkpoint:
+            target = _run_path(dst, name, seed)
+            with open_run(path) as b:
+                if not b.has_checkpoint:
                     if log is not None:
                         log(f"{path}: not kept: no checkpoint yet (stopped before its first one; "
                             "running the ensemble again starts it over)")
                     continue
-            target = _run_path(dst, name, seed)
-            if os.path.exists(target):
-                with open_run(target) as a, open_run(path) as b:
-                    if a.n_taps >= b.n_taps and (a.namelist, a.seed) == (b.namelist, b.seed):
-                        continue  # the kept run is as far or ahead on the same trajectory
+                if os.path.exists(target):
+                    with open_run(target) as a:
+                        if a.n_taps >= b.n_taps and (a.namelist, a.seed) == (b.namelist, b.seed):
+                            continue  # the kept run is as far or ahead on the same trajectory
             sizes[os.path.relpath(target, dst)] = compact_run(path, target, root=src, history=history)
     os.makedirs(dst, exist_ok=True)
     _write_json_atomic(os.path.join(dst, MANIFEST_NAME), merged)

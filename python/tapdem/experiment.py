@@ -252,11 +252,15 @@ class Run:
         """Create the run file of a simulation that is ready to tap, with its tap-0 snapshot and checkpoint."""
         scene = sim.scene
         prov.update({f"option_{k}": str(v) for k, v in options.to_json().items()})
+        # the tap-0 snapshot (its Voronoi nu takes seconds on the thesis bed) is computed before the
+        # file appears, so that only writes lie between the file and its first checkpoint (a file
+        # cut there holds nothing finished; an ensemble pours it again: tapdem.ensemble)
+        snap0 = cls._snapshot_arrays(sim, options)
         writer = RunWriter.create(path, namelist=scene.to_namelist_text(), scene_fields=_scene_fields(scene),
                                   provenance=prov, seed=int(seed), series=series_dtypes(scene),
                                   snapshot_fields=snapshot_fields(sim.n_particles), overwrite=overwrite)
         run = cls(sim, writer, options)
-        run._snapshot(0)
+        writer.write_snapshot(0, snap0)
         run._checkpoint()
         return run
 
@@ -422,16 +426,20 @@ class Run:
 
     # ------------------------------------------------------------------ storage
 
-    def _snapshot(self, tap: int) -> None:
-        st = self.sim._state()
+    @staticmethod
+    def _snapshot_arrays(sim: Simulation, options: RunOptions) -> dict:
+        st = sim._state()
         arrays = {"positions": st["unwrapped_positions"], "radii": st["radii"], "velocities": st["velocities"]}
-        if self.options.voronoi:
+        if options.voronoi:
             from .analysis.packing import voronoi_solids_fraction
-            scene = self.sim.scene
+            scene = sim.scene
             per = scene.lateral_walls == "periodic"
             arrays["local_nu"] = voronoi_solids_fraction(st["positions"], st["radii"], scene.box,
                                                          periodic=(per, False, per))
-        self.writer.write_snapshot(tap, arrays)
+        return arrays
+
+    def _snapshot(self, tap: int) -> None:
+        self.writer.write_snapshot(tap, self._snapshot_arrays(self.sim, self.options))
 
     def _checkpoint(self) -> None:
         arrays, meta = self.sim.checkpoint()

@@ -188,6 +188,13 @@ def test_rows_of_synthetic_ensembles_reach_each_verdict():
     short = _case(pour, (curve + rng.normal(0, 2e-4, (4, 60)))[:, :20])
     row = _row_nu_at(short, 50, THESIS["nu_periodic_50"], "nu50")
     assert row.verdict[0] == NOT_RESOLVED and row.taps == "20 of 50"
+    # realizations of unequal length: the mean and the listed realizations are all at the common tap
+    nu = curve + rng.normal(0, 2e-4, (4, 60))
+    uneven = _case(pour, np.where(np.arange(60) < [[60], [45], [30], [30]], nu, np.nan))
+    uneven.n_taps = np.array([60, 45, 30, 30])
+    row = _row_nu_at(uneven, 50, THESIS["nu_periodic_50"], "nu50")
+    assert row.taps == "30 of 50" and row.verdict[0] == NOT_RESOLVED
+    assert row.value.endswith(f"(at tap 30; realizations: {', '.join(f'{x:.4f}' for x in sorted(nu[:, 29]))})")
     # the slower rise: solid walls make half the way to 0.636 that periodic walls make, or the same
     solid_pour = 0.589 + rng.normal(0, 0.0005, 4)
     slow = _case(solid_pour, solid_pour[:, None] + 0.5 * (curve - 0.617) / 0.019 * (0.636 - solid_pour[:, None]))

@@ -390,9 +390,10 @@ def _msd_last(c, last=10, end=None):
     return np.array(out).reshape(-1, 3)
 
 
-def _finals(c) -> str:
-    """Each realization's nu at its last tap, sorted: the mean of a few can hide one ordered bed."""
-    v = [c.values["solids_fraction"][r, int(c.n_taps[r]) - 1] for r in range(len(c.seeds)) if c.n_taps[r] > 0]
+def _at_tap(c, tap: int) -> str:
+    """Each realization's nu after ``tap`` taps (every realization has reached it), sorted: the mean of
+    a few can hide one ordered bed."""
+    v = c.values["solids_fraction"][:, tap - 1]
     return ", ".join(f"{x:.4f}" for x in sorted(v))
 
 
@@ -520,7 +521,7 @@ def _row_nu_at(c, tap: int, thesis: float, what: str) -> Row:
     T = _common_taps(c)
     k = min(tap, T)
     m, ci = (c.mean["solids_fraction"][k - 1], c.ci95["solids_fraction"][k - 1]) if k else (np.nan, np.nan)
-    return Row(what, f"{thesis:.3f}", _pm(m, ci) + (f" (at tap {k}; realizations: {_finals(c)})" if k else ""),
+    return Row(what, f"{thesis:.3f}", _pm(m, ci) + (f" (at tap {k}; realizations: {_at_tap(c, k)})" if k else ""),
                str(len(c.seeds)), f"{k} of {tap}",
                verdict_value(thesis, m, ci, tol=0.0005, resolution=NU_RESOLUTION, taps=T, taps_needed=tap))
 

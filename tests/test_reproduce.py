@@ -127,6 +127,40 @@ def test_reduced_is_an_alias_of_bed_small_and_conflicts_are_refused(tmp_path, ca
     assert "--keep" in capsys.readouterr().err
 
 
+def test_cases_and_seeds_select_what_runs_with_the_sources_of_branches():
+    from tapdem.reproduce import select_cases
+
+    specs = bed_specs("chapter3", "thesis")[0]
+    assert select_cases(specs) == list(specs)
+    out = select_cases(specs, ("periodic_vertical_G3_then_G3.25",), (2,))
+    assert [[c.name for c in sp.cases] for sp in out] == [["periodic_vertical_G3", "periodic_vertical_G3_then_G3.25"]]
+    assert [sp.seeds for sp in out] == [(2,)]
+    assert [[c.name for c in sp.cases] for sp in select_cases(specs, ("periodic_vertical_G4",))] == [["periodic_vertical_G4"]]
+    # the sweep has 2 seeds, the base 3: seed 3 leaves the sweep out
+    assert [[c.name for c in sp.cases] for sp in select_cases(specs, seeds=(3,))] == [[c.name for c in specs[0].cases]]
+    with pytest.raises(InputError, match="cases: solid_vertical_G3: not a case of this chapter; give one or more of "
+                                         "periodic_vertical_G3, "):
+        select_cases(specs, ("solid_vertical_G3",))
+    with pytest.raises(InputError, match=r"seeds: 4: this scale's seeds are 1\.\.3"):
+        select_cases(specs, seeds=(1, 4))
+
+
+def test_reproduce_runs_only_the_cases_and_seeds_asked_for(tmp_path, capsys):
+    inputs = tmp_path / "inputs"
+    inputs.mkdir()
+    SCENE.to_namelist(inputs / "ch4_periodic.in", title=("tiny chapter 4", ""))
+    base = ["reproduce", "chapter4", "--inputs", str(inputs), "--runs", str(tmp_path / "runs"),
+            "--kept", str(tmp_path / "kept"), "--realizations", "2", "--taps", "1", "--no-pages"]
+    assert cli.main(base + ["--cases", "solid_vertical_G3,periodic"]) == 2
+    assert "cases: periodic: not a case of this chapter" in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()
+    assert cli.main(base + ["--cases", "solid-moving_vertical_G3", "--seeds", "22", "--workers", "1"]) == 0
+    runs = tmp_path / "runs" / "chapter4" / "runs"
+    assert sorted(str(p.relative_to(runs)) for p in runs.rglob("*.h5")) == ["solid-moving_vertical_G3/seed22.h5"]
+    with open_run(runs / "solid-moving_vertical_G3" / "seed22.h5") as r:
+        assert r.n_taps == 1 and r.seed == 22 and r.scene.lateral_walls == "solid-moving"
+
+
 # ---------------------------------------------------------------------- verdicts
 
 

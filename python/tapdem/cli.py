@@ -44,6 +44,25 @@ def _threads_arg(text: str) -> int:
         raise argparse.ArgumentTypeError(f"threads: must be an integer from 1 to {MAX_THREADS}, got {text!r}") from None
 
 
+def _names(text: str) -> tuple[str, ...]:
+    """A comma-separated list of names (--cases); which names are allowed is checked where they are used."""
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise argparse.ArgumentTypeError(f"give one or more comma-separated names, got {text!r}")
+    return names
+
+
+def _ints(text: str) -> tuple[int, ...]:
+    """A comma-separated list of integers >= 1 (--seeds)."""
+    try:
+        values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"give comma-separated integers >= 1, got {text!r}")
+    return values
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tapdem", description="DEM simulation of tapped granular beds")
     sub = p.add_subparsers(dest="command", required=True)
@@ -145,6 +164,11 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--realizations", type=int, metavar="R", help="override the scale's realizations")
     rp.add_argument("--taps", type=int, metavar="N", help="override the scale's taps (Chapter 3: the branch point)")
     rp.add_argument("--then-taps", type=int, metavar="N", help="Chapter 3: override the taps of each branch")
+    rp.add_argument("--cases", type=_names, metavar="NAME[,NAME...]",
+                    help="run only these cases (and the cases their branches start from); the pages still "
+                         "cover every case")
+    rp.add_argument("--seeds", type=_ints, metavar="S[,S...]",
+                    help="run only these seeds (of the realizations' seeds: 1..R with the thesis inputs)")
     rp.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask scheduler's workers")
     rp.add_argument("--workers", type=int, metavar="K", help="worker processes of the local cluster")
     rp.add_argument("--no-run", action="store_true",

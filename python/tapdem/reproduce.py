@@ -39,7 +39,7 @@ from .experiment import RunOptions
 from .scene import THESIS_KNOBS, Scene
 from .simulation import THESIS_RELAX
 
-__all__ = ["CHAPTERS", "THESIS", "BEDS", "chapter_specs", "bed_specs", "write_page", "verdict_value",
+__all__ = ["CHAPTERS", "THESIS", "BEDS", "chapter_specs", "bed_specs", "select_cases", "write_page", "verdict_value",
            "verdict_sign", "verdict_interval", "main"]
 
 #: the small bed: 144 spheres of d = 2 cm in a 6 d x 6 d box, 0.4 m tall (4 layers of spheres)
@@ -198,6 +198,39 @@ def bed_specs(key: str, bed: str, *, inputs: str = "inputs", realizations: int |
     return specs, sc, scene
 
 
+def select_cases(specs, cases=None, seeds=None) -> list:
+    """The specs of ``tapdem reproduce ... --cases ... --seeds ...``: only the ``cases`` named (and the
+    cases their branches start from) and only the ``seeds`` given, each None for all of them. What is
+    left out is neither run nor changed; the page still covers every case of the chapter."""
+    if cases is None and seeds is None:
+        return list(specs)
+    by_name = {c.name: c for sp in specs for c in sp.cases}
+    all_seeds = sorted({x for sp in specs for x in sp.seeds})
+    want = set(by_name)
+    if cases is not None:
+        unknown = [n for n in cases if n not in by_name]
+        if unknown or not cases:
+            raise InputError(f"cases: {', '.join(unknown) or 'none given'}: not a case of this chapter; "
+                             f"give one or more of {', '.join(by_name)}")
+        want = set()
+        for name in cases:
+            while name:  # a branch needs its source's runs up to the branch point
+                want.add(name)
+                name = by_name[name].source
+    if seeds is not None:
+        bad = [x for x in seeds if x not in all_seeds]
+        if bad or not seeds:
+            raise InputError(f"seeds: {', '.join(map(str, bad)) or 'none given'}: this scale's seeds are "
+                             f"{all_seeds[0]}..{all_seeds[-1]} (--realizations sets how many)")
+    out = []
+    for sp in specs:
+        keep_cases = tuple(c for c in sp.cases if c.name in want)
+        keep_seeds = tuple(x for x in sp.seeds if seeds is None or x in seeds)
+        if keep_cases and keep_seeds:
+            out.append(dataclasses.replace(sp, cases=keep_cases, seeds=keep_seeds))
+    return out
+
+
 def _chapter(key: str) -> Chapter:
     try:
         return CHAPTERS[key]
@@ -258,7 +291,7 @@ def main(args) -> int:
                                      then_taps=args.then_taps)
         work = runs_dir(args.runs, key, small)
         kept = os.path.join(args.kept, key)
-        by_dir.setdefault(work, []).extend(specs)
+        by_dir.setdefault(work, []).extend(select_cases(specs, args.cases, args.seeds))
         kept_of[work] = kept
         plans[key] = (specs, sc, scene, work, kept)
     failed = False

@@ -239,6 +239,40 @@ def test_rows_of_synthetic_ensembles_reach_each_verdict():
     assert _row_slower(good, same, "rise").verdict[0] == NOT_RESOLVED
 
 
+def test_the_msd_ratio_at_equal_nu_follows_lines_fitted_to_each_realization():
+    from tapdem.reproduce import _row_msd_ratio_at_nu, msd_against_nu
+
+    rng = np.random.default_rng(11)
+    d = 0.02
+
+    def case(nu0, rate, a, b, taps=60):
+        # nu rises linearly from each pour; MSD_y per tap (x 1e7 / d) = a + b * (nu before the tap),
+        # except the first tap, from the poured bed, which moves 5 more (left out of the fits)
+        pour = nu0 + rng.normal(0, 5e-4, 4)
+        nu = pour[:, None] + rate * np.arange(1, taps + 1)
+        before = np.concatenate([pour[:, None], nu[:, :-1]], axis=1)
+        y = a + b * before + rng.normal(0, 1e-3, nu.shape)
+        y[:, 0] += 5.0
+        msd = y * d / 1e7
+        return SimpleNamespace(scene=SimpleNamespace(radius=d / 2), pour={"solids_fraction": pour},
+                               values={"solids_fraction": nu, "msd_x": msd * 0.03, "msd_y": msd, "msd_z": msd * 0.03},
+                               seeds=(1, 2, 3, 4), n_taps=np.full(4, taps), source=None)
+
+    per = case(0.617, 4e-4, 10.0, 30.0)  # reaches nu = 0.636 within its taps
+    sol = case(0.589, 4e-4, -30.0, 80.0)  # ends at 0.613: 0.636 is an extrapolation
+    slopes, at, (lo, hi) = msd_against_nu(sol, 1, 0.636)
+    assert np.allclose(slopes, 80.0, rtol=1e-3) and np.allclose(at, -30.0 + 80.0 * 0.636, atol=1e-2)
+    assert hi < 0.636 < msd_against_nu(per, 1, 0.636)[2][1]
+    row = _row_msd_ratio_at_nu("ratio", (per, "periodic_vertical", 1), (sol, "solid_vertical", 1))
+    expected = (10.0 + 30.0 * 0.636) / (-30.0 + 80.0 * 0.636)
+    assert row.value.startswith(f"{expected:.2f} ± ") and "extrapolated: solid from ν ≤ 0.61" in row.value
+    assert "periodic from" not in row.value and row.taps == "2–60 of each, fitted against ν before the tap"
+    # 1.39 against the thesis's 1.34 (26.58 / 19.86), a CI of about 1e-4: disagrees, flagged as an extrapolation
+    assert row.verdict[0] == DISAGREES and row.verdict[1].endswith("on an extrapolation")
+    short = case(0.589, 4e-4, -30.0, 80.0, taps=20)
+    assert _row_msd_ratio_at_nu("ratio", (per, "periodic_vertical", 1), (short, "solid_vertical", 1)).verdict[0] == NOT_RESOLVED
+
+
 # ---------------------------------------------------------------------- compact state
 
 
@@ -359,7 +393,7 @@ def test_the_msd_of_realizations_of_unequal_length_is_averaged_over_the_same_tap
         row = [r for r in rows if r.startswith(f"| MSD_y per tap × 10⁷/d, {walls} walls")]
         assert len(row) == 1 and row[0].split(" | ")[2].split(" ± ")[0] == f"{np.mean(per_run):.2f}"
         assert row[0].split(" | ")[4] == "1–3 of each (thesis: its last 10)"
-    ratio = [r for r in rows if r.startswith("| MSD_y periodic ÷ solid walls")]
+    ratio = [r for r in rows if r.startswith("| MSD_y periodic ÷ solid walls (Table 4.1)")]
     assert len(ratio) == 1 and ratio[0].split(" | ")[2].split(" ± ")[0] == f"{np.mean(msd['periodic']) / np.mean(msd['solid']):.2f}"
     assert ratio[0].split(" | ")[4] == "1–3 of each (thesis: its last 10)"
 

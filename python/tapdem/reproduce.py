@@ -662,6 +662,65 @@ def _row_msd_ratio(what: str, a, b) -> Row:
                              taps=end, taps_needed=MSD_TAPS_NEEDED))
 
 
+#: the first tap of each realization from which its MSD per tap is fitted against its nu: the first tap,
+#: from the poured bed, moves more than the tapped bed after it (on the thesis bed, MSD_y about 1 x 10^-7 d
+#: above taps 2-5 in every realization of Chapter 4, docs/reproduce/README.md)
+MSD_FIT_FIRST = 2
+
+
+def msd_against_nu(c, j: int, nu: float, first: int = MSD_FIT_FIRST):
+    """Per realization of ``c``, a straight line fitted to its MSD per tap (component ``j``: 0..2 = x,
+    y, z; x 1e7 / d) against its nu before each tap, over its taps ``first``..n: (slopes per unit nu,
+    MSD at ``nu``, (lowest, highest) nu the fits saw). A realization with fewer than 3 such taps gives NaN;
+    a branch's first tap has no nu before it here and is left out."""
+    d = 2.0 * c.scene.radius
+    slopes, at, lo, hi = [], [], np.inf, -np.inf
+    for r in range(len(c.seeds)):
+        n = int(c.n_taps[r])
+        y = c.values[f"msd_{'xyz'[j]}"][r, first - 1:n] / d * MSD_SCALE
+        before = np.concatenate([[_start_nu_of(c, r)], c.values["solids_fraction"][r, :max(0, n - 1)]])[first - 1:n]
+        ok = np.isfinite(before) & np.isfinite(y)
+        y, before = y[ok], before[ok]
+        if y.size < 3:
+            slopes.append(np.nan)
+            at.append(np.nan)
+            continue
+        b, a = np.polyfit(before, y, 1)
+        slopes.append(b)
+        at.append(a + b * nu)
+        lo, hi = min(lo, before.min()), max(hi, before.max())
+    return np.array(slopes), np.array(at), (lo, hi)
+
+
+def _start_nu_of(c, r: int) -> float:
+    """nu of realization ``r`` before its first tap (the pour, or the branch point of a branch)."""
+    return float(c.pour["solids_fraction"][r]) if not c.source else float(np.nan)
+
+
+def _row_msd_ratio_at_nu(what: str, a, b, nu: float = RCP) -> Row:
+    """The ratio of two cases' MSD components at the same nu (:func:`msd_against_nu`), where
+    :func:`_row_msd_ratio` compares them at the same taps: the thesis's tables average late taps of
+    long runs, when its periodic and solid-walled beds have both reached random close packing (section
+    4.2), while a short ensemble's solid-walled bed is still looser at the same tap."""
+    (ca, ka, ja), (cb, kb, jb) = a, b
+    ta, tb = THESIS["msd"][ka][ja], THESIS["msd"][kb][jb]
+    fits = [msd_against_nu(ca, ja, nu), msd_against_nu(cb, jb, nu)]
+    (ma, cia, _), (mb, cib, _) = _ci(fits[0][1]), _ci(fits[1][1])
+    r, ci = _ratio((ma, cia), (mb, cib))
+    out = [f"{lab} from ν ≤ {f[2][1]:.3f}" for lab, f in zip((ka, kb), fits) if f[2][1] < nu]
+    value = (f"{_pm(r, ci, 2)} ({_pm(ma, cia, 2)} / {_pm(mb, cib, 2)} at ν = {nu:g}"
+             + (f"; extrapolated: {', '.join(o.replace('_vertical', '') for o in out)}" if out else "") + ")")
+    verdict = verdict_value(round(ta / tb, 2), r, ci, tol=0.005, resolution=RATIO_RESOLUTION,
+                            taps=_common_taps(ca, cb), taps_needed=MSD_TAPS_NEEDED)
+    if out and verdict[0] != NOT_RESOLVED:
+        verdict = (verdict[0], "; ".join(x for x in (verdict[1], "on an extrapolation") if x))
+    n = np.concatenate([ca.n_taps, cb.n_taps]).astype(int)
+    taps = (f"{MSD_FIT_FIRST}–{n.min()} of each" if n.size and n.min() == n.max() else
+            f"{MSD_FIT_FIRST} to each one's last ({n.min() if n.size else 0}–{n.max() if n.size else 0})")
+    return Row(what, f"{ta / tb:.2f} ({ta:.2f} / {tb:.2f})", value, f"{len(ca.seeds)} + {len(cb.seeds)}",
+               f"{taps}, fitted against ν before the tap", verdict)
+
+
 def _passage(c, level: float, offset: int = 0):
     """(tap, earliest, latest) at which the ensemble mean (its CI band's top, its bottom) first reaches ``level``."""
     m, ci = c.mean["solids_fraction"], c.ci95["solids_fraction"]
@@ -819,6 +878,10 @@ def _rows_chapter4(ens, names, others) -> list[Row]:
                                (sol, "solid_vertical", 1)))
     rows.append(_row_msd_ratio("MSD_y periodic ÷ solid-moving walls (Table 4.1)", (per, "periodic_vertical", 1),
                                (mov, "solid-moving_vertical", 1)))
+    rows.append(_row_msd_ratio_at_nu(f"MSD_y periodic ÷ solid walls at equal ν = {RCP} (Table 4.1's late taps)",
+                                     (per, "periodic_vertical", 1), (sol, "solid_vertical", 1)))
+    rows.append(_row_msd_ratio_at_nu(f"MSD_y periodic ÷ solid-moving walls at equal ν = {RCP}",
+                                     (per, "periodic_vertical", 1), (mov, "solid-moving_vertical", 1)))
     return rows
 
 
@@ -927,7 +990,13 @@ VERDICT_RULES = (
     "(docs/model.md): tapdem's dt is 6.697e-6 s (Eq. 2.10), the thesis quotes about 6.3e-6 s, so "
     "tapdem's MSD per tap is expected about 6 % above the thesis's for the same motion (measured on "
     "this bed: docs/reproduce/README.md, \"The thesis MSD and the time step\"). Each case's total MSD "
-    "is therefore also given at the thesis's dt, scaled by 6.3e-6 s / dt; the ratios do not depend on it.")
+    "is therefore also given at the thesis's dt, scaled by 6.3e-6 s / dt; the ratios do not depend on it. "
+    "The MSD per tap grows as a bed densifies, and a short ensemble's solid-walled bed is looser than its "
+    "periodic one at the same tap, where the thesis's tables average late taps at which both have reached "
+    "random close packing (§4.2): rows *at equal ν* therefore fit each realization's MSD per tap against its "
+    f"ν before the tap (from tap {MSD_FIT_FIRST}: the tap from the poured bed moves more) and compare the cases "
+    "at the same ν, saying which case that takes beyond the ν it has reached (docs/reproduce/README.md, "
+    "\"The solid walls' MSD and the bed's solids fraction\").")
 
 
 # ====================================================================== the page

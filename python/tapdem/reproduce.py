@@ -39,8 +39,8 @@ from .experiment import RunOptions
 from .scene import THESIS_KNOBS, Scene
 from .simulation import THESIS_RELAX
 
-__all__ = ["CHAPTERS", "THESIS", "BEDS", "chapter_specs", "bed_specs", "select_cases", "write_page", "verdict_value",
-           "verdict_sign", "verdict_interval", "main"]
+__all__ = ["CHAPTERS", "THESIS", "BEDS", "chapter_specs", "bed_specs", "select_cases", "write_page",
+           "verdict_value", "verdict_sign", "verdict_interval", "msd_against_nu", "main"]
 
 #: the small bed: 144 spheres of d = 2 cm in a 6 d x 6 d box, 0.4 m tall (4 layers of spheres)
 REDUCED_BED = {"n_particles": 144, "box": (0.12, 0.4, 0.12)}
@@ -693,7 +693,8 @@ def msd_against_nu(c, j: int, nu: float, first: int = MSD_FIT_FIRST):
 
 
 def _start_nu_of(c, r: int) -> float:
-    """nu of realization ``r`` before its first tap (the pour, or the branch point of a branch)."""
+    """nu of realization ``r`` before its first tap: its pour; NaN for a branch (whose nu before its
+    first tap is its source's at the branch point)."""
     return float(c.pour["solids_fraction"][r]) if not c.source else float(np.nan)
 
 

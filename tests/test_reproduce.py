@@ -245,7 +245,7 @@ def test_the_msd_ratio_at_equal_nu_follows_lines_fitted_to_each_realization():
     rng = np.random.default_rng(11)
     d = 0.02
 
-    def case(nu0, rate, a, b, taps=60):
+    def case(walls, nu0, rate, a, b, taps=60):
         # nu rises linearly from each pour; MSD_y per tap (x 1e7 / d) = a + b * (nu before the tap),
         # except the first tap, from the poured bed, which moves 5 more (left out of the fits)
         pour = nu0 + rng.normal(0, 5e-4, 4)
@@ -256,10 +256,10 @@ def test_the_msd_ratio_at_equal_nu_follows_lines_fitted_to_each_realization():
         msd = y * d / 1e7
         return SimpleNamespace(scene=SimpleNamespace(radius=d / 2), pour={"solids_fraction": pour},
                                values={"solids_fraction": nu, "msd_x": msd * 0.03, "msd_y": msd, "msd_z": msd * 0.03},
-                               seeds=(1, 2, 3, 4), n_taps=np.full(4, taps), source=None)
+                               seeds=(1, 2, 3, 4), n_taps=np.full(4, taps), source=None, walls=walls)
 
-    per = case(0.617, 4e-4, 10.0, 30.0)  # reaches nu = 0.636 within its taps
-    sol = case(0.589, 4e-4, -30.0, 80.0)  # ends at 0.613: 0.636 is an extrapolation
+    per = case("periodic", 0.617, 4e-4, 10.0, 30.0)  # reaches nu = 0.636 within its taps
+    sol = case("solid", 0.589, 4e-4, -30.0, 80.0)  # ends at 0.613: 0.636 is an extrapolation
     slopes, at, (lo, hi) = msd_against_nu(sol, 1, 0.636)
     assert np.allclose(slopes, 80.0, rtol=1e-3) and np.allclose(at, -30.0 + 80.0 * 0.636, atol=1e-2)
     assert hi < 0.636 < msd_against_nu(per, 1, 0.636)[2][1]
@@ -269,7 +269,7 @@ def test_the_msd_ratio_at_equal_nu_follows_lines_fitted_to_each_realization():
     assert "periodic from" not in row.value and row.taps == "2–60 of each, fitted against ν before the tap"
     # 1.39 against the thesis's 1.34 (26.58 / 19.86), a CI of about 1e-4: disagrees, flagged as an extrapolation
     assert row.verdict[0] == DISAGREES and row.verdict[1].endswith("on an extrapolation")
-    short = case(0.589, 4e-4, -30.0, 80.0, taps=20)
+    short = case("solid", 0.589, 4e-4, -30.0, 80.0, taps=20)
     assert _row_msd_ratio_at_nu("ratio", (per, "periodic_vertical", 1), (short, "solid_vertical", 1)).verdict[0] == NOT_RESOLVED
 
 

@@ -16,6 +16,7 @@ page's ratio at equal taps). Only reads the ensemble. docs/reproduce/README.md, 
 MSD and the bed's solids fraction", says what it showed.
 """
 import math
+import os
 import sys
 
 import numpy as np
@@ -34,6 +35,8 @@ def main(argv) -> int:
             raise ValueError
     except ValueError:
         sys.exit(__doc__)
+    if not os.path.isfile(os.path.join(path, "ensemble.h5")):
+        sys.exit(f"msd_against_nu: {path}: not an ensemble directory (no ensemble.h5)")
     ens = open_ensemble(path)
     missing = [n for n in (name_a, name_b) if n not in ens.cases]
     if missing:

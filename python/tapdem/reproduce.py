@@ -678,7 +678,8 @@ def msd_against_nu(c, j: int, nu: float, first: int = MSD_FIT_FIRST):
     for r in range(len(c.seeds)):
         n = int(c.n_taps[r])
         y = c.values[f"msd_{'xyz'[j]}"][r, first - 1:n] / d * MSD_SCALE
-        before = np.concatenate([[_start_nu_of(c, r)], c.values["solids_fraction"][r, :max(0, n - 1)]])[first - 1:n]
+        start = np.nan if c.source else c.pour["solids_fraction"][r]  # a branch's is its source's: left out
+        before = np.concatenate([[start], c.values["solids_fraction"][r, :max(0, n - 1)]])[first - 1:n]
         ok = np.isfinite(before) & np.isfinite(y)
         y, before = y[ok], before[ok]
         if y.size < 3:
@@ -692,12 +693,6 @@ def msd_against_nu(c, j: int, nu: float, first: int = MSD_FIT_FIRST):
     return np.array(slopes), np.array(at), (lo, hi)
 
 
-def _start_nu_of(c, r: int) -> float:
-    """nu of realization ``r`` before its first tap: its pour; NaN for a branch (whose nu before its
-    first tap is its source's at the branch point)."""
-    return float(c.pour["solids_fraction"][r]) if not c.source else float(np.nan)
-
-
 def _row_msd_ratio_at_nu(what: str, a, b, nu: float = RCP) -> Row:
     """The ratio of two cases' MSD components at the same nu (:func:`msd_against_nu`), where
     :func:`_row_msd_ratio` compares them at the same taps: the thesis's tables average late taps of
@@ -708,9 +703,9 @@ def _row_msd_ratio_at_nu(what: str, a, b, nu: float = RCP) -> Row:
     fits = [msd_against_nu(ca, ja, nu), msd_against_nu(cb, jb, nu)]
     (ma, cia, _), (mb, cib, _) = _ci(fits[0][1]), _ci(fits[1][1])
     r, ci = _ratio((ma, cia), (mb, cib))
-    out = [f"{lab} from ν ≤ {f[2][1]:.3f}" for lab, f in zip((ka, kb), fits) if f[2][1] < nu]
+    out = [f"{c.walls} from ν ≤ {f[2][1]:.3f}" for c, f in zip((ca, cb), fits) if f[2][1] < nu]
     value = (f"{_pm(r, ci, 2)} ({_pm(ma, cia, 2)} / {_pm(mb, cib, 2)} at ν = {nu:g}"
-             + (f"; extrapolated: {', '.join(o.replace('_vertical', '') for o in out)}" if out else "") + ")")
+             + (f"; extrapolated: {', '.join(out)}" if out else "") + ")")
     verdict = verdict_value(round(ta / tb, 2), r, ci, tol=0.005, resolution=RATIO_RESOLUTION,
                             taps=_common_taps(ca, cb), taps_needed=MSD_TAPS_NEEDED)
     if out and verdict[0] != NOT_RESOLVED:

@@ -254,7 +254,7 @@ def test_the_msd_ratio_at_equal_nu_follows_lines_fitted_to_each_realization():
         y = a + b * before + rng.normal(0, 1e-3, nu.shape)
         y[:, 0] += 5.0
         msd = y * d / 1e7
-        return SimpleNamespace(scene=SimpleNamespace(radius=d / 2), pour={"solids_fraction": pour},
+        return SimpleNamespace(diameter=d, pour={"solids_fraction": pour},
                                values={"solids_fraction": nu, "msd_x": msd * 0.03, "msd_y": msd, "msd_z": msd * 0.03},
                                seeds=(1, 2, 3, 4), n_taps=np.full(4, taps), source=None, walls=walls)
 

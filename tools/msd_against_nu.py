@@ -56,8 +56,6 @@ def main(argv) -> int:
         print(f"| {name} | {n} | {first} to {'-'.join(map(str, last))} | {lo:.4f}-{hi:.4f} | "
               f"{sm:+.2f} ± {sci:.2f} | {pm:.2f} ± {pci:.2f}{'' if lo <= nu <= hi else ' (extrapolated)'} |")
     end = int(min(np.min(c.n_taps) for c in cases.values()))
-    for c in cases.values():
-        c.diameter = 2.0 * c.scene.radius
     tap_ratio = _ratio(*(_msd_mean(c, j, end) for c in cases.values()))
     nu_ratio = _ratio(at[name_a], at[name_b])
     print()

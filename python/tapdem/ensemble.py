@@ -835,6 +835,11 @@ class EnsembleCase:
         """The case's scene (from the namelist text in the manifest)."""
         return Scene.from_namelist_text(self.namelist)
 
+    @property
+    def diameter(self) -> float:
+        """d of the case's spheres [m], twice the scene's radius: the thesis MSD's unit (x 1e7 / d)."""
+        return 2.0 * self.scene.radius
+
     def __repr__(self) -> str:
         g = "schedule" if self.gamma is None else f"Gamma {self.gamma:g}"
         return (f"<tapdem EnsembleCase {self.name}: {self.walls} walls, {self.direction} taps, {g}, "

@@ -673,7 +673,7 @@ def msd_against_nu(c, j: int, nu: float, first: int = MSD_FIT_FIRST):
     y, z; x 1e7 / d) against its nu before each tap, over its taps ``first``..n: (slopes per unit nu,
     MSD at ``nu``, (lowest, highest) nu the fits saw). A realization with fewer than 3 such taps gives NaN;
     a branch's first tap has no nu before it here and is left out."""
-    d = 2.0 * c.scene.radius
+    d = float(c.diameter)
     slopes, at, lo, hi = [], [], np.inf, -np.inf
     for r in range(len(c.seeds)):
         n = int(c.n_taps[r])
@@ -1157,8 +1157,6 @@ def write_page(key: str, ens, specs, sc: Scale, *, bed: str, out: str, source: s
                                  if c.name in missing})
     with_runs = [n for n in names if n not in missing]
     scene = ens[with_runs[0]].scene  # what ran (the page describes the ensemble, not the request)
-    for n in names:
-        ens[n].diameter = 2.0 * ens[n].scene.radius  # d [m]
     main_names = [c.name for c in specs[0].cases]
     nu_png = figure_nu(ens, main_names, os.path.join(out, f"{key}_nu.png"), ch.title)
     figures = [f"![nu per tap]({os.path.basename(nu_png)})", "",

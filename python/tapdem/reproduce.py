@@ -992,7 +992,10 @@ VERDICT_RULES = (
     "random close packing (§4.2): rows *at equal ν* therefore fit each realization's MSD per tap against its "
     f"ν before the tap (from tap {MSD_FIT_FIRST}: the tap from the poured bed moves more) and compare the cases "
     "at the same ν, saying which case that takes beyond the ν it has reached (docs/reproduce/README.md, "
-    "\"The solid walls' MSD and the bed's solids fraction\").")
+    "\"The solid walls' MSD and the bed's solids fraction\"). The lateral MSD (x, z) does not grow with ν; "
+    "where walls that move with the floor slide along their own plane (solid-moving walls, horizontal taps) "
+    "it is lower than the thesis's, and the wall friction makes that difference (docs/reproduce/README.md, "
+    "\"The lateral MSD and the friction with moving walls\").")
 
 
 # ====================================================================== the page

@@ -9,7 +9,7 @@ the thesis protocol (fixed tpour), each value from the same restored state (as t
 does): per tap the thesis MSD_x, MSD_y and MSD_z (Eq. 2.8) x 1e7 / d and nu. The run file is only
 read; give the file's own value too, for the paired comparison. One thread; about 45 s per tap of
 the thesis bed. docs/reproduce/README.md, "The solid walls' MSD and the wall friction" and "The
-lateral MSD", says what it showed.
+lateral MSD and the friction with moving walls", says what it showed.
 """
 import os
 import sys

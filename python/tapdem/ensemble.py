@@ -28,6 +28,7 @@ Reading::
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -830,9 +831,9 @@ class EnsembleCase:
     def observables(self) -> tuple[str, ...]:
         return tuple(self.mean)
 
-    @property
+    @functools.cached_property
     def scene(self) -> Scene:
-        """The case's scene (from the namelist text in the manifest)."""
+        """The case's scene (from the namelist text in the manifest), parsed once: a Scene is frozen."""
         return Scene.from_namelist_text(self.namelist)
 
     @property

@@ -673,7 +673,7 @@ def msd_against_nu(c, j: int, nu: float, first: int = MSD_FIT_FIRST):
     y, z; x 1e7 / d) against its nu before each tap, over its taps ``first``..n: (slopes per unit nu,
     MSD at ``nu``, (lowest, highest) nu the fits saw). A realization with fewer than 3 such taps gives NaN;
     a branch's first tap has no nu before it here and is left out."""
-    d = float(c.diameter)
+    d = c.diameter
     slopes, at, lo, hi = [], [], np.inf, -np.inf
     for r in range(len(c.seeds)):
         n = int(c.n_taps[r])

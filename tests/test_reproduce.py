@@ -403,9 +403,9 @@ def test_keeping_again_rewrites_only_the_runs_that_advanced(chapter4, tmp_path):
     shutil.copytree(chapter4.kept, kept)
     with open_run(kept / "runs" / "periodic_vertical_G3" / "seed21.h5") as r:
         assert "python/history" in r.checkpoint()[1]  # kept with the bulk-movement window
-    before = {p: p.read_bytes() for p in kept.rglob("*.h5") if p.parent.parent.name == "runs"}
+    before = {p: p.read_bytes() for p in kept.rglob("*") if p.is_file()}  # runs, manifest, statistics
     assert compact_ensemble(chapter4.work, kept, history=False) == {}  # nothing advanced: nothing rewritten
-    assert {p: p.read_bytes() for p in before} == before
+    assert {p: p.read_bytes() for p in kept.rglob("*") if p.is_file()} == before
     work = _one_run_ahead(chapter4, tmp_path, 1)
     assert list(compact_ensemble(work, kept, history=False)) == ["runs/periodic_vertical_G3/seed21.h5"]
     with open_run(kept / "runs" / "periodic_vertical_G3" / "seed21.h5") as r:

@@ -1007,7 +1007,8 @@ def compact_ensemble(src, dst, *, history: bool = True, log=None) -> dict[str, i
     (:func:`write_statistics`); ``history`` as for :func:`compact_run`. What ``dst`` had is kept where ``src`` has nothing newer: its cases,
     seeds and commands are merged with ``src``'s, and a run file of ``dst`` with as many taps as
     ``src``'s or more is left as it is, byte for byte, so that keeping again rewrites only the runs
-    that advanced (in git: no new copy of an unchanged run, whatever ``history`` is).
+    that advanced (in git: no new copy of an unchanged run, whatever ``history`` is). When no run
+    advanced and the merged manifest is ``dst``'s own, ``dst`` is not touched at all.
     """
     src = os.path.abspath(os.fspath(src))
     dst = os.path.abspath(os.fspath(dst))
@@ -1042,6 +1043,8 @@ def compact_ensemble(src, dst, *, history: bool = True, log=None) -> dict[str, i
                         if a.n_taps >= b.n_taps and (a.namelist, a.seed) == (b.namelist, b.seed):
                             continue  # the kept run is as far or ahead on the same trajectory
             sizes[os.path.relpath(target, dst)] = compact_run(path, target, root=src, history=history)
+    if not sizes and merged == old and os.path.exists(os.path.join(dst, STATISTICS_NAME)):
+        return sizes  # nothing advanced: dst stays byte for byte (the statistics carry a created stamp)
     os.makedirs(dst, exist_ok=True)
     _write_json_atomic(os.path.join(dst, MANIFEST_NAME), merged)
     write_statistics(dst)

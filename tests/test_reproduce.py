@@ -603,6 +603,29 @@ def test_chapter3_and_chapter5_pages_hold_their_rows(chapter4, tmp_path):
     assert len([line for line in t5.splitlines() if line.startswith("| MSD") and " per tap × 10⁷/d, " in line]) == 12
 
 
+def test_a_shorter_gamma_sweep_is_described_as_run_and_leaves_the_base_scale_alone(tmp_path):
+    """Chapter 3 whose Gamma sweep has fewer realizations and taps than its base so far: the scale
+    table gives the base's realizations and taps, and the sweep's row the N and realizations it ran."""
+    base = ensemble_spec(SCENE, realizations=2, taps=2, then_gammas=(2.75, 3.25), then_taps=1)
+    sweep = ensemble_spec(SCENE, realizations=1, taps=1, gammas=(4.0,))
+    asked = [base, ensemble_spec(SCENE, realizations=2, taps=2, gammas=(4.0,))]
+    cluster, client = _client()
+    with cluster, client:
+        assert run_ensemble([base, sweep], tmp_path / "chapter3", client=client).ok
+    pages = tmp_path / "pages"
+    pages.mkdir()
+    path = write_page("chapter3", open_ensemble(tmp_path / "chapter3"), asked, Scale(2, 2, 1, 2), bed="thesis",
+                      out=str(pages), source=str(tmp_path / "chapter3"))
+    lines = Path(path).read_text(encoding="utf-8").splitlines()
+    assert "| realizations per case | 25 | 2 |" in lines
+    assert [line for line in lines if line.startswith("| taps |")][0].endswith("| 2, then 1 at each new Γ |")
+    row = [line for line in lines if line.startswith("| ν(Γ) after N taps (Fig. 3.1) |")]
+    assert len(row) == 1 and row[0].endswith("| Γ = 3, 4, N = 1 (of 2 asked for), 1 realizations (of the 2 asked "
+                                             "for) (Γ = 3: the base's 2) |")
+    peak = [line for line in lines if line.startswith("| ν(Γ) after N taps peaks above Γ = 3")]
+    assert len(peak) == 1 and "| N = 1 of 650 |" in peak[0]
+
+
 def test_a_page_names_the_cases_not_run_yet_and_leaves_their_rows_unresolved(tmp_path):
     """Chapter 3 with only its Gamma = 3 base run: the page is written, says which cases have no runs,
     and every row that needs them is *not resolved*, while the base's rows are judged from its runs."""

@@ -1011,7 +1011,7 @@ def _scale_table(scene: Scene, sc: Scale, bed: str, key: str, ens, names) -> lis
     def taps(s):
         return f"{s.taps}" + (f", then {s.then_taps} at each new Γ" if s.then_taps is not None else "")
 
-    main = [ens[n] for n in names if not ens[n].source]
+    main = [ens[n] for n in names if not ens[n].source and ens[n].gamma in (None, ch.gamma)]  # not the sweep
     branches = [ens[n] for n in names if ens[n].source]
     main = [c for c in main if len(c.seeds)] or main  # the cases not run yet are named under the table
     got = Scale(min(len(c.seeds) for c in main), _common_taps(*main),
@@ -1029,9 +1029,13 @@ def _scale_table(scene: Scene, sc: Scale, bed: str, key: str, ens, names) -> lis
                                                  else f" (of {taps(sc)} asked for)") + " |",
     ]
     if sweep:
+        ran = [c for g, c in _sweep(ens, names) if g != ch.gamma]
+        n_got, r_got = min(_common_taps(c) for _, c in _sweep(ens, names)), min(len(c.seeds) for c in ran)
         rows.append(f"| ν(Γ) after N taps (Fig. 3.1) | Γ from its figure, N = 650, {full.sweep_realizations} "
-                    f"realizations | Γ = {', '.join(f'{g:g}' for g in sorted(sweep + [ch.gamma]))}, N = {sc.taps}, "
-                    f"{sc.sweep_realizations} realizations (Γ = {ch.gamma:g}: the base's {sc.realizations}) |")
+                    f"realizations | Γ = {', '.join(f'{g:g}' for g in sorted(sweep + [ch.gamma]))}, N = {n_got}"
+                    + ("" if n_got == sc.taps else f" (of {sc.taps} asked for)") + f", {r_got} realizations"
+                    + ("" if r_got == sc.sweep_realizations else f" (of the {sc.sweep_realizations} asked for)")
+                    + f" (Γ = {ch.gamma:g}: the base's {got.realizations}) |")
     rows += [
         f"| Γ, f, relaxation | {ch.gamma:g}, 15 Hz, tpour = 0.52 s | {scene.gamma:g}, {scene.tap_frequency:g} Hz, "
         f"tpour = {scene.relaxation_time:g} s (fixed) |",

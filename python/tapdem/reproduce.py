@@ -995,7 +995,10 @@ VERDICT_RULES = (
     "\"The solid walls' MSD and the bed's solids fraction\"). The lateral MSD (x, z) does not grow with ν; "
     "where walls that move with the floor slide along their own plane (solid-moving walls, horizontal taps) "
     "it is lower than the thesis's, and the wall friction makes that difference (docs/reproduce/README.md, "
-    "\"The lateral MSD and the friction with moving walls\").")
+    "\"The lateral MSD and the friction with moving walls\"). tapdem's alternating taps move the bed as the mean "
+    "of a vertical and a horizontal tap, component by component, where the thesis's alternating row is not the "
+    "mean of its own vertical and horizontal rows (docs/reproduce/README.md, \"The alternating taps' MSD and the "
+    "mean of the two directions\").")
 
 
 # ====================================================================== the page

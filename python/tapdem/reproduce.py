@@ -30,6 +30,7 @@ import dataclasses
 import math
 import os
 import sys
+import textwrap
 from dataclasses import dataclass
 
 import numpy as np
@@ -848,7 +849,7 @@ def figure_nu_gamma(sweep, path, title):
     ax.set_ylabel(rf"bulk solids fraction $\nu$ after {N} taps")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
-    ax.set_title(title, fontsize=9)
+    ax.set_title("\n".join(textwrap.wrap(title, 60)), fontsize=9)  # the chapter's title is wider than the axes
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

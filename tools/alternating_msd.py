@@ -22,7 +22,7 @@ import sys
 import numpy as np
 
 from tapdem.ensemble import open_ensemble
-from tapdem.reproduce import THESIS, _ci, _common_taps
+from tapdem.reproduce import THESIS, _ci, _common_taps, _msd_last
 
 CASES = ("solid_vertical_G3", "solid_horizontal_G3", "solid_alternating_G3")
 
@@ -48,10 +48,10 @@ def main(argv) -> int:
     end = _common_taps(vert, hor, alt)
     if end < window:
         sys.exit(f"alternating_msd: {path}: the cases share {end} taps, fewer than TAPS = {window}")
-    d = vert.diameter
     print(f"{path}: seeds {', '.join(map(str, alt.seeds))}, taps {end - window + 1}-{end}, MSD per tap x 1e7/d")
-    for axis in "xyz":
-        v, h, a = (c.values[f"msd_{axis}"][:, end - window:end].mean(axis=1) / d * 1e7 for c in (vert, hor, alt))
+    per_run = [_msd_last(c, last=window, end=end) for c in (vert, hor, alt)]  # (R, 3) each, as the page's rows
+    for j, axis in enumerate("xyz"):
+        v, h, a = (m[:, j] for m in per_run)
         mix = (v + h) / 2
         line = (f"{axis}: alternating {_pm(a)}, mean of vertical and horizontal {_pm(mix)}, "
                 f"difference {_pm(a - mix)}")

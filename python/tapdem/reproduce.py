@@ -1010,7 +1010,8 @@ def _scale_table(scene: Scene, sc: Scale, bed: str, key: str, ens, names) -> lis
     full = ch.full
     layers = scene.total_particles * (2 * scene.radius) ** 2 / (scene.box[0] * scene.box[2])
     cost = _tap_seconds(ens, names)
-    sweep = [g for g, _ in _sweep(ens, names) if g != ch.gamma]
+    swept = _sweep(ens, names)  # (Gamma, case), the base's Gamma included
+    sweep = [g for g, _ in swept if g != ch.gamma]
 
     def taps(s):
         return f"{s.taps}" + (f", then {s.then_taps} at each new Γ" if s.then_taps is not None else "")
@@ -1033,8 +1034,8 @@ def _scale_table(scene: Scene, sc: Scale, bed: str, key: str, ens, names) -> lis
                                                  else f" (of {taps(sc)} asked for)") + " |",
     ]
     if sweep:
-        ran = [c for g, c in _sweep(ens, names) if g != ch.gamma]
-        n_got, r_got = min(_common_taps(c) for _, c in _sweep(ens, names)), min(len(c.seeds) for c in ran)
+        n_got = _common_taps(*(c for _, c in swept))
+        r_got = min(len(c.seeds) for g, c in swept if g != ch.gamma)
         rows.append(f"| ν(Γ) after N taps (Fig. 3.1) | Γ from its figure, N = 650, {full.sweep_realizations} "
                     f"realizations | Γ = {', '.join(f'{g:g}' for g in sorted(sweep + [ch.gamma]))}, N = {n_got}"
                     + ("" if n_got == sc.taps else f" (of {sc.taps} asked for)") + f", {r_got} realizations"

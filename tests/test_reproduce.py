@@ -663,3 +663,32 @@ def test_a_page_of_a_chapter_without_any_run_is_refused(tmp_path):
     with pytest.raises(tapdem.InputError, match="has no runs of"):
         write_page("chapter3", open_ensemble(tmp_path / "ch"), [spec], Scale(1, 1, 1, 1), bed="thesis",
                    out=str(tmp_path), source=str(tmp_path / "ch"))
+
+
+def test_a_page_names_every_build_that_started_its_runs(chapter4, tmp_path, monkeypatch):
+    # a kept ensemble grows over sessions: a run created by another build must not be credited to the
+    # first run's build
+    clone = tmp_path / "clone"
+    shutil.copytree(chapter4.kept, clone / "reproduce" / "chapter4")
+    runs = sorted((clone / "reproduce" / "chapter4" / "runs").glob("*/seed*.h5"))
+    with open_run(runs[0]) as r:
+        first = r.provenance["git_commit"]
+    other = "0123456789abcdef0123456789abcdef01234567"
+    assert first != other
+    with h5py.File(runs[-1], "r+") as f:
+        fields = json.loads(f["provenance/fields_json"][()])
+        f["provenance/fields_json"][()] = json.dumps({**fields, "git_commit": other})
+    with open_run(runs[-1]) as r:
+        assert r.provenance["git_commit"] == other
+    monkeypatch.chdir(clone)
+
+    def first_line():
+        assert cli.main(["reproduce", "chapter4", "--bed", "thesis", "--no-run", "--inputs", INPUTS,
+                         "--out", "pages", "--runs", "nowhere"]) == 0
+        return (clone / "pages" / "chapter4.md").read_text(encoding="utf-8").splitlines()[2]
+
+    line = first_line()
+    assert f"(its runs started by builds of commits `{first[:12]}` and `{other[:12]}`)" in line
+    with h5py.File(runs[-1], "r+") as f:
+        f["provenance/fields_json"][()] = json.dumps({**fields, "git_commit": first})
+    assert f"(its runs started by a build of commit `{first[:12]}`)" in first_line()

@@ -105,7 +105,7 @@ py.install_sources(
   'python/tapdem/bench.py', 'python/tapdem/runfile.py', 'python/tapdem/experiment.py',
   'python/tapdem/figures.py', 'python/tapdem/export.py', 'python/tapdem/study.py',
   'python/tapdem/ensemble.py', 'python/tapdem/reproduce.py', 'python/tapdem/_parameters.py',
-  'python/tapdem/rundata.py', 'python/tapdem/study_thesis.py',
+  'python/tapdem/rundata.py', 'python/tapdem/study_thesis.py', 'python/tapdem/seriesfile.py',
   subdir: 'tapdem')
 py.install_sources(
   'python/tapdem/analysis/__init__.py', 'python/tapdem/analysis/packing.py',

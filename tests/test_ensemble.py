@@ -381,4 +381,4 @@ def test_a_realization_cut_before_its_first_checkpoint_is_started_again(tmp_path
         assert r.n_taps == 1 and r.has_checkpoint
         for name in ("solids_fraction", "msd_y"):
             np.testing.assert_array_equal(r.series[name], f.series[name])
-    assert list(compact_ensemble(out, tmp_path / "kept")) == [f"runs/{case.name}/seed{seed}.h5"]
+    assert list(compact_ensemble(out, tmp_path / "kept")) == [f"runs/{case.name}/seed{seed}.{e}" for e in ("h5", "tsv")]

@@ -346,10 +346,12 @@ def test_nothing_kept_names_a_path_of_the_machine(tmp_path):
         assert r.provenance["branch_source"].startswith(str(tmp_path))  # what is not to be kept
     kept = tmp_path / "kept"
     sizes = compact_ensemble(work, kept)
-    assert sorted(sizes) == ["runs/periodic_vertical_G3/seed21.h5", "runs/periodic_vertical_G3_then_G3.25/seed21.h5"]
+    assert sorted(sizes) == [f"runs/{c}/seed21.{e}" for c in ("periodic_vertical_G3", "periodic_vertical_G3_then_G3.25")
+                             for e in ("h5", "tsv")]
     texts = [(kept / "ensemble.json").read_text()]
     for p in kept.rglob("*.h5"):
         texts += _strings(p)
+    texts += [p.read_text() for p in kept.rglob("*.tsv")]
     root = str(tmp_path)
     assert texts and not [t for t in texts if root in t or "/tmp" in t]
     doc = json.loads(texts[0])
@@ -407,7 +409,8 @@ def test_keeping_again_rewrites_only_the_runs_that_advanced(chapter4, tmp_path):
     assert compact_ensemble(chapter4.work, kept, history=False) == {}  # nothing advanced: nothing rewritten
     assert {p: p.read_bytes() for p in kept.rglob("*") if p.is_file()} == before
     work = _one_run_ahead(chapter4, tmp_path, 1)
-    assert list(compact_ensemble(work, kept, history=False)) == ["runs/periodic_vertical_G3/seed21.h5"]
+    assert list(compact_ensemble(work, kept, history=False)) == [f"runs/periodic_vertical_G3/seed21.{e}"
+                                                                  for e in ("h5", "tsv")]
     with open_run(kept / "runs" / "periodic_vertical_G3" / "seed21.h5") as r:
         assert r.n_taps == 4 and "python/history" not in r.checkpoint()[1]
 
@@ -421,7 +424,7 @@ def test_a_working_directory_seeded_from_the_kept_state_continues_it(chapter4, t
     with cluster, client:
         report = run_ensemble(longer, work, client=client)
     assert report.ok and {r["how"] for r in report.results} == {"resumed"}
-    for rel in chapter4.sizes:
+    for rel in [r for r in chapter4.sizes if r.endswith(".h5")]:
         kept, full, new = _series(chapter4.kept / rel), _series(chapter4.work / rel), _series(work / rel)
         for k in kept:
             np.testing.assert_array_equal(kept[k], full[k])
@@ -670,14 +673,20 @@ def test_a_page_names_every_build_that_started_its_runs(chapter4, tmp_path, monk
     # first run's build
     clone = tmp_path / "clone"
     shutil.copytree(chapter4.kept, clone / "reproduce" / "chapter4")
-    runs = sorted((clone / "reproduce" / "chapter4" / "runs").glob("*/seed*.h5"))
+    runs = sorted((clone / "reproduce" / "chapter4" / "runs").glob("*/seed*.tsv"))  # what a page reads
     with open_run(runs[0]) as r:
         first = r.provenance["git_commit"]
     other = "0123456789abcdef0123456789abcdef01234567"
     assert first != other
-    with h5py.File(runs[-1], "r+") as f:
-        fields = json.loads(f["provenance/fields_json"][()])
-        f["provenance/fields_json"][()] = json.dumps({**fields, "git_commit": other})
+
+    def set_commit(path, commit):
+        head, rest = path.read_text(encoding="utf-8").split("\n", 1)
+        hash_, magic, version, doc = head.split(" ", 3)  # "# tapdem-series 1 {json}"
+        doc = json.loads(doc)
+        doc["provenance"]["git_commit"] = commit
+        path.write_text(f"{hash_} {magic} {version} {json.dumps(doc)}\n{rest}", encoding="utf-8")
+
+    set_commit(runs[-1], other)
     with open_run(runs[-1]) as r:
         assert r.provenance["git_commit"] == other
     monkeypatch.chdir(clone)
@@ -689,6 +698,5 @@ def test_a_page_names_every_build_that_started_its_runs(chapter4, tmp_path, monk
 
     line = first_line()
     assert f"(its runs started by builds of commits `{first[:12]}` and `{other[:12]}`)" in line
-    with h5py.File(runs[-1], "r+") as f:
-        f["provenance/fields_json"][()] = json.dumps({**fields, "git_commit": first})
+    set_commit(runs[-1], first)
     assert f"(its runs started by a build of commit `{first[:12]}`)" in first_line()

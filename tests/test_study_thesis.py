@@ -63,7 +63,7 @@ def study(tmp_path_factory):
             args = ["study", "accuracy", "--thesis-bed", "--input", "tiny.in", "--realizations", "2", "--taps", "2",
                     "--runs", "runs", "--kept", "kept", "--chapter4", "kept4", "--out", "docs/accuracy.md"]
             assert cli.main(args + ["--knobs", *RUN, "--keep", "--workers", "1"]) == 0
-            first = {p.relative_to(root / "kept"): _series(p) for p in (root / "kept" / "runs").rglob("*.h5")}
+            first = {p.relative_to(root / "kept"): _series(p) for p in (root / "kept" / "runs").rglob("*.tsv")}
             page2 = (root / "docs" / "accuracy.md").read_text(encoding="utf-8")
             res = st.run_study(input="tiny.in", knobs=RUN, realizations=2, taps=3, runs="runs", kept="kept",
                                chapter4="kept4",
@@ -121,11 +121,11 @@ def test_the_knobs_ran_with_the_reference_seeds(study):
 
 def test_the_reference_is_seeded_from_the_kept_chapter4_runs(study):
     kept4 = study.root / "kept4" / "runs"
-    seeded = study.root / "kept" / "runs" / REF / "seed1.h5"
+    seeded = study.root / "kept" / "runs" / REF / "seed1.tsv"  # a finished study: series, no checkpoint
     with open_run(seeded) as r:
         assert r.provenance["command"].startswith("tapdem reproduce chapter4")
     np.testing.assert_array_equal(_series(seeded)[:1], _series(kept4 / REF / "seed1.h5"))
-    with open_run(study.root / "kept" / "runs" / REF / "seed2.h5") as r:
+    with open_run(study.root / "kept" / "runs" / REF / "seed2.tsv") as r:
         assert not r.provenance["command"].startswith("tapdem reproduce chapter4")
     assert not (study.root / "runs" / "accuracy" / "runs" / "solid_vertical_G3").exists()
     assert f"`{REF}`: seeds 1 begun by `tapdem reproduce chapter4`" in study.page3
@@ -160,8 +160,8 @@ def test_the_paired_difference_and_its_ci_are_computed_seed_by_seed(study):
         at_ref_dt = {NU: 1.0, "msd_y": ens[REF].scene.dt / ens[f"{knob}_{REF}"].scene.dt}
         assert (at_ref_dt["msd_y"] == 1.0) == (knob == "rest")
         for q, scale, digits in ((NU, 1.0, 4), ("msd_y", 1e7 / (2 * TINY.radius), 2)):
-            d = np.array([_series(root / f"{knob}_{REF}" / f"seed{s}.h5", q) * at_ref_dt[q]
-                          - _series(root / REF / f"seed{s}.h5", q) for s in (1, 2)])
+            d = np.array([_series(root / f"{knob}_{REF}" / f"seed{s}.tsv", q) * at_ref_dt[q]
+                          - _series(root / REF / f"seed{s}.tsv", q) for s in (1, 2)])
             mean, ci = d.mean(axis=0), T_975_1 * d.std(axis=0, ddof=1) / math.sqrt(2)
             got = st.compare(ens, f"{knob}_{REF}", REF)["quantities"][q]
             np.testing.assert_allclose(got["diff"], mean, rtol=1e-12, atol=1e-18)
@@ -367,7 +367,7 @@ def test_a_knob_is_priced_with_solid_walls_on_request_and_its_row_stays(study, t
         os.chdir(here)
     for seed in (1, 2):
         for case in ("solid_vertical_G3", "rest_solid_vertical_G3"):
-            with open_run(clone / "kept" / "runs" / case / f"seed{seed}.h5") as r:
+            with open_run(clone / "kept" / "runs" / case / f"seed{seed}.tsv") as r:
                 assert r.seed == seed and r.n_taps == 1 and r.scene.lateral_walls == "solid"
     rows = [line for line in later.splitlines() if line.startswith("| rest |")]
     assert [r.split(" | ")[2] for r in rows] == ["periodic", "solid"] and "| 2 × 1 |" in rows[1]

@@ -47,6 +47,7 @@ import numpy as np
 from .errors import InputError, StateError, TapdemError, TapdemIOError
 from .experiment import Run, RunOptions, gamma_ramp
 from .runfile import open_run
+from .seriesfile import SERIES_SUFFIX, series_path, write_series
 from .scene import LATERAL_WALLS, TAP_DIRECTIONS, Scene
 
 __all__ = [
@@ -281,6 +282,20 @@ def _run_path(out: str, case: str, seed: int) -> str:
     return os.path.join(out, RUNS_DIR, case, f"seed{seed}.h5")
 
 
+def _record_path(out: str, case: str, seed: int) -> str | None:
+    """The file that holds a realization's series: its run file, or its kept series file
+    (``seed<S>.tsv``, :mod:`tapdem.seriesfile`) where that has at least as many taps or is the only
+    one; None if neither exists."""
+    h5 = _run_path(out, case, seed)
+    tsv = series_path(h5)
+    have_h5, have_tsv = os.path.exists(h5), os.path.exists(tsv)
+    if not have_tsv:
+        return h5 if have_h5 else None
+    if not have_h5:
+        return tsv
+    return tsv if _taps_in(tsv, -1) >= _taps_in(h5, -1) else h5
+
+
 def _write_json_atomic(path: str, doc: dict) -> None:
     tmp = f"{path}.tmp{os.getpid()}"
     with open(tmp, "w", encoding="utf-8") as fh:
@@ -360,6 +375,18 @@ def _run_realization(task: dict) -> dict:
     where = f"case {task['case']} seed {seed}"
     os.makedirs(os.path.dirname(path), exist_ok=True)
     again = ""
+    kept_series = series_path(path)
+    if not os.path.exists(path) and os.path.exists(kept_series):
+        with open_run(kept_series) as f:
+            if f.namelist != task["namelist"] or f.seed != seed:
+                raise InputError(f"{kept_series}: this series file holds another scene or seed than {where}; "
+                                 "move it away or use a new --out directory")
+            done = f.n_taps
+        if done >= target:
+            return _summary(task, done, "finished before (kept series)", t0)
+        raise StateError(f"{where}: kept as finished at tap {done} without a checkpoint ({kept_series}), so it "
+                         f"cannot be continued to tap {target}; ask for {done} taps or fewer, or remove the file "
+                         "to pour the realization again")
     if os.path.exists(path):
         with open_run(path) as f:
             if f.namelist != task["namelist"] or f.seed != seed:
@@ -682,8 +709,8 @@ def _read_realizations(out: str, name: str, case: dict):
     """(seeds, relative paths, series dicts, pour dicts) of the realizations of a case that have a file."""
     seeds, paths, series, pours = [], [], [], []
     for seed in case["seeds"]:
-        path = _run_path(out, name, seed)
-        if not os.path.exists(path):
+        path = _record_path(out, name, seed)
+        if path is None:
             continue
         for attempt in range(3):
             try:
@@ -895,13 +922,29 @@ def open_ensemble(path, *, refresh: bool = False) -> Ensemble:
     """Read the statistics of the ensemble directory ``path`` (or of its ``ensemble.h5``).
 
     ``refresh=True`` first recomputes them from the run files (:func:`write_statistics`), e.g. to
-    look at an ensemble that is still running.
+    look at an ensemble that is still running. A kept ensemble (one with series files,
+    :func:`compact_ensemble`) gets its statistics written when it has none or when a series file or
+    the manifest is newer than them: a repository keeps the series, not the statistics.
     """
     path = os.fspath(path)
     directory = path if os.path.isdir(path) or not path.endswith(".h5") else os.path.dirname(path)
-    if refresh:
+    if refresh or _kept_statistics_stale(directory):
         write_statistics(directory)
     return Ensemble(os.path.join(os.path.abspath(directory), STATISTICS_NAME))
+
+
+def _kept_statistics_stale(directory: str) -> bool:
+    import glob
+
+    manifest = os.path.join(directory, MANIFEST_NAME)
+    kept = glob.glob(os.path.join(directory, RUNS_DIR, "*", "*" + SERIES_SUFFIX))
+    if not kept or not os.path.isfile(manifest):
+        return False
+    stats = os.path.join(directory, STATISTICS_NAME)
+    if not os.path.isfile(stats):
+        return True
+    newest = max(os.path.getmtime(p) for p in [manifest, *kept])
+    return newest > os.path.getmtime(stats)
 
 
 # ====================================================================== compact copies (kept in a repository)
@@ -994,21 +1037,47 @@ def compact_run(src, dst, *, root=None, history: bool = True) -> int:
     return os.path.getsize(dst)
 
 
-def compact_ensemble(src, dst, *, history: bool = True, log=None) -> dict[str, int]:
+def _keep_series(run_path: str, root: str) -> str:
+    """Write or extend the kept series file beside the compact run file ``run_path`` from its series
+    (:func:`tapdem.seriesfile.write_series`); returns what was done."""
+    with open_run(run_path) as r:
+        prov = {k: portable_text(v, root) if isinstance(v, str) else v for k, v in r.provenance.items()}
+        return write_series(series_path(run_path), seed=r.seed, namelist=r.namelist, provenance=prov,
+                            series={k: np.asarray(v) for k, v in r.series.items()})
+
+
+def _series_from_run(src: str, dst_series: str, root: str) -> str:
+    """The kept series of the run file ``src`` up to its checkpoint, written to ``dst_series`` with no run file."""
+    with open_run(src) as r:
+        tap = r.checkpoint()[0]
+        prov = {k: portable_text(v, root) if isinstance(v, str) else v for k, v in r.provenance.items()}
+        return write_series(dst_series, seed=r.seed, namelist=r.namelist, provenance=prov,
+                            series={k: np.asarray(v)[:tap] for k, v in r.series.items()})
+
+
+def compact_ensemble(src, dst, *, history: bool = True, checkpoints: bool | str = True, log=None) -> dict[str, int]:
     """Copy the ensemble directory ``src`` into the compact ensemble directory ``dst``; returns
-    ``{run file relative to dst: size in bytes}`` of the run files written.
+    ``{file relative to dst: size in bytes}`` of the files written.
+
+    A kept realization is its per-tap series as text, appended to by every keep that advanced it
+    (``runs/CASE/seed<S>.tsv``, :mod:`tapdem.seriesfile`), and, with ``checkpoints`` (a campaign
+    that may go on), its :func:`compact_run` copy ``seed<S>.h5``: the one checkpoint to resume from,
+    replaced when the run advanced. ``checkpoints=False`` keeps a finished study: the series only,
+    and every run file of ``dst`` is removed once its series file is there. ``"unfinished"`` keeps a
+    checkpoint only for the realizations short of their case's taps (a study cut short goes on
+    where it stopped; a finished one carries no checkpoint).
 
     A run file of ``src`` without a checkpoint (stopped between its creation and its tap-0
     checkpoint: it holds no finished tap, and running the ensemble again starts it over) is left
     out, and ``log(message)`` is told so if given.
 
-    ``dst`` gets the manifest (recorded commands made :func:`portable_text`, relative to ``src``),
-    every run file of ``src`` as :func:`compact_run`, and statistics written from them
-    (:func:`write_statistics`); ``history`` as for :func:`compact_run`. What ``dst`` had is kept where ``src`` has nothing newer: its cases,
-    seeds and commands are merged with ``src``'s, and a run file of ``dst`` with as many taps as
-    ``src``'s or more is left as it is, byte for byte, so that keeping again rewrites only the runs
-    that advanced (in git: no new copy of an unchanged run, whatever ``history`` is). When no run
-    advanced and the merged manifest is ``dst``'s own, ``dst`` is not touched at all.
+    ``dst`` gets the manifest (recorded commands made :func:`portable_text`, relative to ``src``) and
+    statistics written from the kept series (:func:`write_statistics`; a repository need not keep
+    them, :func:`open_ensemble` writes them again); ``history`` as for :func:`compact_run`. What ``dst``
+    had is kept where ``src`` has nothing newer: its cases, seeds and commands are merged with
+    ``src``'s, and a kept realization with as many taps as ``src``'s or more is left as it is, byte
+    for byte, so that keeping again rewrites only the runs that advanced. When no run advanced and
+    the merged manifest is ``dst``'s own, ``dst`` is not touched at all.
     """
     src = os.path.abspath(os.fspath(src))
     dst = os.path.abspath(os.fspath(dst))
@@ -1038,16 +1107,51 @@ def compact_ensemble(src, dst, *, history: bool = True, log=None) -> dict[str, i
                         log(f"{path}: not kept: no checkpoint yet (stopped before its first one; "
                             "running the ensemble again starts it over)")
                     continue
-                if os.path.exists(target):
-                    with open_run(target) as a:
-                        if a.n_taps >= b.n_taps and (a.namelist, a.seed) == (b.namelist, b.seed):
+                kept = _record_path(dst, name, seed)
+                if kept is not None:
+                    with open_run(kept) as a:
+                        if a.n_taps >= b.checkpoint()[0] and (a.namelist, a.seed) == (b.namelist, b.seed):
                             continue  # the kept run is as far or ahead on the same trajectory
-            sizes[os.path.relpath(target, dst)] = compact_run(path, target, root=src, history=history)
+            keep_ckpt = checkpoints is True or (checkpoints == "unfinished" and b.n_taps < int(case["taps"]))
+            if keep_ckpt:
+                sizes[os.path.relpath(target, dst)] = compact_run(path, target, root=src, history=history)
+                how = _keep_series(target, src)
+            else:
+                how = _series_from_run(path, series_path(target), src)
+                if os.path.exists(target):
+                    os.remove(target)
+                    sizes[os.path.relpath(target, dst)] = 0
+            if how != "unchanged":
+                sizes[os.path.relpath(series_path(target), dst)] = os.path.getsize(series_path(target))
+    sizes.update(_migrate_kept(dst, merged, checkpoints, log))
     if not sizes and merged == old and os.path.exists(os.path.join(dst, STATISTICS_NAME)):
         return sizes  # nothing advanced: dst stays byte for byte (the statistics carry a created stamp)
     os.makedirs(dst, exist_ok=True)
     _write_json_atomic(os.path.join(dst, MANIFEST_NAME), merged)
     write_statistics(dst)
+    return sizes
+
+
+def _migrate_kept(dst: str, manifest: dict, checkpoints, log) -> dict[str, int]:
+    """Give every compact run file of ``dst`` its series file (kept ensembles written before series
+    files existed); then remove the run files that ``checkpoints`` does not keep (False: all;
+    ``"unfinished"``: those at their case's taps in ``manifest``). Returns the files written."""
+    import glob
+
+    sizes = {}
+    for h5 in sorted(glob.glob(os.path.join(dst, RUNS_DIR, "*", "seed*.h5"))):
+        tsv = series_path(h5)
+        taps = _taps_in(h5, -1)
+        if not os.path.exists(tsv) or _taps_in(tsv, -1) < taps:
+            _keep_series(h5, dst)
+            sizes[os.path.relpath(tsv, dst)] = os.path.getsize(tsv)
+        case = manifest["cases"].get(os.path.basename(os.path.dirname(h5)))
+        finished = case is not None and taps >= int(case["taps"])
+        if checkpoints is False or (checkpoints == "unfinished" and finished):
+            os.remove(h5)
+            sizes[os.path.relpath(h5, dst)] = 0
+            if log is not None:
+                log(f"{h5}: checkpoint dropped (a finished study keeps its series, {os.path.basename(tsv)})")
     return sizes
 
 
@@ -1085,7 +1189,17 @@ def seed_from_kept(kept, work, specs, *, manifest: bool = True, longer: bool = F
                 continue
             for seed in spec.seeds:
                 src, dst = _run_path(kept, c.name, seed), _run_path(work, c.name, seed)
-                if not os.path.exists(src) or (os.path.exists(dst) and (not longer or taps(dst) >= taps(src))):
+                if not os.path.exists(src):
+                    # a finished realization kept as its series alone: the work directory learns
+                    # that it is done (it cannot be continued: there is no checkpoint)
+                    s_src, s_dst = series_path(src), series_path(dst)
+                    if os.path.exists(s_src) and not os.path.exists(dst) and (
+                            not os.path.exists(s_dst) or (longer and taps(s_dst) < taps(s_src))):
+                        os.makedirs(os.path.dirname(s_dst), exist_ok=True)
+                        shutil.copyfile(s_src, s_dst)
+                        copied.append(s_dst)
+                    continue
+                if os.path.exists(dst) and (not longer or taps(dst) >= taps(src)):
                     continue
                 if c.name in sources and taps(src) > c.taps:
                     continue  # its branches start from its checkpoint at c.taps, which a longer run lacks

@@ -352,10 +352,10 @@ def _keys(args) -> list[str]:
 
 def _other_ensemble(key: str, args, *, from_kept: bool) -> dict:
     """The ensemble of another chapter (Chapter 5's page compares with Chapter 4's periodic case), if there."""
-    from .ensemble import STATISTICS_NAME, open_ensemble
+    from .ensemble import MANIFEST_NAME, STATISTICS_NAME, open_ensemble
 
     where = os.path.join(args.kept, key) if from_kept else runs_dir(args.runs, key, False)
-    if not os.path.isfile(os.path.join(where, STATISTICS_NAME)):
+    if not os.path.isfile(os.path.join(where, STATISTICS_NAME if not from_kept else MANIFEST_NAME)):
         return {}
     return {key: open_ensemble(where)}
 

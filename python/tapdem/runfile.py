@@ -825,12 +825,20 @@ class RunFile:
 def open_run(path: str | os.PathLike) -> RunFile:
     """Open a run file for reading: complete, still being written, or left behind by a crash.
 
+    A kept series file (``.tsv``, :mod:`tapdem.seriesfile`) opens as a read-only
+    :class:`tapdem.seriesfile.SeriesRun`: the same series, seed, namelist and provenance, no
+    snapshots and no checkpoint.
+
     Raises
     ------
     tapdem.TapdemIOError
         No such file, not an HDF5 file, not a tapdem run file, a newer schema version, or damage;
         the message names the file.
     """
+    from .seriesfile import SERIES_SUFFIX, SeriesRun
+
+    if os.fspath(path).endswith(SERIES_SUFFIX):
+        return SeriesRun(path)  # type: ignore[return-value]
     return RunFile(path)
 
 

@@ -530,7 +530,7 @@ def section_lines(ens, pairs: dict, *, source: str, figdir: str | None = None, f
               "`--knobs` takes a subset of " + ", ".join(KNOBS) + "; `--solid KNOB ...` prices those of them with "
               "solid walls too; `--runs DIR` the working directory (default "
               f"{RUNS_DIR}/{WORK_NAME}); `--workers K` or `--scheduler` where the realizations run (one "
-              "single-threaded worker per core). A later run with more realizations or taps extends the kept runs. "
+              "single-threaded worker per core). A later run with more realizations extends the kept ensemble; a finished realization is kept as its series without a checkpoint, so more taps are refused for it. "
               "One call runs its realizations seed by seed across all its cases (a partial run covers every "
               "knob), so no knob has a verdict before the end; to finish one knob first, give one per call "
               "(`--knobs p30`, then `--knobs sleep`).",
@@ -606,7 +606,8 @@ def run_study(*, input: str = INPUT, knobs=None, solid=(), realizations: int = R
         for case, seed, message in report.failures:
             log(f"tapdem: error: case {case} seed {seed}: {message}")
     if keep:
-        sizes = compact_ensemble(work, kept, history=history, log=lambda m: log(f"study: {m}"))
+        sizes = compact_ensemble(work, kept, history=history, checkpoints="unfinished",
+                                 log=lambda m: log(f"study: {m}"))
         log(f"kept {work} in {kept}: {len(sizes)} run files, {sum(sizes.values()) / 1e6:.1f} MB")
     from_kept = (keep or no_run) and os.path.isfile(os.path.join(kept, MANIFEST_NAME))
     source = kept if from_kept else work

@@ -106,7 +106,9 @@ py.install_sources(
   'python/tapdem/figures.py', 'python/tapdem/export.py', 'python/tapdem/study.py',
   'python/tapdem/ensemble.py', 'python/tapdem/reproduce.py', 'python/tapdem/_parameters.py',
   'python/tapdem/rundata.py', 'python/tapdem/study_thesis.py', 'python/tapdem/seriesfile.py',
+  'python/tapdem/census.py',
   subdir: 'tapdem')
+py.install_sources('python/tapdem/data/thesis_claims.json', subdir: 'tapdem/data')
 py.install_sources(
   'python/tapdem/analysis/__init__.py', 'python/tapdem/analysis/packing.py',
   'python/tapdem/analysis/msd.py', 'python/tapdem/analysis/lattices.py',

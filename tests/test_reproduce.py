@@ -170,8 +170,8 @@ def test_verdict_value_reaches_each_verdict():
     assert verdict_value(0.617, 0.6120, 0.0020, tol=0.001, resolution=0.005)[0] == DISAGREES
     # inside, but the CI is wider than the resolution: nothing is told
     assert verdict_value(0.617, 0.6150, 0.0200, tol=0.001, resolution=0.005)[0] == NOT_RESOLVED
-    # the thesis's +- counts: 0.0015 off with a CI of 0.0006 agrees only thanks to tol
-    assert verdict_value(0.617, 0.6185, 0.0006, tol=0.001, resolution=0.005)[0] == AGREES
+    # the thesis's +- counts: 0.0015 off with a CI of 0.0006 agrees only thanks to tol (combined in quadrature)
+    assert verdict_value(0.617, 0.6185, 0.0006, tol=0.0015, resolution=0.005)[0] == AGREES
     assert verdict_value(0.617, 0.6185, 0.0006, tol=0.0, resolution=0.005)[0] == DISAGREES
     # too few taps or no CI: not resolved, whatever the numbers
     kind, why = verdict_value(0.636, 0.636, 0.001, resolution=0.005, taps=20, taps_needed=50)
@@ -266,9 +266,9 @@ def test_the_msd_ratio_at_equal_nu_follows_lines_fitted_to_each_realization():
     row = _row_msd_ratio_at_nu("ratio", (per, "periodic_vertical", 1), (sol, "solid_vertical", 1))
     expected = (10.0 + 30.0 * 0.636) / (-30.0 + 80.0 * 0.636)
     assert row.value.startswith(f"{expected:.2f} ± ") and "extrapolated: solid from ν ≤ 0.61" in row.value
-    assert "periodic from" not in row.value and row.taps == "2–60 of each, fitted against ν before the tap"
-    # 1.39 against the thesis's 1.34 (26.58 / 19.86), a CI of about 1e-4: disagrees, flagged as an extrapolation
-    assert row.verdict[0] == DISAGREES and row.verdict[1].endswith("on an extrapolation")
+    assert "periodic from" not in row.value and row.taps == "11–60 of each, fitted against ν before the tap"
+    # 1.39 against the thesis's 1.34 (26.58 / 19.86), a CI of about 1e-4, but on an extrapolation: no verdict
+    assert row.verdict[0] == NOT_RESOLVED and row.verdict[1].endswith("an extrapolation")
     short = case("solid", 0.589, 4e-4, -30.0, 80.0, taps=20)
     assert _row_msd_ratio_at_nu("ratio", (per, "periodic_vertical", 1), (short, "solid_vertical", 1)).verdict[0] == NOT_RESOLVED
 
@@ -557,13 +557,9 @@ def test_no_run_writes_the_page_from_the_kept_state_alone(chapter4, tmp_path, mo
                 dts.add(r.scene.dt)
         row = [r for r in rows if r.startswith(f"| MSD_y per tap × 10⁷/d, {walls} walls")]
         assert len(row) == 1 and row[0].split(" | ")[2].split(" ± ")[0] == f"{np.mean(msd['y']):.2f}"
-        assert re.search(r"\*\*(agrees|disagrees|not resolved)\*\*", row[0])
-        # the total again at the thesis's dt: the MSD scales with dt (a sum over steps of (v dt)^2)
-        (dt,) = dts
-        total = np.sqrt(sum(np.mean(msd[ax]) ** 2 for ax in "xyz"))
-        row = [r for r in rows if r.startswith("| MSD total per tap × 10⁷/d at the thesis's dt")
-               and r.split(" | ")[0].endswith(f"{walls} walls (Table 4.1)")]
-        assert len(row) == 1 and row[0].split(" | ")[2].split(" ± ")[0] == f"{total * 6.3e-6 / dt:.2f}"
+        assert row[0].endswith("| **not resolved** (3 of the 50 taps it needs) |")  # 3 taps: no verdict yet
+        # one dt rule for every cell: no cell is scaled to the thesis's quoted dt on its own
+        assert not [r for r in rows if "thesis's dt" in r]
     pours = []
     for p in sorted((chapter4.work / "runs" / "periodic_vertical_G3").glob("seed*.h5")):
         with open_run(p) as r:
@@ -602,7 +598,13 @@ def test_chapter3_and_chapter5_pages_hold_their_rows(chapter4, tmp_path):
     # the Chapter 6 claim reads Chapter 4's periodic ensemble: its taps are Chapter 4's 3
     ratio = [line for line in t5.splitlines() if line.startswith("| taps to reach ν = 0.636")]
     assert len(ratio) == 1 and "| 2 and 3 |" in ratio[0]
-    assert re.search(r"\*\*(agrees|disagrees|not resolved)\*\*", ratio[0])
+    # the row is the rule applied to these two cases in this order (periodic first): swapped, it differs
+    from tapdem.reproduce import _row_taps_ratio
+
+    ens5 = open_ensemble(tmp_path / "chapter5")
+    per, alt = ch4["periodic_vertical_G3"], ens5["solid_alternating_G3"]
+    assert ratio[0] == _row_taps_ratio(per, alt).cells()
+    assert _row_taps_ratio(alt, per).cells() != ratio[0]
     assert len([line for line in t5.splitlines() if line.startswith("| MSD") and " per tap × 10⁷/d, " in line]) == 12
 
 
@@ -697,6 +699,7 @@ def test_a_page_names_every_build_that_started_its_runs(chapter4, tmp_path, monk
         return (clone / "pages" / "chapter4.md").read_text(encoding="utf-8").splitlines()[2]
 
     line = first_line()
-    assert f"(its runs started by builds of commits `{first[:12]}` and `{other[:12]}`)" in line
+    shown = f"`{first[:12]}" + ("-dirty`" if first.endswith("-dirty") else "`")  # a build of a dirty tree says so
+    assert f"(its runs started by builds of commits {shown} and `{other[:12]}`)" in line
     set_commit(runs[-1], first)
-    assert f"(its runs started by a build of commit `{first[:12]}`)" in first_line()
+    assert f"(its runs started by a build of commit {shown})" in first_line()

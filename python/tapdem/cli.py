@@ -143,7 +143,9 @@ def _parser() -> argparse.ArgumentParser:
                                     "docs/reproduce/<chapter>.md (the thesis bed) or docs/reproduce/small/ "
                                     "(the small bed), with figures and one table of the thesis's numbers "
                                     "against tapdem's, each with a verdict (docs/reproduce/README.md).")
-    rp.add_argument("chapter", choices=("chapter3", "chapter4", "chapter5", "all"))
+    rp.add_argument("chapter", choices=("chapter3", "chapter4", "chapter5", "all", "census"),
+                    help="a chapter, all three, or census: docs/reproduce/census.md, every claim of Chapters "
+                         "3-6 with the pages' verdicts, from the kept ensembles (runs nothing)")
     rp.add_argument("--bed", choices=("thesis", "small"),
                     help="thesis (default): 3456 spheres, 12 d x 12 d, 4 realizations x 60 taps (Chapter 3: "
                          "3 x 60, then 60 per branch; nu(Gamma) at 2, 4, 5 with 2 each); small: 144 spheres, "

@@ -1,0 +1,71 @@
+"""The census of the thesis's claims: complete, each claim judged by the page row it names (by the
+pages' own rules), and the rest not attempted with a cost."""
+
+from __future__ import annotations
+
+import re
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from tapdem import cli
+from tapdem.census import NOT_A_RESULT, NOT_ATTEMPTED, judge, load_claims
+from tapdem.errors import InputError
+from tapdem.reproduce import Row
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_every_claim_of_chapters_3_to_6_is_there_once_with_what_it_needs():
+    claims = load_claims()
+    ids = [c["id"] for c in claims]
+    assert len(ids) == len(set(ids)) == 154
+    chapters = Counter(c["section"].lstrip("§")[0] for c in claims)
+    assert chapters == {"3": 55, "4": 34, "5": 34, "6": 31}
+    for c in claims:
+        assert c["words"].strip() and c["section"].startswith("§") and c["role"] in (
+            "result", "protocol", "method", "hypothesis", "expectation"), c["id"]
+        n = c["needs"]
+        assert n["taps"] >= 200 and n["realizations"] >= 5 and n["cases"] >= 2, c["id"]
+    # the 24 values of Tables 4.1 and 5.1 are all there and each is judged by its page row
+    table = [c for c in claims if re.match(r"[45]\.2-T\d\d$", c["id"])]
+    assert len(table) == 24 and all(len(c["rows"]) == 1 for c in table)
+
+
+def _row(q, verdict):
+    return Row(q, "t", "v", "4", "60", (verdict, ""))
+
+
+def test_a_claim_takes_the_verdict_of_the_rows_that_judge_it():
+    claim = {"id": "x", "role": "result", "rows": [["chapter4", "A"], ["chapter4", "B"]]}
+    agree, dis, nr = _row("A row", "agrees"), _row("B row", "disagrees"), _row("B row", "not resolved")
+    assert judge(claim, {"chapter4": [agree, _row("B row", "agrees")]})[0] == "agrees"
+    assert judge(claim, {"chapter4": [agree, dis]})[0] == "disagrees"
+    assert judge(claim, {"chapter4": [agree, nr]})[0] == "not resolved"
+    with pytest.raises(InputError, match="claim x: no row of chapter4 starts with 'B'"):
+        judge(claim, {"chapter4": [agree]})  # a renamed row must be renamed in the claims
+    assert judge({"id": "y", "role": "result", "rows": []}, {})[0] == NOT_ATTEMPTED
+    assert judge({"id": "z", "role": "protocol", "rows": []}, {})[0] == NOT_A_RESULT
+
+
+@pytest.mark.skipif(not (ROOT / "reproduce" / "chapter4" / "ensemble.json").exists(),
+                    reason="no kept ensembles beside the tests (a source tree without reproduce/)")
+def test_the_census_from_the_kept_ensembles_judges_every_mapped_claim(tmp_path, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    assert cli.main(["reproduce", "census", "--out", str(tmp_path)]) == 0
+    text = (tmp_path / "census.md").read_text(encoding="utf-8")
+    lines = [line for line in text.splitlines() if re.match(r"\| [0-9]\.[0-9T-]", line)]
+    claims = load_claims()
+    assert [line.split(" | ")[0][2:] for line in lines] == [c["id"] for c in claims]
+    total = [line for line in text.splitlines() if line.startswith("| **all** |")][0]
+    counts = [int(x.strip("* ")) for x in total.split("|")[2:-1]]
+    assert counts[0] == 154 and sum(counts[1:]) == 154
+    for c, line in zip(claims, lines):
+        verdict = line.rsplit(" | ", 1)[1]
+        if c["rows"]:
+            assert re.match(r"\*\*(agrees|disagrees|not resolved)\*\*", verdict), c["id"]
+        elif c["role"] in ("protocol", "method"):
+            assert verdict.startswith("**not a result**"), c["id"]
+        else:
+            assert verdict.startswith("**not attempted**") and "core-hours" in verdict, c["id"]

@@ -1,0 +1,212 @@
+"""The pages' verdict rules, claim type by claim type, on constructed inputs: each rule must change its
+verdict when the two inputs of a comparison are swapped, or when a value moves past the resolution, and
+no rule reads a rise as a peak or gives a verdict on an extrapolation."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from tapdem.ensemble import statistics
+from tapdem.reproduce import (AGREES, DISAGREES, MSD_RELATIVE_RESOLUTION, NOT_RESOLVED, NU_RESOLUTION,
+                              RATIO_RESOLUTION, THESIS, Row, _dt_sensitivity, _msd_rows, _row_msd_ratio,
+                              _row_msd_ratio_at_nu, _row_slower, _rows_chapter3, thesis_ci, verdict_peak,
+                              verdict_sign, verdict_value)
+
+D = 0.02  # the spheres' diameter [m]: the thesis MSD's unit
+
+
+def _case(pour, nu, *, seeds=None, msd=None, gamma=3.0, source=None, source_tap=None, walls="periodic"):
+    """A synthetic ensemble case, statistics as ensemble.h5's. ``msd``: (R, T, 3) thesis MSD per tap
+    in units of 1e-7 d (converted to metres squared as the run files hold it)."""
+    nu = np.asarray(nu, dtype=float)
+    R, T = nu.shape
+    values = {"solids_fraction": nu}
+    if msd is not None:
+        for j, ax in enumerate("xyz"):
+            values[f"msd_{ax}"] = np.asarray(msd, dtype=float)[:, :, j] * D / 1e7
+    mean, std, ci, count = statistics(nu)
+    return SimpleNamespace(pour={"solids_fraction": np.asarray(pour, dtype=float)}, values=values,
+                           mean={"solids_fraction": mean}, ci95={"solids_fraction": ci},
+                           seeds=tuple(seeds or range(1, R + 1)), n_taps=np.full(R, T), source=source,
+                           source_tap=source_tap, gamma=gamma, walls=walls, diameter=D,
+                           scene=SimpleNamespace(dt=6.697e-6, radius=D / 2))
+
+
+# ---------------------------------------------------------------------- values
+
+
+def test_the_thesis_spread_becomes_the_ci_of_its_mean():
+    assert thesis_ci(0.001, 5) == pytest.approx(2.7764451 * 0.001 / math.sqrt(5), rel=1e-6)
+
+
+def test_a_value_combines_the_two_uncertainties_in_quadrature_not_by_their_sum():
+    # off by 0.0015 with CI 0.0006 and the thesis's 0.001: within their sum (0.0016), outside
+    # sqrt(0.0006^2 + 0.001^2) = 0.00117: a rule that adds them would call this an agreement
+    assert verdict_value(0.617, 0.6185, 0.0006, tol=0.001, resolution=0.005)[0] == DISAGREES
+    assert verdict_value(0.617, 0.6181, 0.0006, tol=0.001, resolution=0.005)[0] == AGREES
+
+
+@pytest.mark.parametrize("thesis", [0.66, 19.86, 26.58])
+def test_an_msd_value_moved_past_the_resolution_changes_its_verdict(thesis):
+    res = MSD_RELATIVE_RESOLUTION * thesis
+    assert MSD_RELATIVE_RESOLUTION <= 0.03  # half the 6 % time-step effect
+    # a CI just inside the resolution agrees, just outside is not resolved
+    assert verdict_value(thesis, thesis, 0.99 * res, tol=0.005, resolution=res)[0] == AGREES
+    assert verdict_value(thesis, thesis, 1.01 * res, tol=0.005, resolution=res)[0] == NOT_RESOLVED
+    # a true 6 % gap, measured with a CI at the resolution, is told apart from the thesis
+    assert verdict_value(thesis, 1.06 * thesis, res, tol=0.005, resolution=res)[0] == DISAGREES
+
+
+def test_a_poured_nu_a_resolution_away_disagrees_with_the_thesis_mean():
+    from tapdem.reproduce import _rows_nu0
+
+    rng = np.random.default_rng(3)
+    pour = 0.617 + rng.normal(0, 0.0004, 5)
+    pour += 0.617 - pour.mean()
+    assert _rows_nu0(_case(pour, np.zeros((5, 1))), "periodic").verdict[0] == AGREES
+    assert _rows_nu0(_case(pour + NU_RESOLUTION / 2, np.zeros((5, 1))), "periodic").verdict[0] == DISAGREES
+
+
+# ---------------------------------------------------------------------- ratios and signs: swapped inputs
+
+
+def _msd_case(level_y, *, seeds=4, spread=0.002, walls="periodic", taps=60, pour=0.617):
+    rng = np.random.default_rng(int(level_y * 100))
+    msd = np.empty((seeds, taps, 3))
+    msd[:, :, 0] = msd[:, :, 2] = 0.66
+    msd[:, :, 1] = level_y * (1 + rng.normal(0, spread, (seeds, 1)))
+    nu = np.full((seeds, taps), 0.63)
+    return _case(np.full(seeds, pour), nu, msd=msd, walls=walls)
+
+
+def test_a_ratio_row_changes_its_verdict_when_its_cases_are_swapped_or_the_gap_passes_the_resolution():
+    t = THESIS["msd"]
+    ratio = t["periodic_vertical"][1] / t["solid_vertical"][1]  # 1.34
+    per, sol = _msd_case(26.58), _msd_case(26.58 / ratio, walls="solid")
+    row = _row_msd_ratio("r", (per, "periodic_vertical", 1), (sol, "solid_vertical", 1))
+    assert row.verdict[0] == AGREES
+    swapped = _row_msd_ratio("r", (sol, "periodic_vertical", 1), (per, "solid_vertical", 1))
+    assert swapped.verdict[0] == DISAGREES  # 0.75 against 1.34
+    # 1.45 against 1.34, the gap the pages argue about: told apart at this resolution
+    assert RATIO_RESOLUTION <= 0.05
+    far = _msd_case(26.58 / 1.45 * 1.0, walls="solid")
+    assert _row_msd_ratio("r", (per, "periodic_vertical", 1), (far, "solid_vertical", 1)).verdict[0] == DISAGREES
+
+
+def test_a_sign_row_changes_its_verdict_when_its_cases_are_swapped():
+    taps = np.arange(1, 61)
+    rise = (1 - np.exp(-taps / 12.0)) / (1 - np.exp(-50 / 12.0))
+    pour = np.full(4, 0.60) + np.arange(4) * 1e-4
+    fast = _case(pour, pour[:, None] + (0.636 - pour[:, None]) * rise)
+    slow = _case(pour, pour[:, None] + 0.5 * (0.636 - pour[:, None]) * rise
+                 + np.random.default_rng(1).normal(0, 1e-4, (4, 60)))
+    assert _row_slower(fast, slow, "rise").verdict[0] == AGREES
+    assert _row_slower(slow, fast, "rise").verdict[0] == DISAGREES
+    # "as fast or faster": a CI that reaches above 0 and stays within a resolution below it agrees; one
+    # wholly below 0 disagrees; one wider than the resolution tells nothing
+    assert verdict_sign(-0.03, 0.04, claim=">=", resolution=0.1)[0] == AGREES
+    assert verdict_sign(-0.05, 0.04, claim=">=", resolution=0.1)[0] == DISAGREES
+    assert verdict_sign(0.0, 0.11, claim=">=", resolution=0.1)[0] == NOT_RESOLVED
+
+
+# ---------------------------------------------------------------------- a peak is not a rise
+
+
+def _sweep(levels, seeds=3, noise=2e-4, N=60):
+    rng = np.random.default_rng(9)
+    pour = 0.617 + rng.normal(0, 5e-4, seeds)  # one pour per seed, whatever the Gamma
+    out = []
+    for g, lv in levels.items():
+        nu = pour[:, None] + (lv - 0.617) + rng.normal(0, noise, (seeds, N))
+        out.append((g, _case(pour, nu, gamma=g)))
+    return out
+
+
+def test_a_sweep_that_rises_at_every_gamma_is_not_read_as_a_peak():
+    rising = _sweep({2.0: 0.630, 3.0: 0.636, 4.0: 0.639, 5.0: 0.641})
+    kind, why, value = verdict_peak(rising, 3.0, 60)
+    assert kind == NOT_RESOLVED and "not yet a peak" in why and "top at Γ = 5" in value
+    peaked = _sweep({2.0: 0.630, 3.0: 0.636, 4.0: 0.641, 5.0: 0.637})
+    assert verdict_peak(peaked, 3.0, 60)[0] == AGREES
+    falling = _sweep({2.0: 0.640, 3.0: 0.639, 4.0: 0.634, 5.0: 0.630})  # the peak is at or below 3
+    assert verdict_peak(falling, 3.0, 60)[0] == DISAGREES
+    # the same peak inside the noise: nothing is told
+    vague = _sweep({2.0: 0.630, 3.0: 0.636, 4.0: 0.6362, 5.0: 0.6361}, noise=2e-3)
+    assert verdict_peak(vague, 3.0, 60)[0] == NOT_RESOLVED
+
+
+def test_the_chapter3_rows_judge_the_branches_and_the_peak_from_the_cases_given():
+    pour = 0.617 + np.arange(3) * 1e-4
+    N = 60
+    base_nu = pour[:, None] + np.linspace(0.005, 0.019, N)
+    base = _case(pour, base_nu, gamma=3.0)
+    hi_nu = base_nu[:, -1:] + np.linspace(1e-4, 0.006, 6000)[None, :] + np.arange(3)[:, None] * 1e-5
+    lo_nu = base_nu[:, -1:] + np.linspace(1e-4, 0.002, 6000)[None, :] + np.arange(3)[:, None] * 2e-5
+    hi = _case(pour, hi_nu, gamma=3.25, source="base", source_tap=N)
+    lo = _case(pour, lo_nu, gamma=2.75, source="base", source_tap=N)
+    cases = {"base": base, "lo": lo, "hi": hi}
+    ens = _Ens(cases)
+    rows = _rows_chapter3(ens, ["base", "lo", "hi"], {})
+    branch = [r for r in rows if r.quantity.startswith("branches:")][0]
+    assert branch.verdict[0] == AGREES and branch.taps == "6000 of 6000"
+    swapped = _rows_chapter3(_Ens({"base": base, "lo": hi, "hi": lo}), ["base", "lo", "hi"], {})
+    assert [r for r in swapped if r.quantity.startswith("branches:")][0].verdict[0] == DISAGREES
+
+
+class _Ens:
+    def __init__(self, cases):
+        self._c = cases
+        self.cases = tuple(cases)
+
+    def __getitem__(self, k):
+        return self._c[k]
+
+
+# ---------------------------------------------------------------------- equal nu: no verdict on an extrapolation
+
+
+def _nu_msd_case(walls, nu0, rate, a, b, taps=60, seed=11):
+    rng = np.random.default_rng(seed)
+    pour = nu0 + rng.normal(0, 5e-4, 4)
+    nu = pour[:, None] + rate * np.arange(1, taps + 1)
+    before = np.concatenate([pour[:, None], nu[:, :-1]], axis=1)
+    y = a + b * before + rng.normal(0, 1e-3, nu.shape)
+    msd = np.stack([y * 0.03, y, y * 0.03], axis=2)
+    return _case(pour, nu, msd=msd, walls=walls)
+
+
+def test_an_equal_nu_row_gives_no_verdict_beyond_the_nu_a_case_reached():
+    per = _nu_msd_case("periodic", 0.617, 4e-4, 10.0, 30.0)  # reaches 0.636
+    a_sol, b_sol = -30.0, 80.0
+    within = _nu_msd_case("solid", 0.600, 8e-4, a_sol, b_sol, seed=12)  # reaches 0.648: 0.636 inside
+    beyond = _nu_msd_case("solid", 0.589, 4e-4, a_sol, b_sol, seed=13)  # ends at 0.613
+    r_in = _row_msd_ratio_at_nu("r", (per, "periodic_vertical", 1), (within, "solid_vertical", 1))
+    r_out = _row_msd_ratio_at_nu("r", (per, "periodic_vertical", 1), (beyond, "solid_vertical", 1))
+    assert r_in.verdict[0] == DISAGREES  # (10 + 30 * 0.636) / (-30 + 80 * 0.636) = 1.39 against 1.34, CI ~1e-4
+    assert r_out.verdict[0] == NOT_RESOLVED and "extrapolation" in r_out.verdict[1]
+    assert "extrapolated: solid from ν ≤ 0.61" in r_out.value
+
+
+# ---------------------------------------------------------------------- one dt rule
+
+
+def test_every_msd_cell_is_compared_at_one_time_step_and_the_page_says_what_the_other_would_give():
+    c = _msd_case(19.86 * 6.697 / 6.3, walls="solid")  # a bed whose MSD is the thesis's at the thesis's dt
+    row = THESIS["msd"]["solid_vertical"]
+    rows = _msd_rows(c, row, "solid walls")
+    assert not [r for r in rows if "thesis's dt" in r.quantity]  # no cell scaled on its own
+    scaled = _msd_rows(c, row, "solid walls", dt_scale=6.3e-6 / 6.697e-6)
+    y = [r for r in rows if r.quantity.startswith("MSD_y")][0]
+    y_scaled = [r for r in scaled if r.quantity.startswith("MSD_y")][0]
+    assert y.verdict[0] == DISAGREES and y_scaled.verdict[0] == AGREES
+    line = _dt_sensitivity(rows, scaled, SimpleNamespace(dt=6.697e-6, steps_per_collision=40,
+                                                          normal_stiffness=2.8e5, restitution=0.9, radius=0.01,
+                                                          density=5026.0))
+    n_agree = sum(r.verdict[0] == AGREES for r in rows)
+    n_agree_scaled = sum(r.verdict[0] == AGREES for r in scaled)
+    assert f"{n_agree} of the 4 MSD cells agree" in line and f"{n_agree_scaled} would agree" in line
+    assert isinstance(rows[0], Row)

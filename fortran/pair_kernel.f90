@@ -105,7 +105,8 @@ module tapdem_pair_kernel
   ! p_cut(t + 1) in the sums
   integer(ip), save :: in_cut(0:MAX_THREADS) = 0, p_cut(0:MAX_THREADS) = 0
   !> the work of a contact in pass 2 against that of an inner-list entry in pass 1 (measured on the
-  !> bench bed at rest: about 45 ns against 6 ns; docs/performance.md, "Threads")
+  !> bench bed at rest: about 45 ns against 6 ns; docs/performance-history.md, "Threads: one
+  !> realization on several cores (OpenMP)")
   integer, parameter :: W_CONTACT = 7
   !> the shares are cut again every RECUT_STEPS threaded steps (and whenever the inner list is made)
   integer, parameter :: RECUT_STEPS = 64

@@ -1,6 +1,6 @@
 """Two builds of tapdem in one process, stepping the same bed in alternating bursts: the step rate
 of each burst and the ratio of the two builds, both under the same load of the machine
-(docs/performance.md, "Wall contacts").
+(docs/performance-history.md, "Wall contacts").
 
     python tools/compare_builds.py OLD NEW [--walls solid] [--bursts 80] [--burst-steps 500] [--tap vertical]
                                    [--set law_precision=single ...] [--new-set NAME=VALUE ...]

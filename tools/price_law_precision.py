@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Usage: python tools/price_law_precision.py REPEATS double|single
 
-Speed of the single-precision pair laws (docs/performance.md, "Where the time of a contact goes";
-docs/model.md sec. 10.2) on the bench bed, as `tapdem bench --no-cycle` times it: the settled
+Speed of the single-precision pair laws (docs/performance-history.md, "Mixed precision for the
+pair laws"; docs/model.md sec. 10.2) on the bench bed, as `tapdem bench --no-cycle` times it: the settled
 3456-sphere thesis bed (settled in double, from the bench's cache), 3000 warm-up steps, then
 REPEATS runs of 2000 steps at rest and REPEATS half-sine taps (each followed by 0.1 s untimed),
 with the scene's law_precision set to the second argument. Prints one JSON object: the

@@ -1,4 +1,4 @@
-!> Microbenchmarks of one core, for the roofline of the pair kernel (docs/performance.md, "Where
+!> Microbenchmarks of one core, for the roofline of the pair kernel (docs/performance-history.md, "Where
 !> the time of a contact goes"). Each line prints the median of 7 repetitions, in ns per operation:
 !>   - add+mul and FMA throughput in double precision (many independent chains: throughput, not latency);
 !>   - sqrt and division throughput (the kernel has five square roots and six divisions per contact);

@@ -4,7 +4,8 @@
     perf record -F 999 -o perf.tap  python tools/step_bench_bed.py tap 3        # 3 taps, each + 0.1 s of fall
     perf report -i perf.rest --no-children --sort symbol
 
-docs/performance.md ("Threads") gives the shares of a step that this measured.
+docs/performance-history.md ("Threads: one realization on several cores (OpenMP)" and "Where the
+time of a contact goes") gives the shares of a step that this measured.
 """
 import os
 import sys

@@ -54,7 +54,7 @@ def test_a_page_without_records_gets_the_section(tmp_path):
     assert _sections((tmp_path / "new.md").read_text(encoding="utf-8")) == [RECORDS_HEADING]
 
 
-# ---------------------------------------------------------------- taps_per_hour_default (issue 14, target 1)
+# ---------------------------------------------------------------- taps_per_hour_default (the 1000-taps-per-hour target)
 
 def _tiny(**changes):
     from tapdem import Scene

@@ -1,6 +1,6 @@
 """tapdem.bench.rest_fractions: the fraction of spheres at rest through one tap cycle of a settled
-bed, and the share of the cycle's particle-steps spent on them (issue 14's measurement, run on the
-thesis bed with `tapdem bench --rest-fractions`). Here on a small bed."""
+bed, and the share of the cycle's particle-steps spent on them (the most that sleeping spheres could
+skip, measured on the thesis bed with `tapdem bench --rest-fractions`: docs/performance.md). Here on a small bed."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""`tapdem study accuracy --thesis-bed` (issue 14, "Validate on the thesis bed itself"): knob
+"""`tapdem study accuracy --thesis-bed` (each speed knob priced on the thesis bed itself): knob
 ensembles against the reference, paired by seed, resumable, kept and rewritable from the kept state.
 
 The whole path runs on a 32-sphere scene of inputs/ch4_periodic.in (2 realizations x 2-3 taps);

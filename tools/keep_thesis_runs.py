@@ -1,4 +1,4 @@
-"""Keep thesis-bed working ensembles in the repository: the end-of-session step of issue 15.
+"""Keep thesis-bed working ensembles in the repository: the step that ends a session of thesis-bed runs.
 
 Run from the repository root, after copying (or rsyncing) the working run files of each chapter into
 ``reproduce-runs/CHAPTER/runs/`` (the run files only; they resume bit for bit wherever they are):

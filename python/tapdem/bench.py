@@ -274,8 +274,8 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
 
 def rest_fractions(scene: Scene | None = None, arrays: dict | None = None, meta: dict | None = None, *,
                    thresholds=(1e-3, 1e-2, 1e-1), interval: float = 0.01, threads: int = 1, log=print) -> dict:
-    """Which share of one tap cycle's particle-steps goes to spheres already at rest (issue 14's
-    "compute only what the scene requires").
+    """Which share of one tap cycle's particle-steps goes to spheres already at rest: the most
+    that deactivating resting spheres could skip (docs/performance.md, "Deactivation of resting spheres").
 
     From a settled bed restored from a checkpoint ``(arrays, meta)`` of ``scene`` (by default the
     bench bed: the cached settled thesis bed after 3000 steps), one tap cycle of the scene is run

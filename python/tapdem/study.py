@@ -30,7 +30,7 @@ from .simulation import ALL_AT_REST, THESIS_RELAX, RelaxPolicy, Simulation
 __all__ = ["impact", "energy_drift", "tapped_bed", "search_study", "p_ensemble_study", "relax_ensemble_study",
            "rest_stop_study", "write_accuracy_page", "P_VALUES"]
 
-#: the steps-per-collision values of the study (the issue's list)
+#: the steps-per-collision values of the study, from 10 to twice the thesis's 40
 P_VALUES = (10, 15, 20, 30, 40, 60, 80)
 #: where within a step the impacts start (fractions of the approach per step)
 PHASES = (0.05, 0.2, 0.35, 0.5, 0.65, 0.8, 0.95)

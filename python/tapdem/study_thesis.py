@@ -1,4 +1,4 @@
-"""``tapdem study accuracy --thesis-bed``: each speed knob priced on the thesis bed (issue 14).
+"""``tapdem study accuracy --thesis-bed``: each speed knob priced on the thesis bed (docs/accuracy.md).
 
 The reference is the thesis protocol on the thesis bed (``inputs/ch4_periodic.in``: 3456 spheres,
 12 d x 12 d, periodic walls, Gamma = 3, vertical taps): fixed tpour at p = 40. Each knob of
@@ -41,7 +41,7 @@ from .simulation import ALL_AT_REST, THESIS_RELAX, RelaxPolicy
 __all__ = ["Knob", "KNOBS", "REFERENCE", "study_specs", "compare", "verdict", "write_section", "run_study", "main",
            "PASSES", "FAILS", "NOT_RESOLVED"]
 
-#: the issue's ensemble: at least this many realizations x taps before a verdict
+#: the smallest ensemble that gets a verdict: at least this many realizations x taps
 REQUIRED_REALIZATIONS = 8
 REQUIRED_TAPS = 30
 #: the largest 95 % CI half-width of the nu difference that resolves a knob's price
@@ -461,8 +461,9 @@ def section_lines(ens, pairs: dict, *, source: str, figdir: str | None = None, f
             f"{_f(cmp['reference_taps_per_core_hour'], 0)} | **{cmp['verdict']}**{reason} |")
     lines += ["",
               f"Verdicts (`tapdem.study_thesis.verdict`), on taps 1 to the last tap every paired realization "
-              f"reached: **{NOT_RESOLVED}** with fewer than {r_req} paired realizations or {t_req} taps (the issue's "
-              f"ensemble); **{FAILS}** when, at some tap, the difference in ν or in MSD_y excludes 0 beyond its "
+              f"reached: **{NOT_RESOLVED}** with fewer than {r_req} paired realizations or {t_req} taps (the smallest "
+              f"ensemble that gets a verdict); **{FAILS}** when, at some tap, the difference in ν or in MSD_y "
+              "excludes 0 beyond its "
               "family-wise 95 % CI (Student's t with the 5 % shared by every tap and both quantities: Bonferroni, "
               "so that a knob without a price fails with at most 5 % probability over the whole run); otherwise "
               f"**{NOT_RESOLVED}** when the ν CI half-width exceeds {NU_RESOLUTION} at some tap, and **{PASSES}** "

@@ -169,7 +169,7 @@ POWER = Law(
     {**_NU_MEANING, "tau": "time scale (taps)", "alpha": "exponent (Hong et al. predict 2)"},
     (0.0, 0.0, 1e-4, 1e-4), (_NU_MAX, _NU_MAX, 1e8, 50.0), _power, _grid_power)
 
-#: name -> Law, in the order of thesis Sec. 1.2.2 as listed in the issue
+#: name -> Law, in the order of thesis Sec. 1.2.2
 LAWS: dict[str, Law] = {law.name: law for law in (KNIGHT, KWW, LINZ, DOUBLE_EXPONENTIAL, POWER)}
 
 

@@ -60,7 +60,7 @@ def fcc_bed(radius: float, cells_xz: int, cells_y: int):
 
 @dataclass
 class EnsembleCase:
-    """A stand-in with the reading interface of a case of :func:`tapdem.open_ensemble` (issue 4):
+    """A stand-in with the reading interface of a case of :func:`tapdem.open_ensemble`:
     ``taps`` and, per observable, ``mean``, ``std``, ``ci95`` (half width of the 95 % interval)
     and ``count`` (realizations that reached each tap), plus ``runs`` and ``gamma``."""
 

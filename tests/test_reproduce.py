@@ -394,10 +394,10 @@ def test_the_msd_of_realizations_of_unequal_length_is_averaged_over_the_same_tap
         msd[walls] = per_run
         row = [r for r in rows if r.startswith(f"| MSD_y per tap × 10⁷/d, {walls} walls")]
         assert len(row) == 1 and row[0].split(" | ")[2].split(" ± ")[0] == f"{np.mean(per_run):.2f}"
-        assert row[0].split(" | ")[4] == "1–3 of each (thesis: its last 10)"
+        assert row[0].split(" | ")[4] == "1–3 of each (thesis: not stated, late: Fig. 4.3 shows 2526–2527)"
     ratio = [r for r in rows if r.startswith("| MSD_y periodic ÷ solid walls (Table 4.1)")]
     assert len(ratio) == 1 and ratio[0].split(" | ")[2].split(" ± ")[0] == f"{np.mean(msd['periodic']) / np.mean(msd['solid']):.2f}"
-    assert ratio[0].split(" | ")[4] == "1–3 of each (thesis: its last 10)"
+    assert ratio[0].split(" | ")[4] == "1–3 of each (thesis: not stated, late: Fig. 4.3 shows 2526–2527)"
 
 
 def test_keeping_again_rewrites_only_the_runs_that_advanced(chapter4, tmp_path):

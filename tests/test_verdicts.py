@@ -153,8 +153,20 @@ def test_the_chapter3_rows_judge_the_branches_and_the_peak_from_the_cases_given(
     rows = _rows_chapter3(ens, ["base", "lo", "hi"], {})
     branch = [r for r in rows if r.quantity.startswith("branches:")][0]
     assert branch.verdict[0] == AGREES and branch.taps == "6000 of 6000"
+    averaged = [r for r in rows if r.quantity.startswith("branches, averaged over their taps: ν")][0]
+    assert averaged.verdict[0] == AGREES and averaged.realizations == "3 pairs"
     swapped = _rows_chapter3(_Ens({"base": base, "lo": hi, "hi": lo}), ["base", "lo", "hi"], {})
     assert [r for r in swapped if r.quantity.startswith("branches:")][0].verdict[0] == DISAGREES
+    assert [r for r in swapped if r.quantity.startswith("branches, averaged over their taps: ν")][0].verdict[0] \
+        == DISAGREES
+    # the averaged statistic needs no 6000 taps: 60 taps of a clear difference decide it
+    short = _rows_chapter3(_Ens({"base": base, "lo": _case(pour, lo_nu[:, :60], gamma=2.75, source="base",
+                                                               source_tap=N),
+                                 "hi": _case(pour, hi_nu[:, :60] + 0.002, gamma=3.25, source="base",
+                                             source_tap=N)}), ["base", "lo", "hi"], {})
+    assert [r for r in short if r.quantity.startswith("branches:")][0].verdict[0] == NOT_RESOLVED
+    assert [r for r in short if r.quantity.startswith("branches, averaged over their taps: ν")][0].verdict[0] \
+        == AGREES
 
 
 class _Ens:

@@ -73,6 +73,8 @@ class Chapter:
     reduced: Scale  #: the small bed
     thesis: Scale  #: the thesis bed at what this machine allows (the default of --bed thesis)
     sweep_gammas: tuple[float, ...] = ()  #: thesis bed: nu after N taps at these Gammas too (Fig. 3.1)
+    #: what the thesis's text says of its taps per realization, where ``full.taps`` is a lower bound read from it
+    taps_said: str = ""
 
 
 CHAPTERS = {
@@ -82,10 +84,12 @@ CHAPTERS = {
                         sweep_gammas=(2.0, 4.0, 5.0)),
     "chapter4": Chapter("chapter4", "Chapter 4: solid vs. periodic walls", "ch4_periodic.in",
                         ("periodic", "solid", "solid-moving"), ("vertical",), 3.0, (),
-                        full=Scale(5, 3000), reduced=Scale(3, 40), thesis=Scale(4, 60)),
+                        full=Scale(5, 2527), reduced=Scale(3, 40), thesis=Scale(4, 60),
+                        taps_said="≥ 2527 (not stated; Fig. 4.3 shows taps 2526–2527 of realization 1)"),
     "chapter5": Chapter("chapter5", "Chapter 5: horizontal vs. vertical tapping", "ch5_vertical.in",
                         ("solid",), ("vertical", "horizontal", "alternating"), 3.0, (),
-                        full=Scale(5, 1000), reduced=Scale(3, 40), thesis=Scale(4, 60)),
+                        full=Scale(5, 200), reduced=Scale(3, 40), thesis=Scale(4, 60),
+                        taps_said="≥ 200 (not stated; §6.3: the alternating ensemble reaches 0.636 in 200)"),
 }
 
 #: the thesis's numbers that the pages compare with (section or table of Ching 2014)
@@ -671,11 +675,17 @@ def _row_slower(fast, slow, what: str, thesis: str = "> 0 (§4.2, §6.3)", tap_a
                verdict_sign(m, ci, claim=">", taps=T, taps_needed=10))
 
 
-def _last10(*cases) -> str:
+#: the taps the thesis's MSD tables average: Table 5.1 "the last 10 taps" (section 5.2); Table 4.1 does not
+#: say ("ensemble averaged mean square displacements per tap"; its Fig. 4.3 shows taps 2526-2527)
+THESIS_MSD_TAPS = {"4.1": "not stated, late: Fig. 4.3 shows 2526–2527", "5.1": "its last 10"}
+
+
+def _last10(*cases, table: str = "5.1") -> str:
     T = _common_taps(*cases)
+    said = THESIS_MSD_TAPS[table]
     if T == 0:  # a realization still at its pour: each one's own last taps, up to 10
-        return "each realization's last ≤ 10 (no tap common to all yet; thesis: its last 10)"
-    return f"{max(1, T - 9)}–{T} of each (thesis: its last 10)"
+        return f"each realization's last ≤ 10 (no tap common to all yet; thesis: {said})"
+    return f"{max(1, T - 9)}–{T} of each (thesis: {said})"
 
 
 def _msd_rows(c, thesis_row, label: str, dt_scale: float = 1.0) -> list[Row]:
@@ -683,7 +693,7 @@ def _msd_rows(c, thesis_row, label: str, dt_scale: float = 1.0) -> list[Row]:
     ``dt_scale``: every cell multiplied by it (the thesis MSD is proportional to dt): 1 on the pages,
     whose one rule compares at Eq. 2.10's dt; another value only for the page's sensitivity line."""
     m = _msd_last(c) * dt_scale
-    taps = _last10(c)
+    taps = _last10(c, table="4.1" if "Table 4.1" in label else "5.1")
     rows = []
     means = []
     for j, ax in enumerate("xyz"):
@@ -726,7 +736,7 @@ def _row_msd_ratio(what: str, a, b) -> Row:
     end = _common_taps(ca, cb)
     r, ci = _ratio(_msd_mean(ca, ja, end), _msd_mean(cb, jb, end))
     return Row(what, f"{ta / tb:.2f} ({ta:.2f} / {tb:.2f})", _pm(r, ci, 2), f"{len(ca.seeds)} + {len(cb.seeds)}",
-               _last10(ca, cb),
+               _last10(ca, cb, table="4.1" if "Table 4.1" in what else "5.1"),
                verdict_value(round(ta / tb, 2), r, ci, tol=0.005, resolution=RATIO_RESOLUTION,
                              taps=end, taps_needed=MSD_TAPS_NEEDED))
 
@@ -1003,6 +1013,8 @@ def _rows_chapter3(ens, names, others, dt_scale: float = 1.0) -> list[Row]:
     rows.append(Row("branches: rise of ν at Γ = 3.25 − at Γ = 2.75 from the same Γ = 3 states", "> 0 after "
                     f"{need} taps (§3.2)", value, f"{len(hi.seeds)} + {len(lo.seeds)}", f"{T} of {need}",
                     verdict_sign(m, ci, claim=">", taps=T, taps_needed=need)))
+    rows.append(_row_branches_averaged(ens, lo, hi, T))
+    rows.append(_row_branches_averaged(ens, lo, hi, T, "bulk_movement"))
     sweep = _sweep(ens, names)
     if len(sweep) > 1:
         N = min(_common_taps(c) for _, c in sweep)
@@ -1021,6 +1033,38 @@ def _rows_chapter3(ens, names, others, dt_scale: float = 1.0) -> list[Row]:
                         "(§3.1, Fig. 3.1)", "n/a", " + ".join(str(len(c.seeds)) for c in planned), "0",
                         (NOT_RESOLVED, "no runs yet at Γ = " + ", ".join(f"{g:g}" for g in idle))))
     return rows
+
+
+def _row_branches_averaged(ens, lo, hi, T: int, what: str = "solids_fraction") -> Row:
+    """A branch claim of section 3.2 by a statistic that converges faster than the state after 6000
+    taps: per source realization, the mean over the branch's taps of ``what`` at the higher Gamma
+    minus at the lower one (paired: both branches start from the same Gamma = 3 state; taps where
+    either is NaN, as the bulk movement's first window after the branch point, are left out), then
+    its CI over the realizations. ``solids_fraction``: which branch is denser over the taps run (the
+    thesis: the 3.25 ensemble "has risen much higher"); ``bulk_movement``: which moves more (the
+    thesis: "more bulk movement"). The row states what the direct test costs."""
+    need = THESIS["branch_taps"]
+    direct = 2 * 25 * need  # two branch ensembles of 25, 6000 taps each (section 3.2)
+    cost = f"direct test: {direct:,} thesis taps, {direct * FULL_TAP_SECONDS / 3600:,.0f} core-hours"
+    label, claim, digits = {
+        "solids_fraction": ("ν", '"risen much higher"', 4),
+        "bulk_movement": ("bulk movement (Eq. 3.1) [m]", '"more bulk movement"', 6)}[what]
+    common = [s for s in hi.seeds if s in lo.seeds]
+    d = np.zeros(0)
+    if T and len(common) >= 2 and what in hi.values:
+        ih, il = [hi.seeds.index(s) for s in common], [lo.seeds.index(s) for s in common]
+        with np.errstate(invalid="ignore"):
+            d = np.nanmean(hi.values[what][ih, :T] - lo.values[what][il, :T], axis=1)
+    if np.isfinite(d).sum() >= 2:
+        m, ci, _ = _ci(d)
+        value = (f"{_pm(m, ci, digits)} (per source realization: " + ", ".join(f"{x:+.{digits}f}" for x in d)
+                 + f"; {cost})")
+        verdict = verdict_sign(m, ci, claim=">")
+    else:
+        value, verdict = f"n/a ({cost})", (NOT_RESOLVED, "fewer than 2 realizations with both branches")
+    return Row(f"branches, averaged over their taps: {label} at Γ = 3.25 − at Γ = 2.75, paired by source (a "
+               "statistic that converges faster than the state after 6000 taps)", f"> 0 (§3.2: {claim})",
+               value, f"{len(common)} pairs", f"1–{T} of each", verdict)
 
 
 def verdict_peak(sweep, base_gamma: float, N: int) -> tuple[str, str, str]:
@@ -1160,7 +1204,7 @@ def _scale_table(scene: Scene, sc: Scale, bed: str, key: str, ens, names) -> lis
         f"(about {layers:.0f} layers of spheres) |",
         f"| realizations per case | {full.realizations} | {got.realizations}"
         + ("" if got.realizations == sc.realizations else f" (of the {sc.realizations} asked for)") + " |",
-        f"| taps | {taps(full)} | {taps(got)}" + ("" if (got.taps, got.then_taps) == (sc.taps, sc.then_taps)
+        f"| taps | {ch.taps_said or taps(full)} | {taps(got)}" + ("" if (got.taps, got.then_taps) == (sc.taps, sc.then_taps)
                                                  else f" (of {taps(sc)} asked for)") + " |",
     ]
     if sweep:

@@ -30,7 +30,7 @@ def test_every_claim_of_chapters_3_to_6_is_there_once_with_what_it_needs():
         assert n["taps"] >= 200 and n["realizations"] >= 5 and n["cases"] >= 2, c["id"]
     # the 24 values of Tables 4.1 and 5.1 are all there and each is judged by its page row
     table = [c for c in claims if re.match(r"[45]\.2-T\d\d$", c["id"])]
-    assert len(table) == 24 and all(len(c["rows"]) == 1 for c in table)
+    assert len(table) == 24 and all(len(c["rows"]) >= 1 for c in table)
 
 
 def _row(q, verdict):

@@ -222,3 +222,26 @@ def test_every_msd_cell_is_compared_at_one_time_step_and_the_page_says_what_the_
     n_agree_scaled = sum(r.verdict[0] == AGREES for r in scaled)
     assert f"{n_agree} of the 4 MSD cells agree" in line and f"{n_agree_scaled} would agree" in line
     assert isinstance(rows[0], Row)
+
+
+# ---------------------------------------------------------------------- matched nu: the thesis's state
+
+
+def test_the_msd_at_matched_nu_averages_only_the_taps_at_that_state():
+    from tapdem.reproduce import _row_msd_at_nu, _row_msd_ratio_matched, msd_at_nu
+
+    per = _nu_msd_case("periodic", 0.617, 4e-4, 10.0, 30.0, taps=80)  # passes 0.636 near tap 48
+    m, n = msd_at_nu(per, 1, 0.636, half_width=0.002)
+    assert (n >= 10).all()
+    np.testing.assert_allclose(m, 10.0 + 30.0 * 0.636, atol=0.01)  # the line's value in the window
+    slow = _nu_msd_case("solid", 0.589, 4e-4, -30.0, 80.0, taps=60)  # ends at 0.613: never at 0.636
+    row = _row_msd_at_nu(slow, 19.86, 1, "solid walls")
+    assert row.verdict[0] == NOT_RESOLVED and "has not reached" in row.verdict[1]
+    there = _nu_msd_case("solid", 0.600, 4e-4, -29.1, 80.0, taps=120)  # reaches 0.636 near tap 90
+    # at nu = 0.636 this bed moves -29.1 + 80 * 0.636 = 21.78: 10 % above 19.86, told apart
+    assert _row_msd_at_nu(there, 19.86, 1, "solid walls").verdict[0] == DISAGREES
+    ok = _row_msd_ratio_matched("r", (per, "periodic_vertical", 1), (there, "solid_vertical", 1))
+    assert ok.value.startswith(f"{(10.0 + 30.0 * 0.636) / 21.78:.2f}")  # 1.33 against 26.58 / 19.86 = 1.34
+    assert ok.verdict[0] == AGREES
+    swapped = _row_msd_ratio_matched("r", (there, "periodic_vertical", 1), (per, "solid_vertical", 1))
+    assert swapped.verdict[0] == DISAGREES and ok.verdict[0] != swapped.verdict[0]

@@ -798,6 +798,71 @@ def _row_msd_ratio_at_nu(what: str, a, b, nu: float = RCP) -> Row:
                f"{taps}, fitted against ν before the tap", verdict)
 
 
+#: matched nu: the window of nu before a tap over which a case's MSD per tap is averaged, and the least
+#: taps a realization must have in it (the thesis's tables average 10)
+MATCHED_NU_HALF_WIDTH = 0.002
+MATCHED_NU_TAPS = 10
+
+
+def msd_at_nu(c, j: int, nu: float = RCP, half_width: float = MATCHED_NU_HALF_WIDTH,
+              least: int = MATCHED_NU_TAPS, first: int = MSD_FIT_FIRST) -> tuple[np.ndarray, np.ndarray]:
+    """Per realization of ``c``, the mean MSD per tap (component ``j``: 0..2 = x, y, z, 3 = total;
+    x 1e7 / d) over its taps from ``first`` on whose nu before the tap lies within ``nu ± half_width``:
+    (means, taps counted). A realization with fewer than ``least`` such taps gives NaN: the case is
+    compared at the state the thesis's tables average, not at the same tap, and never beyond it."""
+    d = c.diameter
+    means, counts = [], []
+    for r in range(len(c.seeds)):
+        n = int(c.n_taps[r])
+        start = np.nan if c.source else c.pour["solids_fraction"][r]
+        before = np.concatenate([[start], c.values["solids_fraction"][r, :max(0, n - 1)]])
+        comps = [c.values[f"msd_{ax}"][r, :n] / d * MSD_SCALE for ax in "xyz"]
+        y = np.sqrt(sum(v * v for v in comps)) if j == 3 else comps[j]
+        ok = np.isfinite(before) & np.isfinite(y) & (np.abs(before - nu) <= half_width)
+        ok[:first - 1] = False
+        counts.append(int(ok.sum()))
+        means.append(float(np.mean(y[ok])) if ok.sum() >= least else np.nan)
+    return np.array(means), np.array(counts)
+
+
+def _matched(c, j, nu=RCP):
+    v, n = msd_at_nu(c, j, nu)
+    m, ci, k = _ci(v[np.isfinite(v)]) if np.isfinite(v).any() else (np.nan, np.nan, 0)
+    return m, ci, k, n
+
+
+def _row_msd_at_nu(c, thesis: float, j: int, label: str, nu: float = RCP, dt_scale: float = 1.0) -> Row:
+    """The MSD per tap of ``c`` averaged over the taps at matched nu (:func:`msd_at_nu`) against the thesis's."""
+    m, ci, k, n = _matched(c, j, nu)
+    m, ci = m * dt_scale, ci * dt_scale
+    ax = "xyz"[j] if j < 3 else " total"
+    what = (f"MSD{'_' if j < 3 else ''}{ax} per tap × 10⁷/d at matched ν = {nu:g} ± {MATCHED_NU_HALF_WIDTH:g}, "
+            f"{label}")
+    taps = (f"taps with ν before the tap in the window: {', '.join(str(x) for x in n)} "
+            f"(at least {MATCHED_NU_TAPS} each)")
+    if k < 2:
+        verdict = (NOT_RESOLVED, f"{k} of {len(n)} realizations have {MATCHED_NU_TAPS} taps at ν = {nu:g}: "
+                                 "the case has not reached the thesis's state")
+    else:
+        verdict = verdict_value(thesis, m, ci, tol=0.005, resolution=MSD_RELATIVE_RESOLUTION * thesis)
+    return Row(what, f"{thesis:.2f}", _pm(m, ci, 2), f"{k} of {len(n)}", taps, verdict)
+
+
+def _row_msd_ratio_matched(what: str, a, b, nu: float = RCP) -> Row:
+    """The ratio of two cases' MSD components, each averaged over its taps at matched nu."""
+    (ca, ka, ja), (cb, kb, jb) = a, b
+    ta, tb = THESIS["msd"][ka][ja], THESIS["msd"][kb][jb]
+    (ma, cia, na, _), (mb, cib, nb, _) = _matched(ca, ja, nu), _matched(cb, jb, nu)
+    if min(na, nb) < 2:
+        return Row(what, f"{ta / tb:.2f} ({ta:.2f} / {tb:.2f})", "n/a", f"{na} + {nb} at ν = {nu:g}",
+                   f"at matched ν = {nu:g} ± {MATCHED_NU_HALF_WIDTH:g}",
+                   (NOT_RESOLVED, f"a case has fewer than 2 realizations with {MATCHED_NU_TAPS} taps at ν = {nu:g}"))
+    r, ci = _ratio((ma, cia), (mb, cib))
+    return Row(what, f"{ta / tb:.2f} ({ta:.2f} / {tb:.2f})", f"{_pm(r, ci, 2)} ({_pm(ma, cia, 2)} / {_pm(mb, cib, 2)})",
+               f"{na} + {nb}", f"at matched ν = {nu:g} ± {MATCHED_NU_HALF_WIDTH:g}",
+               verdict_value(round(ta / tb, 2), r, ci, tol=0.005, resolution=RATIO_RESOLUTION))
+
+
 def _passage(c, level: float, offset: int = 0):
     """(tap, earliest, latest) at which the ensemble mean (its CI band's top, its bottom) first reaches ``level``."""
     m, ci = c.mean["solids_fraction"], c.ci95["solids_fraction"]
@@ -959,6 +1024,14 @@ def _rows_chapter4(ens, names, others, dt_scale: float = 1.0) -> list[Row]:
                                      (per, "periodic_vertical", 1), (sol, "solid_vertical", 1)))
     rows.append(_row_msd_ratio_at_nu(f"MSD_y periodic ÷ solid-moving walls at equal ν = {RCP}",
                                      (per, "periodic_vertical", 1), (mov, "solid-moving_vertical", 1)))
+    # the thesis's state: each case over its own taps at nu = 0.636, where Table 4.1's late taps are
+    for c, key, label in ((per, "periodic_vertical", "periodic"), (sol, "solid_vertical", "solid"),
+                          (mov, "solid-moving_vertical", "solid-moving")):
+        rows.append(_row_msd_at_nu(c, t[key][1], 1, f"{label} walls (Table 4.1)", dt_scale=dt_scale))
+    rows.append(_row_msd_ratio_matched(f"MSD_y periodic ÷ solid walls at matched ν = {RCP} (Table 4.1)",
+                                       (per, "periodic_vertical", 1), (sol, "solid_vertical", 1)))
+    rows.append(_row_msd_ratio_matched(f"MSD_y periodic ÷ solid-moving walls at matched ν = {RCP} (Table 4.1)",
+                                       (per, "periodic_vertical", 1), (mov, "solid-moving_vertical", 1)))
     return rows
 
 
@@ -986,6 +1059,9 @@ def _rows_chapter5(ens, names, others, dt_scale: float = 1.0) -> list[Row]:
                     f"{len(alt.seeds)} + {len(ver.seeds)}", _last10(alt, ver),
                     verdict_value(less, 1 - r, rci, tol=0.005, resolution=PERCENT_RESOLUTION,
                                   taps=T, taps_needed=MSD_TAPS_NEEDED)))
+    for c, key, label in ((ver, "solid_vertical_ch5", "vertical"), (hor, "solid_horizontal", "horizontal"),
+                          (alt, "solid_alternating", "alternating")):
+        rows.append(_row_msd_at_nu(c, t[key][3], 3, f"{label} taps (Table 5.1)", dt_scale=dt_scale))
     per = others.get("chapter4", ens)
     if "periodic_vertical_G3" in per.cases:
         rows.append(_row_taps_ratio(per["periodic_vertical_G3"], alt))
@@ -1167,7 +1243,10 @@ VERDICT_RULES = (
     "random close packing (§4.2): rows *at equal ν* fit each realization's MSD per tap against its ν before "
     f"the tap, from tap {MSD_FIT_FIRST} (the first taps after the pour are a transient), and compare the cases "
     "at the same ν; where that ν lies beyond what a case reached the row says so and gives no verdict (an "
-    "extrapolation is not a measurement). The lateral MSD (x, z) does not grow with ν; where walls that move "
+    "extrapolation is not a measurement). Rows *at matched ν* average each realization's MSD per tap over "
+    f"its own taps whose ν before the tap lies within {RCP} ± {MATCHED_NU_HALF_WIDTH} (at least "
+    f"{MATCHED_NU_TAPS} of them, from tap {MSD_FIT_FIRST}): the thesis's state, not its tap count; a case "
+    "that has not reached it is not resolved. The lateral MSD (x, z) does not grow with ν; where walls that move "
     "with the floor slide along their own plane (solid-moving walls, horizontal taps) it is lower than the "
     "thesis's, and the wall friction makes that difference (docs/reproduce/README.md, \"The lateral MSD and the "
     "friction with moving walls\"). tapdem's alternating taps move the bed as the mean of a vertical and a "

@@ -35,8 +35,8 @@ def main(argv) -> int:
             raise ValueError
     except ValueError:
         sys.exit(__doc__)
-    if not os.path.isfile(os.path.join(path, "ensemble.h5")):
-        sys.exit(f"msd_against_nu: {path}: not an ensemble directory (no ensemble.h5)")
+    if not os.path.isfile(os.path.join(path, "ensemble.json")):
+        sys.exit(f"msd_against_nu: {path}: not an ensemble directory (no ensemble.json)")
     ens = open_ensemble(path)
     missing = [n for n in (name_a, name_b) if n not in ens.cases]
     if missing:

@@ -31,7 +31,8 @@ def _case(pour, nu, *, seeds=None, msd=None, gamma=3.0, source=None, source_tap=
     mean, std, ci, count = statistics(nu)
     return SimpleNamespace(pour={"solids_fraction": np.asarray(pour, dtype=float)}, values=values,
                            mean={"solids_fraction": mean}, ci95={"solids_fraction": ci},
-                           seeds=tuple(seeds or range(1, R + 1)), n_taps=np.full(R, T), source=source,
+                           seeds=tuple(seeds or range(1, R + 1)), n_taps=np.full(R, T), taps=np.arange(1, T + 1),
+                           source=source,
                            source_tap=source_tap, gamma=gamma, walls=walls, diameter=D,
                            scene=SimpleNamespace(dt=6.697e-6, radius=D / 2))
 
@@ -245,3 +246,41 @@ def test_the_msd_at_matched_nu_averages_only_the_taps_at_that_state():
     assert ok.verdict[0] == AGREES
     swapped = _row_msd_ratio_matched("r", (there, "periodic_vertical", 1), (per, "solid_vertical", 1))
     assert swapped.verdict[0] == DISAGREES and ok.verdict[0] != swapped.verdict[0]
+
+
+def test_the_chapter5_rows_follow_their_cases_and_the_percent_row_its_resolution():
+    from tapdem.reproduce import _rows_chapter5
+
+    rng = np.random.default_rng(21)
+    pour = 0.589 + rng.normal(0, 5e-4, 4)
+    T = 60
+    taps = np.arange(1, T + 1)
+
+    def case(totals_y, frac, gamma=3.0):
+        msd = np.empty((4, T, 3))
+        msd[:, :, 0], msd[:, :, 2] = totals_y[0], 0.66
+        msd[:, :, 1] = totals_y[1] * (1 + rng.normal(0, 0.002, (4, 1)))
+        nu = pour[:, None] + frac * (0.636 - pour[:, None]) * taps / 50
+        return _case(pour, nu, msd=msd, gamma=gamma, walls="solid")
+
+    ver = case((0.69, 19.72), 0.6)
+    hor = case((8.51, 3.18), 0.3)
+    alt = case((5.49, 10.85), 0.6)  # total 12.18 (the table's), 38 % below the vertical taps' 19.74
+    per = case((0.66, 26.58), 1.0)
+    ens = _Ens({"v": ver, "h": hor, "a": alt})
+    rows = {r.quantity: r for r in _rows_chapter5(ens, ["v", "h", "a"], {"chapter4": _Ens({"periodic_vertical_G3": per})})}
+    less = [r for q, r in rows.items() if q.startswith("total MSD of alternating taps below vertical")][0]
+    assert less.verdict[0] == AGREES
+    slower = [r for q, r in rows.items() if q.startswith("densification, vertical − horizontal")][0]
+    assert slower.verdict[0] == AGREES
+    # the two directions swapped: the vertical taps are now the slow ones, and the alternating taps
+    # lie 60 % above the "vertical" ones: both rows turn
+    ens2 = _Ens({"v": hor, "h": ver, "a": alt})
+    rows2 = {r.quantity: r for r in _rows_chapter5(ens2, ["v", "h", "a"], {"chapter4": _Ens({"periodic_vertical_G3": per})})}
+    assert [r for q, r in rows2.items() if q.startswith("densification, vertical − horizontal")][0].verdict[0] == DISAGREES
+    assert [r for q, r in rows2.items() if q.startswith("total MSD of alternating taps below")][0].verdict[0] == DISAGREES
+    # 5 points off the thesis's 38 %, beyond the 3-point resolution: disagrees
+    alt_far = case((5.49, 9.70), 0.6)
+    rows3 = {r.quantity: r for r in _rows_chapter5(_Ens({"v": ver, "h": hor, "a": alt_far}), ["v", "h", "a"],
+                                                   {"chapter4": _Ens({"periodic_vertical_G3": per})})}
+    assert [r for q, r in rows3.items() if q.startswith("total MSD of alternating taps below")][0].verdict[0] == DISAGREES

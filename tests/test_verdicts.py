@@ -62,6 +62,15 @@ def test_an_msd_value_moved_past_the_resolution_changes_its_verdict(thesis):
     assert verdict_value(thesis, 1.06 * thesis, res, tol=0.005, resolution=res)[0] == DISAGREES
 
 
+def test_the_thesis_spread_of_5_widens_the_comparison_by_its_ci_not_by_itself():
+    from tapdem.reproduce import _rows_nu0
+
+    # 0.00123 off with a CI of ~2e-5: within t(0.975, 4) x 0.001 / sqrt(5) = 0.00124, outside the bare 0.001
+    pour = 0.617 + 0.00123 + np.array([-1e-5, 0.0, 1e-5, 0.0, 0.0])
+    assert _rows_nu0(_case(pour, np.zeros((5, 1))), "periodic").verdict[0] == AGREES
+    assert _rows_nu0(_case(pour + 0.0002, np.zeros((5, 1))), "periodic").verdict[0] == DISAGREES
+
+
 def test_a_poured_nu_a_resolution_away_disagrees_with_the_thesis_mean():
     from tapdem.reproduce import _rows_nu0
 
@@ -216,6 +225,12 @@ def test_every_msd_cell_is_compared_at_one_time_step_and_the_page_says_what_the_
     y = [r for r in rows if r.quantity.startswith("MSD_y")][0]
     y_scaled = [r for r in scaled if r.quantity.startswith("MSD_y")][0]
     assert y.verdict[0] == DISAGREES and y_scaled.verdict[0] == AGREES
+    # the same scale for every case, whatever its walls
+    k = 6.3e-6 / 6.697e-6
+    for label in ("periodic walls (Table 4.1)", "solid walls (Table 4.1)", "horizontal taps (Table 5.1)"):
+        a, b = _msd_rows(c, row, label), _msd_rows(c, row, label, dt_scale=k)
+        for ra, rb in zip(a, b):
+            assert float(rb.value.split(" ± ")[0]) == pytest.approx(k * float(ra.value.split(" ± ")[0]), abs=0.011)
     line = _dt_sensitivity(rows, scaled, SimpleNamespace(dt=6.697e-6, steps_per_collision=40,
                                                           normal_stiffness=2.8e5, restitution=0.9, radius=0.01,
                                                           density=5026.0))

@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.tapdem-installed
-SOURCES := $(wildcard fortran/*.f90 tools/*.py python/tapdem/*.py python/tapdem/*.py.in python/tapdem/data/*.json python/tapdem/analysis/*.py) meson.build meson.options pyproject.toml .f2py_f2cmap
+SOURCES := $(wildcard fortran/*.f90 tools/*.py python/tapdem/*.py python/tapdem/*.py.in python/tapdem/studies/*.py python/tapdem/studies/data/*.json python/tapdem/analysis/*.py) meson.build meson.options pyproject.toml .f2py_f2cmap
 
 .PHONY: demo test bench clean toolchain
 

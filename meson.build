@@ -102,13 +102,19 @@ executable('tapdem-sim', 'fortran/main.f90', dependencies: core_dep, install: tr
 py.install_sources(
   'python/tapdem/__init__.py', 'python/tapdem/_backend.py', 'python/tapdem/errors.py',
   'python/tapdem/scene.py', 'python/tapdem/simulation.py', 'python/tapdem/cli.py',
-  'python/tapdem/bench.py', 'python/tapdem/runfile.py', 'python/tapdem/experiment.py',
-  'python/tapdem/figures.py', 'python/tapdem/export.py', 'python/tapdem/study.py',
-  'python/tapdem/ensemble.py', 'python/tapdem/reproduce.py', 'python/tapdem/_parameters.py',
-  'python/tapdem/rundata.py', 'python/tapdem/study_thesis.py', 'python/tapdem/seriesfile.py',
-  'python/tapdem/census.py',
+  'python/tapdem/runfile.py', 'python/tapdem/experiment.py',
+  'python/tapdem/figures.py', 'python/tapdem/export.py',
+  'python/tapdem/ensemble.py', 'python/tapdem/_parameters.py',
+  'python/tapdem/rundata.py', 'python/tapdem/seriesfile.py',
   subdir: 'tapdem')
-py.install_sources('python/tapdem/data/thesis_claims.json', subdir: 'tapdem/data')
+# the thesis application, apart from the library: it uses only the library's public API
+# (tests/test_layers.py keeps it so)
+py.install_sources(
+  'python/tapdem/studies/__init__.py', 'python/tapdem/studies/reproduce.py',
+  'python/tapdem/studies/study.py', 'python/tapdem/studies/study_thesis.py',
+  'python/tapdem/studies/bench.py', 'python/tapdem/studies/census.py',
+  subdir: 'tapdem/studies')
+py.install_sources('python/tapdem/studies/data/thesis_claims.json', subdir: 'tapdem/studies/data')
 py.install_sources(
   'python/tapdem/analysis/__init__.py', 'python/tapdem/analysis/packing.py',
   'python/tapdem/analysis/msd.py', 'python/tapdem/analysis/lattices.py',

@@ -7,7 +7,7 @@ import shutil
 
 import pytest
 
-from tapdem.bench import RECORDS_HEADING, write_record
+from tapdem.studies.bench import RECORDS_HEADING, write_record
 
 from conftest import REPO
 
@@ -143,7 +143,7 @@ def test_the_record_carries_taps_per_hour_default(tmp_path):
 def _cycle_script(tmp_path):
     import numpy as np
 
-    from tapdem.bench import LAMMPS_CYCLE_RUNS, _lammps_script
+    from tapdem.studies.bench import LAMMPS_CYCLE_RUNS, _lammps_script
     from tapdem.scene import Scene
 
     scene = Scene(box=(0.06, 0.1, 0.06), n_particles=2)
@@ -177,7 +177,7 @@ def test_the_lammps_cycle_is_tapdems_fixed_cycle(tmp_path):
 def test_lammps_runs_the_cycle(tmp_path):
     import numpy as np
 
-    from tapdem.bench import run_lammps_cycle
+    from tapdem.studies.bench import run_lammps_cycle
     from tapdem.scene import Scene
 
     scene = Scene(box=(0.06, 0.1, 0.06), n_particles=2)
@@ -192,7 +192,7 @@ def test_lammps_runs_the_cycle(tmp_path):
 
 
 def test_set_takes_scene_parameters_by_their_python_names():
-    from tapdem.bench import scene_overrides
+    from tapdem.studies.bench import scene_overrides
     from tapdem.errors import InputError
 
     got = scene_overrides(["law_precision=single", "sleep_speed=0.01", "steps_per_collision=30"])
@@ -232,7 +232,7 @@ def test_a_wall_override_is_timed_on_a_bed_settled_with_those_walls(tmp_path, mo
     walls of --set (SETTLE_WITH), and times a knob (law_precision) on the default's settled bed."""
     import numpy as np
 
-    from tapdem import bench
+    from tapdem.studies import bench
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     bed = _tiny(steps_per_collision=40, msd=False)

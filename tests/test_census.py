@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 
 from tapdem import cli
-from tapdem.census import NOT_A_RESULT, NOT_ATTEMPTED, judge, load_claims
+from tapdem.studies.census import NOT_A_RESULT, NOT_ATTEMPTED, judge, load_claims
 from tapdem.errors import InputError
-from tapdem.reproduce import Row
+from tapdem.studies.reproduce import Row
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -19,7 +19,7 @@ from tapdem.ensemble import (compact_ensemble, compact_run, ensemble_spec, open_
                              run_ensemble, statistics)
 from tapdem.errors import InputError
 from tapdem.experiment import Run
-from tapdem.reproduce import (AGREES, CHAPTERS, DISAGREES, NOT_RESOLVED, THESIS, Scale, _row_nu_at, _row_slower,
+from tapdem.studies.reproduce import (AGREES, CHAPTERS, DISAGREES, NOT_RESOLVED, THESIS, Scale, _row_nu_at, _row_slower,
                               _rows_nu0, _seed_from_shared, bed_specs, chapter_specs, verdict_interval,
                               verdict_sign, verdict_value, write_page)
 from tapdem.runfile import open_run
@@ -115,7 +115,7 @@ def test_bed_small_is_reduced_and_shares_one_scene():
 
 
 def test_reduced_is_an_alias_of_bed_small_and_conflicts_are_refused(tmp_path, capsys):
-    from tapdem.reproduce import _bed
+    from tapdem.studies.reproduce import _bed
 
     parse = cli._parser().parse_args
     assert _bed(parse(["reproduce", "chapter4", "--reduced"])) == "small"
@@ -128,7 +128,7 @@ def test_reduced_is_an_alias_of_bed_small_and_conflicts_are_refused(tmp_path, ca
 
 
 def test_cases_and_seeds_select_what_runs_with_the_sources_of_branches():
-    from tapdem.reproduce import select_cases
+    from tapdem.studies.reproduce import select_cases
 
     specs = bed_specs("chapter3", "thesis")[0]
     assert select_cases(specs) == list(specs)
@@ -240,7 +240,7 @@ def test_rows_of_synthetic_ensembles_reach_each_verdict():
 
 
 def test_the_msd_ratio_at_equal_nu_follows_lines_fitted_to_each_realization():
-    from tapdem.reproduce import _row_msd_ratio_at_nu, msd_against_nu
+    from tapdem.studies.reproduce import _row_msd_ratio_at_nu, msd_against_nu
 
     rng = np.random.default_rng(11)
     d = 0.02
@@ -489,7 +489,7 @@ def test_a_chapter_starts_its_cases_from_the_accuracy_studys_kept_reference(chap
 def test_every_chapter_runs_the_thesis_protocol_whatever_the_defaults(monkeypatch):
     """The chapters name the thesis's fixed relaxation themselves: with RunOptions' default changed
     (as a speed knob made default would), their cases, and so the identity of the kept runs, stay."""
-    import tapdem.reproduce as rp
+    import tapdem.studies.reproduce as rp
     from tapdem.experiment import RunOptions
     from tapdem.simulation import RelaxPolicy
 
@@ -513,8 +513,8 @@ def test_every_chapter_turns_off_every_speed_knob_its_inputs_turn_on(tmp_path):
     """The chapters run the thesis protocol whatever the scene files say: with every knob of the
     accuracy study switched on in every input (as a knob made default would be), the cases, and so
     the identity of the kept runs, are the same as from the shipped inputs."""
-    import tapdem.reproduce as rp
-    from tapdem.study_thesis import KNOBS
+    import tapdem.studies.reproduce as rp
+    from tapdem.studies.study_thesis import KNOBS
 
     on = {name: value for k in KNOBS.values() for name, value in k.scene if name in tapdem.THESIS_KNOBS}
     assert set(on) == set(tapdem.THESIS_KNOBS)  # p, sleeping spheres, single precision
@@ -599,7 +599,7 @@ def test_chapter3_and_chapter5_pages_hold_their_rows(chapter4, tmp_path):
     ratio = [line for line in t5.splitlines() if line.startswith("| taps to reach ν = 0.636")]
     assert len(ratio) == 1 and "| 2 and 3 |" in ratio[0]
     # the row is the rule applied to these two cases in this order (periodic first): swapped, it differs
-    from tapdem.reproduce import _row_taps_ratio
+    from tapdem.studies.reproduce import _row_taps_ratio
 
     ens5 = open_ensemble(tmp_path / "chapter5")
     per, alt = ch4["periodic_vertical_G3"], ens5["solid_alternating_G3"]

@@ -1,4 +1,4 @@
-"""tapdem.bench.rest_fractions: the fraction of spheres at rest through one tap cycle of a settled
+"""tapdem.studies.bench.rest_fractions: the fraction of spheres at rest through one tap cycle of a settled
 bed, and the share of the cycle's particle-steps spent on them (the most that sleeping spheres could
 skip, measured on the thesis bed with `tapdem bench --rest-fractions`: docs/performance.md). Here on a small bed."""
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import tapdem
-from tapdem.bench import rest_fractions, rest_fractions_table
+from tapdem.studies.bench import rest_fractions, rest_fractions_table
 
 SCENE = tapdem.Scene(n_particles=144, box=(0.12, 0.4, 0.12), friction=0.1, wall_friction=0.3,
                      relaxation_time=0.12, gamma=3.0)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from tapdem import study
+from tapdem.studies import study
 
 
 def test_impact_errors_shrink_with_steps_per_collision():

@@ -18,11 +18,11 @@ import pytest
 
 import tapdem
 from tapdem import THESIS_RELAX, Scene, cli
-from tapdem import study_thesis as st
+from tapdem.studies import study_thesis as st
 from tapdem.ensemble import compact_ensemble, ensemble_spec, open_ensemble, run_ensemble, seed_from_kept
 from tapdem.experiment import RunOptions
 from tapdem.runfile import open_run
-from tapdem.study import END_MARK, write_generated_part
+from tapdem.studies.study import END_MARK, write_generated_part
 
 REPO = Path(__file__).resolve().parents[1]
 #: the thesis input at the thesis's p (the reference's: Chapter 4's kept runs are at p = 40)
@@ -423,7 +423,7 @@ def test_the_thesis_protocol_and_the_reference_turn_every_knob_off():
     """Every scene field a knob changes is one of tapdem.THESIS_KNOBS, whose values are the thesis's
     (Appendix B, as transcribed); so tapdem.thesis_protocol, the study's reference and the bench bed
     undo any knob, whichever is made default."""
-    from tapdem.bench import BENCH_BED
+    from tapdem.studies.bench import BENCH_BED
 
     appendix = Scene.from_namelist(str(REPO / "inputs" / "thesis_appendix_b_gamma2.75.in"))
     assert {n: getattr(appendix, n) for n in tapdem.THESIS_KNOBS} == dict(tapdem.THESIS_KNOBS)

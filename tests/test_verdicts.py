@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from tapdem.ensemble import statistics
-from tapdem.reproduce import (AGREES, DISAGREES, MSD_RELATIVE_RESOLUTION, NOT_RESOLVED, NU_RESOLUTION,
+from tapdem.studies.reproduce import (AGREES, DISAGREES, MSD_RELATIVE_RESOLUTION, NOT_RESOLVED, NU_RESOLUTION,
                               RATIO_RESOLUTION, THESIS, Row, _dt_sensitivity, _msd_rows, _row_msd_ratio,
                               _row_msd_ratio_at_nu, _row_slower, _rows_chapter3, thesis_ci, verdict_peak,
                               verdict_sign, verdict_value)
@@ -63,7 +63,7 @@ def test_an_msd_value_moved_past_the_resolution_changes_its_verdict(thesis):
 
 
 def test_the_thesis_spread_of_5_widens_the_comparison_by_its_ci_not_by_itself():
-    from tapdem.reproduce import _rows_nu0
+    from tapdem.studies.reproduce import _rows_nu0
 
     # 0.00123 off with a CI of ~2e-5: within t(0.975, 4) x 0.001 / sqrt(5) = 0.00124, outside the bare 0.001
     pour = 0.617 + 0.00123 + np.array([-1e-5, 0.0, 1e-5, 0.0, 0.0])
@@ -72,7 +72,7 @@ def test_the_thesis_spread_of_5_widens_the_comparison_by_its_ci_not_by_itself():
 
 
 def test_a_poured_nu_a_resolution_away_disagrees_with_the_thesis_mean():
-    from tapdem.reproduce import _rows_nu0
+    from tapdem.studies.reproduce import _rows_nu0
 
     rng = np.random.default_rng(3)
     pour = 0.617 + rng.normal(0, 0.0004, 5)
@@ -244,7 +244,7 @@ def test_every_msd_cell_is_compared_at_one_time_step_and_the_page_says_what_the_
 
 
 def test_the_msd_at_matched_nu_averages_only_the_taps_at_that_state():
-    from tapdem.reproduce import _row_msd_at_nu, _row_msd_ratio_matched, msd_at_nu
+    from tapdem.studies.reproduce import _row_msd_at_nu, _row_msd_ratio_matched, msd_at_nu
 
     per = _nu_msd_case("periodic", 0.617, 4e-4, 10.0, 30.0, taps=80)  # passes 0.636 near tap 48
     m, n = msd_at_nu(per, 1, 0.636, half_width=0.002)
@@ -264,7 +264,7 @@ def test_the_msd_at_matched_nu_averages_only_the_taps_at_that_state():
 
 
 def test_the_chapter5_rows_follow_their_cases_and_the_percent_row_its_resolution():
-    from tapdem.reproduce import _rows_chapter5
+    from tapdem.studies.reproduce import _rows_chapter5
 
     rng = np.random.default_rng(21)
     pour = 0.589 + rng.normal(0, 5e-4, 4)

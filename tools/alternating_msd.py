@@ -22,7 +22,7 @@ import sys
 import numpy as np
 
 from tapdem.ensemble import open_ensemble
-from tapdem.reproduce import THESIS, _ci, _common_taps, _msd_last
+from tapdem.studies.reproduce import THESIS, _ci, _common_taps, _msd_last
 
 CASES = ("solid_vertical_G3", "solid_horizontal_G3", "solid_alternating_G3")
 

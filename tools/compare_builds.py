@@ -8,7 +8,7 @@ of each burst and the ratio of the two builds, both under the same load of the m
 OLD and NEW are directories that each hold an installed ``tapdem`` package (a venv's
 site-packages, or a copy of one taken before a change). Each is loaded under its own name, with
 its own Fortran core. The bed is the thesis bed (3456 spheres, 12 d x 12 d, p = 40) settled with
-the given lateral walls and the ``--set`` scene fields (``tapdem.bench.settled_bed``, cached),
+the given lateral walls and the ``--set`` scene fields (``tapdem.studies.bench.settled_bed``, cached),
 after 3000 steps of warm-up with the NEW build; its checkpoint is restored into both. With ``--tap`` a tap starts at the first
 burst. The bursts alternate (old, new), (new, old), ... on one thread. The JSON printed holds the
 median rate of each build, the median and quartiles of the per-burst ratios new / old (the
@@ -48,7 +48,7 @@ def main():
     ap.add_argument("--new-set", nargs="+", default=[], metavar="NAME=VALUE",
                     help="scene fields for the NEW side only (a knob priced against OLD = NEW)")
     args = ap.parse_args()
-    from tapdem.bench import scene_overrides   # as tapdem bench --set reads them
+    from tapdem.studies.bench import scene_overrides   # as tapdem bench --set reads them
     from tapdem.errors import InputError
 
     def parse(option, items):

@@ -26,7 +26,7 @@ import sys
 
 from tapdem import cli
 from tapdem.ensemble import MANIFEST_NAME, _merge_manifest, read_manifest, write_statistics
-from tapdem.reproduce import _seed_from_shared, bed_specs
+from tapdem.studies.reproduce import _seed_from_shared, bed_specs
 from tapdem.runfile import open_run
 
 

@@ -8,7 +8,7 @@ the random close packed level of thesis section 6.3); AXIS: x, y or z (default y
 tap of each realization that the fits use (default 2, as on the pages: the tap from the poured bed
 moves more than the tapped bed after it; 1 takes it in).
 
-Per realization, the straight line of `tapdem.reproduce.msd_against_nu` (MSD per tap against nu
+Per realization, the straight line of `tapdem.studies.reproduce.msd_against_nu` (MSD per tap against nu
 before the tap), as the Chapter 4 page's rows "at equal nu" fit it; printed: the slope per 0.01 of
 nu and the MSD at NU, each as mean and 95 % CI over the realizations (Student's t), the range of nu
 the fits saw, and A over B at NU beside A over B over the last 10 taps both cases have reached (the
@@ -22,7 +22,7 @@ import sys
 import numpy as np
 
 from tapdem.ensemble import open_ensemble
-from tapdem.reproduce import _ci, _msd_mean, _ratio, msd_against_nu
+from tapdem.studies.reproduce import _ci, _msd_mean, _ratio, msd_against_nu
 
 
 def main(argv) -> int:

@@ -22,7 +22,7 @@ def _rate(steps: int, start, out) -> None:
     import os
 
     os.environ["OMP_NUM_THREADS"] = "1"
-    from tapdem.bench import BENCH_BED, settled_bed
+    from tapdem.studies.bench import BENCH_BED, settled_bed
     from tapdem.simulation import Simulation
 
     scene = BENCH_BED   # the bench bed, p = 40

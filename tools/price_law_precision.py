@@ -12,7 +12,7 @@ import json
 import sys
 import time
 
-from tapdem.bench import BENCH_BED, settled_bed
+from tapdem.studies.bench import BENCH_BED, settled_bed
 from tapdem.simulation import Simulation
 
 repeats, precision = int(sys.argv[1]), sys.argv[2]

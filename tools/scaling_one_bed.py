@@ -15,14 +15,14 @@ import time
 import numpy as np
 
 from tapdem import Simulation
-from tapdem.bench import BENCH_BED
+from tapdem.studies.bench import BENCH_BED
 from tapdem.analysis.lattices import lattice
 
 n_target, order = int(sys.argv[1]), sys.argv[2]
 if order not in ("lattice", "shuffled"):
     sys.exit("scaling_one_bed.py: the order must be lattice or shuffled")
 r = BENCH_BED.radius
-a = 2.0 * r * np.sqrt(2.0) * (1.0 - 1e-4 / 2.0)          # as tapdem.bench.run_scaling
+a = 2.0 * r * np.sqrt(2.0) * (1.0 - 1e-4 / 2.0)          # as tapdem.studies.bench.run_scaling
 side = max(2, int(round(np.sqrt(n_target / 12))))
 pos, box = lattice("fcc", (side, 3, side), a, offset=(0.0, r, 0.0))
 n = len(pos)

@@ -18,7 +18,7 @@ import time
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import tapdem  # noqa: E402
-from tapdem.bench import BENCH_BED, DEFAULT_INPUT, default_protocol, settled_bed  # noqa: E402
+from tapdem.studies.bench import BENCH_BED, DEFAULT_INPUT, default_protocol, settled_bed  # noqa: E402
 
 try:
     taps = int(sys.argv[1]) if len(sys.argv) > 1 else 8

@@ -18,7 +18,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import tapdem  # noqa: E402
-from tapdem.bench import BENCH_BED, settled_bed  # noqa: E402
+from tapdem.studies.bench import BENCH_BED, settled_bed  # noqa: E402
 
 try:
     c = float(sys.argv[1]) if len(sys.argv) > 1 else 0.01

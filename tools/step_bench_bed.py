@@ -12,7 +12,7 @@ import sys
 
 os.environ["OMP_NUM_THREADS"] = "1"
 
-from tapdem.bench import BENCH_BED, settled_bed  # noqa: E402
+from tapdem.studies.bench import BENCH_BED, settled_bed  # noqa: E402
 from tapdem.simulation import Simulation  # noqa: E402
 
 if len(sys.argv) != 3 or sys.argv[1] not in ("rest", "tap"):

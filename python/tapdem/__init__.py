@@ -46,6 +46,17 @@ from .ensemble import open_ensemble
 
 __version__ = "0.1.0"
 
+
+def build_info() -> dict:
+    """The build this tapdem is: ``version``, ``git_commit`` (``git describe --dirty`` of the source
+    tree when the build was configured), ``fortran_compiler``, ``build_type``, ``march``, ``openmp``."""
+    from . import _buildinfo
+
+    return {"version": _buildinfo.VERSION, "git_commit": _buildinfo.GIT_COMMIT,
+            "fortran_compiler": _buildinfo.FORTRAN_COMPILER, "build_type": _buildinfo.BUILD_TYPE,
+            "march": _buildinfo.MARCH, "openmp": _buildinfo.OPENMP}
+
+
 __all__ = [
     "Scene",
     "Simulation",
@@ -71,4 +82,5 @@ __all__ = [
     "TapdemIOError",
     "TapdemMemoryError",
     "__version__",
+    "build_info",
 ]

@@ -298,7 +298,7 @@ def main(argv=None) -> int:
         if args.command == "ensemble":
             return _ensemble(args, parser)
         if args.command == "reproduce":
-            from . import reproduce
+            from .studies import reproduce
 
             return reproduce.main(args)
         if args.command == "plot":
@@ -324,7 +324,7 @@ def main(argv=None) -> int:
             if args.thesis_bed:
                 if args.quick:
                     raise InputError("--quick: not with --thesis-bed (give --realizations and --taps)")
-                from . import study_thesis
+                from .studies import study_thesis
 
                 return study_thesis.main(args)
             given = [o for o, v in (("--knobs", args.knobs), ("--solid", args.solid),
@@ -336,12 +336,12 @@ def main(argv=None) -> int:
                                     ("--workers", args.workers)) if v not in (None, False)]
             if given:
                 raise InputError(f"{given[0]}: only with --thesis-bed")
-            from .study import write_accuracy_page
+            from .studies.study import write_accuracy_page
 
             write_accuracy_page(args.out, quick=args.quick, log=lambda m: print(m, file=sys.stderr))
             return 0
         if args.command == "bench":
-            from . import bench
+            from .studies import bench
 
             if args.repeats < 1:
                 raise SystemExit("tapdem bench: --repeats must be >= 1")

@@ -684,12 +684,14 @@ class Simulation:
         self._live()
         _backend.set_wall_kernel(kernel == "fast")
 
-    def _set_threads(self, threads: int) -> None:
-        """Benchmark aid: change the thread count of a live simulation (``tapdem bench --threads 1 2``
-        interleaves counts on one bed). The last bits may change with the count."""
+    def set_threads(self, threads: int) -> None:
+        """Change the thread count of a live simulation (``tapdem bench --threads 1 2`` interleaves
+        counts on one bed). The last bits may change with the count."""
         self._live()
         self._threads = check_threads(threads)
         _backend.set_threads(self._threads)
+
+    _set_threads = set_threads  #: the name the tests and older tools use
 
     def _set_inner_list(self, enabled: bool) -> None:
         """Testing aid: the fused kernel measures the gaps of its inner list (default) or of the

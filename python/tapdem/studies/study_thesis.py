@@ -33,10 +33,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
-from .experiment import RunOptions
-from .scene import THESIS_KNOBS, Scene
-from .simulation import ALL_AT_REST, THESIS_RELAX, RelaxPolicy
+from ..errors import InputError
+from ..experiment import RunOptions
+from ..scene import THESIS_KNOBS, Scene
+from ..simulation import ALL_AT_REST, THESIS_RELAX, RelaxPolicy
 
 __all__ = ["Knob", "KNOBS", "REFERENCE", "study_specs", "compare", "verdict", "write_section", "run_study", "main",
            "PASSES", "FAILS", "NOT_RESOLVED"]
@@ -150,7 +150,7 @@ def study_specs(base: Scene, knobs=None, *, solid=(), realizations: int = REQUIR
     case. A knob's cases are the reference's with the knob's overrides, named ``<knob>_<case>``.
     Realization r of every case has the pour seed ``base.seed + r``.
     """
-    from .ensemble import ensemble_spec
+    from ..ensemble import ensemble_spec
 
     knobs = _knobs(knobs)
     solid = _solid(solid, knobs)
@@ -221,7 +221,7 @@ def compare(ens, knob_case: str, ref_case: str, *, required=(REQUIRED_REALIZATIO
     """
     from scipy.stats import t as student_t
 
-    from .ensemble import statistics
+    from ..ensemble import statistics
 
     a, b = ens[knob_case], ens[ref_case]
     out = {"knob_case": knob_case, "ref_case": ref_case, "quantities": {}}
@@ -316,7 +316,7 @@ def _f(x, digits=4, sign=False) -> str:
 
 def _seeded_from_chapter4(case) -> list[int]:
     """Seeds of the case whose run file was begun by ``tapdem reproduce chapter4`` (seeded from its kept runs)."""
-    from .runfile import open_run
+    from ..runfile import open_run
 
     seeds = []
     for seed, path in zip(case.seeds, case.runs):
@@ -399,7 +399,7 @@ def section_lines(ens, pairs: dict, *, source: str, figdir: str | None = None, f
     r_req, t_req = required
     defaults = ", ".join(n for n in pairs if n in KNOBS and KNOBS[n].default) or "none is default now"
     lines = [BEGIN, HEADING, "",
-             "Made by `tapdem study accuracy --thesis-bed` (python/tapdem/study_thesis.py)"
+             "Made by `tapdem study accuracy --thesis-bed` (python/tapdem/studies/study_thesis.py)"
              + (f" from the ensemble `{_portable(source)}` alone; every number is read from its run files" if have
                 else "; no study ensemble has run yet, so this section has no numbers")
              + ". It replaces only this section of the page; `tapdem study accuracy` writes the sections above and "
@@ -460,7 +460,7 @@ def section_lines(ens, pairs: dict, *, source: str, figdir: str | None = None, f
             f"{_f(cmp['reference_steps_per_tap'], 0)} | {_f(cmp['knob_taps_per_core_hour'], 0)} / "
             f"{_f(cmp['reference_taps_per_core_hour'], 0)} | **{cmp['verdict']}**{reason} |")
     lines += ["",
-              f"Verdicts (`tapdem.study_thesis.verdict`), on taps 1 to the last tap every paired realization "
+              f"Verdicts (`tapdem.studies.study_thesis.verdict`), on taps 1 to the last tap every paired realization "
               f"reached: **{NOT_RESOLVED}** with fewer than {r_req} paired realizations or {t_req} taps (the smallest "
               f"ensemble that gets a verdict); **{FAILS}** when, at some tap, the difference in ν or in MSD_y "
               "excludes 0 beyond its "
@@ -579,7 +579,7 @@ def run_study(*, input: str = INPUT, knobs=None, solid=(), realizations: int = R
               command: str | None = None, log=print) -> dict:
     """Run (unless ``no_run``), keep (``keep``) and write the study; returns {"ensemble": ..., "pairs": ...,
     "report": ..., "source": ...}. ``input``: the base scene file (the thesis bed; a small one for tests)."""
-    from .ensemble import MANIFEST_NAME, compact_ensemble, open_ensemble, run_ensemble, seed_from_kept
+    from ..ensemble import MANIFEST_NAME, compact_ensemble, open_ensemble, run_ensemble, seed_from_kept
 
     if not os.path.isfile(input):
         raise InputError(f"--input: {input}: no such scene file (run from the repository root, or give --input)")

@@ -1,10 +1,10 @@
 """The census of the thesis's claims: every claim of Chapters 3-6 of Ching (2014), with tapdem's value
 and verdict where a reproduction page judges it, or *not attempted* with what a direct test would cost.
 
-The claims are data (``tapdem/data/thesis_claims.json``): the thesis's words, section and figure, the
+The claims are data (``tapdem/studies/data/thesis_claims.json``): the thesis's words, section and figure, the
 kind of claim, the taps and realizations it rests on, and the page rows that judge it (``rows``: the
 page and the start of the row's quantity). Nothing of tapdem's is typed in: each value and verdict is
-the row of the page as :func:`tapdem.reproduce.page_rows` computes it from the ensembles, by the same
+the row of the page as :func:`tapdem.studies.reproduce.page_rows` computes it from the ensembles, by the same
 rules (docs/reproduce/README.md, "The one table"). ``tapdem reproduce census`` writes
 docs/reproduce/census.md.
 """
@@ -16,7 +16,7 @@ import os
 from collections import Counter
 from importlib import resources
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = ["load_claims", "judge", "write_census", "ATTEMPTED", "NOT_ATTEMPTED", "NOT_A_RESULT"]
 
@@ -30,8 +30,8 @@ PROTOCOL_ROLES = ("protocol", "method")
 
 
 def load_claims() -> list[dict]:
-    """The thesis's claims, in the thesis's order (``tapdem/data/thesis_claims.json``)."""
-    text = resources.files("tapdem").joinpath("data", "thesis_claims.json").read_text(encoding="utf-8")
+    """The thesis's claims, in the thesis's order (``tapdem/studies/data/thesis_claims.json``)."""
+    text = resources.files("tapdem.studies").joinpath("data", "thesis_claims.json").read_text(encoding="utf-8")
     return json.loads(text)["claims"]
 
 
@@ -42,7 +42,7 @@ def _chapter(claim: dict) -> str:
 
 def judge(claim: dict, rows: dict[str, list]) -> tuple[str, list]:
     """(status, the page rows that judge it) of one claim. ``rows``: page key -> that page's rows
-    (:func:`tapdem.reproduce.page_rows`). The status of a claim judged by several rows: *disagrees*
+    (:func:`tapdem.studies.reproduce.page_rows`). The status of a claim judged by several rows: *disagrees*
     if one disagrees, *agrees* if all agree, else *not resolved*. A claim a page should judge whose
     row is missing is an error (a renamed row must be renamed in the claims too)."""
     found = []

@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .scene import THESIS_KNOBS, Scene
-from .simulation import ALL_AT_REST, THESIS_RELAX, RelaxPolicy, Simulation, check_threads
+from ..scene import THESIS_KNOBS, Scene
+from ..simulation import ALL_AT_REST, THESIS_RELAX, RelaxPolicy, Simulation, check_threads
 
 __all__ = ["run_bench", "settled_bed", "machine_info", "rest_fractions", "rest_fractions_table", "default_protocol",
            "DEFAULT_INPUT"]
@@ -73,8 +73,8 @@ def settled_bed(scene: Scene, settle_time: float = 0.6, log=print) -> np.ndarray
 def default_protocol(path=DEFAULT_INPUT):
     """(Scene, RunOptions) of ``tapdem run PATH`` without options: the scene file as shipped and
     the default run options (whose ``relax`` is the default :class:`RelaxPolicy`)."""
-    from .errors import InputError
-    from .experiment import RunOptions
+    from ..errors import InputError
+    from ..experiment import RunOptions
 
     path = os.fspath(path)
     if not os.path.isfile(path):
@@ -85,7 +85,7 @@ def default_protocol(path=DEFAULT_INPUT):
 
 def _default_scene(path, bed: Scene):
     """:func:`default_protocol` of ``path``, refused unless it is a scene of the bench bed ``bed``."""
-    from .errors import InputError
+    from ..errors import InputError
 
     scene, options = default_protocol(path)
     if scene.total_particles != bed.total_particles or tuple(scene.box) != tuple(bed.box):
@@ -140,11 +140,11 @@ def machine_info() -> dict:
         ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         commit = ""
-    from . import __version__, _buildinfo
+    from .. import __version__, build_info
 
     return {
         "cpu": cpu,
-        "build": f"{_buildinfo.FORTRAN_COMPILER}, -march={_buildinfo.MARCH or '(compiler default)'}",
+        "build": f"{build_info()['fortran_compiler']}, -march={build_info()['march'] or '(compiler default)'}",
         "cores": os.cpu_count(),
         "python": platform.python_version(),
         "platform": platform.platform(),
@@ -189,7 +189,7 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
     rest = {t: [] for t in threads}
     for _ in range(repeats):
         for t in threads:
-            sim._set_threads(t)
+            sim.set_threads(t)
             t0 = time.perf_counter()
             sim.step(rest_steps)
             rest[t].append(n * rest_steps / (time.perf_counter() - t0))
@@ -200,7 +200,7 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
     tap = {t: [] for t in threads}
     for _ in range(repeats):
         for t in threads:
-            sim._set_threads(t)
+            sim.set_threads(t)
             sim.start_tap("vertical")
             t0 = time.perf_counter()
             sim.step(tap_steps)
@@ -209,7 +209,7 @@ def run_bench(repeats: int = 5, rest_steps: int = 2000, full_cycle: bool = True,
     for t in threads:
         log(f"during a tap, {t} thread(s): median {statistics.median(tap[t]):.3e} particle-steps/s over "
             f"{repeats} runs")
-    sim._set_threads(threads[0])
+    sim.set_threads(threads[0])
 
     cycle_steps = int(np.ceil((scene.tap_duration + scene.relaxation_time) / sim.dt))
     t1 = threads[0]
@@ -519,7 +519,7 @@ def run_scaling(sizes=(1000, 10000, 100000, 1000000), steps: int = 20, log=print
     ``ratio_to_unsorted``, its ns per contact-step over that of the unsorted run of the same
     order just before it.
     """
-    from .analysis.lattices import lattice
+    from ..analysis.lattices import lattice
 
     out = []
     r = Scene().radius
@@ -659,7 +659,7 @@ def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
 
 def scene_overrides(items) -> dict:
     """``["name=value", ...]`` (``tapdem bench --set``) as Scene fields of the type of their defaults."""
-    from .errors import InputError
+    from ..errors import InputError
 
     base = Scene()
     fields = {f.name for f in dataclasses.fields(base)}
@@ -701,7 +701,7 @@ def main(args) -> int:
         log = (lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print
         threads = (getattr(args, "threads", None) or [1])[0]
         if args.from_run:
-            from .runfile import open_run
+            from ..runfile import open_run
 
             with open_run(args.from_run) as r:
                 ck = r.checkpoint()

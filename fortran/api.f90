@@ -7,7 +7,7 @@ module tapdem_api
   use tapdem_params
   use tapdem_namelist_io
   use tapdem_scene_store, only: store_scene, fetch_scene, fetch_ignored, free_scene
-  use tapdem_state, only: initialised, n, x, images, v, w, force, torque, radius, dt, time, nstep, box, &
+  use tapdem_state, only: scene_params, initialised, n, x, images, v, w, force, torque, radius, dt, time, nstep, box, &
                           shortcuts, msd_on, fast_kernel, fast_walls, inner_list, floor_u, wall_u, motion, msd_sum, &
                           msd_steps, n_rebuilds, boundary_work, cyc_phase, cyc_label, cyc_steps, &
                           cyc_relax_steps, cyc_relax_max, cyc_at_rest, cyc_max_overlap, cyc_last_ke, &
@@ -446,18 +446,23 @@ contains
           merge(1_i8, 0_i8, cyc_at_rest)]
   end subroutine api_cycle_state
 
-  !> Sizes of a checkpoint: particles, Verlet pairs, and the lengths of the scalar vectors.
-  subroutine api_checkpoint_size(np, npr, nrs, nis, ierr)
-    integer(ip), intent(out) :: np, npr, nrs, nis, ierr
-    np = n; npr = npairs; nrs = N_REAL_SCALARS; nis = N_INT_SCALARS
+  !> Sizes of a checkpoint: particles, Verlet pairs, the lengths of the scalar vectors and of the
+  !> scene record (tapdem_checkpoint).
+  subroutine api_checkpoint_size(np, npr, nrs, nis, nrec, ierr)
+    integer(ip), intent(out) :: np, npr, nrs, nis, nrec, ierr
+    np = n; npr = npairs; nrs = N_REAL_SCALARS; nis = N_INT_SCALARS; nrec = 0
     ierr = TAPDEM_OK
-    if (.not. initialised) call set_error(ierr, TAPDEM_ERR_STATE, 'checkpoint: no simulation is set up')
+    if (.not. initialised) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'checkpoint: no simulation is set up'); return
+    end if
+    nrec = len(scene_record(scene_params))
   end subroutine api_checkpoint_size
 
   !> The complete state (tapdem_checkpoint): particle arrays, Verlet table with histories, wall
-  !> lists with histories, and the packed scalars.
-  subroutine api_checkpoint_get(np, npr, xo, io, vo, wo, fo, to, ro, fi, pa, hr, hd, wl, whr, whd, so, rs, is, sl, &
-                                ierr)
+  !> lists with histories, the packed scalars, and the scene record as character codes (nrec of
+  !> api_checkpoint_size).
+  subroutine api_checkpoint_get(np, npr, nrec, xo, io, vo, wo, fo, to, ro, fi, pa, hr, hd, wl, whr, whd, so, rs, is, &
+                                sl, rc, ierr)
     integer(ip), intent(in) :: np, npr
     real(dp), intent(out) :: xo(3, np), vo(3, np), wo(3, np), fo(3, np), to(3, np), ro(np)
     integer(ip), intent(out) :: io(3, np), fi(np + 1), pa(npr), hd(npr), wl(np, 5), whd(5, np), so(np)
@@ -465,21 +470,36 @@ contains
     real(dp), intent(out) :: rs(32)
     integer(i8), intent(out) :: is(32)
     integer(ip), intent(out) :: sl(3, np)
+    integer(ip), intent(in) :: nrec
+    integer(ip), intent(out) :: rc(nrec)
     integer(ip), intent(out) :: ierr
+    character(len=:), allocatable :: rec
+    integer :: k
+    rc = 0
     if (.not. initialised .or. np /= n .or. npr /= npairs) then
       call set_error(ierr, TAPDEM_ERR_STATE, 'checkpoint: no simulation of these sizes is set up'); return
+    end if
+    rec = scene_record(scene_params)
+    if (len(rec) /= nrec) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'checkpoint: the scene record is not of the size asked for'); return
     end if
     ierr = TAPDEM_OK
     call get_arrays(np, npr, xo, io, vo, wo, fo, to, ro, fi, pa, hr, hd, wl, whr, whd, sl, so)
     call pack_scalars(rs, is)
+    do k = 1, nrec
+      rc(k) = iachar(rec(k:k))
+    end do
   end subroutine api_checkpoint_get
 
-  !> Restore a state of api_checkpoint_get under a scene (refused if it belongs to another).
+  !> Restore a state of api_checkpoint_get under a scene (refused if it belongs to another: its
+  !> time step, its sphere count, or a field of its scene record that `allow`, Scene field names
+  !> separated by spaces, does not name; a refused state leaves the simulation as it was).
   !> npairs: the pairs of the table; the pair arrays have nps >= max(npairs, 1) entries, of which
   !> the first npairs are read (f2py cannot pass arrays of length 0: Python pads a table of no
-  !> pairs with one unused entry).
+  !> pairs with one unused entry). nrec: the length of the scene record, whose character codes are
+  !> the first nrec of rc (0: a checkpoint without a record; rc is then one unused entry).
   subroutine api_checkpoint_set(slot, serial, npairs, np, nps, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, &
-                                whd, si, rs, is, sl, ierr)
+                                whd, si, rs, is, sl, nrec, nrc, rc, allow, ierr)
     integer(ip), intent(in) :: np, nps, npairs
     real(dp), intent(in) :: xi(3, np), vi(3, np), wi(3, np), fi_(3, np), ti(3, np), ri(np)
     integer(ip), intent(in) :: ii(3, np), fi(np + 1), pa(nps), hd(nps), wl(np, 5), whd(5, np), si(np)
@@ -487,17 +507,29 @@ contains
     real(dp), intent(in) :: rs(32)
     integer(i8), intent(in) :: is(32)
     integer(ip), intent(in) :: sl(3, np)
+    integer(ip), intent(in) :: nrec, nrc
+    integer(ip), intent(in) :: rc(nrc)
+    character(len=*), intent(in) :: allow
     integer(ip), intent(out) :: ierr
     integer(ip), intent(in) :: slot, serial
     type(params_t) :: p
+    character(len=:), allocatable :: rec
+    integer :: k
     call clear_error()
     if (npairs < 0 .or. npairs > nps) then
       call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: the table pairs do not match the pair arrays'); return
     end if
+    if (nrec < 0 .or. nrec > nrc .or. any(rc(1:max(nrec, 0)) < 32) .or. any(rc(1:max(nrec, 0)) > 126)) then
+      call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: the scene record is not a line of printable ASCII'); return
+    end if
+    allocate(character(len=nrec) :: rec)
+    do k = 1, nrec
+      rec(k:k) = achar(rc(k))
+    end do
     call fetch_scene(slot, serial, p, ierr)
     if (ierr /= TAPDEM_OK) return
     call restore_state(p, np, npairs, xi, ii, vi, wi, fi_, ti, ri, fi, pa(1:npairs), hr(:, 1:npairs), hd(1:npairs), &
-                       wl, whr, whd, sl, si, rs, is, ierr)
+                       wl, whr, whd, sl, si, rs, is, rec, allow, ierr)
   end subroutine api_checkpoint_set
 
   !> Bulk solids fraction of the lowest `fraction` of the fill height and the fill height [m]

@@ -12,11 +12,18 @@
 !> spatial sorting has permuted them), which the checkpoint stores too, so that a restore puts
 !> every particle back into its slot and continues bit for bit. Format 1 (before slot_id) is read
 !> with the identity.
+!> A checkpoint also records the scene it was taken under (scene_record: the text "name=value ..."
+!> of every field but those of the tap protocol, by legacy name), and a restore under a scene where
+!> one of them differs is refused with a message naming each, unless the caller allows it by its
+!> Scene field name (a deliberate change, say of the wall friction). Checkpoints written before the
+!> record existed have none, and only their time step and sphere count are checked.
 module tapdem_checkpoint
   use tapdem_kinds, only: dp, ip, i8
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, TAPDEM_ERR_STATE, TAPDEM_ERR_IO, TAPDEM_ERR_ALLOC, set_error
   use tapdem_params, only: params_t, time_step, n_free
-  use tapdem_state, only: initialised, n, x, images, v, w, force, torque, radius, dt, time, nstep, &
+  use tapdem_param_table, only: N_RECORDED, RECORDED, RECORDED_KIND, RECORDED_FIELD, RECORDED_LABEL, &
+                                table_real, table_int, table_str
+  use tapdem_state, only: scene_params, initialised, n, x, images, v, w, force, torque, radius, dt, time, nstep, &
                           shortcuts, msd_on, floor_u, floor_v, wall_u, wall_v, motion, motion_t0, &
                           motion_amp, motion_omega, msd_sum, msd_steps, acc_disp, n_rebuilds, boundary_work, &
                           cyc_phase, cyc_mode, cyc_label, cyc_steps, cyc_relax_steps, cyc_relax_max, &
@@ -29,13 +36,156 @@ module tapdem_checkpoint
   implicit none
   private
   public :: CHECKPOINT_FORMAT, N_REAL_SCALARS, N_INT_SCALARS, pack_scalars, get_arrays, restore_state
-  public :: write_checkpoint_file, read_checkpoint_file
+  public :: write_checkpoint_file, read_checkpoint_file, scene_record, check_scene_record
 
   integer(i8), parameter :: CHECKPOINT_FORMAT = 2    !< 2: with slot_id; format 1 is still read
   integer, parameter :: N_REAL_SCALARS = 32, N_INT_SCALARS = 32
   character(len=8), parameter :: FILE_MAGIC = 'TAPDEMCK'
 
 contains
+
+  !> The scene record of scene p: "name=value" for every recorded field (RECORDED, from the table
+  !> of parameters: every field but those of the tap protocol) and the particle groups (ngroups,
+  !> number(k), radius(k)), separated by single spaces. A real is written with the fewest digits
+  !> that read back as the same double, so two records hold the same text exactly when the values
+  !> are the same.
+  function scene_record(p) result(text)
+    type(params_t), intent(in) :: p
+    character(len=:), allocatable :: text
+    character(len=40) :: val
+    real(dp) :: r
+    integer(ip) :: iv, k
+    logical :: ok
+    write(val, '(i0)') p%n_groups
+    text = 'ngroups=' // trim(val)
+    do k = 1, p%n_groups
+      write(val, '(i0)') p%group_count(k)
+      text = text // ' ' // 'number(' // achar(iachar('0') + k) // ')=' // trim(val)
+      text = text // ' ' // 'radius(' // achar(iachar('0') + k) // ')=' // trim(shortest(p%group_radius(k)))
+    end do
+    do k = 1, N_RECORDED
+      select case (RECORDED_KIND(k))
+      case ('r')
+        call table_real(p, trim(RECORDED(k)), r, ok)
+        val = shortest(r)
+      case ('i', 'b')
+        call table_int(p, trim(RECORDED(k)), iv, ok)
+        write(val, '(i0)') iv
+      case default
+        call table_str(p, trim(RECORDED(k)), val, ok)
+      end select
+      text = text // ' ' // trim(RECORDED(k)) // '=' // trim(val)
+    end do
+  end function scene_record
+
+  !> x with the fewest significant digits (2 to 17) that read back as x.
+  function shortest(x) result(s)
+    real(dp), intent(in) :: x
+    character(len=40) :: s
+    character(len=16) :: fmt
+    real(dp) :: back
+    integer :: d, ios
+    do d = 2, 17
+      write(fmt, '(a,i0,a,i0,a)') '(es', d + 8, '.', d - 1, ')'
+      write(s, fmt) x
+      read(s, *, iostat=ios) back
+      if (ios == 0 .and. back == x) exit
+    end do
+    s = adjustl(s)
+  end function shortest
+
+  !> Refuse a checkpoint whose scene record `stored` names a value that differs in scene p, unless
+  !> its Scene field is one of the space-separated names of `allow`. An empty record (a checkpoint
+  !> written before records existed) is not checked; a name that p's record lacks (a field the
+  !> build does not know) is passed over. The message names every field that differs, with both
+  !> values.
+  subroutine check_scene_record(p, stored, allow, ierr)
+    type(params_t), intent(in) :: p
+    character(len=*), intent(in) :: stored, allow
+    integer(ip), intent(out) :: ierr
+    character(len=:), allocatable :: list
+    ierr = TAPDEM_OK
+    list = record_differences(p, stored, allow)
+    if (len(list) == 0) return
+    call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: it was taken under another scene: ' // list // &
+         ' (a restore that changes them on purpose names their fields in allow)')
+  end subroutine check_scene_record
+
+  !> The entries of the scene record `stored` that differ in scene p and whose Scene field `allow`
+  !> does not name, as "label OLD in the checkpoint, NEW in this scene; ..." ('' if none; at most
+  !> eight are listed).
+  function record_differences(p, stored, allow) result(msg)
+    type(params_t), intent(in) :: p
+    character(len=*), intent(in) :: stored, allow
+    character(len=:), allocatable :: msg
+    character(len=:), allocatable :: now, name, old, new, label, field
+    integer :: a, b, e, q, nbad
+    msg = ''
+    if (len_trim(stored) == 0) return
+    now = ' ' // scene_record(p) // ' '
+    nbad = 0
+    a = 1
+    do while (a <= len(stored))
+      if (stored(a:a) == ' ') then
+        a = a + 1; cycle
+      end if
+      b = index(stored(a:), ' ')
+      b = merge(len(stored), a + b - 2, b == 0)
+      e = index(stored(a:b), '=')
+      if (e > 1) then
+        name = stored(a:a + e - 2)
+        old = stored(a + e:b)
+        q = index(now, ' ' // name // '=')
+        if (q > 0) then
+          q = q + len(name) + 2
+          new = now(q:q + index(now(q:), ' ') - 2)
+          if (new /= old) then
+            call describe(name, label, field)
+            if (index(' ' // trim(allow) // ' ', ' ' // field // ' ') == 0) then
+              nbad = nbad + 1
+              if (nbad <= 8) msg = msg // merge('; ', '  ', nbad > 1) // label // ' ' // old // &
+                                   ' in the checkpoint, ' // new // ' in this scene'
+            end if
+          end if
+        end if
+      end if
+      a = b + 2
+    end do
+    if (nbad > 8) msg = msg // '; and more'
+    if (nbad > 0) msg = msg(3:)
+  end function record_differences
+
+  !> " (label OLD in the checkpoint, NEW in this scene; ...)" of every field of the record that
+  !> differs in scene p, allowed or not ('' if none or no record).
+  function differing(p, rec) result(text)
+    type(params_t), intent(in) :: p
+    character(len=*), intent(in) :: rec
+    character(len=:), allocatable :: text
+    text = record_differences(p, rec, '')
+    if (len(text) > 0) text = ' (' // text // ')'
+  end function differing
+
+  !> How a message names a record entry, and its Scene field (what `allow` names).
+  subroutine describe(name, label, field)
+    character(len=*), intent(in) :: name
+    character(len=:), allocatable, intent(out) :: label, field
+    integer :: k
+    if (name == 'ngroups') then
+      label = 'extra_groups (the number of particle groups)'; field = 'extra_groups'; return
+    else if (name == 'number(1)') then
+      label = 'n_particles (number(1))'; field = 'n_particles'; return
+    else if (name == 'radius(1)') then
+      label = 'radius (radius(1))'; field = 'radius'; return
+    else if (index(name, 'number(') == 1 .or. index(name, 'radius(') == 1) then
+      label = 'extra_groups (' // name // ')'; field = 'extra_groups'; return
+    end if
+    do k = 1, N_RECORDED
+      if (trim(RECORDED(k)) == name) then
+        label = trim(RECORDED_LABEL(k)); field = trim(RECORDED_FIELD(k)); return
+      end if
+    end do
+    label = name; field = name
+  end subroutine describe
 
   !> Scalars of the state. Reals: 1 time, 2 dt, 3-5 floor_u, 6-8 floor_v, 9-11 wall_u, 12-14 wall_v,
   !> 15 motion_t0, 16 motion_amp, 17 motion_omega, 18-20 msd_sum, 21 acc_disp, 22 rest_ke,
@@ -118,9 +268,12 @@ contains
   end subroutine pack_histories
 
   !> Rebuild the state of scene p from the arrays of get_arrays and the scalars of pack_scalars
-  !> (format 1: si is not read, the slots are the identity).
+  !> (format 1: si is not read, the slots are the identity). rec: the checkpoint's scene record
+  !> ('' if it has none); allow: the Scene fields, separated by spaces, that may differ from it on
+  !> purpose. Every check comes before anything is released: a refused checkpoint leaves the
+  !> simulation in the core as it was.
   subroutine restore_state(p, np, npr, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd, sl, si, rs, is, &
-                           ierr)
+                           rec, allow, ierr)
     type(params_t), intent(in) :: p
     integer(ip), intent(in) :: np, npr
     real(dp), intent(in) :: xi(3, np), vi(3, np), wi(3, np), fi_(3, np), ti(3, np), ri(np)
@@ -130,6 +283,7 @@ contains
     integer(ip), intent(in) :: si(np)
     real(dp), intent(in) :: rs(N_REAL_SCALARS)
     integer(i8), intent(in) :: is(N_INT_SCALARS)
+    character(len=*), intent(in) :: rec, allow
     integer(ip), intent(out) :: ierr
     integer(ip) :: i, k, st
     integer(ip), allocatable :: ids(:)
@@ -141,17 +295,20 @@ contains
       write(buf, '(a,i0,a,i0)') 'checkpoint: format ', is(1), ' is not a supported format: 1 to ', CHECKPOINT_FORMAT
       call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
     end if
-    ! a checkpoint belongs to one scene: its time step, and the sphere count of that scene
+    ! a checkpoint belongs to one scene: its time step, and the sphere count of that scene (the
+    ! fields of its scene record that differ, which say why, are named after them)
     if (.not. (rs(2) == time_step(p))) then
       write(buf, '(a,es14.7,a,es14.7,a)') 'checkpoint: it was taken with the time step ', rs(2), &
            ' s, but this scene has ', time_step(p), ' s: it belongs to another scene'
-      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf) // differing(p, rec)); return
     end if
     if (is(30) > 0 .and. is(30) /= n_free(p)) then
       write(buf, '(a,i0,a,i0,a)') 'checkpoint: it was taken under a scene of ', is(30), &
            ' spheres, but this scene has ', n_free(p), ': it belongs to another scene'
-      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf) // differing(p, rec)); return
     end if
+    call check_scene_record(p, rec, allow, ierr)
+    if (ierr /= TAPDEM_OK) return
     if (is(2) /= np .or. is(3) /= npr .or. np < 1 .or. npr < 0) then
       call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: the array sizes do not match its scalars'); return
     end if
@@ -225,6 +382,7 @@ contains
     integer :: u, ios, st
     real(dp), allocatable :: hr(:,:), whr(:,:,:), xo(:,:), vo(:,:), wo(:,:), fo(:,:), to(:,:), ro(:)
     integer(ip), allocatable :: io(:,:), sl(:,:)
+    character(len=:), allocatable :: rec
     ierr = TAPDEM_OK
     if (.not. initialised) then
       call set_error(ierr, TAPDEM_ERR_STATE, 'checkpoint: no simulation is set up'); return
@@ -243,8 +401,9 @@ contains
     if (ios /= 0) then
       call set_error(ierr, TAPDEM_ERR_IO, 'checkpoint: cannot write ' // path // '.tmp'); return
     end if
+    rec = scene_record(scene_params)
     write(u, iostat=ios) FILE_MAGIC, is, rs, xo, io, vo, wo, fo, to, ro, first(1:n + 1), partner(1:npairs), &
-                         hr, h_dir(1:npairs), wall_list, whr, wh_dir, slot_id, sl
+                         hr, h_dir(1:npairs), wall_list, whr, wh_dir, slot_id, sl, int(len(rec), i8), rec
     close(u)
     if (ios /= 0) then
       call set_error(ierr, TAPDEM_ERR_IO, 'checkpoint: writing ' // path // '.tmp failed'); return
@@ -253,7 +412,8 @@ contains
     if (ios /= 0) call set_error(ierr, TAPDEM_ERR_IO, 'checkpoint: cannot rename ' // path // '.tmp to ' // path)
   end subroutine write_checkpoint_file
 
-  !> Read a file of write_checkpoint_file and restore the state of scene p from it.
+  !> Read a file of write_checkpoint_file and restore the state of scene p from it (refused if it
+  !> was taken under another scene: tapdem-sim restarts the scene of its checkpoint).
   subroutine read_checkpoint_file(p, path, ierr)
     type(params_t), intent(in) :: p
     character(len=*), intent(in) :: path
@@ -265,6 +425,8 @@ contains
     integer(ip) :: np, npr
     real(dp), allocatable :: xi(:,:), vi(:,:), wi(:,:), fi_(:,:), ti(:,:), ri(:), hr(:,:), whr(:,:,:)
     integer(ip), allocatable :: ii(:,:), fi(:), pa(:), hd(:), wl(:,:), whd(:,:), si(:), sl(:,:)
+    integer(i8) :: nrec
+    character(len=:), allocatable :: rec
     ierr = TAPDEM_OK
     open(newunit=u, file=path, access='stream', form='unformatted', status='old', action='read', iostat=ios)
     if (ios /= 0) then
@@ -296,7 +458,17 @@ contains
     ! the sleep state, at the end: a file written before it existed ends here (every sphere awake)
     read(u, iostat=ios) sl
     if (ios /= 0) sl = 0
+    ! then the scene record: a file written before it existed has none (only dt and N are checked)
+    rec = ''
+    if (ios == 0) read(u, iostat=ios) nrec
+    if (ios == 0 .and. nrec > 0 .and. nrec < 1000000_i8) then
+      deallocate(rec)
+      allocate(character(len=nrec) :: rec)
+      read(u, iostat=ios) rec
+      if (ios /= 0) rec = ''
+    end if
     close(u)
-    call restore_state(p, np, npr, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd, sl, si, rs, is, ierr)
+    call restore_state(p, np, npr, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd, sl, si, rs, is, &
+                       rec, '', ierr)
   end subroutine read_checkpoint_file
 end module tapdem_checkpoint

@@ -49,7 +49,7 @@ def test_single_cube_root_is_within_two_ulp_of_float32():
 
 
 def _forces_after_a_step(scene, arrays, meta):
-    sim = tapdem.Simulation.restore(scene, arrays, meta)
+    sim = tapdem.Simulation.restore(scene, arrays, meta, allow=("law_precision",))   # the same state, either law
     sim.step(1)
     out = (sim.forces.copy(), sim.torques.copy())
     sim.close()

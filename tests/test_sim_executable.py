@@ -280,6 +280,25 @@ def test_restart_continues_bit_for_bit(sim, demo_run, tmp_path):
     assert part.with_suffix(".zmsd").read_text() == prefix.with_suffix(".zmsd").read_text()
 
 
+def test_a_restart_under_another_scene_is_refused(sim, tmp_path):
+    """A restart file records the scene it was written under: restarted with another friction or
+    other walls it is refused (exit 2) naming the field and both values; with more taps (nrcg, a
+    field of the protocol) it goes on. Caught: no record check (the other friction ran)."""
+    short = ("t2move=0.02", "tpour=0.02")
+    part = tmp_path / "part"
+    proc = run(sim, DEMO, "nrcg=1", *short, "-o", part, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    restart = part.with_suffix(".restart")
+    for override, named in (("fmu=0.3", "friction (fmu) 1.0E-01 in the checkpoint, 3.0E-01 in this scene"),
+                            ("walls='solid'", "lateral_walls (walls) periodic in the checkpoint, solid in this scene")):
+        proc = run(sim, DEMO, "nrcg=2", *short, override, "-o", tmp_path / "other", "--restart", restart)
+        assert proc.returncode == 2, proc.stdout
+        assert error_line(proc) == ("tapdem-sim: error: checkpoint: it was taken under another scene: " + named +
+                                    " (a restore that changes them on purpose names their fields in allow)")
+    proc = run(sim, DEMO, "nrcg=2", *short, "-o", part, "--restart", restart, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+
+
 def test_restart_file_that_is_not_a_checkpoint(sim, tmp_path):
     bad = tmp_path / "bad.restart"
     bad.write_bytes(b"not a checkpoint at all")

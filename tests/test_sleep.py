@@ -47,9 +47,12 @@ def asleep(sim: tapdem.Simulation) -> np.ndarray:
 
 def assert_same_state(a: dict, b: dict, what: str) -> None:
     """Every checkpoint array equal bit for bit; of the wall lists, the entries in use (int
-    scalars 15-19 are their lengths; the rest of the array is not written)."""
+    scalars 15-19 are their lengths; the rest of the array is not written). The record of the
+    scene (core/scene_record) is left out: it differs whenever the scenes do."""
     assert a.keys() == b.keys()
     for k in a:
+        if k == "core/scene_record":
+            continue
         if k == "core/wall_list":
             for w in range(5):
                 m = int(a["core/int_scalars"][14 + w])

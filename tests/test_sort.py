@@ -334,7 +334,7 @@ def test_sleeping_spheres_keep_their_state_through_a_sorting_rebuild(bed):
     the same spheres asleep, frozen to the last bit."""
     arrays, meta = bed
     scene = BED.replace(sleep_speed=0.05, sleep_time=0.002)
-    sim = tapdem.Simulation.restore(scene, arrays, meta)
+    sim = tapdem.Simulation.restore(scene, arrays, meta, allow=("sleep_speed", "sleep_time"))   # the knob on purpose
     sim.step(8000)
     asleep0 = sim.scalars()["sleeping"]
     assert asleep0 > 60, asleep0

@@ -66,7 +66,7 @@ def test_elastic_frictionless_tap_conserves_energy_plus_work(poured):
 @pytest.mark.parametrize("mu", [0.0, 0.01, 1.0, 10.0])
 def test_friction_extremes(mu, poured):
     scene = BASE.replace(friction=mu, wall_friction=mu)
-    sim = tapdem.Simulation.restore(scene, *poured)
+    sim = tapdem.Simulation.restore(scene, *poured, allow=("friction", "wall_friction"))
     tap_and_check(sim)
 
 
@@ -75,7 +75,7 @@ def test_tap_intensity_extremes(gamma, poured):
     # a sphere kicked by the floor can leave at up to ~2 v_amp: at Gamma = 20 (v_amp = 2.1 m/s)
     # it rises ~0.9 m, so ycell must be taller than the 1 m of the other cases
     scene = BASE.replace(box=(0.12, 2.5, 0.12)) if gamma > 10 else BASE
-    sim = tapdem.Simulation.restore(scene, *poured)
+    sim = tapdem.Simulation.restore(scene, *poured, allow=("box",))   # a taller box on purpose
     rec, gained, work = tap_and_check(sim, gamma=gamma, relax_time=0.4 if gamma >= 10 else 0.15)
     if gamma < 1.0:
         # below 1 g the floor never pulls away from the bed: it barely moves

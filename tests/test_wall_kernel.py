@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import tapdem
+from tapdem.simulation import scene_changes
 
 
 def _scene(**kw):
@@ -49,7 +50,8 @@ def _bed(changes):
 
 
 def _run(scene, arrays, meta, kernel, direction, steps):
-    sim = tapdem.Simulation.restore(scene, arrays, meta)
+    # the case's changes to the base scene the bed settled under, on purpose
+    sim = tapdem.Simulation.restore(scene, arrays, meta, allow=scene_changes(_scene(), scene))
     sim._set_wall_kernel(kernel)
     if direction is not None:
         sim.start_tap(direction)

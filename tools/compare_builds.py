@@ -72,8 +72,12 @@ def main():
         arrays, meta = sim.checkpoint()
         sim.close()
         sims = {}
+        # the new build's scene may differ by --new-set on purpose (the old build may not know allow)
+        new_only = tuple(k for k, v in new_fields.items() if fields.get(k, object()) != v)
         for name, pkg in pkgs.items():
-            sims[name] = pkg.Simulation.restore(pkg.Scene(**(new_fields if name == "new" else fields)), arrays, meta)
+            extra = {"allow": new_only} if name == "new" and new_only else {}
+            sims[name] = pkg.Simulation.restore(pkg.Scene(**(new_fields if name == "new" else fields)), arrays, meta,
+                                                **extra)
             if args.tap:
                 sims[name].start_tap(args.tap)
         n = sims["new"].n_particles

@@ -86,6 +86,7 @@ def generate(t) -> tuple[str, str]:
     w("  public :: set_legacy_defaults, copy_direct_values, first_nonzero, convert_choices, table_real, table_int, &")
     w("            table_str")
     w("  public :: var, " + wrap_list([p.legacy for p in rows], 12))
+    w("  public :: N_RECORDED, RECORDED, RECORDED_KIND, RECORDED_FIELD, RECORDED_LABEL")
     w("")
     w(f"  integer, parameter :: MAX_GROUPS = {mg}          !< particle groups number(k), radius(k)")
     for p in rows:
@@ -127,6 +128,23 @@ def generate(t) -> tuple[str, str]:
     w("    " + wrap_list([f"'{'i' if p.kind == 'b' else p.kind}'" for p in rows], 20) + "]")
     w("  character(len=1), parameter :: ROLE(N_KNOWN) = [character(len=1) :: &")
     w("    " + wrap_list([f"'{p.role}'" for p in rows], 20) + "]")
+    w("")
+    rec = [p for p in rows if p.field and not p.group and not p.protocol]
+    w("  !> The fields a checkpoint records of the scene it was taken under (every field but those of the")
+    w("  !> tap protocol, the table's column `protocol`; the particle groups are recorded by hand,")
+    w("  !> tapdem_checkpoint): legacy name, kind (r, i, b, s), Scene field, and how messages name it.")
+    w(f"  integer, parameter :: N_RECORDED = {len(rec)}")
+    w("  character(len=NAME_LEN), parameter :: RECORDED(N_RECORDED) = [character(len=NAME_LEN) :: &")
+    w("    " + wrap_list([f"'{p.legacy}'" for p in rec], 10) + "]")
+    w("  character(len=1), parameter :: RECORDED_KIND(N_RECORDED) = [character(len=1) :: &")
+    w("    " + wrap_list([f"'{p.kind}'" for p in rec], 20) + "]")
+    flen = max(len(p.field_name) for p in rec)
+    w(f"  character(len={flen}), parameter :: RECORDED_FIELD(N_RECORDED) = [character(len={flen}) :: &")
+    w("    " + wrap_list([f"'{p.field_name}'" for p in rec], 5) + "]")
+    labels = [f"{p.field} ({p.legacy})" for p in rec]
+    llen = max(len(x) for x in labels)
+    w(f"  character(len={llen}), parameter :: RECORDED_LABEL(N_RECORDED) = [character(len={llen}) :: &")
+    w("    " + wrap_list([f"'{x}'" for x in labels], 4) + "]")
     w("")
     w("  ! ---- the namelist group: one legacy variable per known name")
     for kind, ftype in (("i", "integer"), ("r", "real(dp)")):

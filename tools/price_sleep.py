@@ -20,7 +20,7 @@ for c in speeds:
     if c and sleep_time:
         over["sleep_time"] = sleep_time
     sc = scene.replace(**over) if c else scene
-    sim = Simulation.restore(sc, arrays, meta["simulation"])
+    sim = Simulation.restore(sc, arrays, meta["simulation"], allow=tuple(over))   # the knob is the point
     t0 = time.process_time()
     rec = sim.tap(relax=THESIS_RELAX)
     cpu = time.process_time() - t0

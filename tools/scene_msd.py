@@ -40,7 +40,7 @@ for value in values:
         changed = scene.replace(**{field: value})
     except InputError as e:
         sys.exit(f"scene_msd: {field} = {value:g}: {e}")
-    sim = Simulation.restore(changed, arrays, meta["simulation"])
+    sim = Simulation.restore(changed, arrays, meta["simulation"], allow=(field,))   # the change is the point
     sim.enable_msd(True)
     for k in range(taps):
         t0 = time.perf_counter()

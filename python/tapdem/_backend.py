@@ -374,9 +374,12 @@ CHECKPOINT_ARRAYS = (
     "table_first", "table_partner", "pair_history", "pair_direction", "wall_list", "wall_history",
     "wall_direction", "slot_particle", "real_scalars", "int_scalars", "sleep_state",
 )
+#: the checkpoint's record of the scene it was taken under: the ASCII text "name=value ..." of every
+#: scene field but those of the tap protocol (fortran/checkpoint.f90, scene_record), as uint8
+SCENE_RECORD = "scene_record"
 #: arrays a checkpoint written before they existed lacks, read as this (sleep_state: every sphere
-#: awake, counters 0)
-_CHECKPOINT_OPTIONAL = ("sleep_state",)
+#: awake, counters 0; scene_record: none, so that only the time step and sphere count are checked)
+_CHECKPOINT_OPTIONAL = ("sleep_state", SCENE_RECORD)
 #: checkpoint format 1 (fortran/checkpoint.f90) had no slot_particle: its slots are the identity
 _CHECKPOINT_V1_MISSING = {"slot_particle"}
 
@@ -385,16 +388,28 @@ def checkpoint_get() -> dict[str, np.ndarray]:
     """The complete core state as named arrays (Fortran index order, see fortran/checkpoint.f90).
 
     The particle arrays are in the particles' original order; the contact data index the core's
-    slots, and ``slot_particle[s]`` is the (1-based) particle in slot s (spatial sorting)."""
-    n, npr, _, _, ierr = _api.api_checkpoint_size()
+    slots, and ``slot_particle[s]`` is the (1-based) particle in slot s (spatial sorting).
+    ``scene_record`` is the record of the scene (uint8 ASCII; :func:`scene_record_text`)."""
+    n, npr, _, _, nrec, ierr = _api.api_checkpoint_size()
     check(ierr)
-    out = _api.api_checkpoint_get(n, npr)
+    out = _api.api_checkpoint_get(n, npr, nrec)
     check(out[-1])
-    return {name: np.array(a, order="C") for name, a in zip(CHECKPOINT_ARRAYS, out[:-1])}
+    arrays = {name: np.array(a, order="C") for name, a in zip(CHECKPOINT_ARRAYS, out[:-2])}
+    arrays[SCENE_RECORD] = np.asarray(out[-2], dtype=np.uint8)
+    return arrays
 
 
-def checkpoint_set(token: Token, state: dict) -> None:
-    """Restore a state of :func:`checkpoint_get` under a scene (refused if it belongs to another)."""
+def scene_record_text(state: dict) -> str:
+    """The scene record of a checkpoint as text ('' if it has none)."""
+    rec = state.get(SCENE_RECORD)
+    return "" if rec is None else bytes(np.asarray(rec, dtype=np.uint8)).decode("ascii", "replace")
+
+
+def checkpoint_set(token: Token, state: dict, allow: tuple[str, ...] = ()) -> None:
+    """Restore a state of :func:`checkpoint_get` under a scene: refused (InputError) if it belongs to
+    another, one with another time step, sphere count, or value of a field in its scene record
+    that ``allow`` (Scene field names) does not name. A refused state leaves the core's
+    simulation as it was."""
     state = dict(state)
     missing = [k for k in CHECKPOINT_ARRAYS if k not in state and k not in _CHECKPOINT_OPTIONAL]
     if set(missing) == _CHECKPOINT_V1_MISSING and "int_scalars" in state and int(np.asarray(state["int_scalars"])[0]) == 1:
@@ -426,7 +441,13 @@ def checkpoint_set(token: Token, state: dict) -> None:
             args[k] = np.zeros(shape, dtype=args[k].dtype, order="F")
     if args[-1].shape != (3, n):
         raise InputError("checkpoint: sleep_state must have shape (3, N)")
-    check(_api.api_checkpoint_set(*token, npairs, *args))
+    rec = np.asarray(state.get(SCENE_RECORD, np.zeros(0, dtype=np.uint8)))
+    if rec.ndim != 1 or (rec.size and not np.issubdtype(rec.dtype, np.integer)):
+        raise InputError("checkpoint: scene_record must be a 1-d array of character codes")
+    codes_ = np.zeros(max(rec.size, 1), dtype=np.int32)  # (one unused entry for a checkpoint without one)
+    codes_[:rec.size] = rec
+    allow_text = " ".join(allow)
+    check(_api.api_checkpoint_set(*token, npairs, *args, int(rec.size), codes_, allow_text))
 
 
 def bulk_solids_fraction(fraction: float = 0.8) -> tuple[float, float]:

@@ -53,6 +53,13 @@ omit
     True for an optional knob that ``Scene.to_namelist_text`` writes only when it differs from its
     default, so that the text of a scene without it stays what it was before the knob existed
     (the stored reference runs and the ensembles compare that text).
+protocol
+    True for a field of the tap protocol (Gamma, the tap's shape and direction, the relaxation,
+    the run's length, the pour): it acts only when the next tap, pour or run begins, so a
+    checkpoint may be restored under a scene where it differs (a branch at another Gamma). Every
+    other field is recorded in each checkpoint (``scene_record``, docs/protocol.md, "Checkpoints
+    and resume"), and a restore under a scene where one differs is refused unless the caller
+    names it (``Simulation.restore(..., allow=...)``).
 """
 
 from __future__ import annotations
@@ -61,7 +68,8 @@ import re
 import sys
 from typing import NamedTuple
 
-__all__ = ["Param", "PARAMETERS", "MAX_GROUPS", "SIMPLE_RULES", "row", "scene_fields", "render_docs"]
+__all__ = ["Param", "PARAMETERS", "MAX_GROUPS", "SIMPLE_RULES", "row", "scene_fields", "protocol_fields",
+           "render_docs"]
 
 MAX_GROUPS = 8  #: particle groups number(k), radius(k)
 
@@ -86,6 +94,7 @@ class Param(NamedTuple):
     default_text: str = ""
     why: str = ""
     omit: bool = False
+    protocol: bool = False
 
     @property
     def field_name(self) -> str:
@@ -182,30 +191,31 @@ PARAMETERS: tuple[Param, ...] = (
       "search distance for near neighbours (Verlet-table skin, thesis §2.4)", comment="Verlet-table skin"),
     P("gamma", "r", "x", "gamma", "", 3.0, ">= 0", "tap intensity `Γ = A (2 pi f)^2 / abs(g)`; alternative to `vamp`",
       comment="tap intensity Gamma (legacy: vamp = Gamma*g/(2*pi*frq))",
-      label="gamma (gamma, or vamp = Gamma*g/(2*pi*frq))", derived=True),
+      label="gamma (gamma, or vamp = Gamma*g/(2*pi*frq))", derived=True, protocol=True),
     P("frq", "r", "u", "tap_frequency", "Hz", 15.0, "> 0", "frequency f of the bump (tap)",
-      comment="frequency f of the half-sine tap"),
+      comment="frequency f of the half-sine tap", protocol=True),
     P("tbump", "r", "u", "tap_duration", "s", 1.0 / 30.0, "1/(2*frq) within 0.1%",
       "duration of one bump, a half sine", comment="duration of one tap, 1/(2f)", derived=True,
-      default_text="`1/(2*frq)` (1/30)"),
+      default_text="`1/(2*frq)` (1/30)", protocol=True),
     P("tpour", "r", "u", "relaxation_time", "s", 0.52, ">= 0",
       "relaxation time after each tap (\"time for pouring\" in the file's comment)",
-      comment="relaxation between taps"),
+      comment="relaxation between taps", protocol=True),
     P("tapdir", "s", "x", "tap_direction", "", "vertical", "",
       "`'vertical'`, `'horizontal'` (floor and solid walls move in x) or `'alternating'` (vertical first)",
-      comment="vertical | horizontal | alternating", choices=_TAPDIR),
+      comment="vertical | horizontal | alternating", choices=_TAPDIR, protocol=True),
     P("nrcg", "i", "u", "n_taps", "", 100, ">= 0", "number of bumps (taps)", comment="number of taps",
-      label="n_taps (nrcg)"),
+      label="n_taps (nrcg)", protocol=True),
     P("tmax", "r", "u", "max_time", "s", 4800.0, "> 0",
       "maximum simulated time; `tapdem-sim` stops before a tap that would pass it",
-      comment="upper bound on simulated time (tapdem-sim)"),
+      comment="upper bound on simulated time (tapdem-sim)", protocol=True),
     P("t2move", "r", "u", "settle_time", "s", 0.5, ">= 0",
       "time when the floor starts to move: the upper bound of the pour's settling (it ends earlier once "
-      "the bed is at rest, docs/protocol.md)", comment="settling time before the first tap (tapdem-sim)"),
+      "the bed is at rest, docs/protocol.md)", comment="settling time before the first tap (tapdem-sim)",
+      protocol=True),
     P("seed", "i", "x", "seed", "", 1, "", "seed of the random pour (and of the jitter of `Simulation.on_lattice`)",
-      comment="random seed of the initial configuration"),
+      comment="random seed of the initial configuration", protocol=True),
     P("imsd", "b", "x", "msd", "", False, "0 or 1", "1: accumulate the thesis MSD sums (Eq. 2.8, 2.9; docs/model.md)",
-      comment="accumulate the thesis MSD sums (Eq. 2.8)"),
+      comment="accumulate the thesis MSD sums (Eq. 2.8)", protocol=True),
     P("sleepv", "r", "x", "sleep_speed", "", 0.0, "in [0, 1)",
       "deactivation of resting spheres (docs/model.md §10.1): a sphere sleeps once its speed and "
       "`R` times its spin, and those of its contact partners, stay below `sleep_speed*sqrt(abs(g)*d_max)` "
@@ -321,6 +331,12 @@ def scene_fields() -> list[tuple[str, list[Param]]]:
         if p.field:
             out.setdefault(p.field_name, []).append(p)
     return [(name, sorted(rows, key=lambda r: r.component or 0)) for name, rows in out.items()]
+
+
+def protocol_fields() -> tuple[str, ...]:
+    """The Scene fields of the tap protocol (column ``protocol``): a checkpoint does not record
+    them, and a restore may change them (a branch at another Gamma or tap direction)."""
+    return tuple(name for name, rows in scene_fields() if rows[0].protocol)
 
 
 # ------------------------------------------------------------------------------------- docs

@@ -98,15 +98,20 @@ def _default_tap(bed: Scene, arrays: dict, meta: dict, state, path, threads: int
     """One tap cycle of ``path``'s default protocol from the bench's checkpoint ``(arrays, meta)``
     of the bed ``bed``, whose (positions, velocities, spins) are ``state``.
 
-    Restored bit for bit from that checkpoint when the file's time step is the bench bed's; with
-    another time step (another p) the checkpoint does not fit, and the cycle starts from the same
-    positions, velocities and spins with the contact histories rebuilt."""
+    Restored bit for bit from that checkpoint when the file's scene is the bench bed's but for the
+    fields of the tap protocol; with another time step (another p) or another field (say the
+    walls) the checkpoint does not fit, and the cycle starts from the same positions, velocities
+    and spins with the contact histories rebuilt."""
+    from .simulation import scene_changes
+
     scene, options = _default_scene(path, bed)
-    if scene.dt == bed.dt:
+    changed = scene_changes(bed, scene)
+    if not changed:
         start = "checkpoint"
         run = Simulation.restore(scene, arrays, meta, threads=threads)
     else:
-        start = "positions, velocities and spins (contact histories rebuilt: another time step)"
+        why = "time step" if scene.dt != bed.dt else f"scene: {', '.join(changed)}"
+        start = f"positions, velocities and spins (contact histories rebuilt: another {why})"
         run = Simulation(scene, *state, threads=threads)
     t0 = time.perf_counter()
     rec = run.tap(direction=options.direction, gamma=options.gamma, relax=options.relax)
@@ -642,7 +647,9 @@ def write_record(result: dict, path: str | os.PathLike, command: str) -> None:
             + f"; {result['tap_cycle_default_steps']} steps, {reached} after "
             f"{result['tap_cycle_default_relax_time']:.3f} s"
             + ("" if dp.get("start", "checkpoint") == "checkpoint" else
-               "; from the same positions, velocities and spins, the contact histories rebuilt: another time step")
+               "; from the same positions, velocities and spins, the contact histories rebuilt: another "
+               + (dp["start"].split("rebuilt: another ", 1)[1].rstrip(")") if "rebuilt: another " in dp["start"]
+                  else "time step"))
             + f") | {result['tap_cycle_default_seconds']:.1f} s = "
             f"{result['taps_per_hour_default']:.0f} taps/hour | 1 run |"
         )

@@ -22,7 +22,7 @@ from .errors import InputError, StateError
 from .scene import Scene
 
 __all__ = ["Simulation", "TAP_DIRECTION_CODES", "RelaxPolicy", "THESIS_RELAX", "ALL_AT_REST", "TapRecord",
-           "PourRecord", "MAX_THREADS", "check_threads", "check_sort"]
+           "PourRecord", "MAX_THREADS", "check_threads", "check_sort", "RESTORE_MAY_CHANGE", "scene_changes"]
 
 #: tap direction name -> core code, from the table of parameters (the choices of tapdir, whose
 #: Fortran constants TAP_VERTICAL and TAP_HORIZONTAL are generated from the same rows)
@@ -30,6 +30,33 @@ TAP_DIRECTION_CODES = {word: code for word, _, code in _table.row("tapdir").choi
 
 #: the largest OpenMP thread count the core accepts (MAX_THREADS in fortran/pair_kernel.f90)
 MAX_THREADS = 1024
+
+#: the Scene fields a checkpoint may be restored under changed without being named in ``allow``:
+#: those of the tap protocol (the table of parameters' column ``protocol``), which act only from
+#: the next tap, pour or run on. Every other field is in the checkpoint's scene record.
+RESTORE_MAY_CHANGE = _table.protocol_fields()
+
+
+def _check_allow(allow) -> tuple[str, ...]:
+    """``allow`` of :meth:`Simulation.restore` as a tuple of Scene field names, or InputError."""
+    if isinstance(allow, str):
+        allow = (allow,)
+    try:
+        names = tuple(allow)
+    except TypeError:
+        raise InputError(f"allow: expected Scene field names, got {allow!r}") from None
+    known = {f.name for f in dataclasses.fields(Scene)} - {"ignored"}
+    for name in names:
+        if not isinstance(name, str) or name not in known:
+            raise InputError(f"allow: {name!r} is not a Scene field (say 'wall_friction' or 'friction')")
+    return names
+
+
+def scene_changes(a: Scene, b: Scene) -> tuple[str, ...]:
+    """The Scene fields in which ``b`` differs from ``a``, leaving out :data:`RESTORE_MAY_CHANGE`:
+    what a restore of a checkpoint of ``a`` under ``b`` has to name in ``allow``."""
+    return tuple(f.name for f in dataclasses.fields(Scene) if f.name not in RESTORE_MAY_CHANGE
+                 and f.name != "ignored" and getattr(a, f.name) != getattr(b, f.name))
 
 
 def check_threads(threads) -> int:
@@ -530,25 +557,66 @@ class Simulation:
 
     @classmethod
     def restore(cls, scene: Scene, arrays: dict, meta: dict, *, threads: int = 1,
-                sort: bool = False) -> "Simulation":
+                sort: bool = False, allow: tuple[str, ...] = ()) -> "Simulation":
         """A simulation continuing exactly from :meth:`checkpoint`'s (arrays, metadata), on ``threads``
         threads and with ``sort`` (bit for bit with the run that wrote it when both are the same:
-        the checkpoint keeps the core's slot order)."""
-        sim = cls(scene, bulk_window=int(meta.get("bulk_window", 10)), threads=threads, sort=sort)
+        the checkpoint keeps the core's slot order).
+
+        ``scene`` must be the scene the checkpoint was taken under, but for the fields of the tap
+        protocol (:data:`RESTORE_MAY_CHANGE`: Gamma, the tap's frequency, duration and direction,
+        the relaxation, the run's length, the pour), which act only from the next tap on: a
+        branch at another Gamma restores its source's checkpoint under the changed scene. A
+        checkpoint records the other fields (``core/scene_record``), and a scene where one
+        differs is refused with :class:`tapdem.InputError` naming each field and both values,
+        unless ``allow`` names its Scene field: a restore into a modified scene on purpose
+        (``allow=("wall_friction",)`` taps a kept bed on with another wall friction). A scene of
+        another time step or sphere count is refused whatever ``allow`` says. A refused restore
+        leaves the simulation that was live before it as it was, still usable. Checkpoints
+        written before the record existed have none: only their time step and sphere count are
+        checked.
+        """
+        if not isinstance(scene, Scene):
+            raise InputError(f"scene: expected a tapdem.Scene, got {type(scene).__name__}")
+        allow = _check_allow(allow)
+        threads = check_threads(threads)
+        sort = check_sort(sort)
+        bulk_window = int(meta.get("bulk_window", 10))
+        if bulk_window < 1:
+            raise InputError(f"bulk_window: must be an integer >= 1, got {bulk_window!r}")
+        taps = int(meta["taps"])
+        pour = PourRecord(**meta["pour"]) if meta.get("pour") else None
         core = {k[5:]: v for k, v in arrays.items() if k.startswith("core/")}
-        _backend.checkpoint_set(scene._token, core)
-        sim._n = int(np.asarray(core["positions"]).shape[1])
-        sim._ready = True
-        sim._taps = int(meta["taps"])
-        for snap in np.asarray(arrays.get("python/history", np.zeros((0, sim._n, 3)))):
-            sim._history.append(np.array(snap))
-        if meta.get("pour"):
-            sim.pour_record = PourRecord(**meta["pour"])
+        if "positions" not in core:
+            raise InputError("checkpoint: arrays missing: core/positions")
+        n = int(np.asarray(core["positions"]).shape[-1])
+        history = [np.array(snap) for snap in np.asarray(arrays.get("python/history", np.zeros((0, n, 3))))]
+        cycle = None
         if meta.get("cycle"):
-            cyc = dict(meta["cycle"])
+            cycle = dict(meta["cycle"])
             if "python/tap_start" in arrays:
-                cyc["start"] = np.array(arrays["python/tap_start"])
-            sim._cycle = cyc
+                cycle["start"] = np.array(arrays["python/tap_start"])
+        # the core checks the state against the scene before it releases anything: a refused
+        # checkpoint leaves the live simulation (and the thread count and sorting it runs with)
+        # as they were
+        live = Simulation._owner
+        before = (_backend.threads()[0], live._sort if live is not None else False)
+        try:
+            _backend.set_threads(threads)
+            _backend.set_sort(sort)
+            _backend.checkpoint_set(scene._token, core, allow)
+        except BaseException:
+            _backend.set_threads(before[0])
+            _backend.set_sort(before[1])
+            raise
+        Simulation._owner = None  # the core now holds the restored state: the live one is retired, not released
+        sim = cls(scene, bulk_window=bulk_window, threads=threads, sort=sort)
+        sim._n = n
+        sim._ready = True
+        sim._taps = taps
+        for snap in history:
+            sim._history.append(snap)
+        sim.pour_record = pour
+        sim._cycle = cycle
         return sim
 
     # ------------------------------------------------------------------ state (copies)

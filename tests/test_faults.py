@@ -1,6 +1,6 @@
 """The fault checks (docs/protocol.md, "Faults"), each branch reached by a real state: a sphere
-launched at the floor or a wall, a NaN or an overflowing velocity put into a checkpoint that is
-then restored. Each stops the tap with tapdem.NumericalError naming the tap, the step and the
+launched at the floor or a wall, a NaN or an overflowing position, velocity, spin or torque put
+into a checkpoint that is then restored. Each stops the tap with tapdem.NumericalError naming the tap, the step and the
 particle, and the process lives on (the next simulation in it runs normally).
 
 The branch that ends a sphere above ycell and the one for an overlap between two spheres are in
@@ -99,19 +99,16 @@ def restored_with(edit) -> tapdem.Simulation:
     return tapdem.Simulation.restore(scene, arrays, meta)
 
 
-@pytest.mark.parametrize("array, caught_by", [("positions", "the check"), ("half_step_velocities", "the integrator")])
-def test_a_nan_in_a_restored_checkpoint(array, caught_by):
-    """A NaN position moves by a finite step, so the check of the cycle finds it; a NaN velocity makes
-    a NaN step, which the integrator stops in the step itself."""
+@pytest.mark.parametrize("array", ["positions", "half_step_velocities"])
+def test_a_nan_in_a_restored_checkpoint(array):
+    """A NaN position or velocity stops the tap in the integrator, in the step it is first used
+    (a NaN position moves by a finite step: the integrator checks the new positions as well, so
+    the cycle's own check never sees it)."""
     def edit(a):
         a["core/" + array][1, 1] = np.nan               # the y of sphere 1 (arrays are (3, N))
     msg = tapped_until_fault(restored_with(edit))
-    if caught_by == "the check":
-        assert msg == ("numerical blow-up in tap 1, step 1 of the tap (step 11, t = 7.36658E-05 s): "
-                       "particle 1 has a NaN or infinite position or velocity"), msg
-    else:
-        assert msg == ("numerical blow-up in tap 1, step 1 of the tap (step 11): "
-                       "particle 1 has a NaN or infinite position"), msg
+    assert msg == ("numerical blow-up in tap 1, step 1 of the tap (step 11): "
+                   "particle 1 has a NaN or infinite position"), msg
     the_process_lives_on()
 
 
@@ -134,6 +131,51 @@ def test_a_nan_velocity_stops_the_integrator_in_the_same_step():
     sim = restored_with(edit)
     with pytest.raises(tapdem.NumericalError, match=r"^numerical blow-up: particle 1 has a NaN or infinite position$"):
         sim.step(5)
+    the_process_lives_on()
+
+
+PATHS = {
+    "one thread": dict(threads=1, sleep_speed=0.0),
+    "sleeping spheres": dict(threads=1, sleep_speed=0.02),    # the masked kick of tapdem_sleep
+    "two threads": dict(threads=2, sleep_speed=0.0),          # kick_threaded
+    "two threads, sleeping": dict(threads=2, sleep_speed=0.02),
+}
+#: what is put into a restored checkpoint (arrays are (3, N); sphere 1), and how it is named
+FAULTS = {
+    "NaN position": ("positions", 1, np.nan, "position"),
+    "infinite position": ("positions", 0, -np.inf, "position"),
+    "NaN spin": ("half_step_spins", 2, np.nan, "spin"),
+    "NaN torque": ("torques", 0, np.nan, "spin"),
+}
+
+
+@pytest.mark.parametrize("path", sorted(PATHS))
+@pytest.mark.parametrize("fault", sorted(FAULTS))
+def test_plain_step_stops_at_a_value_that_is_not_finite(path, fault):
+    """Plain step(), no tap and no cycle check: a NaN or infinite position, spin or torque put into
+    a checkpoint stops the first step with NumericalError naming the sphere, on every path of the
+    kick (one thread, the masked kick of sleeping spheres, the threaded kick), and the process
+    lives on. The two spheres do not touch, so nothing but the integrator's own check can see it:
+    a NaN position moves by a finite step and a NaN spin of a sphere out of contact makes no
+    force. Caught the wrong implementation of 2026-12-23: the per-step check summed only the
+    squared displacements (gfortran's max passes over a NaN), so a NaN position, spin or torque
+    ran on silently under step() (the sphere kept its NaN and nothing was raised)."""
+    opts = PATHS[path]
+    if opts["threads"] > 1 and tapdem._buildinfo.OPENMP != "enabled":
+        pytest.skip("this build has no OpenMP")
+    array, comp, value, what = FAULTS[fault]
+    scene = ONE.replace(n_particles=2, friction=0.1, sleep_speed=opts["sleep_speed"])
+    sim = tapdem.Simulation(scene, [[0.03, 1.05 * R, 0.06], [0.03 + 2.5 * R, 1.05 * R, 0.06]])
+    sim.step(10)
+    arrays, meta = sim.checkpoint()
+    arrays = {k: np.array(v) for k, v in arrays.items()}
+    arrays["core/" + array][comp, 1] = value
+    sim = tapdem.Simulation.restore(scene, arrays, meta, threads=opts["threads"])
+    with pytest.raises(tapdem.NumericalError,
+                       match=rf"^numerical blow-up: particle 1 has a NaN or infinite {what}$"):
+        sim.step(5)
+    assert sim.step_count == 11, "the fault should stop the first step"
+    _backend.set_threads(1)
     the_process_lives_on()
 
 

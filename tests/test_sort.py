@@ -262,7 +262,8 @@ def test_forces_along_a_contact_path_come_back_in_original_order():
 
 def test_a_fault_names_the_original_sphere():
     """An infinite velocity or a NaN position put into sphere k of a sorted checkpoint: the
-    integrator's and the cycle's fault messages name sphere k, not the slot that holds it."""
+    integrator's fault messages, under plain step() and in a tap, name sphere k, not the slot that
+    holds it."""
     sim = _gas(True, 1500)
     ck, meta = sim.checkpoint()
     slots = sim.sort_state()["slot_particle"]
@@ -276,7 +277,7 @@ def test_a_fault_names_the_original_sphere():
     ck["core/positions"][1, k] = np.nan
     sim = tapdem.Simulation.restore(GAS, ck, meta, sort=True)
     sim.begin_tap(relax=tapdem.RelaxPolicy(check_interval=1e-9), relax_time=0.01)
-    with pytest.raises(tapdem.NumericalError, match=rf"particle {k} has a NaN or infinite position or velocity"):
+    with pytest.raises(tapdem.NumericalError, match=rf"\(step 1501\): particle {k} has a NaN or infinite position$"):
         sim.advance(100)
 
 

@@ -158,6 +158,87 @@ def test_stored_force_is_carried_into_the_new_tangent_plane(kernel):
             assert tq[m_load + k, i] == pytest.approx([0.0, 0.0, R * s_before], abs=1e-9 * R * fn)
 
 
+def _turning_contact(kernel, n_turn=40, dtheta=np.radians(1.5), twist=0.02):
+    """D4's path: a contact loaded along n0 = +x with a slip along (0, 1, 1)/sqrt(2), whose normal
+    then turns by dtheta a step about the axis a = (0, sin 30, cos 30) (perpendicular to n0, at an
+    angle to the stored force) for n_turn steps at constant overlap, with no velocity (no slip)
+    and both spheres spinning about the current normal at `twist` radians a step (a spin about n
+    adds no slip; a twist of S by the mean spin would turn S by it). Returns the normals (m, 3),
+    the forces and torques (m, 2, 3), the index of the last loading step and the scene."""
+    sc = scene()
+    kt0 = sc.tangential_stiffness_ratio * sc.normal_stiffness
+    sim = pair_sim(kernel, sc)
+    m_load = 200
+    m = m_load + n_turn
+    a = np.array([0.0, np.sin(np.radians(30.0)), np.cos(np.radians(30.0))])
+    x0 = np.array([1.0, 0.0, 0.0])
+    theta = np.concatenate([np.zeros(m_load), dtheta * np.arange(1, n_turn + 1)])
+    nrm = np.cos(theta)[:, None] * x0 + np.sin(theta)[:, None] * np.cross(a, x0)
+    xs = np.tile(C0, (m, 2, 1))
+    xs[:, 1] += (2 * R - D) * nrm
+    nrm = xs[:, 1] - xs[:, 0]                           # the normal as the kernel takes it
+    nrm /= np.linalg.norm(nrm, axis=1)[:, None]
+    vs = np.zeros_like(xs)
+    slip = np.array([0.0, 1.0, 1.0]) / np.sqrt(2.0)
+    vs[:m_load, 1] = 0.5 * 1.5 * sc.friction * sc.normal_stiffness * D / kt0 / m_load / sim.dt * slip
+    ws = np.zeros_like(xs)
+    ws[m_load:] = (twist / sim.dt) * nrm[m_load:, None, :]
+    f, tq = drive(sim, xs, vs, ws)
+    return nrm, f, tq, m_load - 1, sc
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_d4_turning_contact_carries_its_force_into_each_new_plane_with_no_twist(kernel):
+    """D4 alone (docs/model.md §3.2 step 2): while the normal of a loaded contact turns step by
+    step (40 steps of 1.5 degrees about an axis at an angle to the stored force), with no new
+    slip, the stored force S is carried into each new tangent plane by projection, its magnitude
+    kept, with no twist about n. After every step, with S = N n - F_1 (the friction force on
+    sphere 1 is -S) and N the normal force of the loaded contact:
+
+    - S.n = 0: the force along n is N to 1e-9 of N (the new plane; the rounding of the overlap
+      of the turned positions moves N by 1e-12), and S is the rest of F_1;
+    - |S| is |S| before the turn to 1e-10 (magnitude kept);
+    - no twist: the projection moves S_old along n only and the rescale keeps its direction, so
+      S_new lies in the plane of S_old and n_new: (S_old x n_new).S_new = 0, to 1e-10 |S|^2
+      (a turn of S_new by phi about n_new gives -sin(phi) |S|^2). The spheres spin about n at
+      0.02 rad a step, so a twist by the mean spin about n (Luding's and LIGGGHTS' objective
+      rotation, which D4 leaves out) would show as 0.02;
+    - S equals the projection-and-rescale iterated in numpy from the last loaded S (1e-10), and
+      both torques are R n x S.
+
+    The existing test above turns a force that lies in the plane of the turn, with no spin: there
+    a projection and a rigid rotation agree, and no twist can show. Seen to catch, each built
+    into both pair kernels (the scalar law of fortran/contact_law.f90 and the fused kernel) on
+    2026-12-24: S not carried into the new plane (S.n = 0 fails at the first turn); the
+    projection without the rescale (|S| falls by 2.3e-5 a step); a twist of S about n by the
+    mean spin times dt (the triple product is 0.02 |S|^2; the test above passes it)."""
+    nrm, f, tq, last, sc = _turning_contact(kernel)
+    f1 = f[:, 1]
+    fn = f1[last] @ nrm[last]
+    s_prev = fn * nrm[last] - f1[last]
+    smag = np.linalg.norm(s_prev)
+    assert 0.4 * sc.friction * fn < smag < sc.friction * fn, "setup: a loaded contact, not sliding"
+    assert abs(s_prev[2]) > 0.3 * smag and abs(s_prev[1]) > 0.3 * smag, "setup: S at an angle to the turn"
+    expect = s_prev.copy()
+    for k in range(last + 1, len(nrm)):
+        n = nrm[k]
+        along = f1[k] @ n
+        assert along == pytest.approx(fn, rel=1e-9, abs=0), f"step {k - last}: S must lie in the new tangent plane"
+        s = along * n - f1[k]
+        assert np.linalg.norm(s) == pytest.approx(smag, rel=1e-10), f"step {k - last}: |S| must be kept"
+        twist = np.cross(s_prev, n) @ s / smag**2
+        assert abs(twist) < 1e-10, f"step {k - last}: S turned about n by {twist:.3g} rad (no twist in D4)"
+        assert s @ s_prev > 0
+        p = expect - (expect @ n) * n
+        expect = p * (np.linalg.norm(expect) / np.linalg.norm(p))
+        np.testing.assert_allclose(s, expect, rtol=0, atol=1e-10 * smag, err_msg=f"step {k - last}")
+        for i in range(2):
+            np.testing.assert_allclose(tq[k, i], R * np.cross(n, s), rtol=0, atol=1e-10 * R * smag)
+        s_prev = s
+    # the turn is real: 60 degrees, S now far from where it was
+    assert nrm[-1] @ nrm[last] == pytest.approx(0.5, abs=1e-9)
+
+
 def random_cycles(rng, n_cycles, s_ref, n_steps):
     """Overlaps and slips of random cycles of N and slip, each on a new contact (the spheres
     separate between cycles, erasing the history). Each contact is loaded to 2 D and unloaded to

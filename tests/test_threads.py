@@ -171,6 +171,97 @@ def test_two_threads_rebuild_the_same_table_and_follow_one(fallen):
     np.testing.assert_allclose(msd[1], msd[0], rtol=1e-12)
 
 
+#: sleeping spheres on (docs/model.md §10.1): a small poured bed, taps at Gamma = 2 with long
+#: enough relaxations (0.18 s) for a quarter of the sphere-steps to be asleep (p = 20, the default)
+SLEEPY = tapdem.Scene(n_particles=64, box=(0.08, 0.3, 0.08), friction=0.1, wall_friction=0.3,
+                      sleep_speed=0.05, sleep_time=0.002, settle_time=1.0)
+
+
+@pytest.fixture(scope="module")
+def poured_sleepy():
+    sim = tapdem.Simulation(SLEEPY)
+    sim.pour(seed=1)                           # settles until every sphere is at rest, asleep
+    arrays, meta = sim.checkpoint()
+    sim.close()
+    return arrays, meta
+
+
+def _asleep(sim) -> np.ndarray:
+    """Per sphere (original order): asleep or not (the checkpoint's sleep state is by slot)."""
+    ck = sim.checkpoint()[0]
+    flags = np.zeros(sim.n_particles, dtype=bool)
+    flags[ck["core/slot_particle"] - 1] = ck["core/sleep_state"][1] == 1
+    return flags
+
+
+def _taps_with_sleep(arrays, meta, threads):
+    """Two taps of SLEEPY on `threads` threads: the tap records; the sleeping count every 1500
+    steps; the spheres that moved in a step although asleep at its start, over 200 single steps
+    once 10 or more sleep; the final checkpoint; the threads that ran the pair kernel."""
+    sim = tapdem.Simulation.restore(SLEEPY, arrays, meta, threads=threads)
+    recs, counts, moved, watched = [], [], [], 0
+    for _ in range(2):
+        sim.begin_tap(gamma=2.0, relax=tapdem.THESIS_RELAX, relax_time=0.18)
+        while not sim.advance(1500):
+            counts.append(int(sim.scalars()["sleeping"]))
+            if counts[-1] >= 10 and not watched:
+                for _ in range(200):
+                    was, before = _asleep(sim), sim.positions
+                    sim.advance(1)
+                    watched += int(was.sum())
+                    moved += np.flatnonzero(was & np.any(sim.positions != before, axis=1)).tolist()
+        recs.append(sim.finish())
+    out = sim.checkpoint()[0]
+    team = _backend.threads()[1]
+    sim.close()
+    return recs, counts, (moved, watched), out, team
+
+
+@needs_openmp
+def test_sleeping_spheres_on_two_and_three_threads_follow_one_thread(poured_sleepy):
+    """Sleeping spheres (the masked kick of each thread's share, the pair kernel's threads
+    passing over pairs of two sleeping spheres) at 1, 2 and 3 threads, through two taps in which
+    spheres wake (every sphere at the floor's stroke) and fall asleep again (a quarter of the
+    sphere-steps of each tap are asleep, every sphere by its end):
+
+    - 2 and 3 threads, which cut the shares otherwise, are the same run bit for bit (as without
+      sleep: test_how_the_work_is_shared_changes_nothing): every tap record, the sleeping count
+      every 1500 steps, every array of the final checkpoint;
+    - a sphere asleep at the start of a step does not move in it, to the last bit, on every
+      count (over 200 single steps once ten or more sleep);
+    - the statistics of 2 threads are those of one thread: nu per tap within 1e-3 (the nu of
+      this bed after two taps varies by 0.01 from pour to pour) and the mean fraction asleep per
+      tap within 0.02. The code promises agreement to rounding only; here they came out equal.
+
+    Seen to catch, on 2026-12-24, each in the threaded runs only (the one-thread run is
+    untouched): the threaded kick integrating sleeping spheres (kick_drift in place of the
+    masked kick in kick_threaded), and the threaded masked kick given another share's mask
+    (awake_r(1:hi-lo+1) for awake_r(lo:hi)). In both, sleeping spheres, whose contacts are not
+    evaluated, fall into their neighbours, and the two-thread run blows up in the second tap or
+    the first (NumericalError: a sphere leaves the box through the top)."""
+    arrays, meta = poured_sleepy
+    runs = {t: _taps_with_sleep(arrays, meta, t) for t in (1, 2, 3)}
+    recs1, counts1, _, _, _ = runs[1]
+    assert max(counts1) > 20 and min(counts1) == 0, f"setup: spheres should sleep and wake: {counts1}"
+    assert all(r.asleep_fraction > 0.1 for r in recs1), [r.asleep_fraction for r in recs1]
+    for t, (recs, counts, (moved, watched), _, team) in runs.items():
+        assert team == t or t == 1
+        assert watched > 2000, f"setup: {watched} sphere-steps asleep watched"
+        assert not moved, f"{t} threads: spheres {sorted(set(moved))} moved in a step they began asleep"
+    recs2, counts2, _, out2, _ = runs[2]
+    recs3, counts3, _, out3, _ = runs[3]
+    assert counts2 == counts3
+    for a, b in zip(recs2, recs3):
+        np.testing.assert_equal({k: v for k, v in a.as_row().items() if k != "wall_seconds"},
+                                {k: v for k, v in b.as_row().items() if k != "wall_seconds"})   # NaN == NaN
+    _same(out2, out3)
+    for a, b in zip(recs1, recs2):
+        assert b.solids_fraction == pytest.approx(a.solids_fraction, abs=1e-3)
+        assert b.asleep_fraction == pytest.approx(a.asleep_fraction, abs=0.02)
+    identical = all(a.solids_fraction == b.solids_fraction for a, b in zip(recs1, recs2))
+    print(f"sleeping spheres: 1 and 2 threads {'bit for bit the same' if identical else 'within the tolerances'}")
+
+
 @pytest.mark.parametrize("bad", [0, -1, 1.5, "2", True, None, 10**6])
 def test_bad_thread_counts_are_refused(bad):
     with pytest.raises(InputError, match="threads"):

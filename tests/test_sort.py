@@ -262,7 +262,8 @@ def test_forces_along_a_contact_path_come_back_in_original_order():
 
 def test_a_fault_names_the_original_sphere():
     """An infinite velocity or a NaN position put into sphere k of a sorted checkpoint: the
-    integrator's and the cycle's fault messages name sphere k, not the slot that holds it."""
+    integrator's fault messages, under plain step() and in a tap, name sphere k, not the slot that
+    holds it."""
     sim = _gas(True, 1500)
     ck, meta = sim.checkpoint()
     slots = sim.sort_state()["slot_particle"]
@@ -276,7 +277,7 @@ def test_a_fault_names_the_original_sphere():
     ck["core/positions"][1, k] = np.nan
     sim = tapdem.Simulation.restore(GAS, ck, meta, sort=True)
     sim.begin_tap(relax=tapdem.RelaxPolicy(check_interval=1e-9), relax_time=0.01)
-    with pytest.raises(tapdem.NumericalError, match=rf"particle {k} has a NaN or infinite position or velocity"):
+    with pytest.raises(tapdem.NumericalError, match=rf"\(step 1501\): particle {k} has a NaN or infinite position$"):
         sim.advance(100)
 
 
@@ -334,7 +335,7 @@ def test_sleeping_spheres_keep_their_state_through_a_sorting_rebuild(bed):
     the same spheres asleep, frozen to the last bit."""
     arrays, meta = bed
     scene = BED.replace(sleep_speed=0.05, sleep_time=0.002)
-    sim = tapdem.Simulation.restore(scene, arrays, meta)
+    sim = tapdem.Simulation.restore(scene, arrays, meta, allow=("sleep_speed", "sleep_time"))   # the knob on purpose
     sim.step(8000)
     asleep0 = sim.scalars()["sleeping"]
     assert asleep0 > 60, asleep0

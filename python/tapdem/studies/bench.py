@@ -102,7 +102,7 @@ def _default_tap(bed: Scene, arrays: dict, meta: dict, state, path, threads: int
     fields of the tap protocol; with another time step (another p) or another field (say the
     walls) the checkpoint does not fit, and the cycle starts from the same positions, velocities
     and spins with the contact histories rebuilt."""
-    from .simulation import scene_changes
+    from ..simulation import scene_changes
 
     scene, options = _default_scene(path, bed)
     changed = scene_changes(bed, scene)

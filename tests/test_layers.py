@@ -103,3 +103,14 @@ def test_the_library_never_imports_the_studies(path):
     package = _module_of(path) if path.name == "__init__.py" else _module_of(path).rsplit(".", 1)[0]
     studies = sorted(m for m in _imported_modules(path, package) if m.startswith("tapdem.studies"))
     assert studies == [], f"{path.relative_to(PACKAGE)} imports {studies}: the library must stand without its studies"
+
+
+@pytest.mark.parametrize("path", STUDY_FILES, ids=lambda p: p.name)
+def test_a_study_imports_only_modules_that_exist(path):
+    """A relative import that names a library module as a sibling (``from .simulation import x`` in a
+    study) resolves to a module that does not exist: caught here, not at the first call."""
+    package = "tapdem.studies"
+    own = {p.stem for p in STUDY_FILES}
+    wrong = sorted(m for m in _imported_modules(path, package)
+                   if m.startswith("tapdem.studies.") and m.split(".")[2] not in own)
+    assert wrong == [], f"{path.name} imports {wrong}: no such module in tapdem.studies"

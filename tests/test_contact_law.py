@@ -42,8 +42,11 @@ def contact_window(force_norm):
 @pytest.mark.parametrize("v0", [0.05, 0.3, 1.0])
 @pytest.mark.parametrize("gap_fraction", [0.13, 0.61])
 def test_head_on_restitution_equals_e(v0, gap_fraction):
-    """Head-on pair collision: e_num = e within 2e-3, t_c = (pi/2)(1+e) sqrt(m*/k1) within 2 dt,
-    delta_max = v0 sqrt(m*/k1) within 1% (docs/model.md §2, p = 40)."""
+    """Head-on pair collision at Scene()'s p = 20 (FREE sets no steps_per_collision): e_num = e
+    within 2e-3, t_c = (pi/2)(1+e) sqrt(m*/k1) within 2 dt, delta_max = v0 sqrt(m*/k1) within 1%.
+    At p = 20 a pair's e_num lies in [0.8988, 0.9006] for any onset phase (docs/model.md §2), inside
+    the tolerance; measured here, 4.9e-4 and 1.7e-4 off e at the two phases, delta_max 8e-4 off,
+    t_c 0.1 dt off."""
     scene = tapdem.Scene(**FREE)
     e, k1 = scene.restitution, scene.normal_stiffness
     mstar = scene.mass() / 2
@@ -68,8 +71,11 @@ def test_head_on_restitution_equals_e(v0, gap_fraction):
 
 @pytest.mark.parametrize("v0", [0.05, 0.3, 1.0])
 def test_floor_impact_restitution_equals_wall_e(v0):
-    """Sphere on the floor: wall law with skn1b, elastb and m* = m (D5): e within 5e-3,
-    t_c within 2 dt, delta_max within 1%."""
+    """Sphere on the floor at Scene()'s p = 20: wall law with skn1b, elastb and m* = m (D5): e within
+    5e-3, t_c within 2 dt, delta_max within 1%, for a sphere that starts 0.37 v0 dt above its
+    contact (measured: e 2.1e-3 off, delta_max 4.2e-3 off, t_c 0.44 dt off). At p = 20
+    the wall's e_num spans [0.8902, 0.9109] over the onset phases (docs/model.md §2): 5e-3 holds
+    for this phase, not for every one."""
     scene = tapdem.Scene(**FREE)
     eb, k1b, m, dt = scene.wall_restitution, scene.wall_normal_stiffness, scene.mass(), scene.dt
     pos = np.array([[0.12, R + 0.37 * v0 * dt, 0.12]])

@@ -321,11 +321,20 @@ def test_a_paused_local_worker_is_waited_for_not_replaced():
     """A worker of the local cluster stopped by SIGSTOP (a suspended job, Ctrl-Z) sends no
     heartbeat; the scheduler must wait for it instead of closing it after worker-ttl, which would
     lose the tap in progress. The test shortens the default TTL to 1 s: without the local cluster's
-    own setting, the worker is closed about 5 s into the pause and its nanny starts another."""
+    own setting, the worker is closed about 5 s into the pause and its nanny starts another.
+
+    The pause lasts until the scheduler (in this process) has heard nothing from the worker for
+    longer than the TTL it would apply (max(worker-ttl, 10 heartbeat intervals) = 5 s) plus two of
+    its checks (one every worker-ttl); it fails at once if the worker is gone first, and after 120 s
+    if the condition never comes. (It waited a fixed 9 s before: too long on a quick machine, and
+    nothing said it was long enough on a loaded one.) Seen to catch, on 2026-12-24, the local
+    cluster without its worker-ttl = None: "Worker failed to heartbeat for 5s; attempting
+    restart", and after the pause another process answered."""
     import os
 
     import dask
     import distributed  # noqa: F401  (its configuration defaults, which the next line changes)
+    from distributed.scheduler import heartbeat_interval
 
     from tapdem.ensemble import _local_client
 
@@ -335,9 +344,18 @@ def test_a_paused_local_worker_is_waited_for_not_replaced():
         client.wait_for_workers(1, timeout=120)
         (address, info), = client.scheduler_info()["workers"].items()
         pid = client.submit(os.getpid, pure=False).result(timeout=60)
+        # the silence after which a scheduler with the 1 s TTL closes a worker, and two checks more
+        enough = max(1.0, 10 * heartbeat_interval(1)) + 2 * 1.0
         os.kill(pid, signal.SIGSTOP)
         try:
-            time.sleep(9)
+            t0 = time.monotonic()
+            while True:
+                workers = client.scheduler_info()["workers"]
+                assert list(workers) == [address], f"the paused worker was closed {time.monotonic() - t0:.1f} s in"
+                if time.time() - workers[address]["last_seen"] > enough:
+                    break
+                assert time.monotonic() - t0 < 120, "the scheduler's view of the pause never passed its TTL"
+                time.sleep(0.2)
         finally:
             os.kill(pid, signal.SIGCONT)
         assert client.submit(os.getpid, pure=False).result(timeout=60) == pid   # the same process

@@ -65,3 +65,14 @@ def scene_file(request, tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("scene") / "small.in"
     request.module.SCENE.to_namelist(path)
     return path
+
+
+def pytest_terminal_summary(terminalreporter):
+    """List the comparison each stored reference run made (tests/test_reference.py records it):
+    bit-exact on a build of the kind that made the files, to tolerance on another."""
+    lines = [value for rep in terminalreporter.stats.get("passed", []) + terminalreporter.stats.get("failed", [])
+             for key, value in getattr(rep, "user_properties", ()) if key == "reference_comparison"]
+    if lines:
+        terminalreporter.section("reference runs: the comparison that ran")
+        for line in lines:
+            terminalreporter.line(line)

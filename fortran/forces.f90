@@ -8,7 +8,7 @@
 module tapdem_forces
   use tapdem_kinds, only: dp, ip
   use tapdem_state, only: scene_params, n, x, v, w, force, torque, radius, k1_pair, k1_wall, &
-                          unload_ratio_pair, unload_ratio_wall, kt0_pair, kt0_wall, mu_pair, mu_wall, &
+                          unload_ratio_pair, unload_ratio_wall, kt0_pair, kt0_wall, mu_pair, mu_wall, mu_floor, &
                           tangential_exponent, slope_pair, slope_wall, slope_mode, box, periodic, &
                           fast_kernel, fast_walls, inner_list, floor_u, floor_v, wall_u, wall_v, boundary_work, &
                           tangential_model
@@ -209,7 +209,7 @@ contains
     integer(ip), intent(in) :: i
     real(dp), intent(in) :: delta, nrm(3), vw(3), slip_dt
     logical, intent(in) :: tang
-    real(dp) :: fn, fc(3), vc(3), ds(3), s(3), rw(3)
+    real(dp) :: fn, fc(3), vc(3), ds(3), s(3), rw(3), mu
     if (delta <= 0.0_dp) then
       if (wh_dmax(k, i) /= 0.0_dp) then
         wh_dmax(k, i) = 0.0_dp; wh_s(:, k, i) = 0.0_dp; wh_tstar(k, i) = 0.0_dp; wh_nold(k, i) = 0.0_dp
@@ -224,7 +224,9 @@ contains
       vc = vw - v(:, i) - cross(rw, nrm)
       ds = (vc - (vc(1)*nrm(1) + vc(2)*nrm(2) + vc(3)*nrm(3)) * nrm) * slip_dt
       s = wh_s(:, k, i)
-      call tangential_force(nrm, ds, fn, mu_wall, kt0_wall, tangential_exponent, s, wh_tstar(k, i), wh_dir(k, i), wh_nold(k, i))
+      mu = mu_wall
+      if (k == 1) mu = mu_floor   ! wall 1 is the floor (wall_frame)
+      call tangential_force(nrm, ds, fn, mu, kt0_wall, tangential_exponent, s, wh_tstar(k, i), wh_dir(k, i), wh_nold(k, i))
       wh_s(:, k, i) = s
       fc = fc + s
       torque(:, i) = torque(:, i) + radius(i) * cross(nrm, s)

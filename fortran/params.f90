@@ -77,7 +77,7 @@ contains
         wdt = w; which = 'particle-particle tangential'
       end if
     end if
-    if (p%wall_friction > 0.0_dp) then
+    if (p%wall_friction > 0.0_dp .or. p%floor_friction > 0.0_dp) then
       w = sqrt(3.5_dp * p%tangential_stiffness_ratio * p%wall_normal_stiffness / m) * dt
       if (w > wdt) then
         wdt = w; which = 'wall tangential'
@@ -171,7 +171,11 @@ contains
       call nonnegative(p%unloading_slope, 'unloading_slope (slope)', '1/m'); if (ierr /= 0) return
       call nonnegative(p%wall_unloading_slope, 'wall_unloading_slope (slopeb)', '1/m'); if (ierr /= 0) return
     end if
-    if (p%friction > 0.0_dp .or. p%wall_friction > 0.0_dp) then
+    if (p%floor_friction < 0.0_dp .and. p%floor_friction /= -1.0_dp) then
+      write(buf, '(a,es12.5)') 'floor_friction (fmuf) must be >= 0, or -1 for the wall friction, got ', p%floor_friction
+      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+    end if
+    if (p%friction > 0.0_dp .or. p%wall_friction > 0.0_dp .or. p%floor_friction > 0.0_dp) then
       call positive(p%tangential_stiffness_ratio, 'tangential_stiffness_ratio (ratk) with friction > 0', '')
       if (ierr /= 0) return
     else

@@ -49,6 +49,8 @@ def _changed_value(p):
         return "1", True
     if p.kind == "i":
         return str(p.default + 1), p.default + 1
+    if p.default == -1 and "-1" in p.rule:   # a sentinel default (-1: take another field's value)
+        return "0.25", 0.25
     value = p.default * 1.01 if p.default else 1.0e-7
     return repr(value), value
 

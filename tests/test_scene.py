@@ -30,6 +30,7 @@ THESIS = dict(
     wall_restitution=0.9,
     friction=0.1,
     wall_friction=0.3,
+    floor_friction=-1.0,  # the floor takes wall_friction, as the thesis's fmub
     tangential_stiffness_ratio=0.8,
     tangential_exponent=1.0 / 3.0,
     unloading_slope=1.0e5,

@@ -179,6 +179,11 @@ PARAMETERS: tuple[Param, ...] = (
     P("fmub", "r", "u", "wall_friction", "", 0.3, ">= 0",
       "friction against the floor and walls (boundary and fixed particles in the thesis)",
       comment="friction coefficient against walls and floor"),
+    P("fmuf", "r", "x", "floor_friction", "", -1.0, ">= 0, or -1: the wall friction",
+      "friction against the floor alone; -1 (the default): the floor takes `wall_friction`, as in the thesis, "
+      "whose `fmub` is the friction of every boundary (the floor, the walls and the fixed particles)",
+      comment="friction coefficient against the floor; -1 = wall_friction", omit=True,
+      default_text="-1 (`wall_friction`)"),
     P("ntcol", "i", "u", "steps_per_collision", "", 20, ">= 1",
       "number of time steps during a collision, `p` of thesis Eq. 2.10 (and the stability rule, §5); the default "
       "20 is a speed knob priced on the thesis bed (docs/accuracy.md), the thesis used 40",

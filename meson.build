@@ -81,7 +81,7 @@ core_sources = files(
   'fortran/state.f90', 'fortran/contact_law.f90', 'fortran/pair_kernel.f90', 'fortran/neighbours.f90',
   'fortran/sleep.f90', 'fortran/forces.f90', 'fortran/boundaries.f90', 'fortran/integ2.f90',
   'fortran/observables.f90', 'fortran/protocol.f90',
-  'fortran/cycle.f90', 'fortran/checkpoint.f90', 'fortran/scene_store.f90', 'fortran/api.f90')
+  'fortran/cycle.f90', 'fortran/driver.f90', 'fortran/checkpoint.f90', 'fortran/scene_store.f90', 'fortran/api.f90')
 core_lib = static_library('tapdemcore', core_sources, param_table, dependencies: omp)
 core_dep = declare_dependency(link_with: core_lib, dependencies: omp)
 

@@ -21,6 +21,7 @@ module tapdem_api
   use tapdem_observables
   use tapdem_protocol
   use tapdem_cycle
+  use tapdem_driver
   use tapdem_checkpoint
   use tapdem_sleep, only: n_asleep, asleep_steps
   implicit none
@@ -32,7 +33,7 @@ module tapdem_api
             api_inner_list_stats, &
             api_cbrt, api_cbrt_single, api_check_table, &
             api_tangential_path, api_contact_path, api_release, &
-            api_clocks, api_pour, api_cycle_begin, api_cycle_advance, api_cycle_state, &
+            api_clocks, api_pour, api_begin_tap, api_begin_pour, api_tap_rules, api_cycle_advance, api_cycle_state, &
             api_checkpoint_size, api_checkpoint_get, api_checkpoint_set, api_bulk_solids_fraction, api_codes, &
             api_set_threads, api_threads, api_set_sort, api_sort_state
 
@@ -405,20 +406,48 @@ contains
     if (ierr == TAPDEM_OK) call pour_positions(p, np, xo, vo, ro, seed, ierr)
   end subroutine api_pour
 
-  !> Begin a tap cycle (direction 1 vertical, 2 horizontal) or a settling (direction 0); see
-  !> tapdem_cycle for the arguments.
-  subroutine api_cycle_begin(label, direction, gamma, mode, t_relax, t_check, rest_ke, rest_speed, rest_needed, &
-                             rest_region, overlap_limit, ierr)
-    integer(ip), intent(in) :: label, direction, mode, rest_needed
+  !> Begin tap `number` through the protocol's driver (tapdem_driver's begin_tap: the direction of
+  !> `choice` 1 vertical, 2 horizontal, 3 alternating; refused past tmax; the MSD sums restarted);
+  !> the relaxation arguments are tapdem_cycle's.
+  subroutine api_begin_tap(number, choice, gamma, mode, t_relax, t_check, rest_ke, rest_speed, rest_needed, &
+                           rest_region, overlap_limit, ierr)
+    integer(ip), intent(in) :: number, choice, mode, rest_needed
     real(dp), intent(in) :: gamma, t_relax, t_check, rest_ke, rest_speed, rest_region, overlap_limit
     integer(ip), intent(out) :: ierr
     call clear_error()
     if (.not. initialised) then
       call set_error(ierr, TAPDEM_ERR_STATE, 'tap: no simulation is set up'); return
     end if
-    call cycle_begin(label, direction, gamma, mode, t_relax, t_check, rest_ke, rest_speed, rest_needed, &
-                     rest_region, overlap_limit, ierr)
-  end subroutine api_cycle_begin
+    call begin_tap(number, choice, gamma, mode, t_relax, t_check, rest_ke, rest_speed, rest_needed, &
+                   rest_region, overlap_limit, ierr)
+  end subroutine api_begin_tap
+
+  !> Begin the settling of a pour through the driver (bounded by t_settle and tmax).
+  subroutine api_begin_pour(mode, t_settle, t_check, rest_ke, rest_speed, rest_needed, rest_region, overlap_limit, ierr)
+    integer(ip), intent(in) :: mode, rest_needed
+    real(dp), intent(in) :: t_settle, t_check, rest_ke, rest_speed, rest_region, overlap_limit
+    integer(ip), intent(out) :: ierr
+    call clear_error()
+    if (.not. initialised) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'pour: no simulation is set up'); return
+    end if
+    call begin_pour(mode, t_settle, t_check, rest_ke, rest_speed, rest_needed, rest_region, overlap_limit, ierr)
+  end subroutine api_begin_pour
+
+  !> The driver's rules without beginning anything: the direction of tap `number` for `choice`
+  !> (0 for an unknown choice), and fits = 1 if a tap with a relaxation (bound) of t_relax begun
+  !> now ends by tmax, with t_end the latest time it ends.
+  subroutine api_tap_rules(choice, number, t_relax, direction, fits, t_end)
+    integer(ip), intent(in) :: choice, number
+    real(dp), intent(in) :: t_relax
+    integer(ip), intent(out) :: direction, fits
+    real(dp), intent(out) :: t_end
+    direction = tap_direction_of(choice, number)
+    fits = 0; t_end = 0.0_dp
+    if (.not. initialised) return
+    t_end = tap_end_bound(t_relax)
+    fits = merge(1, 0, tap_fits(t_relax))
+  end subroutine api_tap_rules
 
   !> Advance the cycle in progress by at most max_steps steps; done = 1 once it has finished.
   subroutine api_cycle_advance(max_steps, done, ierr)
@@ -631,6 +660,8 @@ contains
     case ('directions')
       write(text, '(3(a,i0))') 'vertical=', TAP_VERTICAL, ' horizontal=', TAP_HORIZONTAL, ' alternating=', &
            TAP_ALTERNATING
+    case ('driver')       ! tapdem_driver's constants
+      write(text, '(a,es24.17)') 'bulk_region=', BULK_REGION
     case ('relax')
       write(text, '(a,es24.17,a,es24.17,a,es24.17,a,i0,a,es24.17,a,a,a,es24.17)') 'rest_ke=', REST_KE_DEFAULT, &
            ' rest_speed=', REST_SPEED_DEFAULT, ' check_interval=', CHECK_INTERVAL_DEFAULT, &

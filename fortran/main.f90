@@ -35,14 +35,15 @@ program tapdem_sim
   use tapdem_params
   use tapdem_param_table, only: lower
   use tapdem_namelist_io, only: read_namelist_file
-  use tapdem_state, only: n, dt, time, nstep, msd_on, msd_sum, msd_steps, cyc_label, cyc_steps, &
+  use tapdem_state, only: n, dt, time, nstep, msd_on, msd_sum, cyc_label, cyc_steps, &
                           cyc_relax_steps, cyc_at_rest, cyc_max_overlap, sort_on
   use tapdem_protocol, only: setup_simulation, pour_positions, release_simulation
-  use tapdem_cycle, only: cycle_begin, cycle_advance, REST_KE => REST_KE_DEFAULT, REST_SPEED => REST_SPEED_DEFAULT, &
+  use tapdem_cycle, only: cycle_advance, REST_KE => REST_KE_DEFAULT, REST_SPEED => REST_SPEED_DEFAULT, &
                           CHECK_EVERY => CHECK_INTERVAL_DEFAULT, OVERLAP_LIMIT => OVERLAP_LIMIT_DEFAULT, &
                           REST_CHECKS => REST_CHECKS_DEFAULT, RELAX_MODE_DEFAULT, REST_REGION_DEFAULT
   use tapdem_checkpoint, only: write_checkpoint_file, read_checkpoint_file
   use tapdem_observables, only: kinetic_energy, contact_stats, bulk_solids_fraction
+  use tapdem_driver, only: begin_tap, begin_pour, tap_fits, BULK_REGION
   use tapdem_pair_kernel, only: set_threads, MAX_THREADS
   use iso_fortran_env, only: output_unit, error_unit
   implicit none
@@ -60,9 +61,9 @@ program tapdem_sim
   logical :: threads_ok, thesis_protocol, relax_given
   character(len=:), allocatable :: knob_given
   real(dp) :: rest_region
-  integer(ip) :: ierr, np, tap, dir, done, first_tap
+  integer(ip) :: ierr, np, tap, done, first_tap
   real(dp), allocatable :: x0(:,:), v0(:,:), r0(:)
-  integer(i8) :: c0, c1, crate, nmotion
+  integer(i8) :: c0, c1, crate
   ! the state measured once after the pour and after each tap (measure), for the table and the report
   real(dp) :: m_nu, m_h, m_ke, m_mo
   integer(ip) :: m_npc, m_nwc
@@ -174,8 +175,8 @@ program tapdem_sim
     call setup_simulation(p, np, x0, v0, 0.0_dp * v0, r0, ierr)
     if (ierr /= TAPDEM_OK) call fail()
     call header()
-    call cycle_begin(0, 0, 0.0_dp, 1, min(p%settle_time, p%max_time), CHECK_EVERY, REST_KE, REST_SPEED, &
-                     REST_CHECKS, REST_REGION_ALL, OVERLAP_LIMIT, ierr)
+    call begin_pour(1_ip, p%settle_time, CHECK_EVERY, REST_KE, REST_SPEED, REST_CHECKS, REST_REGION_ALL, &
+                    OVERLAP_LIMIT, ierr)
     if (ierr /= TAPDEM_OK) call fail()
     call cycle_advance(huge(1_i8), done, ierr)
     if (ierr /= TAPDEM_OK) call fail()
@@ -191,17 +192,13 @@ program tapdem_sim
        'at_rest  max_overlap/R  coordination'
   if (msd_on) call open_series(prefix // '.zmsd', umsd, have_restart)
 
-  nmotion = ceiling(1.0_dp / (2.0_dp * p%tap_frequency) / dt, i8)
   do tap = first_tap, p%n_taps
-    if (time + (nmotion + nint(p%relaxation_time / dt, i8)) * dt > p%max_time * (1.0_dp + 1.0e-12_dp)) then
+    if (.not. tap_fits(p%relaxation_time)) then      ! the driver's tmax rule, as Python's run loop
       write(output_unit, '(a,i0,a)') '  stopping before tap ', tap, ': tmax reached'
       exit
     end if
-    dir = p%tap_direction
-    if (dir == TAP_ALTERNATING) dir = merge(TAP_VERTICAL, TAP_HORIZONTAL, mod(tap, 2) == 1)
-    msd_sum = 0.0_dp; msd_steps = 0
-    call cycle_begin(tap, dir, p%gamma, relax_mode, p%relaxation_time, CHECK_EVERY, REST_KE, REST_SPEED, &
-                     REST_CHECKS, rest_region, OVERLAP_LIMIT, ierr)
+    call begin_tap(tap, int(p%tap_direction, ip), p%gamma, int(relax_mode, ip), p%relaxation_time, CHECK_EVERY, &
+                   REST_KE, REST_SPEED, REST_CHECKS, rest_region, OVERLAP_LIMIT, ierr)
     if (ierr /= TAPDEM_OK) call fail()
     call cycle_advance(huge(1_i8), done, ierr)
     if (ierr /= TAPDEM_OK) call fail()
@@ -267,7 +264,7 @@ contains
 
   !> bulk nu and fill height, kinetic energy and contact counts of the current state
   subroutine measure()
-    call bulk_solids_fraction(0.8_dp, m_nu, m_h)
+    call bulk_solids_fraction(BULK_REGION, m_nu, m_h)
     call contact_stats(m_npc, m_nwc, m_mo)
     m_ke = kinetic_energy()
   end subroutine measure

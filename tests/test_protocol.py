@@ -170,7 +170,7 @@ def kicked_state_measure(poured, which: str, region: float) -> float:
     arrays = {k: v.copy() for k, v in arrays.items()}
     arrays["core/half_step_velocities"][0, surface[0] if which == "surface" else top] = 0.3
     sim = tapdem.Simulation.restore(SCENE, arrays, meta)
-    _backend.cycle_begin(0, 0, 0.0, 1, 0.5, 0.01, 1e-6, 0.05, 3, region, 0.2)    # settle until at rest
+    _backend.begin_pour(1, 0.5, 0.01, 1e-6, 0.05, 3, region, 0.2)    # settle until at rest
     _backend.cycle_advance(int(round(0.01 / sim.dt)))                            # the first check
     return _backend.cycle_state()["rest_speed"]
 
@@ -366,3 +366,21 @@ def test_single_sliced_sphere_core_and_python():
     nu, height = _backend.bulk_solids_fraction(0.8)
     assert height == pytest.approx(2 * r, rel=1e-15) and nu == pytest.approx(expected, rel=1e-13)
     assert bulk_packing(sim.positions, sim.radii, SCENE.box).solids_fraction == pytest.approx(expected, rel=1e-13)
+
+
+def test_a_tap_that_could_pass_tmax_is_refused():
+    """The driver's tmax rule (fortran/driver.f90) for Python as for tapdem-sim: a tap whose motion
+    and relaxation bound would end after max_time is refused with a StateError naming tmax, the
+    state untouched; a shorter relaxation that fits taps. Alternating taps go vertical, horizontal,
+    vertical. Seen to fail with the rule's comparison reversed."""
+    scene = tapdem.Scene(n_particles=1, box=(0.12, 0.4, 0.12), max_time=0.3, tap_direction="alternating")
+    sim = tapdem.Simulation(scene, [[0.06, 0.0100, 0.06]])
+    tbump = 0.5 / scene.tap_frequency
+    assert not sim.tap_fits(0.3) and sim.tap_fits(0.05)
+    with pytest.raises(tapdem.StateError, match=r"tap 1 would end at t = .* past max_time \(tmax\) = 0\.3"):
+        sim.tap(relax=tapdem.THESIS_RELAX, relax_time=0.3)
+    assert sim.time == 0.0 and sim.tap_count == 0 and sim.cycle_progress is None
+    recs = [sim.tap(relax=tapdem.THESIS_RELAX, relax_time=0.05) for _ in range(3)]
+    assert [r.direction for r in recs] == [1, 2, 1]
+    assert recs[-1].time == pytest.approx(3 * (tbump + 0.05), abs=3 * sim.dt)
+    assert not sim.tap_fits(0.05)      # a fourth would end at 0.33 s

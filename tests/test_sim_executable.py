@@ -345,3 +345,47 @@ def test_a_sorted_restart_continues_bit_for_bit(sim, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert part.with_suffix(".restart").read_bytes() == whole.with_suffix(".restart").read_bytes()
     assert part.with_suffix(".taps").read_text() == whole.with_suffix(".taps").read_text()
+
+
+def test_tapdem_sim_and_python_drive_the_same_protocol(sim, tmp_path):
+    """One protocol driver (fortran/driver.f90): tapdem-sim and tapdem.Run, given the same
+    namelist (the demo, alternating taps, a fixed tpour, a pour ended by its t2move bound and a tmax
+    that leaves room for three taps of the five asked), stop before the same tap and give the same
+    per-tap series: time, bulk nu and fill height over the same region, kinetic energy, steps,
+    relaxation, and the thesis MSD sums. Seen to fail with the driver's alternation rule inverted
+    (the directions), with Python's nu measured over 0.85 of the fill height, and with the tmax
+    check left out of Run.run (the driver then refuses tap 4: a StateError naming tmax)."""
+    t2move, tpour = 0.3, 0.2
+    tbump = float(re.search(r"^&var tbump = (\S+) /", demo_text(), re.M).group(1))
+    tmax = t2move + 3 * (tbump + tpour) + 0.1
+    over = ["nrcg=5", f"tpour={tpour}", f"t2move={t2move}", f"tmax={tmax}", "tapdir=alternating", "imsd=1"]
+    out = tmp_path / "demo"
+    proc = run(sim, DEMO, *over, "--relax", "fixed", "-o", out, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "stopping before tap 4: tmax reached" in proc.stdout
+    table = taps_table(out.with_suffix(".taps"))
+    zmsd = taps_table(out.with_suffix(".zmsd"))
+
+    text = demo_text().replace("&var finis", "\n".join(
+        f"&var {o.split('=')[0]} = {o.split('=')[1] if o.split('=')[0] != 'tapdir' else repr(o.split('=')[1])} /"
+        for o in over) + "\n&var finis")
+    scene = tapdem.Scene.from_namelist_text(text)
+    assert (scene.max_time, scene.tap_direction, scene.settle_time) == (pytest.approx(tmax), "alternating", t2move)
+    with tapdem.Run.create(scene, tmp_path / "py.h5",
+                                  options=tapdem.RunOptions(relax=tapdem.THESIS_RELAX)) as exp:
+        recs = exp.run(5)
+        assert exp.stopped is not None and exp.stopped.startswith("stopping before tap 4: tmax reached")
+    assert [r.tap for r in recs] == table[:, 0].astype(int).tolist() == [1, 2, 3]
+    assert [r.direction for r in recs] == [1, 2, 1]
+    got = np.array([[r.time, r.solids_fraction, r.fill_height, r.kinetic_energy, r.steps, r.relax_time]
+                    for r in recs])
+    # the text series are printed to f12.6, f9.6, es13.6, es13.6, i8, f9.6
+    assert got[:, 0] == pytest.approx(table[:, 1], abs=2e-6)
+    assert got[:, 1] == pytest.approx(table[:, 2], abs=2e-6)
+    assert got[:, 2] == pytest.approx(table[:, 3], rel=2e-6)
+    assert got[:, 3] == pytest.approx(table[:, 4], rel=2e-6)
+    assert got[:, 4].tolist() == table[:, 5].tolist()
+    assert got[:, 5] == pytest.approx(table[:, 6], abs=2e-6)
+    msd = np.array([[r.msd_x, r.msd_y, r.msd_z] for r in recs])
+    assert msd == pytest.approx(zmsd[:, 1:4], rel=1e-7)
+    assert np.all(msd > 0)

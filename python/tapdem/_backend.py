@@ -339,12 +339,32 @@ def pour(token: Token, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.nd
     return np.array(xo.T), np.array(vo.T), np.array(ro)
 
 
-def cycle_begin(label: int, direction: int, gamma: float, mode: int, t_relax: float, t_check: float,
-                rest_ke: float, rest_speed: float, rest_needed: int, rest_region: float,
-                overlap_limit: float) -> None:
-    check(_api.api_cycle_begin(int(label), int(direction), float(gamma), int(mode), float(t_relax),
-                               float(t_check), float(rest_ke), float(rest_speed), int(rest_needed),
-                               float(rest_region), float(overlap_limit)))
+def begin_tap(number: int, choice: int, gamma: float, mode: int, t_relax: float, t_check: float,
+              rest_ke: float, rest_speed: float, rest_needed: int, rest_region: float,
+              overlap_limit: float) -> None:
+    """Begin tap ``number`` through the core's protocol driver (fortran/driver.f90): ``choice`` 1
+    vertical, 2 horizontal, 3 alternating; refused (StateError naming tmax) past ``max_time``."""
+    check(_api.api_begin_tap(int(number), int(choice), float(gamma), int(mode), float(t_relax),
+                             float(t_check), float(rest_ke), float(rest_speed), int(rest_needed),
+                             float(rest_region), float(overlap_limit)))
+
+
+def begin_pour(mode: int, t_settle: float, t_check: float, rest_ke: float, rest_speed: float,
+               rest_needed: int, rest_region: float, overlap_limit: float) -> None:
+    """Begin the settling of a pour through the driver: at most ``t_settle`` and ``max_time``."""
+    check(_api.api_begin_pour(int(mode), float(t_settle), float(t_check), float(rest_ke), float(rest_speed),
+                              int(rest_needed), float(rest_region), float(overlap_limit)))
+
+
+def tap_rules(choice: int, number: int, t_relax: float) -> tuple[int, bool, float]:
+    """The driver's rules: (direction of tap ``number`` for ``choice``, 0 if unknown; whether a tap
+    with relaxation bound ``t_relax`` begun now ends by ``max_time``; the latest time it ends)."""
+    direction, fits, t_end = _api.api_tap_rules(int(choice), int(number), float(t_relax))
+    return int(direction), bool(fits), float(t_end)
+
+
+#: the region of the bulk solids fraction, a fraction of the fill height (D9; fortran/driver.f90)
+BULK_REGION = float(codes("driver")["bulk_region"])
 
 
 def cycle_advance(max_steps: int) -> bool:

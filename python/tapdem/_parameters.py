@@ -211,8 +211,9 @@ PARAMETERS: tuple[Param, ...] = (
     P("nrcg", "i", "u", "n_taps", "", 100, ">= 0", "number of bumps (taps)", comment="number of taps",
       label="n_taps (nrcg)", protocol=True),
     P("tmax", "r", "u", "max_time", "s", 4800.0, "> 0",
-      "maximum simulated time; `tapdem-sim` stops before a tap that would pass it",
-      comment="upper bound on simulated time (tapdem-sim)", protocol=True),
+      "maximum simulated time; `tapdem-sim` and `Run.run` stop before a tap that could pass it "
+      "(docs/protocol.md, \"One driver\")",
+      comment="upper bound on simulated time", protocol=True),
     P("t2move", "r", "u", "settle_time", "s", 0.5, ">= 0",
       "time when the floor starts to move: the upper bound of the pour's settling (it ends earlier once "
       "the bed is at rest, docs/protocol.md)", comment="settling time before the first tap (tapdem-sim)",

@@ -542,6 +542,8 @@ def _run(args, parser) -> int:
         last = records[-1]
         print(f"{run.writer.path}: taps {start + 1}-{last.tap} done, nu = {last.solids_fraction:.4f}",
               file=sys.stderr)
+    if run.stopped:
+        print(f"{run.writer.path}: {run.stopped}", file=sys.stderr)
     return 0
 
 

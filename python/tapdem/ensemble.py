@@ -422,6 +422,8 @@ def _run_realization(task: dict) -> dict:
     with run:
         run.run(target - run.n_taps)
         done = run.n_taps
+    if run.stopped:
+        raise StateError(f"{where}: {run.stopped} at tap {done} of {target}; raise tmax (max_time) in the scene")
     return _summary(task, done, how, t0)
 
 

@@ -217,6 +217,8 @@ class Run:
         self.writer = writer
         self.options = options
         self._stop_signal: int | None = None
+        #: why the last :meth:`run` stopped short of its taps (the tmax rule), or None
+        self.stopped: str | None = None
 
     # ------------------------------------------------------------------ construction
 
@@ -363,6 +365,8 @@ class Run:
         """Tap ``n_taps`` more times (a tap interrupted earlier is finished first and counts).
 
         ``progress(record_or_None, fraction_of_tap)`` is called after each chunk and each tap.
+        As ``tapdem-sim`` does, the loop stops before a tap that could pass ``scene.max_time``
+        (tmax, with the relaxation at its bound); :attr:`stopped` then says so (else None).
         SIGTERM and SIGINT (Ctrl-C) are caught while this runs: the state is checkpointed, the
         file closed and :class:`RunInterrupted` raised.
         """
@@ -381,9 +385,14 @@ class Run:
                 signal.signal(s, self._on_signal)
         try:
             target = self.n_taps + int(n_taps)
+            self.stopped = None
             while self.n_taps < target:
                 if self.sim.cycle_progress is None:
                     o = self.options
+                    if not self.sim.tap_fits():      # the driver's tmax rule, as tapdem-sim's
+                        self.stopped = (f"stopping before tap {self.sim.tap_count + 1}: tmax reached (max_time = "
+                                        f"{self.sim.scene.max_time:g} s)")
+                        break
                     self.sim.begin_tap(o.direction, o.gamma_of_tap(self.sim.tap_count + 1), o.relax)
                 while not self.sim.advance(CHUNK_STEPS):
                     if self._stop_signal is not None:

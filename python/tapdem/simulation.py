@@ -27,6 +27,8 @@ __all__ = ["Simulation", "TAP_DIRECTION_CODES", "RelaxPolicy", "THESIS_RELAX", "
 #: tap direction name -> core code, from the table of parameters (the choices of tapdir, whose
 #: Fortran constants TAP_VERTICAL and TAP_HORIZONTAL are generated from the same rows)
 TAP_DIRECTION_CODES = {word: code for word, _, code in _table.row("tapdir").choices if word != "alternating"}
+#: the tap-direction choices of the core's protocol driver (fortran/driver.f90), alternating included
+_TAP_CHOICE_CODES = {word: code for word, _, code in _table.row("tapdir").choices}
 
 #: the largest OpenMP thread count the core accepts (MAX_THREADS in fortran/pair_kernel.f90)
 MAX_THREADS = 1024
@@ -386,8 +388,11 @@ class Simulation:
         Simulation._owner = self
         self._taps = 0
         self._history.clear()
-        self._begin_cycle(0, 0, 0.0, relax, t_max)
-        self._cycle.update(kind="pour", seed=int(seed))
+        self._check_relax(relax)
+        _backend.begin_pour(1 if relax.mode == "rest" else 0, t_max, relax.check_interval, relax.rest_ke,
+                            relax.rest_speed, relax.rest_checks, relax.rest_region, relax.overlap_limit)
+        self._cycle = {"label": 0, "direction": 0, "gamma": 0.0, "mode": relax.mode, "wall_seconds": 0.0,
+                       "kind": "pour", "seed": int(seed)}
 
     def pour(self, seed: int | None = None, relax: RelaxPolicy | None = None,
              max_time: float | None = None) -> PourRecord:
@@ -417,10 +422,9 @@ class Simulation:
             raise StateError("a tap or pour is in progress: advance() it to the end and finish() it first")
         number = self._taps + 1
         direction = self._scene.tap_direction if direction is None else direction
-        if direction == "alternating":
-            direction = "vertical" if number % 2 == 1 else "horizontal"
-        if direction not in TAP_DIRECTION_CODES:
+        if direction not in _TAP_CHOICE_CODES:
             raise InputError(f"direction: must be 'vertical', 'horizontal' or 'alternating', got {direction!r}")
+        choice = _TAP_CHOICE_CODES[direction]
         g = self._scene.gamma if gamma is None else gamma
         if isinstance(g, bool) or not isinstance(g, (int, float, np.floating)) or not (math.isfinite(g) and g >= 0):
             raise InputError(f"gamma: must be a finite number >= 0, got {gamma!r}")
@@ -428,23 +432,34 @@ class Simulation:
         t_relax = self._scene.relaxation_time if relax_time is None else float(relax_time)
         if not (math.isfinite(t_relax) and t_relax >= 0):
             raise InputError(f"relax_time: must be >= 0 s, got {relax_time!r}")
+        self._check_relax(relax)
         start = self.unwrapped_positions
+        _backend.msd(enable=1 if self._scene.msd else 0)
+        sc = _backend.scalars()
+        # the core's driver decides the direction of tap `number`, refuses a tap past tmax and
+        # restarts the MSD sums (fortran/driver.f90), as it does for tapdem-sim
+        _backend.begin_tap(number, choice, float(g), 1 if relax.mode == "rest" else 0, t_relax,
+                           relax.check_interval, relax.rest_ke, relax.rest_speed, relax.rest_checks,
+                           relax.rest_region, relax.overlap_limit)
         if not self._history:
             self._history.append(start)
-        _backend.msd(enable=1 if self._scene.msd else 0, reset=True)
-        sc = _backend.scalars()
-        self._begin_cycle(number, TAP_DIRECTION_CODES[direction], float(g), relax, t_relax)
-        self._cycle.update(kind="tap", start=start, rebuilds=sc["table_rebuilds"],
-                           asleep_steps=sc["asleep_particle_steps"])
+        self._cycle = {"label": number, "direction": _backend.tap_rules(choice, number, t_relax)[0],
+                       "gamma": float(g), "mode": relax.mode, "wall_seconds": 0.0, "kind": "tap",
+                       "start": start, "rebuilds": sc["table_rebuilds"],
+                       "asleep_steps": sc["asleep_particle_steps"]}
 
-    def _begin_cycle(self, label, direction, gamma, relax: RelaxPolicy, t_relax) -> None:
+    def tap_fits(self, relax_time: float | None = None) -> bool:
+        """Whether the next tap, with a relaxation (bound) of ``relax_time`` (default
+        ``scene.relaxation_time``), ends by ``scene.max_time`` (tmax): the rule by which
+        :meth:`begin_tap` refuses a tap and ``tapdem-sim`` and :meth:`tapdem.Run.run` stop."""
+        self._live()
+        t_relax = self._scene.relaxation_time if relax_time is None else float(relax_time)
+        return _backend.tap_rules(1, self._taps + 1, t_relax)[1]
+
+    @staticmethod
+    def _check_relax(relax) -> None:
         if not isinstance(relax, RelaxPolicy):
             raise InputError(f"relax: expected a tapdem.RelaxPolicy, got {type(relax).__name__}")
-        _backend.cycle_begin(label, direction, gamma, 1 if relax.mode == "rest" else 0, t_relax,
-                             relax.check_interval, relax.rest_ke, relax.rest_speed, relax.rest_checks,
-                             relax.rest_region, relax.overlap_limit)
-        self._cycle = {"label": label, "direction": direction, "gamma": gamma, "mode": relax.mode,
-                       "wall_seconds": 0.0}
 
     def advance(self, max_steps: int = 10_000) -> bool:
         """Advance the tap or pour in progress by at most ``max_steps`` steps; True once it is over.
@@ -484,7 +499,7 @@ class Simulation:
         from .analysis.packing import bulk_packing
         from .analysis.msd import bulk_movement
         pos, radii, vel = state["unwrapped_positions"], state["radii"], state["velocities"]
-        bp = bulk_packing(pos, radii, self._scene.box)
+        bp = bulk_packing(pos, radii, self._scene.box, fraction=_backend.BULK_REGION)
         self._cycle = None
         if cyc["kind"] == "pour":
             rec = PourRecord(seed=cyc["seed"], solids_fraction=bp.solids_fraction, fill_height=bp.fill_height,

@@ -13,6 +13,8 @@
     tapdem export RUN.h5 [--out DIR] [--format xyz|vtu|all] [--taps T ...] [--no-wrap]
     tapdem plateaus RUN.h5 [--json]
     tapdem order RUN.h5 [--taps T ...] [--json]
+    tapdem reproduce chapter3|chapter4|chapter5|all|census [--bed thesis|small] [--keep] [--no-run] ...
+    tapdem reproduce keep CHAPTER [CHAPTER ...] [--runs DIR] [--kept DIR] [--no-history] [--no-pages]
     tapdem study accuracy [--out docs/accuracy.md] [--quick]
     tapdem study accuracy --thesis-bed [--knobs K ...] [--realizations R] [--taps N] [--keep] [--no-run]
                [--runs DIR] [--kept DIR] [--scheduler tcp://HOST:PORT | --workers K]
@@ -143,9 +145,14 @@ def _parser() -> argparse.ArgumentParser:
                                     "docs/reproduce/<chapter>.md (the thesis bed) or docs/reproduce/small/ "
                                     "(the small bed), with figures and one table of the thesis's numbers "
                                     "against tapdem's, each with a verdict (docs/reproduce/README.md).")
-    rp.add_argument("chapter", choices=("chapter3", "chapter4", "chapter5", "all", "census"),
-                    help="a chapter, all three, or census: docs/reproduce/census.md, every claim of Chapters "
-                         "3-6 with the pages' verdicts, from the kept ensembles (runs nothing)")
+    rp.add_argument("chapter", nargs="+", metavar="CHAPTER",
+                    choices=("chapter3", "chapter4", "chapter5", "all", "census", "keep"),
+                    help="a chapter (chapter3, chapter4, chapter5), all three, census: docs/reproduce/census.md, "
+                         "every claim of Chapters 3-6 with the pages' verdicts, from the kept ensembles (runs "
+                         "nothing), or keep CHAPTER [CHAPTER ...]: keep the working thesis-bed runs copied into "
+                         "--runs (the step that ends a session): each chapter's working manifest made whole, its "
+                         "shared cases seeded from the other chapters' kept runs, then --no-run --keep; in the "
+                         "order given, the chapter that owns a shared case first (keep chapter4 chapter5 chapter3)")
     rp.add_argument("--bed", choices=("thesis", "small"),
                     help="thesis (default): 3456 spheres, 12 d x 12 d, 4 realizations x 60 taps (Chapter 3: "
                          "3 x 60, then 60 per branch; nu(Gamma) at 2, 4, 5 with 2 each); small: 144 spheres, "
@@ -300,6 +307,14 @@ def main(argv=None) -> int:
         if args.command == "reproduce":
             from .studies import reproduce
 
+            words = args.chapter
+            if words[0] == "keep":
+                args.chapter, args.keep_chapters = "keep", tuple(words[1:])
+            elif len(words) > 1 or "keep" in words:
+                parser.error(f"reproduce: give one of chapter3, chapter4, chapter5, all, census, or keep CHAPTER "
+                             f"[CHAPTER ...]; got {' '.join(words)}")
+            else:
+                args.chapter = words[0]
             return reproduce.main(args)
         if args.command == "plot":
             return _plot(args)

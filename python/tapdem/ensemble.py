@@ -61,6 +61,8 @@ __all__ = [
     "run_ensemble",
     "write_statistics",
     "open_ensemble",
+    "read_manifest",
+    "merge_manifest",
     "statistics",
     "MANIFEST_NAME",
     "STATISTICS_NAME",
@@ -326,8 +328,10 @@ def manifest_specs(out) -> list[EnsembleSpec]:
     return [EnsembleSpec((CaseSpec.from_json(n, c),), tuple(c["seeds"])) for n, c in doc["cases"].items()]
 
 
-def _merge_manifest(out: str, specs: Sequence[EnsembleSpec], command: str, *, write: bool = True) -> dict:
-    """The manifest of ``out`` with ``specs`` added (written unless ``write`` is false); refuse a changed case."""
+def merge_manifest(out: str, specs: Sequence[EnsembleSpec], command: str, *, write: bool = True) -> dict:
+    """The manifest of ``out`` with ``specs`` added and ``command`` recorded (written unless ``write`` is
+    false); refuse a changed case (InputError). ``tapdem reproduce keep`` makes a working manifest whole
+    with it."""
     path = os.path.join(out, MANIFEST_NAME)
     if os.path.exists(path):
         doc = read_manifest(out)
@@ -357,6 +361,9 @@ def _merge_manifest(out: str, specs: Sequence[EnsembleSpec], command: str, *, wr
         os.makedirs(out, exist_ok=True)
         _write_json_atomic(path, doc)
     return doc
+
+
+_merge_manifest = merge_manifest  #: the name the tests use
 
 
 # ====================================================================== one realization (on a worker)
@@ -552,7 +559,7 @@ def run_ensemble(spec: EnsembleSpec | Sequence[EnsembleSpec], out, *, scheduler:
         _int_param("workers", workers, 1)
     out = os.path.abspath(os.fspath(out))
     command = command if command is not None else " ".join(sys.argv)
-    _merge_manifest(out, specs, command, write=False)  # refuse a changed case before starting anything
+    merge_manifest(out, specs, command, write=False)  # refuse a changed case before starting anything
     tasks: list[dict] = []
     seen: dict[str, dict] = {}
     for sp in specs:
@@ -576,7 +583,7 @@ def run_ensemble(spec: EnsembleSpec | Sequence[EnsembleSpec], out, *, scheduler:
     interrupted = False
     futures = []
     try:
-        _merge_manifest(out, specs, command)
+        merge_manifest(out, specs, command)
         futures = _submit(client, tasks)
         _watch(futures, tasks, progress, progress_every)
         for task, fut in zip(tasks, futures):

@@ -22,11 +22,14 @@ What the repository keeps of a thesis-bed ensemble (``reproduce/<chapter>/``, wr
 file compacted (per-tap series and the last checkpoint, no snapshots, compressed), with no path of
 the machine it ran on. ``--no-run`` rewrites a page from that alone; a run seeds its working
 directory from it, so a later ``--taps 300`` continues the kept runs instead of starting again.
+``tapdem reproduce keep CHAPTER ...`` (:func:`keep_main`) keeps working runs made elsewhere.
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
+import glob
 import math
 import os
 import sys
@@ -41,7 +44,8 @@ from ..scene import THESIS_KNOBS, Scene
 from ..simulation import THESIS_RELAX
 
 __all__ = ["CHAPTERS", "THESIS", "BEDS", "chapter_specs", "bed_specs", "select_cases", "write_page",
-           "verdict_value", "verdict_sign", "verdict_interval", "msd_against_nu", "main"]
+           "verdict_value", "verdict_sign", "verdict_interval", "msd_against_nu", "main", "keep_main",
+           "keep_chapter", "advanced_runs", "KEEP_CHAPTERS"]
 
 #: the small bed: 144 spheres of d = 2 cm in a 6 d x 6 d box, 0.4 m tall (4 layers of spheres)
 REDUCED_BED = {"n_particles": 144, "box": (0.12, 0.4, 0.12)}
@@ -282,6 +286,8 @@ def main(args) -> int:
 
     if args.chapter == "census":
         return census_main(args)
+    if args.chapter == "keep":
+        return keep_main(args)
     bed = _bed(args)
     small = bed == "small"
     if args.no_history and not args.keep:
@@ -352,6 +358,79 @@ def main(args) -> int:
         path = write_page(key, ens, specs, sc, bed=bed, out=pages, source=source, others=others)
         print(path)
     return 4 if failed else 0
+
+
+#: the chapters ``tapdem reproduce keep`` takes (the thesis bed's; kept in the order given)
+KEEP_CHAPTERS = ("chapter3", "chapter4", "chapter5")
+
+#: options of ``tapdem reproduce`` that ``keep`` refuses: it keeps what ran, at the thesis bed's scale
+_NOT_WITH_KEEP = (("--realizations", "realizations"), ("--taps", "taps"), ("--then-taps", "then_taps"),
+                  ("--cases", "cases"), ("--seeds", "seeds"), ("--scheduler", "scheduler"),
+                  ("--workers", "workers"), ("--no-run", "no_run"), ("--keep", "keep"), ("--reduced", "reduced"))
+
+
+def advanced_runs(work: str, kept: str) -> list[str]:
+    """The run files of the working ensemble ``work`` (``runs/CASE/seedN.h5``) with more taps than
+    their kept copy in ``kept``, or with none kept."""
+    from ..runfile import open_run
+
+    def taps(path):
+        with open_run(path) as f:
+            return int(f.n_taps)
+
+    out = []
+    for path in sorted(glob.glob(os.path.join(work, "runs", "*", "*.h5"))):
+        there = os.path.join(kept, os.path.relpath(path, work))
+        if not os.path.exists(there) or taps(path) > taps(there):
+            out.append(path)
+    return out
+
+
+def keep_chapter(key: str, args) -> int:
+    """Keep the working thesis-bed runs of chapter ``key`` (``args.runs``/KEY) in ``args.kept``/KEY.
+
+    The working manifest is made whole (every case and seed of ``tapdem reproduce KEY --bed
+    thesis``, run or not; a changed case is refused), the cases it shares with another chapter are
+    seeded from that chapter's kept runs (:func:`_seed_from_shared`: the longer run file wins, never
+    past a branch point), and then ``tapdem reproduce KEY --bed thesis --no-run --keep`` compacts it
+    into the kept directory and rewrites the page. The manifest (with the command recorded) and the
+    statistics are rewritten only when that changes what is kept: a case or seed the working
+    manifest did not have, or a run file with more taps than the kept one (or none kept); a
+    chapter whose runs did not advance leaves its kept directory byte for byte as it was."""
+    from ..ensemble import MANIFEST_NAME, merge_manifest, read_manifest, write_statistics
+
+    work = runs_dir(args.runs, key, False)
+    os.makedirs(work, exist_ok=True)
+    specs = bed_specs(key, "thesis", inputs=args.inputs)[0]
+    command = f"tapdem reproduce {key} --bed thesis"
+    old = read_manifest(work)["cases"] if os.path.exists(os.path.join(work, MANIFEST_NAME)) else None
+    new = merge_manifest(work, specs, command, write=False)["cases"]  # refuses a changed case
+    for path in _seed_from_shared(key, args.kept, work, specs):
+        print(f"{key}: {path} from the same case kept by another chapter", file=sys.stderr)
+    if new != old or advanced_runs(work, os.path.join(args.kept, key)):
+        merge_manifest(work, specs, command)
+        write_statistics(work)
+    return main(argparse.Namespace(**{**vars(args), "chapter": key, "bed": "thesis", "reduced": False,
+                                      "no_run": True, "keep": True}))
+
+
+def keep_main(args) -> int:
+    """``tapdem reproduce keep CHAPTER [CHAPTER ...]``: the step that ends a session of thesis-bed
+    runs. Each chapter of ``args.keep_chapters`` in turn, in the order given (:func:`keep_chapter`),
+    so give the chapter that owns a shared case first (chapter4 before chapter5 and chapter3).
+    Returns the largest exit status of the chapters'."""
+    if args.bed == "small":
+        raise InputError("reproduce keep: only the thesis bed's ensembles are kept (--bed thesis)")
+    given = [o for o, k in _NOT_WITH_KEEP if getattr(args, k, None) not in (None, False)]
+    if given:
+        raise InputError(f"reproduce keep: {given[0]}: not with keep (it keeps the working runs as they are, "
+                         f"at the thesis bed's scale; run them first with tapdem reproduce CHAPTER)")
+    chapters = list(args.keep_chapters)
+    bad = [k for k in chapters if k not in KEEP_CHAPTERS]
+    if not chapters or bad:
+        raise InputError(f"reproduce keep: give one or more of {', '.join(KEEP_CHAPTERS)}"
+                         f"{', got ' + ', '.join(bad) if bad else ''}")
+    return max(keep_chapter(k, args) for k in chapters)
 
 
 def census_main(args) -> int:

@@ -148,7 +148,7 @@ def test_the_protocol_fields_are_those_of_the_table():
 
 
 def test_allow_names_a_deliberate_change(checkpoint):
-    """allow=("wall_friction",) restores under another wall friction (tools/scene_msd.py does), and
+    """allow=("wall_friction",) restores under another wall friction (tapdem probe scene-msd does), and
     the next checkpoint records the scene the run now has. allow does not lift the other fields,
     nor the time step; an unknown name is refused. Caught: allow ignored (the deliberate restore
     refused)."""

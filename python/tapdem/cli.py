@@ -18,6 +18,9 @@
     tapdem study accuracy [--out docs/accuracy.md] [--quick]
     tapdem study accuracy --thesis-bed [--knobs K ...] [--realizations R] [--taps N] [--keep] [--no-run]
                [--runs DIR] [--kept DIR] [--scheduler tcp://HOST:PORT | --workers K]
+    tapdem probe msd-vs-nu ENSEMBLE CASE_A CASE_B [--nu NU] [--axis x|y|z] [--first TAP]
+    tapdem probe scene-msd RUNFILE FIELD VALUE[,VALUE...] [--taps N]
+    tapdem probe alternating-msd [ENSEMBLE] [--taps N]
     tapdem bench [--repeats N] [--json] [--write docs/performance.md] [--threads T ...] [--scaling [--sort]]
 
 Exit status: 0 done; 2 bad input or file; 3 numerical blow-up (the last good checkpoint is kept);
@@ -62,6 +65,17 @@ def _ints(text: str) -> tuple[int, ...]:
         values = ()
     if not values or min(values) < 1:
         raise argparse.ArgumentTypeError(f"give comma-separated integers >= 1, got {text!r}")
+    return values
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    """A comma-separated list of numbers (probe scene-msd's values)."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if not values:
+        raise argparse.ArgumentTypeError(f"give comma-separated numbers, got {text!r}")
     return values
 
 
@@ -248,6 +262,44 @@ def _parser() -> argparse.ArgumentParser:
     tb.add_argument("--workers", type=int, metavar="K", help="worker processes of the local cluster (default: cores)")
     tb.add_argument("--progress-every", type=float, default=30.0, metavar="SECONDS",
                     help="seconds between progress lines")
+    pb = sub.add_parser("probe", help="the measurements behind the thesis-bed verdicts (docs/reproduce/README.md)",
+                        description="Rerun a measurement that a section of docs/reproduce/README.md records, on the "
+                                    "kept ensembles and runs; each only reads what it is given.")
+    pbs = pb.add_subparsers(dest="probe", required=True)
+    mn = pbs.add_parser("msd-vs-nu", help="two cases' MSD per tap fitted against nu: their ratio at equal nu",
+                        description="Per realization, a straight line through the MSD per tap (x 1e7/d) against "
+                                    "nu before the tap; the slope per 0.01 of nu and the MSD at --nu (mean and "
+                                    "95 %% CI over the realizations), then A over B at --nu beside A over B over "
+                                    "the last 10 taps both cases reached. Exit 1 when a ratio is not finite.")
+    mn.add_argument("ensemble", help="ensemble directory (say reproduce/chapter4)")
+    mn.add_argument("case_a", metavar="CASE_A", help="say periodic_vertical_G3")
+    mn.add_argument("case_b", metavar="CASE_B", help="say solid_vertical_G3")
+    mn.add_argument("--nu", type=float, default=0.636,
+                    help="the solids fraction to compare them at (default 0.636, random close packing, §6.3)")
+    mn.add_argument("--axis", choices=("x", "y", "z"), default="y", help="the MSD component (default y)")
+    mn.add_argument("--first", type=int, default=2, metavar="TAP",
+                    help="the first tap of each realization the fits use (default 2: the tap from the poured bed "
+                         "left out, as the recorded tables; the pages' rows fit from 11; 1 takes it in)")
+    sm = pbs.add_parser("scene-msd", help="a kept run tapped further with one scene parameter changed",
+                        description="From the checkpoint of RUNFILE, for each VALUE in turn, --taps taps on the "
+                                    "thesis protocol (fixed tpour) with the scene field FIELD set to VALUE, each "
+                                    "value from the same restored state: per tap MSD_x, MSD_y, MSD_z x 1e7/d and "
+                                    "nu. One thread; the run file is only read. Give the file's own value too.")
+    sm.add_argument("run", metavar="RUNFILE", help="run file with a checkpoint (say "
+                                                   "reproduce/chapter4/runs/solid_vertical_G3/seed1.h5)")
+    sm.add_argument("field", metavar="FIELD", help="a real scene parameter, by its Python name (say wall_friction, "
+                                                   "friction, tangential_stiffness_ratio)")
+    sm.add_argument("values", type=_floats, metavar="VALUE[,VALUE...]", help="the values to tap at, in turn")
+    sm.add_argument("--taps", type=int, default=6, help="taps per value (default 6)")
+    am = pbs.add_parser("alternating-msd", help="Chapter 5's alternating taps against the mean of the two directions",
+                        description="The alternating taps' MSD per tap, the mean of the vertical and horizontal "
+                                    "taps' and the horizontal weight w it implies (alternating = w horizontal + "
+                                    "(1 - w) vertical), per component, paired by pour, over the last --taps taps; "
+                                    "then the same from Table 5.1.")
+    am.add_argument("ensemble", nargs="?", default="reproduce/chapter5",
+                    help="ensemble with solid_vertical_G3, solid_horizontal_G3 and solid_alternating_G3 sharing "
+                         "their pours (default reproduce/chapter5)")
+    am.add_argument("--taps", type=int, default=10, help="the last taps to average, even (default 10, Table 5.1's)")
     b = sub.add_parser("bench", help="particle-steps per second on the settled 3456-sphere thesis bed")
     b.add_argument("--repeats", type=int, default=5, help="timed runs per figure (median reported)")
     b.add_argument("--json", action="store_true", help="print one JSON object")
@@ -355,6 +407,10 @@ def main(argv=None) -> int:
 
             write_accuracy_page(args.out, quick=args.quick, log=lambda m: print(m, file=sys.stderr))
             return 0
+        if args.command == "probe":
+            from .studies import probe
+
+            return probe.main(args)
         if args.command == "bench":
             from .studies import bench
 

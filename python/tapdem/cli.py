@@ -269,7 +269,7 @@ def _parser() -> argparse.ArgumentParser:
     mn = pbs.add_parser("msd-vs-nu", help="two cases' MSD per tap fitted against nu: their ratio at equal nu",
                         description="Per realization, a straight line through the MSD per tap (x 1e7/d) against "
                                     "nu before the tap; the slope per 0.01 of nu and the MSD at --nu (mean and "
-                                    "95 %% CI over the realizations), then A over B at --nu beside A over B over "
+                                    "95 % CI over the realizations), then A over B at --nu beside A over B over "
                                     "the last 10 taps both cases reached. Exit 1 when a ratio is not finite.")
     mn.add_argument("ensemble", help="ensemble directory (say reproduce/chapter4)")
     mn.add_argument("case_a", metavar="CASE_A", help="say periodic_vertical_G3")

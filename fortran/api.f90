@@ -37,6 +37,16 @@ module tapdem_api
             api_checkpoint_size, api_checkpoint_get, api_checkpoint_set, api_bulk_solids_fraction, api_codes, &
             api_set_threads, api_threads, api_set_sort, api_sort_state
 
+
+  !> The arrays of api_checkpoint_get and api_checkpoint_set, in their argument order, each with
+  !> its kind (r: real(dp), i: integer(ip), l: integer(i8)): Python takes the names, the order and
+  !> the dtypes from here (api_codes('checkpoint'), tapdem._backend.CHECKPOINT_ARRAYS), so the one
+  !> list beside the two signatures is the only one.
+  character(len=*), parameter :: CHECKPOINT_ARRAYS = &
+    'positions=r images=i half_step_velocities=r half_step_spins=r forces=r torques=r radii=r ' // &
+    'table_first=i table_partner=i pair_history=r pair_direction=i wall_list=i wall_history=r ' // &
+    'wall_direction=i slot_particle=i real_scalars=r int_scalars=l sleep_state=i'
+
 contains
 
   !> Parse and validate a whole namelist text (two title lines, then records) and keep the scene:
@@ -660,6 +670,10 @@ contains
     case ('directions')
       write(text, '(3(a,i0))') 'vertical=', TAP_VERTICAL, ' horizontal=', TAP_HORIZONTAL, ' alternating=', &
            TAP_ALTERNATING
+    case ('checkpoint')   ! the checkpoint's arrays in argument order, with their kinds
+      text = CHECKPOINT_ARRAYS
+    case ('limits')       ! the limits the core enforces
+      write(text, '(a,i0)') 'max_threads=', MAX_THREADS
     case ('driver')       ! tapdem_driver's constants
       write(text, '(a,es24.17)') 'bulk_region=', BULK_REGION
     case ('relax')

@@ -388,12 +388,13 @@ def cycle_state() -> dict[str, float]:
     return out
 
 
-#: names of the checkpoint arrays, in the order of api_checkpoint_get / api_checkpoint_set
-CHECKPOINT_ARRAYS = (
-    "positions", "images", "half_step_velocities", "half_step_spins", "forces", "torques", "radii",
-    "table_first", "table_partner", "pair_history", "pair_direction", "wall_list", "wall_history",
-    "wall_direction", "slot_particle", "real_scalars", "int_scalars", "sleep_state",
-)
+#: the checkpoint arrays, in the order of api_checkpoint_get / api_checkpoint_set, and the dtype of
+#: each: both read from the core (CHECKPOINT_ARRAYS of fortran/api.f90), never listed here
+_CHECKPOINT_KINDS = {name: {"r": np.float64, "i": np.int32, "l": np.int64}[kind]
+                     for name, kind in codes("checkpoint").items()}
+CHECKPOINT_ARRAYS = tuple(_CHECKPOINT_KINDS)
+#: the limits the core enforces (api_codes('limits')): the largest OpenMP thread count
+MAX_THREADS = int(codes("limits")["max_threads"])
 #: the checkpoint's record of the scene it was taken under: the ASCII text "name=value ..." of every
 #: scene field but those of the tap protocol (fortran/checkpoint.f90, scene_record), as uint8
 SCENE_RECORD = "scene_record"
@@ -437,30 +438,23 @@ def checkpoint_set(token: Token, state: dict, allow: tuple[str, ...] = ()) -> No
         missing = []
     if missing:
         raise InputError(f"checkpoint: arrays missing: {', '.join(missing)}")
-    int_names = {"images", "table_first", "table_partner", "pair_direction", "wall_list", "wall_direction",
-                 "slot_particle", "sleep_state"}
     n_pos = np.shape(state["positions"])[-1] if np.ndim(state["positions"]) == 2 else 0
-    args = []
-    for name in CHECKPOINT_ARRAYS:
+    arg = {}
+    for name, dtype in _CHECKPOINT_KINDS.items():
         a = np.asarray(state[name]) if name in state else np.zeros((3, n_pos), dtype=np.int32)
-        if name == "int_scalars":
-            a = a.astype(np.int64)
-        elif name in int_names:
-            a = a.astype(np.int32)
-        else:
-            a = a.astype(np.float64)
-        args.append(np.asfortranarray(a))
-    n = args[0].shape[1] if args[0].ndim == 2 else -1
-    if args[0].shape != (3, n) or args[8].ndim != 1:
+        arg[name] = np.asfortranarray(a.astype(dtype))
+    n = arg["positions"].shape[1] if arg["positions"].ndim == 2 else -1
+    if arg["positions"].shape != (3, n) or arg["table_partner"].ndim != 1:
         raise InputError("checkpoint: positions must have shape (3, N)")
-    npairs = args[8].shape[0]
+    npairs = arg["table_partner"].shape[0]
     if npairs == 0:  # f2py cannot pass arrays of length 0: one unused entry (api_checkpoint_set)
-        for k, shape in ((8, (1,)), (9, (6, 1)), (10, (1,))):
-            if args[k].size != 0:
-                raise InputError(f"checkpoint: {CHECKPOINT_ARRAYS[k]} has entries but the table has no pairs")
-            args[k] = np.zeros(shape, dtype=args[k].dtype, order="F")
-    if args[-1].shape != (3, n):
+        for name, shape in (("table_partner", (1,)), ("pair_history", (6, 1)), ("pair_direction", (1,))):
+            if arg[name].size != 0:
+                raise InputError(f"checkpoint: {name} has entries but the table has no pairs")
+            arg[name] = np.zeros(shape, dtype=arg[name].dtype, order="F")
+    if arg["sleep_state"].shape != (3, n):
         raise InputError("checkpoint: sleep_state must have shape (3, N)")
+    args = [arg[name] for name in CHECKPOINT_ARRAYS]
     rec = np.asarray(state.get(SCENE_RECORD, np.zeros(0, dtype=np.uint8)))
     if rec.ndim != 1 or (rec.size and not np.issubdtype(rec.dtype, np.integer)):
         raise InputError("checkpoint: scene_record must be a 1-d array of character codes")

@@ -30,8 +30,8 @@ TAP_DIRECTION_CODES = {word: code for word, _, code in _table.row("tapdir").choi
 #: the tap-direction choices of the core's protocol driver (fortran/driver.f90), alternating included
 _TAP_CHOICE_CODES = {word: code for word, _, code in _table.row("tapdir").choices}
 
-#: the largest OpenMP thread count the core accepts (MAX_THREADS in fortran/pair_kernel.f90)
-MAX_THREADS = 1024
+#: the largest OpenMP thread count the core accepts (read from the core: tapdem._backend.MAX_THREADS)
+MAX_THREADS = _backend.MAX_THREADS
 
 #: the Scene fields a checkpoint may be restored under changed without being named in ``allow``:
 #: those of the tap protocol (the table of parameters' column ``protocol``), which act only from

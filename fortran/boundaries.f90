@@ -1,19 +1,21 @@
-!> Floor and wall kinematics of a tap (docs/model.md sec. 5, D7) and the periodic wrap with image counters (D11).
+!> Floor and wall kinematics of a tap (docs/model.md sec. 5, D7: the thesis's half-sine, or one full
+!> cycle) and the periodic wrap with image counters (D11).
 module tapdem_boundaries
   use tapdem_kinds, only: dp, ip
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, TAPDEM_ERR_STATE, set_error
-  use tapdem_params, only: PI, WALLS_PERIODIC, WALLS_SOLID_MOVING, TAP_VERTICAL, TAP_HORIZONTAL
+  use tapdem_params, only: PI, WALLS_PERIODIC, WALLS_SOLID_MOVING, TAP_VERTICAL, TAP_HORIZONTAL, WAVE_FULL_SINE
   use tapdem_state, only: scene_params, n, x, images, dt, time, gravity, box, periodic, floor_u, floor_v, &
                           wall_u, wall_v, motion, motion_t0, motion_amp, motion_omega
   implicit none
   private
-  public :: start_tap_motion, advance_boundaries, wrap_periodic, tap_displacement
+  public :: start_tap_motion, advance_boundaries, wrap_periodic, tap_displacement, tap_phase_end
 
 contains
 
-  !> Begin one half-sine tap at the current time: direction 1 vertical (floor in y, walls too if
-  !> they are "solid-moving"), 2 horizontal (floor and solid walls together in x).
-  !> Amplitude A = Gamma*g/(2 pi f)^2, duration 1/(2f).
+  !> Begin one tap of the scene's waveform at the current time: direction 1 vertical (floor in y,
+  !> walls too if they are "solid-moving"), 2 horizontal (floor and solid walls together in x).
+  !> A = Gamma*g/(2 pi f)^2, the peak acceleration over A being (2 pi f)^2 for either waveform:
+  !> the half-sine A sin(2 pi f t) over 1/(2f), or the full cycle A (1 - cos(2 pi f t)) over 1/f.
   subroutine start_tap_motion(direction, gamma, ierr)
     integer(ip), intent(in) :: direction
     real(dp), intent(in) :: gamma
@@ -37,6 +39,15 @@ contains
     motion_amp = gamma * norm2(gravity) / motion_omega**2
   end subroutine start_tap_motion
 
+  !> The phase 2 pi f t at which a tap of the scene's waveform ends: pi (half-sine), 2 pi (full).
+  pure real(dp) function tap_phase_end() result(ph)
+    if (scene_params%tap_waveform == WAVE_FULL_SINE) then
+      ph = 2.0_dp * PI
+    else
+      ph = PI
+    end if
+  end function tap_phase_end
+
   !> Floor and wall displacement at time t of the current tap program.
   pure subroutine tap_displacement(t, uf, uw)
     real(dp), intent(in) :: t
@@ -45,8 +56,12 @@ contains
     uf = 0.0_dp; uw = 0.0_dp
     if (motion == 0) return
     s = t - motion_t0
-    if (s < 0.0_dp .or. s * motion_omega >= PI) return
-    a = motion_amp * sin(motion_omega * s)
+    if (s < 0.0_dp .or. s * motion_omega >= tap_phase_end()) return
+    if (scene_params%tap_waveform == WAVE_FULL_SINE) then
+      a = motion_amp * (1.0_dp - cos(motion_omega * s))
+    else
+      a = motion_amp * sin(motion_omega * s)
+    end if
     if (motion == TAP_VERTICAL) then
       uf(2) = a
       if (scene_params%lateral_walls == WALLS_SOLID_MOVING) uw(2) = a
@@ -72,8 +87,8 @@ contains
     dmove = max(norm2(uf - floor_u), norm2(uw - wall_u))
     floor_u = uf
     wall_u = uw
-    if ((time - motion_t0) * motion_omega >= PI) then
-      motion = 0                     ! the half-sine is over: the boundary is back at rest at 0
+    if ((time - motion_t0) * motion_omega >= tap_phase_end()) then
+      motion = 0                     ! the tap is over: the boundary is back at rest at 0
     end if
   end subroutine advance_boundaries
 

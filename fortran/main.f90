@@ -191,7 +191,7 @@ program tapdem_sim
        'at_rest  max_overlap/R  coordination'
   if (msd_on) call open_series(prefix // '.zmsd', umsd, have_restart)
 
-  nmotion = ceiling(1.0_dp / (2.0_dp * p%tap_frequency) / dt, i8)
+  nmotion = ceiling(merge(2.0_dp, 1.0_dp, p%tap_waveform == WAVE_FULL_SINE) / (2.0_dp * p%tap_frequency) / dt, i8)
   do tap = first_tap, p%n_taps
     if (time + (nmotion + nint(p%relaxation_time / dt, i8)) * dt > p%max_time * (1.0_dp + 1.0e-12_dp)) then
       write(output_unit, '(a,i0,a)') '  stopping before tap ', tap, ': tmax reached'

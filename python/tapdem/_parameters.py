@@ -120,6 +120,7 @@ class Param(NamedTuple):
 _WALLS = (("periodic", "WALLS_PERIODIC", 0), ("solid", "WALLS_SOLID", 1), ("solid-moving", "WALLS_SOLID_MOVING", 2))
 _TAPDIR = (("vertical", "TAP_VERTICAL", 1), ("horizontal", "TAP_HORIZONTAL", 2), ("alternating", "TAP_ALTERNATING", 3))
 _LAWPREC = (("double", "LAW_DOUBLE", 0), ("single", "LAW_SINGLE", 1))
+_TAPWAVE = (("half-sine", "WAVE_HALF_SINE", 1), ("full-sine", "WAVE_FULL_SINE", 2))
 _NB = "number of boundary particles in the {} direction at {}"
 _G = "i"  # kind of most ignored names
 
@@ -195,7 +196,7 @@ PARAMETERS: tuple[Param, ...] = (
     P("frq", "r", "u", "tap_frequency", "Hz", 15.0, "> 0", "frequency f of the bump (tap)",
       comment="frequency f of the half-sine tap", protocol=True),
     P("tbump", "r", "u", "tap_duration", "s", 1.0 / 30.0, "1/(2*frq) within 0.1%",
-      "duration of one bump, a half sine", comment="duration of one tap, 1/(2f)", derived=True,
+      "duration of one bump, a half sine: the half period `1/(2f)` whatever `tapwave` (a full-sine tap lasts `2*tbump`)", comment="duration of one tap, 1/(2f)", derived=True,
       default_text="`1/(2*frq)` (1/30)", protocol=True),
     P("tpour", "r", "u", "relaxation_time", "s", 0.52, ">= 0",
       "relaxation time after each tap (\"time for pouring\" in the file's comment)",
@@ -203,6 +204,11 @@ PARAMETERS: tuple[Param, ...] = (
     P("tapdir", "s", "x", "tap_direction", "", "vertical", "",
       "`'vertical'`, `'horizontal'` (floor and solid walls move in x) or `'alternating'` (vertical first)",
       comment="vertical | horizontal | alternating", choices=_TAPDIR, protocol=True),
+    P("tapwave", "s", "x", "tap_waveform", "", "half-sine", "",
+      "waveform of one tap, peak acceleration `Γ abs(g)` either way: `'half-sine'` (the thesis's, position "
+      "`A sin(2 pi f t)` over `1/(2f)`) or `'full-sine'` (one full cycle, position `A (1 - cos(2 pi f t))` "
+      "over `1/f`: starts and ends at rest at zero displacement); docs/model.md §5",
+      comment="half-sine | full-sine: waveform of one tap", choices=_TAPWAVE, omit=True),
     P("nrcg", "i", "u", "n_taps", "", 100, ">= 0", "number of bumps (taps)", comment="number of taps",
       label="n_taps (nrcg)", protocol=True),
     P("tmax", "r", "u", "max_time", "s", 4800.0, "> 0",

@@ -458,7 +458,7 @@ class Run:
 
 def _expected_steps(sim: Simulation, cp: dict) -> int:
     """Steps of a whole cycle when the relaxation runs to its bound (for progress only)."""
-    motion = int(round(1.0 / (2.0 * sim.scene.tap_frequency) / sim.dt)) if cp["kind"] == "tap" else 0
+    motion = int(round(sim.scene.tap_motion_time / sim.dt)) if cp["kind"] == "tap" else 0
     return motion + cp["relax_max"]
 
 

@@ -32,7 +32,7 @@ from . import _backend
 from . import _parameters as _table
 from .errors import InputError
 
-__all__ = ["Scene", "FIELDS", "LATERAL_WALLS", "TAP_DIRECTIONS", "THESIS_KNOBS", "THESIS_STEPS_PER_COLLISION"]
+__all__ = ["Scene", "FIELDS", "LATERAL_WALLS", "TAP_DIRECTIONS", "TAP_WAVEFORMS", "THESIS_KNOBS", "THESIS_STEPS_PER_COLLISION"]
 
 #: p of thesis Eq. 2.10 in the thesis protocol (Appendix B: ntcol = 40). ``Scene()``'s default is
 #: 20, a speed knob that passed on the thesis bed (docs/accuracy.md, "Validation on the thesis
@@ -57,7 +57,9 @@ def _choices(legacy: str) -> tuple[str, ...]:
 LATERAL_WALLS = _choices("walls")
 TAP_DIRECTIONS = _choices("tapdir")
 LAW_PRECISIONS = _choices("lawprec")
-_CHOICES = {"lateral_walls": LATERAL_WALLS, "tap_direction": TAP_DIRECTIONS, "law_precision": LAW_PRECISIONS}
+TAP_WAVEFORMS = _choices("tapwave")
+_CHOICES = {"lateral_walls": LATERAL_WALLS, "tap_direction": TAP_DIRECTIONS, "law_precision": LAW_PRECISIONS,
+            "tap_waveform": TAP_WAVEFORMS}
 
 
 @dataclass(frozen=True)
@@ -250,6 +252,12 @@ class Scene(_SceneFields):
     def tap_amplitude(self) -> float:
         """A = Gamma g / (2 pi f)^2 [m] (docs/model.md §5, D7)."""
         return self.gamma * self.g / (2.0 * math.pi * self.tap_frequency) ** 2
+
+    @property
+    def tap_motion_time(self) -> float:
+        """How long the boundaries move in one tap [s]: ``1/(2f)`` for the half-sine, ``1/f`` for
+        the full cycle (docs/model.md §5). ``tap_duration`` (``tbump``) is the half period either way."""
+        return (1.0 if self.tap_waveform == "full-sine" else 0.5) / self.tap_frequency
 
     def radii(self):
         """Radii of all free particles in group order [m] (numpy array)."""

@@ -21,12 +21,14 @@ from . import _parameters as _table
 from .errors import InputError, StateError
 from .scene import Scene
 
-__all__ = ["Simulation", "TAP_DIRECTION_CODES", "RelaxPolicy", "THESIS_RELAX", "ALL_AT_REST", "TapRecord",
-           "PourRecord", "MAX_THREADS", "check_threads", "check_sort", "RESTORE_MAY_CHANGE", "scene_changes"]
+__all__ = ["Simulation", "TAP_DIRECTION_CODES", "TAP_WAVEFORM_CODES", "RelaxPolicy", "THESIS_RELAX", "ALL_AT_REST",
+           "TapRecord", "PourRecord", "MAX_THREADS", "check_threads", "check_sort", "RESTORE_MAY_CHANGE", "scene_changes"]
 
 #: tap direction name -> core code, from the table of parameters (the choices of tapdir, whose
 #: Fortran constants TAP_VERTICAL and TAP_HORIZONTAL are generated from the same rows)
 TAP_DIRECTION_CODES = {word: code for word, _, code in _table.row("tapdir").choices if word != "alternating"}
+#: the codes of the tap waveforms as TapRecord.waveform records them (1 half-sine, 2 full-sine)
+TAP_WAVEFORM_CODES = {word: code for word, _, code in _table.row("tapwave").choices}
 
 #: the largest OpenMP thread count the core accepts (MAX_THREADS in fortran/pair_kernel.f90)
 MAX_THREADS = 1024
@@ -185,6 +187,9 @@ class TapRecord:
     #: mean fraction of the spheres asleep over the cycle's steps (sleeping spheres, docs/model.md
     #: §10.1; 0 when the scene's sleep_speed is 0)
     asleep_fraction: float = 0.0
+    #: the tap's waveform (docs/model.md §5): 1 half-sine (the thesis's), 2 one full cycle; a run
+    #: file's series when the scene's waveform is not the half-sine
+    waveform: int = 1
 
     def as_row(self) -> dict:
         return dataclasses.asdict(self)
@@ -192,7 +197,7 @@ class TapRecord:
 
 #: the TapRecord fields that are a run file's series only when the scene asks for what they
 #: measure (sleeping spheres: sleep_speed > 0), so that a run without it is written as before
-_OPTIONAL_SERIES = ("asleep_fraction",)
+_OPTIONAL_SERIES = ("asleep_fraction", "waveform")
 _ALL_SERIES = {
     f.name: (np.int64 if f.type in ("int", int) else np.float64) for f in dataclasses.fields(TapRecord)
 }
@@ -202,8 +207,14 @@ SERIES_DTYPES = {k: v for k, v in _ALL_SERIES.items() if k not in _OPTIONAL_SERI
 
 def series_dtypes(scene: Scene) -> dict:
     """The per-tap series of a run file of ``scene``: SERIES_DTYPES, plus ``asleep_fraction`` when
-    its spheres may sleep (``sleep_speed > 0``)."""
-    return dict(_ALL_SERIES) if scene.sleep_speed > 0 else dict(SERIES_DTYPES)
+    its spheres may sleep (``sleep_speed > 0``) and ``waveform`` when its taps are not the
+    thesis's half-sine."""
+    out = dict(SERIES_DTYPES)
+    if scene.sleep_speed > 0:
+        out["asleep_fraction"] = _ALL_SERIES["asleep_fraction"]
+    if scene.tap_waveform != "half-sine":
+        out["waveform"] = _ALL_SERIES["waveform"]
+    return out
 
 
 class Simulation:
@@ -404,7 +415,8 @@ class Simulation:
 
     def begin_tap(self, direction: str | None = None, gamma: float | None = None,
                   relax: RelaxPolicy | None = None, relax_time: float | None = None) -> None:
-        """Begin the next tap: a half-sine of the floor (vertical) or of the floor and walls in x
+        """Begin the next tap: one tap of ``scene.tap_waveform`` (the half-sine or one full cycle,
+        docs/model.md §5) of the floor (vertical) or of the floor and walls in x
         (horizontal) of intensity ``gamma`` (default ``scene.gamma``), then a relaxation of
         ``relax_time`` (default ``scene.relaxation_time``, the thesis's ``tpour``) ended by
         ``relax`` (default ``RelaxPolicy()``: until the bulk is at rest, ``relax_time`` the bound;
@@ -519,6 +531,7 @@ class Simulation:
             coordination=(2.0 * sc["particle_contacts"] + sc["wall_contacts"]) / self._n,
             table_rebuilds=int(sc["table_rebuilds"] - cyc["rebuilds"]), wall_seconds=cyc["wall_seconds"],
             asleep_fraction=(sc["asleep_particle_steps"] - cyc.get("asleep_steps", 0.0)) / (self._n * max(1, st["steps"])),
+            waveform=TAP_WAVEFORM_CODES[self._scene.tap_waveform],
         )
 
     def tap(self, direction: str | None = None, gamma: float | None = None,

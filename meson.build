@@ -78,7 +78,7 @@ param_table = custom_target('param_table',
 # One static library: the whole Fortran core.
 core_sources = files(
   'fortran/kinds.f90', 'fortran/errors.f90', 'fortran/params.f90', 'fortran/namelist_io.f90',
-  'fortran/state.f90', 'fortran/contact_law.f90', 'fortran/pair_kernel.f90', 'fortran/neighbours.f90',
+  'fortran/state.f90', 'fortran/container.f90', 'fortran/contact_law.f90', 'fortran/pair_kernel.f90', 'fortran/neighbours.f90',
   'fortran/sleep.f90', 'fortran/forces.f90', 'fortran/boundaries.f90', 'fortran/integ2.f90',
   'fortran/observables.f90', 'fortran/protocol.f90',
   'fortran/cycle.f90', 'fortran/checkpoint.f90', 'fortran/scene_store.f90', 'fortran/api.f90')

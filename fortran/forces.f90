@@ -2,7 +2,8 @@
 !> (the default: the same laws, arranged for speed) or through the scalar kernels of
 !> tapdem_contact_law (the reference), and the wall contacts through the scalar kernels. Only what
 !> the scene needs is evaluated: no tangential law or torques when every friction coefficient is
-!> zero, no lateral walls when they are periodic. With sleeping spheres (tapdem_sleep) a pair of two
+!> zero, no lateral walls when they are periodic. The walls of a cylindrical container are those of
+!> tapdem_container (wall_geometry). With sleeping spheres (tapdem_sleep) a pair of two
 !> sleeping spheres and the wall contacts of a sleeping sphere are not evaluated (their histories
 !> are kept; the walls are still whenever a sphere sleeps).
 module tapdem_forces
@@ -17,6 +18,7 @@ module tapdem_forces
   use tapdem_pair_kernel, only: pair_forces, invalidate_histories
   use tapdem_sleep, only: sleep_on, sleep_ensure, awake_i
   use tapdem_neighbours
+  use tapdem_container, only: curved_wall, curved_wall_contact
   implicit none
   private
   public :: compute_forces, wall_geometry
@@ -144,14 +146,22 @@ contains
     nrm(c) = merge(-1.0_dp, 1.0_dp, low)
   end subroutine wall_frame
 
-  !> Overlap and normal (particle -> wall) of sphere i with wall k, and the wall's velocity.
+  !> Overlap and normal (particle -> wall) of sphere i with wall k, and the wall's velocity: a flat
+  !> wall's from its frame, a curved wall's (the cylinder) from tapdem_container, moving with the
+  !> lateral walls (wall_v).
   pure subroutine wall_geometry(k, i, delta, nrm, vw)
     integer, intent(in) :: k
     integer(ip), intent(in) :: i
     real(dp), intent(out) :: delta, nrm(3), vw(3)
     integer :: c
     logical :: low
-    real(dp) :: ref
+    real(dp) :: ref, pt(3)
+    if (curved_wall(k)) then
+      call curved_wall_contact(k, x(:, i), radius(i), delta, nrm, pt)
+      delta = -delta
+      vw = wall_v
+      return
+    end if
     call wall_frame(k, c, low, ref, nrm, vw)
     delta = wall_overlap(i, c, low, ref)
   end subroutine wall_geometry
@@ -181,6 +191,16 @@ contains
     real(dp) :: ref, nrm(3), vw(3)
     do k = 1, N_WALLS
       if (.not. wall_active(k)) cycle
+      if (curved_wall(k)) then             ! a curved wall: the geometry of each sphere's contact
+        do q = 1, wall_count(k)
+          i = wall_list(q, k)
+          if (sleeping) then
+            if (awake_i(i) == 0) cycle
+          end if
+          call wall_contact(k, i, slip_dt, tang)
+        end do
+        cycle
+      end if
       call wall_frame(k, c, low, ref, nrm, vw)
       do q = 1, wall_count(k)
         i = wall_list(q, k)

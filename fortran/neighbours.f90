@@ -12,6 +12,7 @@ module tapdem_neighbours
   use tapdem_state, only: scene_params, n, x, images, v, w, force, torque, radius, inv_mass, inv_inertia, mass, &
                           slot_id, sort_on, n_sorts, box, periodic, fast_kernel, inner_list, floor_u, &
                           wall_u, acc_disp, n_rebuilds
+  use tapdem_container, only: curved_wall, curved_wall_contact
   use tapdem_pair_kernel, only: invalidate_inner, inner_pairs, omp_threads, thread_range, flush_histories, &
                                 invalidate_histories
   !$ use omp_lib, only: omp_get_thread_num
@@ -40,7 +41,8 @@ module tapdem_neighbours
   real(dp), allocatable, save :: h_dmax(:), h_s(:,:), h_tstar(:), h_nold(:)
   integer(ip), allocatable, save :: h_dir(:)
 
-  ! ---- walls: 1 floor (y), 2 x-low, 3 x-high, 4 z-low, 5 z-high
+  ! ---- walls: 1 floor (y), 2 x-low, 3 x-high, 4 z-low, 5 z-high; with a cylindrical container
+  ! ---- 2 is the cylinder and 3..5 are inactive (tapdem_container)
   integer, parameter :: N_WALLS = 5
   logical, save :: wall_active(N_WALLS) = .false.
   integer(ip), save :: wall_count(N_WALLS) = 0
@@ -389,10 +391,15 @@ contains
     call move_alloc(n_nold, h_nold); call move_alloc(n_dir, h_dir)
   end subroutine permute_slots
 
-  !> Gap between sphere i and wall k (negative = overlap) [m].
+  !> Gap between sphere i and wall k (negative = overlap) [m]; a curved wall's is tapdem_container's.
   pure real(dp) function wall_gap(k, i) result(g)
     integer, intent(in) :: k
     integer(ip), intent(in) :: i
+    real(dp) :: nrm(3), pt(3)
+    if (curved_wall(k)) then
+      call curved_wall_contact(k, x(:, i), radius(i), g, nrm, pt)
+      return
+    end if
     select case (k)
     case (1); g = x(2, i) - floor_u(2) - radius(i)
     case (2); g = x(1, i) - wall_u(1) - radius(i)

@@ -3,10 +3,10 @@ module tapdem_observables
   use tapdem_kinds, only: dp, ip
   use tapdem_state, only: n, x, images, v, w, force, torque, radius, inv_mass, inv_inertia, mass, dt, &
                           k1_pair, k1_wall, unload_ratio_pair, unload_ratio_wall, kt0_pair, kt0_wall, &
-                          slope_pair, slope_wall, slope_mode, gravity, box, tangential_model
+                          slope_pair, slope_wall, slope_mode, gravity, box, tangential_model, scene_params
   use tapdem_neighbours
   use tapdem_forces, only: wall_geometry
-  use tapdem_params, only: PI
+  use tapdem_params, only: PI, CONTAINER_CYLINDER, container_area
   use tapdem_sleep, only: is_asleep
   implicit none
   private
@@ -125,7 +125,8 @@ contains
 
   !> Bulk solids fraction of the lowest `fraction` of the fill height (docs/model.md sec. 9, D9): H is the highest
   !> sphere top above the floor's rest position y = 0; spheres cut by the plane y = fraction*H, or by
-  !> the floor, count with the part of their volume inside the slab. Same definition as
+  !> the floor, count with the part of their volume inside the slab, over the container's
+  !> cross-section (the box's Lx Lz, or the cylinder's pi R^2). Same definition as
   !> tapdem.analysis.bulk_packing (which the tests compare it with).
   subroutine bulk_solids_fraction(fraction, nu, height)
     real(dp), intent(in) :: fraction
@@ -138,7 +139,11 @@ contains
     do i = 1, n
       vol = vol + below(hm, x(2, i), radius(i)) - below(0.0_dp, x(2, i), radius(i))
     end do
-    nu = vol / (box(1) * box(3) * hm)
+    if (scene_params%container == CONTAINER_CYLINDER) then
+      nu = vol / (container_area(scene_params) * hm)     ! the tube's cross-section pi R^2 (sec. 4.1)
+    else
+      nu = vol / (box(1) * box(3) * hm)
+    end if
   contains
     !> volume of a sphere (centre y, radius r) below the plane at height t
     pure real(dp) function below(t, y, r) result(vb)

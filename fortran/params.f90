@@ -8,15 +8,15 @@ module tapdem_params
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, set_error
   use tapdem_param_table, only: params_t, MAX_GROUPS, WALLS_PERIODIC, WALLS_SOLID, WALLS_SOLID_MOVING, &
                                 TAP_VERTICAL, TAP_HORIZONTAL, TAP_ALTERNATING, walls_name, tapdir_name, &
-                                LAW_DOUBLE, LAW_SINGLE, WAVE_HALF_SINE, WAVE_FULL_SINE
+                                LAW_DOUBLE, LAW_SINGLE, WAVE_HALF_SINE, WAVE_FULL_SINE, CONTAINER_BOX, CONTAINER_CYLINDER
   implicit none
   private
   public :: params_t, MAX_GROUPS, PI
   public :: WALLS_PERIODIC, WALLS_SOLID, WALLS_SOLID_MOVING
   public :: TAP_VERTICAL, TAP_HORIZONTAL, TAP_ALTERNATING
   public :: LAW_DOUBLE, LAW_SINGLE
-  public :: WAVE_HALF_SINE, WAVE_FULL_SINE
-  public :: validate_params, check_fit, time_step, stiffest_omega_dt, n_free, max_radius, min_radius
+  public :: WAVE_HALF_SINE, WAVE_FULL_SINE, CONTAINER_BOX, CONTAINER_CYLINDER
+  public :: validate_params, check_fit, container_area, time_step, stiffest_omega_dt, n_free, max_radius, min_radius
   public :: walls_name, tapdir_name, STABILITY_LIMIT
 
   real(dp), parameter :: PI = 3.14159265358979323846_dp
@@ -26,6 +26,16 @@ module tapdem_params
   real(dp), parameter :: STABILITY_LIMIT = 0.81649658092772603_dp
 
 contains
+
+  !> The horizontal cross-section of the container [m^2]: xcell*zcell, or pi R^2 for the cylinder.
+  pure real(dp) function container_area(p) result(a)
+    type(params_t), intent(in) :: p
+    if (p%container == CONTAINER_CYLINDER) then
+      a = PI * p%container_radius**2
+    else
+      a = p%box(1) * p%box(3)
+    end if
+  end function container_area
 
   pure function n_free(p) result(n)
     type(params_t), intent(in) :: p
@@ -104,6 +114,14 @@ contains
            vol, ' m^3 do not fit in the box: the densest packing (0.7405) of its volume holds ', &
            PI/sqrt(18.0_dp) * product(p%box), ' m^3'
       call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+    end if
+    if (p%container == CONTAINER_CYLINDER) then
+      if (vol > PI/sqrt(18.0_dp) * container_area(p) * p%box(2)) then
+        write(buf, '(a,i0,a,es12.5,a,es12.5,a)') 'n_particles (number(k)): ', n_free(p), ' spheres of total volume ', &
+             vol, ' m^3 do not fit in the cylinder: the densest packing (0.7405) of its volume holds ', &
+             PI/sqrt(18.0_dp) * container_area(p) * p%box(2), ' m^3'
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      end if
     end if
   end subroutine check_fit
 
@@ -194,6 +212,29 @@ contains
     if (abs(p%tap_duration - 0.5_dp/p%tap_frequency) > 1.0e-3_dp * 0.5_dp/p%tap_frequency) then
       write(buf, '(a,es14.7,a,es14.7,a)') 'tap_duration (tbump): must equal 1/(2*frq) = ', 0.5_dp/p%tap_frequency, &
            ' s within 0.1% (the tap is one half-sine), got ', p%tap_duration, ' s'
+      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+    end if
+    ! the cylindrical container (docs/model.md sec. 4.1): solid walls, inside the box, wider than a sphere
+    if (p%container == CONTAINER_CYLINDER) then
+      if (p%lateral_walls == WALLS_PERIODIC) then
+        call set_error(ierr, TAPDEM_ERR_VALUE, "container (contain) = 'cylinder' needs solid lateral walls: " // &
+             "lateral_walls (walls) must be 'solid' (the tube still in vertical taps) or 'solid-moving' " // &
+             "(moving with the floor), got 'periodic'"); return
+      end if
+      if (.not. (p%container_radius > 2.0_dp * rmax) .or. p%container_radius > huge(1.0_dp)) then
+        write(buf, '(a,es12.5,a,es12.5,a)') "container_radius (cylrad) with container 'cylinder': must be > " // &
+             "one sphere diameter, ", 2.0_dp * rmax, ' m, got ', p%container_radius, ' m'
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      end if
+      if (2.0_dp * p%container_radius > min(p%box(1), p%box(3))) then
+        write(buf, '(a,es12.5,a,es12.5,a)') 'container_radius (cylrad): the cylinder must fit in the box: ' // &
+             '2*cylrad <= min(xcell, zcell) = ', min(p%box(1), p%box(3)), ' m, got 2*cylrad = ', &
+             2.0_dp * p%container_radius, ' m'
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      end if
+    else if (p%container_radius /= 0.0_dp) then
+      write(buf, '(a,es12.5,a)') "container_radius (cylrad): is used only with container (contain) = " // &
+           "'cylinder'; must be 0 with 'box', got ", p%container_radius, ' m'
       call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
     end if
   contains

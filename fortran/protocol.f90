@@ -17,6 +17,7 @@ module tapdem_protocol
   use tapdem_pair_kernel, only: free_scratch
   use tapdem_boundaries, only: wrap_periodic
   use tapdem_sleep, only: sleep_release
+  use tapdem_container, only: CYLINDER_WALL
   implicit none
   private
   public :: setup_simulation, release_simulation, place_on_lattice, particle_radii, pour_positions
@@ -57,6 +58,7 @@ contains
     real(dp), intent(in) :: x0(3, np), v0(3, np), w0(3, np), r0(np)
     integer(ip), intent(out) :: ierr
     integer(ip) :: i, k
+    real(dp) :: rc
     character(len=300) :: buf
 
     ierr = TAPDEM_OK      ! p was validated when it was parsed
@@ -85,6 +87,15 @@ contains
         write(buf, '(a,i0,a,es12.5,a,f4.2,a)') 'positions: particle ', i - 1, ' overlaps the floor by ', &
              (r0(i) - x0(2, i)) / r0(i), ' of its radius (at most ', SETUP_OVERLAP_LIMIT, ' at set-up)'
         call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      end if
+      if (p%container == CONTAINER_CYLINDER) then
+        rc = sqrt((x0(1, i) - 0.5_dp * p%box(1))**2 + (x0(3, i) - 0.5_dp * p%box(3))**2)
+        if (rc + r0(i) - p%container_radius > SETUP_OVERLAP_LIMIT * r0(i)) then
+          write(buf, '(a,i0,a,es12.5,a,es12.5,a,f4.2,a)') 'positions: particle ', i - 1, ' is outside the ' // &
+               'cylinder or overlaps it by more than its limit (centre ', rc, ' m from the axis, radius ', &
+               p%container_radius, ' m; overlap at most ', SETUP_OVERLAP_LIMIT, ' of the sphere radius at set-up)'
+          call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+        end if
       end if
       do k = 1, 3, 2
         if (p%lateral_walls /= WALLS_PERIODIC .and. (x0(k, i) < 0.0_dp .or. x0(k, i) > p%box(k))) then
@@ -118,7 +129,11 @@ contains
     if (ierr /= TAPDEM_OK) return
     wall_active = .false.
     wall_active(1) = .true.
-    if (.not. periodic) wall_active(2:5) = .true.
+    if (p%container == CONTAINER_CYLINDER) then
+      wall_active(CYLINDER_WALL) = .true.   ! the tube; the box's planes are not walls (tapdem_container)
+    else if (.not. periodic) then
+      wall_active(2:5) = .true.
+    end if
     call build_tables(ierr)
     if (ierr /= TAPDEM_OK) return
     call check_overlaps(ierr)
@@ -254,6 +269,9 @@ contains
     if (ierr /= TAPDEM_OK) return
     rmax = max_radius(p)
     a = 2.04_dp * rmax
+    if (p%container == CONTAINER_CYLINDER) then
+      call cylinder_lattice(); return
+    end if
     nx = int(p%box(1) / a); nz = int(p%box(3) / a)
     if (nx < 1 .or. nz < 1) then
       call set_error(ierr, TAPDEM_ERR_VALUE, 'lattice: the box is narrower than one lattice spacing'); return
@@ -272,6 +290,41 @@ contains
       xo(2, i) = (iy + 0.5_dp) * a + jit * (2.0_dp * uniform(state) - 1.0_dp)
       xo(3, i) = (iz + 0.5_dp) * (p%box(3) / nz) + jit * (2.0_dp * uniform(state) - 1.0_dp)
     end do
+  contains
+
+    !> In the cylinder: the sites of a square lattice of spacing a centred on the axis whose
+    !> spheres lie inside the tube (with the jitter), layer after layer.
+    subroutine cylinder_lattice()
+      real(dp) :: sx((2 * int(p%container_radius / a) + 3)**2), sz(size(sx)), cx, cz
+      integer(ip) :: m, jx, jz, half
+      m = 0
+      half = int(p%container_radius / a) + 1
+      do jz = -half, half
+        do jx = -half, half
+          if (sqrt((jx * a)**2 + (jz * a)**2) + 1.02_dp * rmax > p%container_radius) cycle
+          m = m + 1
+          sx(m) = jx * a; sz(m) = jz * a
+        end do
+      end do
+      if (m < 1) then
+        call set_error(ierr, TAPDEM_ERR_VALUE, 'lattice: the cylinder holds no lattice site'); return
+      end if
+      ny = (np + m - 1) / m
+      if (a * ny > p%box(2)) then
+        write(buf, '(a,i0,a,i0,a,es12.5,a,es12.5,a)') 'n_particles: ', np, ' spheres need ', ny, &
+             ' lattice layers, ', a*ny, ' m, but box[1] (ycell) is ', p%box(2), ' m'
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      end if
+      state = seed_state(seed)
+      jit = 0.004_dp * a
+      cx = 0.5_dp * p%box(1); cz = 0.5_dp * p%box(3)
+      do i = 1, np
+        ix = mod(i - 1, m) + 1; iy = (i - 1) / m
+        xo(1, i) = cx + sx(ix) + jit * (2.0_dp * uniform(state) - 1.0_dp)
+        xo(2, i) = (iy + 0.5_dp) * a + jit * (2.0_dp * uniform(state) - 1.0_dp)
+        xo(3, i) = cz + sz(ix) + jit * (2.0_dp * uniform(state) - 1.0_dp)
+      end do
+    end subroutine cylinder_lattice
   end subroutine place_on_lattice
 
   !> " .1596" -> " 0.1596": gfortran's f0.d leaves out the zero before the decimal point.
@@ -304,7 +357,8 @@ contains
   end function seed_state
 
   !> The start of a seeded random pour: the scene's spheres at random non-overlapping positions
-  !> (random sequential addition) in a column over the whole cross-section, from the floor up to
+  !> (random sequential addition) in a column over the whole cross-section (the box's, or the
+  !> cylinder's: centres drawn in the box and drawn again outside the tube), from the floor up to
   !> the height that holds them at solids fraction POUR_COLUMN_FRACTION, with random velocities
   !> (components uniform in +-POUR_SPEED*sqrt(|g| d_max)). Spheres are placed in group order.
   !> Same seed, same scene -> the same column, bit for bit.
@@ -330,7 +384,11 @@ contains
     rmax = max_radius(p)
     per = p%lateral_walls == WALLS_PERIODIC
     vol = sum(4.0_dp / 3.0_dp * PI * ro**3)
-    height = vol / (POUR_COLUMN_FRACTION * p%box(1) * p%box(3)) + 2.0_dp * rmax
+    if (p%container == CONTAINER_CYLINDER) then
+      height = vol / (POUR_COLUMN_FRACTION * container_area(p)) + 2.0_dp * rmax
+    else
+      height = vol / (POUR_COLUMN_FRACTION * p%box(1) * p%box(3)) + 2.0_dp * rmax
+    end if
     if (height > p%box(2)) then
       write(buf, '(a,i0,a,f0.4,a,f5.3,a,f0.4,a)') 'pour: ', np, ' spheres need a column ', height, &
            ' m high at solids fraction ', POUR_COLUMN_FRACTION, ', but box[1] (ycell) is ', p%box(2), ' m'
@@ -370,6 +428,10 @@ contains
             xo(k, i) = lo(k) + ro(i) + (hi(k) - lo(k) - 2.0_dp * ro(i)) * uniform(state)
           end if
         end do
+        if (p%container == CONTAINER_CYLINDER) then   ! inside the tube: draw again
+          if ((xo(1, i) - 0.5_dp * p%box(1))**2 + (xo(3, i) - 0.5_dp * p%box(3))**2 > &
+              (p%container_radius - ro(i))**2) cycle
+        end if
         do k = 1, 3
           c(k) = min(max(int((xo(k, i) - lo(k)) / csize(k)), 0), nc(k) - 1)
         end do

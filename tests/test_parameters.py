@@ -53,17 +53,30 @@ def _changed_value(p):
     return repr(value), value
 
 
+#: rows valid only together with others: (text, value), the other records, the fields they change
+COUPLED = {
+    "contain": (("'cylinder'", "cylinder"), {"walls": "'solid'", "cylrad": "0.1"}, ("lateral_walls", "container_radius")),
+    "cylrad": (("0.1", 0.1), {"walls": "'solid'", "contain": "'cylinder'"}, ("lateral_walls", "container")),
+}
+
+
 @pytest.mark.parametrize("p", DIRECT, ids=[p.legacy for p in DIRECT])
 def test_each_direct_value_reaches_its_own_field(p):
     """A record of this name changes this field, and only this field (the generated copy and getter)."""
     text, expected = _changed_value(p)
-    scene = tapdem.Scene.from_namelist_text(f"t\n\n&var {p.legacy} = {text} /\n")
+    extra = COUPLED.get(p.legacy)
+    if extra is not None:   # a value that is valid only with others (the cylinder)
+        text, expected = extra[0]
+    scene = tapdem.Scene.from_namelist_text(f"t\n\n&var {p.legacy} = {text} /\n"
+                                            + "".join(f"&var {k} = {v} /\n" for k, v in (extra or ((), {}))[1].items()))
     got = getattr(scene, p.field_name)
     assert (got[p.component] if p.component is not None else got) == expected
     default = tapdem.Scene()
     differ = {f.name for f in dataclasses.fields(scene) if getattr(scene, f.name) != getattr(default, f.name)}
     if p.legacy == "ycell":  # xcell and zcell default to xyrat*ycell and zyrat*ycell
         assert differ == {"box"} and scene.box[0] == scene.box[2] == 0.25 * expected
+    elif extra is not None:
+        assert differ == {p.field_name} | set(extra[2])
     elif p.legacy == "frq":  # tbump defaults to 1/(2*frq)
         assert differ == {"tap_frequency", "tap_duration"} and scene.tap_duration == 0.5 / expected
     else:

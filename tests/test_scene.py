@@ -51,6 +51,9 @@ THESIS = dict(
     sleep_speed=0.0,  # no sleeping spheres: not a thesis feature, off by default
     sleep_time=0.005,
     law_precision="double",  # the thesis's arithmetic; 'single' is a knob (docs/model.md §10.2)
+    container="box",  # the thesis's box; 'cylinder' is the experiments' tube (docs/model.md §4.1)
+    container_radius=0.0,
+    tap_waveform="half-sine",  # the thesis's tap (D7); 'full-sine' is the experiments' (docs/model.md §5.1)
 )
 
 

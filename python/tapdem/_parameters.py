@@ -120,6 +120,7 @@ class Param(NamedTuple):
 _WALLS = (("periodic", "WALLS_PERIODIC", 0), ("solid", "WALLS_SOLID", 1), ("solid-moving", "WALLS_SOLID_MOVING", 2))
 _TAPDIR = (("vertical", "TAP_VERTICAL", 1), ("horizontal", "TAP_HORIZONTAL", 2), ("alternating", "TAP_ALTERNATING", 3))
 _LAWPREC = (("double", "LAW_DOUBLE", 0), ("single", "LAW_SINGLE", 1))
+_CONTAINER = (("box", "CONTAINER_BOX", 0), ("cylinder", "CONTAINER_CYLINDER", 1))
 _TAPWAVE = (("half-sine", "WAVE_HALF_SINE", 1), ("full-sine", "WAVE_FULL_SINE", 2))
 _NB = "number of boundary particles in the {} direction at {}"
 _G = "i"  # kind of most ignored names
@@ -138,6 +139,15 @@ PARAMETERS: tuple[Param, ...] = (
     P("walls", "s", "x", "lateral_walls", "", "periodic", "", "lateral walls: `'periodic'` (in x and z), "
       "`'solid'` (still during vertical taps), `'solid-moving'` (move with the floor during vertical taps); "
       "see docs/model.md §4", comment="periodic | solid | solid-moving", choices=_WALLS),
+    P("contain", "s", "x", "container", "", "box", "",
+      "the lateral walls' shape: `'box'` (the planes x = 0, x = xcell, z = 0, z = zcell) or `'cylinder'` "
+      "(a vertical tube of radius `cylrad` about the axis x = xcell/2, z = zcell/2; needs solid lateral walls, "
+      "`walls = 'solid'` or `'solid-moving'`, which say how it moves in a tap); docs/model.md §4.1",
+      comment="box | cylinder: the lateral walls' shape", choices=_CONTAINER, omit=True),
+    P("cylrad", "r", "x", "container_radius", "m", 0.0,
+      "> 0 and 2*cylrad <= min(xcell, zcell) with `contain = 'cylinder'`; 0 with `'box'`",
+      "inner radius R of the cylindrical container (`contain = 'cylinder'`)",
+      comment="inner radius of the cylindrical container (container = cylinder)", omit=True),
     P("gravx", "r", "u", "gravity[0]", "m/s^2", 0.0, "", "acceleration of gravity in x",
       comment="gravitational acceleration"),
     P("gravy", "r", "u", "gravity[1]", "m/s^2", -9.81, "", "acceleration of gravity in y"),

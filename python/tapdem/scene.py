@@ -32,7 +32,7 @@ from . import _backend
 from . import _parameters as _table
 from .errors import InputError
 
-__all__ = ["Scene", "FIELDS", "LATERAL_WALLS", "TAP_DIRECTIONS", "TAP_WAVEFORMS", "THESIS_KNOBS", "THESIS_STEPS_PER_COLLISION"]
+__all__ = ["Scene", "FIELDS", "LATERAL_WALLS", "TAP_DIRECTIONS", "TAP_WAVEFORMS", "CONTAINERS", "THESIS_KNOBS", "THESIS_STEPS_PER_COLLISION"]
 
 #: p of thesis Eq. 2.10 in the thesis protocol (Appendix B: ntcol = 40). ``Scene()``'s default is
 #: 20, a speed knob that passed on the thesis bed (docs/accuracy.md, "Validation on the thesis
@@ -58,8 +58,9 @@ LATERAL_WALLS = _choices("walls")
 TAP_DIRECTIONS = _choices("tapdir")
 LAW_PRECISIONS = _choices("lawprec")
 TAP_WAVEFORMS = _choices("tapwave")
+CONTAINERS = _choices("contain")
 _CHOICES = {"lateral_walls": LATERAL_WALLS, "tap_direction": TAP_DIRECTIONS, "law_precision": LAW_PRECISIONS,
-            "tap_waveform": TAP_WAVEFORMS}
+            "tap_waveform": TAP_WAVEFORMS, "container": CONTAINERS}
 
 
 @dataclass(frozen=True)
@@ -252,6 +253,14 @@ class Scene(_SceneFields):
     def tap_amplitude(self) -> float:
         """A = Gamma g / (2 pi f)^2 [m] (docs/model.md §5, D7)."""
         return self.gamma * self.g / (2.0 * math.pi * self.tap_frequency) ** 2
+
+    @property
+    def cross_section(self) -> float:
+        """The container's horizontal cross-section [m^2]: ``box[0]*box[2]``, or ``pi R^2`` for the
+        cylinder (``container_radius``; docs/model.md §4.1)."""
+        if self.container == "cylinder":
+            return math.pi * self.container_radius**2
+        return self.box[0] * self.box[2]
 
     @property
     def tap_motion_time(self) -> float:

@@ -496,7 +496,9 @@ class Simulation:
         from .analysis.packing import bulk_packing
         from .analysis.msd import bulk_movement
         pos, radii, vel = state["unwrapped_positions"], state["radii"], state["velocities"]
-        bp = bulk_packing(pos, radii, self._scene.box)
+        # over the container's cross-section: the box's, or the tube's pi R^2 (docs/model.md §4.1)
+        bp = bulk_packing(pos, radii, self._scene.box,
+                          area=self._scene.cross_section if self._scene.container != "box" else None)
         self._cycle = None
         if cyc["kind"] == "pour":
             rec = PourRecord(seed=cyc["seed"], solids_fraction=bp.solids_fraction, fill_height=bp.fill_height,

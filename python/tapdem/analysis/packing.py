@@ -12,6 +12,7 @@ thesis's Eq. 2.7 misprints it as ``pi d^2/3``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -101,11 +102,14 @@ class BulkPacking:
     box_volume: float  #: Lx * Lz * measure_height (m^3)
 
 
-def bulk_packing(positions, radii, box, fraction: float = 0.8, height=None, floor: float = 0.0) -> BulkPacking:
+def bulk_packing(positions, radii, box, fraction: float = 0.8, height=None, floor: float = 0.0,
+                 area: float | None = None) -> BulkPacking:
     """Bulk solids fraction of the lowest ``fraction`` of the fill height (thesis Sec. 2.5, D9).
 
     The measured region is the slab ``floor <= y <= floor + fraction*H`` of the full cross-section
-    ``Lx * Lz``, where ``H`` is ``height`` if given, else :func:`fill_height`.  Every sphere
+    ``Lx * Lz`` (or ``area`` [m^2] if given: ``pi R^2`` of a cylindrical container,
+    ``Scene.cross_section``, docs/model.md §4.1), where ``H`` is ``height`` if given, else
+    :func:`fill_height`.  Every sphere
     contributes the part of its volume inside the slab: spheres entirely below the measuring plane
     count whole, spheres cut by it contribute their cap ``pi h^2 (3R - h)/3``.  The integration
     interval is clipped at the floor: the part of a sphere below ``y = floor`` (a sphere
@@ -124,13 +128,20 @@ def bulk_packing(positions, radii, box, fraction: float = 0.8, height=None, floo
         raise ValueError(f"fill height must be > 0, got {H!r}")
     hm = fraction * H
     vol = float(np.sum(sphere_slab_volume(pos[:, 1], r, floor, floor + hm)))
-    box_vol = float(b[0] * b[2] * hm)
+    if area is None:
+        box_vol = float(b[0] * b[2] * hm)
+    else:
+        if not (math.isfinite(area) and area > 0):
+            raise ValueError(f"area must be > 0, got {area!r}")
+        box_vol = float(area * hm)
     return BulkPacking(vol / box_vol, H, hm, vol, box_vol)
 
 
-def bulk_solids_fraction(positions, radii, box, fraction: float = 0.8, height=None, floor: float = 0.0) -> float:
+def bulk_solids_fraction(positions, radii, box, fraction: float = 0.8, height=None, floor: float = 0.0,
+                         area: float | None = None) -> float:
     """Bulk solids fraction (float); see :func:`bulk_packing` for the definition."""
-    return bulk_packing(positions, radii, box, fraction=fraction, height=height, floor=floor).solids_fraction
+    return bulk_packing(positions, radii, box, fraction=fraction, height=height, floor=floor,
+                        area=area).solids_fraction
 
 
 # ------------------------------------------------------------------------------------------------

@@ -23,6 +23,7 @@ module tapdem_cycle
                           cyc_at_rest, cyc_rest_ke, cyc_rest_speed, cyc_rest_region, cyc_overlap_limit, &
                           cyc_max_overlap, cyc_last_ke, cyc_last_speed, particle_label
   use tapdem_neighbours, only: first, partner, pair_overlap
+  use tapdem_container, only: curved_wall, curved_wall_contact, CYLINDER_WALL
   use tapdem_boundaries, only: start_tap_motion
   use tapdem_integ2, only: integrate
   use tapdem_sleep, only: is_asleep
@@ -165,7 +166,7 @@ contains
   subroutine cycle_check(ierr)
     integer(ip), intent(out) :: ierr
     integer(ip) :: i, a, j, k
-    real(dp) :: vf(3), ke, scale_e, vmax2, dmax, ov, y_top
+    real(dp) :: vf(3), ke, scale_e, vmax2, dmax, ov, y_top, gw, nw(3), pw(3), vww(3)
     integer(ip) :: i_top
     character(len=400) :: buf
     ierr = TAPDEM_OK
@@ -199,6 +200,14 @@ contains
             call fault(trim(buf)); return
           end if
         end do
+        if (curved_wall(CYLINDER_WALL)) then   ! a centre beyond the tube (tapdem_container)
+          call curved_wall_contact(CYLINDER_WALL, x(:, i), 0.0_dp, gw, nw, pw, vww)
+          if (gw < 0.0_dp) then
+            write(buf, '(a,i0,a,es11.4,a)') 'particle ', particle_label(i), ' went through the cylinder''s wall ' // &
+                 '(centre ', -gw, ' m beyond it)'
+            call fault(trim(buf)); return
+          end if
+        end if
       end if
       if (cyc_rest_region >= 1.0_dp .or. x(2, i) - floor_u(2) <= y_top .or. i == i_top) then
         ke = ke + 0.5_dp * mass(i) * sum(vf**2)

@@ -147,8 +147,7 @@ contains
   end subroutine wall_frame
 
   !> Overlap and normal (particle -> wall) of sphere i with wall k, and the wall's velocity: a flat
-  !> wall's from its frame, a curved wall's (the cylinder) from tapdem_container, moving with the
-  !> lateral walls (wall_v).
+  !> wall's from its frame, a curved wall's (the cylinder) from tapdem_container.
   pure subroutine wall_geometry(k, i, delta, nrm, vw)
     integer, intent(in) :: k
     integer(ip), intent(in) :: i
@@ -157,9 +156,8 @@ contains
     logical :: low
     real(dp) :: ref, pt(3)
     if (curved_wall(k)) then
-      call curved_wall_contact(k, x(:, i), radius(i), delta, nrm, pt)
+      call curved_wall_contact(k, x(:, i), radius(i), delta, nrm, pt, vw)
       delta = -delta
-      vw = wall_v
       return
     end if
     call wall_frame(k, c, low, ref, nrm, vw)

@@ -395,9 +395,9 @@ contains
   pure real(dp) function wall_gap(k, i) result(g)
     integer, intent(in) :: k
     integer(ip), intent(in) :: i
-    real(dp) :: nrm(3), pt(3)
+    real(dp) :: nrm(3), pt(3), vw(3)
     if (curved_wall(k)) then
-      call curved_wall_contact(k, x(:, i), radius(i), g, nrm, pt)
+      call curved_wall_contact(k, x(:, i), radius(i), g, nrm, pt, vw)
       return
     end if
     select case (k)

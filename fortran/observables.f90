@@ -6,7 +6,8 @@ module tapdem_observables
                           slope_pair, slope_wall, slope_mode, gravity, box, tangential_model, scene_params
   use tapdem_neighbours
   use tapdem_forces, only: wall_geometry
-  use tapdem_params, only: PI, CONTAINER_CYLINDER, container_area
+  use tapdem_params, only: PI
+  use tapdem_container, only: container_area
   use tapdem_sleep, only: is_asleep
   implicit none
   private
@@ -139,11 +140,7 @@ contains
     do i = 1, n
       vol = vol + below(hm, x(2, i), radius(i)) - below(0.0_dp, x(2, i), radius(i))
     end do
-    if (scene_params%container == CONTAINER_CYLINDER) then
-      nu = vol / (container_area(scene_params) * hm)     ! the tube's cross-section pi R^2 (sec. 4.1)
-    else
-      nu = vol / (box(1) * box(3) * hm)
-    end if
+    nu = vol / (container_area(scene_params) * hm)   ! box: Lx Lz; the tube: pi R^2 (sec. 4.1)
   contains
     !> volume of a sphere (centre y, radius r) below the plane at height t
     pure real(dp) function below(t, y, r) result(vb)

@@ -221,9 +221,9 @@ contains
              "lateral_walls (walls) must be 'solid' (the tube still in vertical taps) or 'solid-moving' " // &
              "(moving with the floor), got 'periodic'"); return
       end if
-      if (.not. (p%container_radius > 2.0_dp * rmax) .or. p%container_radius > huge(1.0_dp)) then
+      if (.not. (p%container_radius > rmax) .or. p%container_radius > huge(1.0_dp)) then
         write(buf, '(a,es12.5,a,es12.5,a)') "container_radius (cylrad) with container 'cylinder': must be > " // &
-             "one sphere diameter, ", 2.0_dp * rmax, ' m, got ', p%container_radius, ' m'
+             "the largest sphere radius (the tube wider than a sphere), ", rmax, ' m, got ', p%container_radius, ' m'
         call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
       end if
       if (2.0_dp * p%container_radius > min(p%box(1), p%box(3))) then

@@ -17,7 +17,7 @@ module tapdem_protocol
   use tapdem_pair_kernel, only: free_scratch
   use tapdem_boundaries, only: wrap_periodic
   use tapdem_sleep, only: sleep_release
-  use tapdem_container, only: CYLINDER_WALL
+  use tapdem_container, only: CYLINDER_WALL, container_gap_at_rest, pour_area
   implicit none
   private
   public :: setup_simulation, release_simulation, place_on_lattice, particle_radii, pour_positions
@@ -89,11 +89,12 @@ contains
         call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
       end if
       if (p%container == CONTAINER_CYLINDER) then
-        rc = sqrt((x0(1, i) - 0.5_dp * p%box(1))**2 + (x0(3, i) - 0.5_dp * p%box(3))**2)
-        if (rc + r0(i) - p%container_radius > SETUP_OVERLAP_LIMIT * r0(i)) then
+        rc = container_gap_at_rest(p, x0(:, i), r0(i))
+        if (-rc > SETUP_OVERLAP_LIMIT * r0(i)) then
           write(buf, '(a,i0,a,es12.5,a,es12.5,a,f4.2,a)') 'positions: particle ', i - 1, ' is outside the ' // &
-               'cylinder or overlaps it by more than its limit (centre ', rc, ' m from the axis, radius ', &
-               p%container_radius, ' m; overlap at most ', SETUP_OVERLAP_LIMIT, ' of the sphere radius at set-up)'
+               'cylinder or overlaps it by more than its limit (centre ', p%container_radius - r0(i) - rc, &
+               ' m from the axis, container_radius (cylrad) ', p%container_radius, ' m; overlap at most ', &
+               SETUP_OVERLAP_LIMIT, ' of the sphere radius at set-up)'
           call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
         end if
       end if
@@ -301,7 +302,8 @@ contains
       half = int(p%container_radius / a) + 1
       do jz = -half, half
         do jx = -half, half
-          if (sqrt((jx * a)**2 + (jz * a)**2) + 1.02_dp * rmax > p%container_radius) cycle
+          if (container_gap_at_rest(p, [0.5_dp * p%box(1) + jx * a, 0.0_dp, 0.5_dp * p%box(3) + jz * a], &
+                                    1.02_dp * rmax) < 0.0_dp) cycle
           m = m + 1
           sx(m) = jx * a; sz(m) = jz * a
         end do
@@ -358,8 +360,9 @@ contains
 
   !> The start of a seeded random pour: the scene's spheres at random non-overlapping positions
   !> (random sequential addition) in a column over the whole cross-section (the box's, or the
-  !> cylinder's: centres drawn in the box and drawn again outside the tube), from the floor up to
-  !> the height that holds them at solids fraction POUR_COLUMN_FRACTION, with random velocities
+  !> cylinder's: centres drawn in its bounding square and drawn again outside it), from the floor up to
+  !> the height that holds them at solids fraction POUR_COLUMN_FRACTION (in the cylinder, of the
+  !> disc open to the centres, tapdem_container's pour_area), with random velocities
   !> (components uniform in +-POUR_SPEED*sqrt(|g| d_max)). Spheres are placed in group order.
   !> Same seed, same scene -> the same column, bit for bit.
   subroutine pour_positions(p, np, xo, vo, ro, seed, ierr)
@@ -385,9 +388,9 @@ contains
     per = p%lateral_walls == WALLS_PERIODIC
     vol = sum(4.0_dp / 3.0_dp * PI * ro**3)
     if (p%container == CONTAINER_CYLINDER) then
-      height = vol / (POUR_COLUMN_FRACTION * container_area(p)) + 2.0_dp * rmax
+      height = vol / (POUR_COLUMN_FRACTION * pour_area(p, rmax)) + 2.0_dp * rmax
     else
-      height = vol / (POUR_COLUMN_FRACTION * p%box(1) * p%box(3)) + 2.0_dp * rmax
+      height = vol / (POUR_COLUMN_FRACTION * p%box(1) * p%box(3)) + 2.0_dp * rmax   ! (as before, bit for bit)
     end if
     if (height > p%box(2)) then
       write(buf, '(a,i0,a,f0.4,a,f5.3,a,f0.4,a)') 'pour: ', np, ' spheres need a column ', height, &
@@ -400,6 +403,11 @@ contains
       lo(k) = 0.0_dp; hi(k) = p%box(k)
     end do
     hi(2) = height
+    if (p%container == CONTAINER_CYLINDER) then   ! the tube's bounding square (centres outside it drawn again below)
+      do k = 1, 3, 2
+        lo(k) = 0.5_dp * p%box(k) - p%container_radius; hi(k) = 0.5_dp * p%box(k) + p%container_radius
+      end do
+    end if
     ! chain cells of side >= 2*rmax over the column, for the overlap test
     do k = 1, 3
       nc(k) = max(1, int((hi(k) - lo(k)) / (2.0_dp * rmax)))
@@ -428,10 +436,7 @@ contains
             xo(k, i) = lo(k) + ro(i) + (hi(k) - lo(k) - 2.0_dp * ro(i)) * uniform(state)
           end if
         end do
-        if (p%container == CONTAINER_CYLINDER) then   ! inside the tube: draw again
-          if ((xo(1, i) - 0.5_dp * p%box(1))**2 + (xo(3, i) - 0.5_dp * p%box(3))**2 > &
-              (p%container_radius - ro(i))**2) cycle
-        end if
+        if (container_gap_at_rest(p, xo(:, i), ro(i)) < 0.0_dp) cycle   ! outside the tube: draw again
         do k = 1, 3
           c(k) = min(max(int((xo(k, i) - lo(k)) / csize(k)), 0), nc(k) - 1)
         end do

@@ -145,7 +145,7 @@ PARAMETERS: tuple[Param, ...] = (
       "`walls = 'solid'` or `'solid-moving'`, which say how it moves in a tap); docs/model.md §4.1",
       comment="box | cylinder: the lateral walls' shape", choices=_CONTAINER, omit=True),
     P("cylrad", "r", "x", "container_radius", "m", 0.0,
-      "> 0 and 2*cylrad <= min(xcell, zcell) with `contain = 'cylinder'`; 0 with `'box'`",
+      "> the largest sphere radius and 2*cylrad <= min(xcell, zcell) with `contain = 'cylinder'`; 0 with `'box'`",
       "inner radius R of the cylindrical container (`contain = 'cylinder'`)",
       comment="inner radius of the cylindrical container (container = cylinder)", omit=True),
     P("gravx", "r", "u", "gravity[0]", "m/s^2", 0.0, "", "acceleration of gravity in x",

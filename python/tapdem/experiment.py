@@ -435,7 +435,7 @@ class Run:
             scene = sim.scene
             per = scene.lateral_walls == "periodic"
             arrays["local_nu"] = voronoi_solids_fraction(st["positions"], st["radii"], scene.box,
-                                                         periodic=(per, False, per))
+                                                         periodic=(per, False, per), cylinder=scene.cylinder)
         return arrays
 
     def _snapshot(self, tap: int) -> None:

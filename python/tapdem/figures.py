@@ -103,8 +103,9 @@ def _curve(run):
 
 def _title(run) -> str:
     s = run.scene
-    return (f"{s.total_particles} spheres, {s.lateral_walls} walls, {s.tap_direction} taps, "
-            f"$\\Gamma$ = {s.gamma:g}")
+    where = f"{s.lateral_walls} walls" if s.container == "box" else \
+        f"a tube of radius {s.container_radius / (2 * s.radius):.3g} d ({s.lateral_walls})"
+    return f"{s.total_particles} spheres, {where}, {s.tap_direction} taps, $\\Gamma$ = {s.gamma:g}"
 
 
 def _snapshot_tap(run, tap):

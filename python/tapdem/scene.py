@@ -263,6 +263,15 @@ class Scene(_SceneFields):
         return self.box[0] * self.box[2]
 
     @property
+    def cylinder(self) -> tuple[float, float, float] | None:
+        """The tube at rest, ``(x_axis, z_axis, R)`` [m] (its axis is the box's centre line), for a
+        cylindrical container; None for a box (docs/model.md §4.1). The ``cylinder`` argument of
+        :func:`tapdem.analysis.voronoi_solids_fraction`."""
+        if self.container == "cylinder":
+            return (0.5 * self.box[0], 0.5 * self.box[2], self.container_radius)
+        return None
+
+    @property
     def tap_motion_time(self) -> float:
         """How long the boundaries move in one tap [s]: ``1/(2f)`` for the half-sine, ``1/f`` for
         the full cycle (docs/model.md §5). ``tap_duration`` (``tbump``) is the half period either way."""

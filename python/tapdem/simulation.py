@@ -498,7 +498,7 @@ class Simulation:
         pos, radii, vel = state["unwrapped_positions"], state["radii"], state["velocities"]
         # over the container's cross-section: the box's, or the tube's pi R^2 (docs/model.md §4.1)
         bp = bulk_packing(pos, radii, self._scene.box,
-                          area=self._scene.cross_section if self._scene.container != "box" else None)
+                          area=None if self._scene.container == "box" else self._scene.cross_section)
         self._cycle = None
         if cyc["kind"] == "pour":
             rec = PourRecord(seed=cyc["seed"], solids_fraction=bp.solids_fraction, fill_height=bp.fill_height,

@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import ConvexHull, Voronoi
+from scipy.spatial import ConvexHull, HalfspaceIntersection, Voronoi
 from scipy.spatial import QhullError
 
 __all__ = [
@@ -28,7 +28,12 @@ __all__ = [
     "bulk_solids_fraction",
     "voronoi_cell_volumes",
     "voronoi_solids_fraction",
+    "TUBE_SIDES",
 ]
+
+#: sides of the regular polygon of the tube's cross-section area that stands for the circle when a
+#: Voronoi cell is cut by a cylindrical wall: radially within ``pi^2/(3 M^2) R`` (2e-7 R) of it
+TUBE_SIDES = 4096
 
 
 def _as_positions(positions) -> np.ndarray:
@@ -149,8 +154,34 @@ def bulk_solids_fraction(positions, radii, box, fraction: float = 0.8, height=No
 # ------------------------------------------------------------------------------------------------
 
 
-def _extend_points(pos: np.ndarray, box: np.ndarray, periodic, floor: float, margin: float):
-    """Add periodic images / wall mirrors / floor mirrors within ``margin`` of the boundaries.
+def _tube_mirrors(pos: np.ndarray, cylinder, margin: float) -> np.ndarray:
+    """Mirror images of the centres through tangent planes of the tube ``cylinder = (x_c, z_c, R)``
+    that lie within ``margin`` of them: through the plane at the centre's own azimuth (its nearest
+    wall point), and through those of 12 fixed azimuths (which close the cells of a tube only a
+    few diameters wide).  The bisector of a centre and its mirror is that tangent plane, and the
+    tube lies on the centre's side of every tangent plane, so no mirror is nearer than its centre
+    to any point inside the tube: the cells of the real centres, cut by the tube, are exact
+    whichever mirrors are added (they only close the cells)."""
+    xc, zc, rc = cylinder
+    dx, dz = pos[:, 0] - xc, pos[:, 2] - zc
+    own = np.arctan2(dz, dx)
+    phis = [own[:, None], np.broadcast_to(np.arange(12) * (np.pi / 6), (pos.shape[0], 12))]
+    extra = []
+    for phi in np.concatenate(phis, axis=1).T:
+        ux, uz = np.cos(phi), np.sin(phi)
+        gap = rc - (dx * ux + dz * uz)  # distance of the centre to the tangent plane at azimuth phi
+        sel = gap <= margin
+        if np.any(sel):
+            p = pos[sel].copy()
+            p[:, 0] += 2.0 * gap[sel] * ux[sel]
+            p[:, 2] += 2.0 * gap[sel] * uz[sel]
+            extra.append(p)
+    return np.concatenate(extra, axis=0) if extra else np.empty((0, 3))
+
+
+def _extend_points(pos: np.ndarray, box: np.ndarray, periodic, floor: float, margin: float, cylinder=None):
+    """Add periodic images / wall mirrors / floor mirrors within ``margin`` of the boundaries
+    (with ``cylinder``, mirrors through the tube's tangent planes instead of the lateral walls').
 
     Returns the extended point array (originals first) and the bounds ``lo, hi`` of the region in
     which the extended set is complete (every point that would exist there is present).
@@ -158,7 +189,10 @@ def _extend_points(pos: np.ndarray, box: np.ndarray, periodic, floor: float, mar
     pts = pos
     lo = np.full(3, -np.inf)
     hi = np.full(3, np.inf)
-    for axis in (0, 2):
+    if cylinder is not None:
+        # the cells are cut by the tube itself (_clip_to_tube): exact without a lateral bound
+        pts = np.concatenate([pts, _tube_mirrors(pos, cylinder, margin)], axis=0)
+    for axis in (0, 2) if cylinder is None else ():
         L = box[axis]
         x = pts[:, axis]
         extra = []
@@ -196,12 +230,46 @@ def _extend_points(pos: np.ndarray, box: np.ndarray, periodic, floor: float, mar
     return pts, lo, hi
 
 
+def _as_cylinder(cylinder, periodic):
+    if cylinder is None:
+        return None
+    c = tuple(float(v) for v in np.asarray(cylinder, dtype=float).reshape(-1))
+    if len(c) != 3 or not all(math.isfinite(v) for v in c) or not c[2] > 0:
+        raise ValueError(f"cylinder must be (x_axis, z_axis, radius) with radius > 0, got {cylinder!r}")
+    if periodic[0] or periodic[2]:
+        raise ValueError("cylinder: a tube has no periodic lateral axis (periodic must be (False, False, False))")
+    return c
+
+
+def _clip_to_tube(v: np.ndarray, hull: ConvexHull, centre: np.ndarray, cylinder) -> float:
+    """Volume of the convex cell (vertices ``v``, hull ``hull``, generator ``centre``) inside the
+    tube: the cell's own volume if no vertex is outside; else the volume of its intersection with
+    the prism over the regular TUBE_SIDES-gon of area ``pi R^2`` (the faces some vertex lies
+    beyond), by qhull's half-space intersection about the generator, which lies inside both."""
+    xc, zc, rc = cylinder
+    dx, dz = v[:, 0] - xc, v[:, 2] - zc
+    m = TUBE_SIDES
+    rp = rc * math.sqrt(2.0 * math.pi / (m * math.sin(2.0 * math.pi / m)))  # circumradius of equal area
+    apothem = rp * math.cos(math.pi / m)
+    if np.max(np.hypot(dx, dz)) <= apothem:
+        return float(hull.volume)
+    phi = (np.arange(m) + 0.5) * (2.0 * np.pi / m)
+    ux, uz = np.cos(phi), np.sin(phi)
+    beyond = np.any(np.outer(dx, ux) + np.outer(dz, uz) > apothem, axis=0)
+    faces = np.zeros((int(np.sum(beyond)), 4))
+    faces[:, 0], faces[:, 2] = ux[beyond], uz[beyond]
+    faces[:, 3] = -(apothem + ux[beyond] * xc + uz[beyond] * zc)
+    hs = HalfspaceIntersection(np.concatenate([hull.equations, faces], axis=0), np.asarray(centre, dtype=float))
+    return float(ConvexHull(hs.intersections).volume)
+
+
 def voronoi_cell_volumes(positions, radii, box, periodic=(True, False, True), floor: float = 0.0,
-                         margin=None, top=None) -> np.ndarray:
+                         margin=None, top=None, cylinder=None) -> np.ndarray:
     """Volume of each particle's Voronoi cell, NaN where the cell is not measured.
 
     See :func:`voronoi_solids_fraction` for the construction and the NaN rules.  ``top`` is the
-    absolute height of the free surface (default ``max(y + R)``).
+    absolute height of the free surface (default ``max(y + R)``); ``cylinder`` the tube
+    ``(x_axis, z_axis, R)`` that bounds the cells instead of the box's lateral walls.
     """
     pos = _as_positions(positions).copy()
     n = pos.shape[0]
@@ -212,6 +280,7 @@ def voronoi_cell_volumes(positions, radii, box, periodic=(True, False, True), fl
         raise ValueError("periodic must have three entries (x, y, z)")
     if periodic[1]:
         raise ValueError("the vertical axis (y) cannot be periodic: the floor is always solid")
+    cyl = _as_cylinder(cylinder, periodic)
     if margin is None:
         margin = 3.0 * 2.0 * float(np.max(r))  # three diameters
     margin = float(margin)
@@ -222,7 +291,7 @@ def voronoi_cell_volumes(positions, radii, box, periodic=(True, False, True), fl
             pos[:, axis] = np.mod(pos[:, axis], b[axis])
     top_y = float(np.max(pos[:, 1] + r)) if top is None else float(top)
 
-    pts, lo, hi = _extend_points(pos, b, periodic, float(floor), margin)
+    pts, lo, hi = _extend_points(pos, b, periodic, float(floor), margin, cyl)
     if pts.shape[0] < 5:
         raise ValueError("too few points for a 3-D Voronoi tessellation")
     vor = Voronoi(pts)
@@ -242,14 +311,15 @@ def voronoi_cell_volumes(positions, radii, box, periodic=(True, False, True), fl
         if np.any(v - rad < lo - tol) or np.any(v + rad > hi + tol):
             continue  # margin too small for this cell
         try:
-            vols[i] = ConvexHull(v).volume
+            hull = ConvexHull(v)
+            vols[i] = hull.volume if cyl is None else _clip_to_tube(v, hull, pos[i], cyl)
         except QhullError:
             continue
     return vols
 
 
 def voronoi_solids_fraction(positions, radii, box, periodic=(True, False, True), floor: float = 0.0,
-                            margin=None, top=None) -> np.ndarray:
+                            margin=None, top=None, cylinder=None) -> np.ndarray:
     """Local solids fraction ``nu_i = (pi d_i^3/6) / V_cell,i`` of every particle (thesis Eq. 2.7, D8).
 
     Construction.  The cells are those of the ordinary (point) Voronoi tessellation of the sphere
@@ -266,6 +336,15 @@ def voronoi_solids_fraction(positions, radii, box, periodic=(True, False, True),
     * mirror images through the floor plane ``y = floor``, so that the floor closes the bottom
       cells exactly as a wall would (the mirror of the tessellation is the tessellation itself,
       so the floor plane is a union of cell faces).
+
+    In a cylindrical container (``cylinder = (x_axis, z_axis, R)``, ``Scene.cylinder``;
+    docs/model.md §4.1) the lateral walls are the tube's: each cell is the Voronoi cell of the
+    centres cut by the curved wall.  The centres are mirrored through the tube's tangent planes
+    (at their own azimuth and at 12 fixed ones, within ``margin``), which only closes the cells:
+    a mirror is never nearer than its centre to a point inside the tube.  A cell with a vertex
+    outside is intersected with the prism over the regular ``TUBE_SIDES``-gon (4096 sides) of
+    the tube's area, radially within 2e-7 R of the circle; a single column of spheres of
+    diameter ``d`` stacked at pitch ``d`` in a tube of diameter ``D`` gets ``(2/3) (d/D)^2``.
 
     Not measured (``NaN``):
 
@@ -285,5 +364,6 @@ def voronoi_solids_fraction(positions, radii, box, periodic=(True, False, True),
     """
     pos = _as_positions(positions)
     r = _as_radii(radii, pos.shape[0])
-    vols = voronoi_cell_volumes(pos, r, box, periodic=periodic, floor=floor, margin=margin, top=top)
+    vols = voronoi_cell_volumes(pos, r, box, periodic=periodic, floor=floor, margin=margin, top=top,
+                                cylinder=cylinder)
     return (4.0 / 3.0) * np.pi * r**3 / vols

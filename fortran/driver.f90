@@ -7,7 +7,7 @@
 module tapdem_driver
   use tapdem_kinds, only: dp, ip, i8
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, TAPDEM_ERR_STATE, set_error
-  use tapdem_params, only: TAP_VERTICAL, TAP_HORIZONTAL, TAP_ALTERNATING
+  use tapdem_params, only: TAP_VERTICAL, TAP_HORIZONTAL, TAP_ALTERNATING, WAVE_FULL_SINE
   use tapdem_state, only: scene_params, dt, time, msd_sum, msd_steps
   use tapdem_cycle, only: cycle_begin
   implicit none
@@ -35,11 +35,13 @@ contains
   end function tap_direction_of
 
   !> The latest simulated time at which a tap begun now ends: its boundary motion (a half period of
-  !> tap_frequency, in whole steps) and a relaxation of t_relax (its bound when it ends at rest).
+  !> tap_frequency for the half-sine, a whole one for the full sine, in whole steps) and a
+  !> relaxation of t_relax (its bound when it ends at rest).
   real(dp) function tap_end_bound(t_relax) result(t_end)
     real(dp), intent(in) :: t_relax
     integer(i8) :: nmotion
-    nmotion = ceiling(1.0_dp / (2.0_dp * scene_params%tap_frequency) / dt, i8)
+    nmotion = ceiling(merge(2.0_dp, 1.0_dp, scene_params%tap_waveform == WAVE_FULL_SINE) / &
+                      (2.0_dp * scene_params%tap_frequency) / dt, i8)
     t_end = time + (nmotion + nint(t_relax / dt, i8)) * dt
   end function tap_end_bound
 

@@ -356,16 +356,20 @@ def test_core_and_python_bulk_solids_fraction_agree(poured):
     assert nu == pytest.approx(bp.solids_fraction, rel=1e-13) and h == pytest.approx(bp.fill_height, rel=1e-14)
 
 
-def test_single_sliced_sphere_core_and_python():
+@pytest.mark.parametrize("lx,lz", [(0.12, 0.12), (0.07, 0.13)])
+def test_single_sliced_sphere_core_and_python(lx, lz):
     """One sphere resting on the floor: H = 2R, the plane at 0.8 H = 1.6 R cuts it; nu is the cap
-    of height 1.6 R, pi h^2 (3R - h)/3, over the box volume below the plane (D9)."""
+    of height 1.6 R, pi h^2 (3R - h)/3, over the box volume below the plane, Lx Lz h (D9), in a
+    square box and in one with Lx != Lz. The second was seen to catch the core's box volume taken
+    as Lx Lx h (tapdem-sim's nu; no other test saw it) and Python's."""
     r = 0.01
-    sim = tapdem.Simulation(SCENE.replace(n_particles=1), np.array([[0.05, r, 0.07]]))
+    scene = SCENE.replace(n_particles=1, box=(lx, SCENE.box[1], lz))
+    sim = tapdem.Simulation(scene, np.array([[0.05, r, 0.06]]))
     h = 1.6 * r
-    expected = np.pi * h * h * (3 * r - h) / 3 / (0.12 * 0.12 * h)
+    expected = np.pi * h * h * (3 * r - h) / 3 / (lx * lz * h)
     nu, height = _backend.bulk_solids_fraction(0.8)
     assert height == pytest.approx(2 * r, rel=1e-15) and nu == pytest.approx(expected, rel=1e-13)
-    assert bulk_packing(sim.positions, sim.radii, SCENE.box).solids_fraction == pytest.approx(expected, rel=1e-13)
+    assert bulk_packing(sim.positions, sim.radii, scene.box).solids_fraction == pytest.approx(expected, rel=1e-13)
 
 
 def test_a_tap_that_could_pass_tmax_is_refused():

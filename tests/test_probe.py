@@ -134,3 +134,27 @@ def test_scene_msd_taps_on_from_the_checkpoint_and_leaves_the_file_alone(ch5, tm
         assert cli.main(["probe", "scene-msd", str(path), field, "1"]) == 2
     assert cli.main(["probe", "scene-msd", str(path), "wall_friction", "-1"]) == 2
     assert "is not a real parameter of the scene" in capsys.readouterr().err
+
+
+def test_scene_msd_holds_other_fields_with_set(ch5, capsys):
+    """--set FIELD=VALUE holds another field for every value: the floor friction varied with the
+    walls frictionless. With --set wall_friction=0, floor_friction -1 (the walls' friction, 0) and 0
+    give the same tap bit for bit, as does plain wall_friction 0 with the file's floor_friction (-1);
+    floor_friction 0.3 with the walls at 0 differs. Seen to fail with --set read but not applied."""
+    path = ch5.path / "runs" / "solid_vertical_G3" / "seed21.h5"
+
+    def taps(*args):
+        assert cli.main(["probe", "scene-msd", str(path), *args, "--taps", "1"]) == 0
+        return [ln.split(": ", 2)[2].rsplit(", ", 1)[0] for ln in capsys.readouterr().out.splitlines()[1:]]
+
+    held = taps("floor_friction", "0,-1,0.3", "--set", "wall_friction=0")   # (a list that starts with "-" needs "--")
+    plain = taps("wall_friction", "0")
+    assert held[0] == held[1] == plain[0]
+    assert held[2] != held[0]
+    for bad in (["--set", "n_particles=3"], ["--set", "floor_friction=0"]):
+        assert cli.main(["probe", "scene-msd", str(path), "floor_friction", "0", *bad]) == 2
+    err = capsys.readouterr().err
+    assert "--set 'n_particles' is not a real parameter" in err and "FIELD itself is the one that varies" in err
+    with pytest.raises(SystemExit) as exc:       # argparse's own exit, with the usage
+        cli.main(["probe", "scene-msd", str(path), "floor_friction", "0", "--set", "wall_friction"])
+    assert exc.value.code == 2 and "expected FIELD=VALUE" in capsys.readouterr().err

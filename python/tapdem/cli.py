@@ -19,7 +19,7 @@
     tapdem study accuracy --thesis-bed [--knobs K ...] [--realizations R] [--taps N] [--keep] [--no-run]
                [--runs DIR] [--kept DIR] [--scheduler tcp://HOST:PORT | --workers K]
     tapdem probe msd-vs-nu ENSEMBLE CASE_A CASE_B [--nu NU] [--axis x|y|z] [--first TAP]
-    tapdem probe scene-msd RUNFILE FIELD VALUE[,VALUE...] [--taps N]
+    tapdem probe scene-msd RUNFILE FIELD VALUE[,VALUE...] [--taps N] [--set FIELD=VALUE ...]
     tapdem probe alternating-msd [ENSEMBLE] [--taps N]
     tapdem bench [--repeats N] [--json] [--write docs/performance.md] [--threads T ...] [--scaling [--sort]]
 
@@ -66,6 +66,17 @@ def _ints(text: str) -> tuple[int, ...]:
     if not values or min(values) < 1:
         raise argparse.ArgumentTypeError(f"give comma-separated integers >= 1, got {text!r}")
     return values
+
+
+def _field_value(text: str) -> tuple[str, float]:
+    """FIELD=VALUE (probe scene-msd's --set): a field name and a number."""
+    name, sep, value = text.partition("=")
+    try:
+        if not sep or not name.strip():
+            raise ValueError
+        return name.strip(), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--set: expected FIELD=VALUE with a number, got {text!r}") from None
 
 
 def _floats(text: str) -> tuple[float, ...]:
@@ -291,6 +302,9 @@ def _parser() -> argparse.ArgumentParser:
                                                    "friction, tangential_stiffness_ratio)")
     sm.add_argument("values", type=_floats, metavar="VALUE[,VALUE...]", help="the values to tap at, in turn")
     sm.add_argument("--taps", type=int, default=6, help="taps per value (default 6)")
+    sm.add_argument("--set", type=_field_value, action="append", metavar="FIELD=VALUE",
+                    help="another real scene field held at VALUE for every value (repeatable; say "
+                         "wall_friction=0 while FIELD is floor_friction)")
     am = pbs.add_parser("alternating-msd", help="Chapter 5's alternating taps against the mean of the two directions",
                         description="The alternating taps' MSD per tap, the mean of the vertical and horizontal "
                                     "taps' and the horizontal weight w it implies (alternating = w horizontal + "

@@ -4,8 +4,8 @@ rerunnable on the kept ensembles and runs (they were ``tools/*.py`` scripts unti
 * ``tapdem probe msd-vs-nu ENSEMBLE CASE_A CASE_B`` (:func:`msd_vs_nu`): two cases' MSD per tap
   fitted against the bed's solids fraction, realization by realization, and their ratio at equal nu
   beside the ratio at equal taps ("The solid walls' MSD and the bed's solids fraction").
-* ``tapdem probe scene-msd RUNFILE FIELD VALUE[,VALUE...]`` (:func:`scene_msd`): a kept run tapped
-  further from its checkpoint with one scene parameter changed ("The solid walls' MSD and the wall
+* ``tapdem probe scene-msd RUNFILE FIELD VALUE[,VALUE...] [--set FIELD=VALUE ...]`` (:func:`scene_msd`):
+  a kept run tapped further from its checkpoint with one scene parameter changed (others held) ("The solid walls' MSD and the wall
   friction", "The lateral MSD and the friction with moving walls").
 * ``tapdem probe alternating-msd [ENSEMBLE]`` (:func:`alternating_msd`): Chapter 5's alternating
   taps against the mean of its vertical and horizontal taps ("The alternating taps' MSD and the mean
@@ -82,13 +82,14 @@ def msd_vs_nu(path: str, name_a: str, name_b: str, *, nu: float = 0.636, axis: s
     return 0 if all(math.isfinite(v) for v in (*tap_ratio, *nu_ratio)) else 1
 
 
-def scene_msd(path: str, field: str, values, *, taps: int = 6, out=print) -> int:
+def scene_msd(path: str, field: str, values, *, taps: int = 6, held: dict | None = None, out=print) -> int:
     """Tap the run file ``path`` further from its checkpoint with the scene field ``field`` (a real
     parameter of :class:`tapdem.Scene`, say wall_friction, friction or tangential_stiffness_ratio)
     set to each of ``values`` in turn, ``taps`` taps each on the thesis protocol (fixed tpour), every
     value from the same restored state; printed per tap: the thesis MSD_x, MSD_y and MSD_z (Eq. 2.8)
-    x 1e7 / d, nu and the tap's wall time. One thread; the run file is only read. Give the file's own
-    value too, for the paired comparison."""
+    x 1e7 / d, nu and the tap's wall time. ``held`` ({field: value}, real fields) changes other
+    fields for every value alike (say wall_friction = 0 while floor_friction varies). One thread;
+    the run file is only read. Give the file's own value too, for the paired comparison."""
     from ..runfile import open_run
     from ..simulation import THESIS_RELAX, Simulation
 
@@ -102,17 +103,23 @@ def scene_msd(path: str, field: str, values, *, taps: int = 6, out=print) -> int
     with open_run(path) as r:
         scene = r.scene
         tap, arrays, meta = r.checkpoint()
-    if not isinstance(getattr(scene, field, None), float):
-        raise InputError(f"probe scene-msd: FIELD {field!r} is not a real parameter of the scene "
-                         f"(say wall_friction, friction)")
+    held = dict(held or {})
+    for name in (field, *held):
+        if not isinstance(getattr(scene, name, None), float):
+            raise InputError(f"probe scene-msd: {'FIELD' if name == field else '--set'} {name!r} is not a real "
+                             f"parameter of the scene (say wall_friction, friction)")
+    if field in held:
+        raise InputError(f"probe scene-msd: --set {field}: FIELD itself is the one that varies")
     d = 2 * scene.radius
-    out(f"{path}: tap {tap}, {field} = {getattr(scene, field):g} in the file")
+    out(f"{path}: tap {tap}, {field} = {getattr(scene, field):g} in the file"
+        + "".join(f"; {k} = {v:g} for every value (the file: {getattr(scene, k):g})" for k, v in held.items()))
     for value in values:
         try:
-            changed = scene.replace(**{field: value})
+            changed = scene.replace(**held, **{field: value})
         except InputError as e:
             raise InputError(f"probe scene-msd: {field} = {value:g}: {e}") from None
-        sim = Simulation.restore(changed, arrays, meta["simulation"], allow=(field,))  # the change is the point
+        allow = (field, *held)     # the changes are the point
+        sim = Simulation.restore(changed, arrays, meta["simulation"], allow=allow)
         try:
             sim.enable_msd(True)
             for k in range(taps):
@@ -184,7 +191,7 @@ def main(args) -> int:
         return msd_vs_nu(args.ensemble, args.case_a, args.case_b, nu=args.nu, axis=args.axis, first=args.first,
                          out=out)
     if args.probe == "scene-msd":
-        return scene_msd(args.run, args.field, args.values, taps=args.taps, out=out)
+        return scene_msd(args.run, args.field, args.values, taps=args.taps, held=dict(args.set or ()), out=out)
     if args.probe == "alternating-msd":
         return alternating_msd(args.ensemble, window=args.taps, out=out)
     raise InputError(f"probe: unknown measurement {args.probe!r}")  # pragma: no cover (argparse refuses it)

@@ -43,12 +43,13 @@ endif
 message('-march: ' + (march == '' ? 'the compiler default' : march))
 
 # The core is linked into a shared object (the f2py extension): let the compiler inline calls
-# between its modules (contact kernels, minimum image) instead of assuming they may be interposed.
-# With b_lto (default_options) this inlines across files.
+# between its modules (the contact laws of fortran/contact_law.f90 into the fused pair kernel and
+# the wall contacts, minimum image) instead of assuming they may be interposed. With b_lto
+# (default_options) this inlines across files.
 add_project_arguments('-fno-semantic-interposition', language: 'fortran')
 # Floating-point operations never trap in tapdem (no FP exceptions are enabled), so the compiler
-# may evaluate both sides of a select: this lets gfortran vectorise the pair kernel's branch-free
-# contact laws (fortran/pair_kernel.f90). Rounding is unchanged.
+# may evaluate both sides of a select: this lets gfortran vectorise the branch-free contact laws
+# (fortran/contact_law.f90) in the pair kernel's lanes. Rounding is unchanged.
 add_project_arguments('-fno-trapping-math', language: 'fortran')
 
 py = import('python').find_installation(pure: false)
@@ -78,7 +79,8 @@ param_table = custom_target('param_table',
 # One static library: the whole Fortran core.
 core_sources = files(
   'fortran/kinds.f90', 'fortran/errors.f90', 'fortran/params.f90', 'fortran/namelist_io.f90',
-  'fortran/state.f90', 'fortran/contact_law.f90', 'fortran/pair_kernel.f90', 'fortran/neighbours.f90',
+  'fortran/state.f90', 'fortran/threads.f90', 'fortran/contact_law.f90', 'fortran/contacts.f90',
+  'fortran/pair_kernel.f90', 'fortran/neighbours.f90',
   'fortran/sleep.f90', 'fortran/forces.f90', 'fortran/boundaries.f90', 'fortran/integ2.f90',
   'fortran/observables.f90', 'fortran/protocol.f90',
   'fortran/cycle.f90', 'fortran/checkpoint.f90', 'fortran/scene_store.f90', 'fortran/api.f90')

@@ -12,12 +12,13 @@ module tapdem_api
                           msd_steps, n_rebuilds, boundary_work, cyc_phase, cyc_label, cyc_steps, &
                           cyc_relax_steps, cyc_relax_max, cyc_at_rest, cyc_max_overlap, cyc_last_ke, &
                           cyc_last_speed, slot_id, sort_on, n_sorts
-  use tapdem_neighbours, only: npairs, count_missed_contacts, build_tables
-  use tapdem_forces, only: compute_forces
+  use tapdem_neighbours, only: npairs, build_tables, table_serial
+  use tapdem_forces, only: compute_forces, audit_tables
   use tapdem_integ2, only: integrate
   use tapdem_boundaries, only: start_tap_motion
-  use tapdem_contact_law, only: tangential_force
-  use tapdem_pair_kernel, only: cbrt_array, cbrt_single_of_double, inner_stats, set_threads, MAX_THREADS, omp_threads, last_team
+  use tapdem_contact_law, only: tangential_force, cube_root
+  use tapdem_pair_kernel, only: inner_stats, last_team
+  use tapdem_threads, only: set_threads, MAX_THREADS, omp_threads
   use tapdem_observables
   use tapdem_protocol
   use tapdem_cycle
@@ -30,7 +31,7 @@ module tapdem_api
             api_stability, api_lattice, api_setup, api_step, api_get_state, api_get_forces, api_scalars, &
             api_start_tap, api_msd, api_set_shortcuts, api_set_kernel, api_set_wall_kernel, api_set_inner_list, &
             api_inner_list_stats, &
-            api_cbrt, api_cbrt_single, api_check_table, &
+            api_cbrt, api_check_table, &
             api_tangential_path, api_contact_path, api_release, &
             api_clocks, api_pour, api_cycle_begin, api_cycle_advance, api_cycle_state, &
             api_checkpoint_size, api_checkpoint_get, api_checkpoint_set, api_bulk_solids_fraction, api_codes, &
@@ -318,25 +319,17 @@ contains
   subroutine api_inner_list_stats(length, made)
     integer(ip), intent(out) :: length
     integer(i8), intent(out) :: made
-    call inner_stats(length, made)
+    call inner_stats(table_serial, length, made)
   end subroutine api_inner_list_stats
 
-  !> x**(1/3) by the pair kernel's cube root, for x in [2**-126, 2**127] (its test against libm).
+  !> x**(1/3) by the fused pair kernel's cube root (cube_root of tapdem_contact_law), for x in
+  !> [2**-126, 2**127] (its test against libm).
   subroutine api_cbrt(xs, m, cs)
     integer(ip), intent(in) :: m
     real(dp), intent(in) :: xs(m)
     real(dp), intent(out) :: cs(m)
-    call cbrt_array(m, xs, cs)
+    cs = cube_root(xs)
   end subroutine api_cbrt
-
-  !> The single-precision cube root of law_precision = 'single' (cbrt_array_single), for x in
-  !> [2**-126, 2**127]: x is rounded to single precision, the root returned widened to double.
-  subroutine api_cbrt_single(xs, m, cs)
-    integer(ip), intent(in) :: m
-    real(dp), intent(in) :: xs(m)
-    real(dp), intent(out) :: cs(m)
-    call cbrt_single_of_double(m, xs, cs)
-  end subroutine api_cbrt_single
 
   !> O(N^2) audit: contacts missing from the Verlet table or the wall lists, and all contacts.
   subroutine api_check_table(missed, contacts, ierr)
@@ -347,7 +340,7 @@ contains
       call set_error(ierr, TAPDEM_ERR_STATE, 'check_table: no simulation is set up'); return
     end if
     ierr = TAPDEM_OK
-    call count_missed_contacts(missed, contacts)
+    call audit_tables(missed, contacts)
   end subroutine api_check_table
 
   !> Drive the tangential kernel along a prescribed path of slip increments ds(:,k) under normal

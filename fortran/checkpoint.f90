@@ -31,6 +31,8 @@ module tapdem_checkpoint
                           cyc_rest_speed, cyc_rest_region, cyc_overlap_limit, cyc_max_overlap, cyc_last_ke, &
                           cyc_last_speed, slot_id
   use tapdem_neighbours
+  use tapdem_contacts, only: h_dmax, h_s, h_tstar, h_nold, h_dir, wh_dmax, wh_s, wh_tstar, wh_nold, wh_dir, &
+                             sync_histories
   use tapdem_sleep, only: sleep_get, sleep_set, asleep_steps
   use tapdem_protocol, only: release_simulation, allocate_particles, derive_constants, derive_masses, scene_count
   implicit none

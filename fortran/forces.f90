@@ -12,14 +12,16 @@ module tapdem_forces
                           tangential_exponent, slope_pair, slope_wall, slope_mode, box, periodic, &
                           fast_kernel, fast_walls, inner_list, floor_u, floor_v, wall_u, wall_v, boundary_work, &
                           tangential_model
-  use tapdem_contact_law, only: normal_force, tangential_force
-  use tapdem_params, only: LAW_SINGLE
-  use tapdem_pair_kernel, only: pair_forces, invalidate_histories
+  use tapdem_contact_law, only: normal_force, slip_increment, tangential_force, lever
+  use tapdem_pair_kernel, only: pair_forces, inner_pairs
   use tapdem_sleep, only: sleep_on, sleep_ensure, awake_i
-  use tapdem_neighbours
+  use tapdem_neighbours, only: first, partner, npairs, table_serial, min_image, N_WALLS, wall_active, wall_count, &
+                               wall_list, count_missed_contacts
+  use tapdem_contacts, only: h_dmax, h_s, h_tstar, h_nold, h_dir, wh_dmax, wh_s, wh_tstar, wh_nold, wh_dir, &
+                             sync_histories, forget_contact_order
   implicit none
   private
-  public :: compute_forces, wall_geometry
+  public :: compute_forces, wall_geometry, audit_tables
 
   !> Inner skin of the pair kernel's inner list, as a fraction of the search distance (0.25: for
   !> the thesis's 0.4 d that is 0.1 d, LAMMPS's usual skin). docs/performance-history.md, "The third step".
@@ -38,11 +40,12 @@ contains
     sleeping = sleep_on()
     call sleep_ensure()
     if (fast_kernel .and. allocated(partner)) then
-      call pair_forces(n, npairs, first, partner, x, v, w, radius, force, torque, h_dmax, h_s, h_tstar, h_nold, h_dir, &
+      call pair_forces(n, npairs, first, partner, table_serial, x, v, w, radius, force, torque, &
+                       h_dmax, h_s, h_tstar, h_nold, h_dir, &
                        box, periodic, k1_pair, unload_ratio_pair, slope_mode, slope_pair, kt0_pair, mu_pair, &
                            tangential_exponent, slip_dt, tang, &
                        merge(INNER_SKIN_FRACTION * scene_params%search_distance, 0.0_dp, inner_list), &
-                       sleeping, awake_i, scene_params%law_precision == LAW_SINGLE)
+                       sleeping, awake_i)
     else
       call reference_pair_forces(slip_dt, tang, sleeping)
     end if
@@ -63,16 +66,30 @@ contains
     end if
   end subroutine compute_forces
 
+  !> O(N^2) audit (count_missed_contacts of tapdem_neighbours): the contacts that the Verlet table,
+  !> the wall lists or, when the fused kernel uses one, its inner list lack, and all contacts.
+  subroutine audit_tables(missed, contacts)
+    integer(ip), intent(out) :: missed, contacts
+    integer(ip), allocatable :: inner(:)
+    integer(ip) :: n_in
+    call inner_pairs(table_serial, inner, n_in)
+    if (n_in >= 0 .and. fast_kernel .and. inner_list) then
+      call count_missed_contacts(missed, contacts, inner)   ! the fused kernel measures only these
+    else
+      call count_missed_contacts(missed, contacts)
+    end if
+  end subroutine audit_tables
+
   !> The pair loop through the scalar kernels of tapdem_contact_law: the reference that
   !> tapdem_pair_kernel is tested against (api_set_kernel).
   subroutine reference_pair_forces(slip_dt, tang, sleeping)
     real(dp), intent(in) :: slip_dt
     logical, intent(in) :: tang, sleeping
     integer(ip) :: i, j, a
-    real(dp) :: xi(3), ri, d(3), r2, rs, r, delta, nrm(3), fn, fc(3), vc(3), ds(3), s(3), lev(3)
+    real(dp) :: xi(3), ri, d(3), r2, rs, r, delta, nrm(3), fn, fc(3), ds(3), s(3), lev(3)
 
     call sync_histories()               ! the fused kernel's contact-ordered histories into the table,
-    call invalidate_histories()         ! where this loop changes them
+    call forget_contact_order()         ! where this loop changes them
     force = 0.0_dp
     if (tang) torque = 0.0_dp
     do i = 1, n
@@ -99,16 +116,16 @@ contains
         call normal_force(delta, k1_pair, unload_ratio_pair, slope_mode, slope_pair, h_dmax(a), fn)
         fc = -fn * nrm                          ! on i
         if (tang) then
-          ! slip of j's contact point relative to i's (docs/model.md sec. 3.2 step 3), lever arm = R (D4)
+          ! slip of j's contact point relative to i's, lever arm = R (D4)
           lev = radius(j) * w(:, j) + ri * w(:, i)
-          vc = (v(:, j) - v(:, i)) - cross(lev, nrm)
-          ds = (vc - (vc(1)*nrm(1) + vc(2)*nrm(2) + vc(3)*nrm(3)) * nrm) * slip_dt
+          call slip_increment(v(1, j) - v(1, i), v(2, j) - v(2, i), v(3, j) - v(3, i), lev(1), lev(2), lev(3), &
+                              nrm(1), nrm(2), nrm(3), slip_dt, ds(1), ds(2), ds(3))
           s = h_s(:, a)
           call tangential_force(nrm, ds, fn, mu_pair, kt0_pair, tangential_exponent, s, h_tstar(a), h_dir(a), h_nold(a))
           h_s(:, a) = s
           fc = fc + s
-          ! tau_i = R_i n x S, tau_j = R_j n x S (step 9)
-          lev = cross(nrm, s)
+          ! tau_i = R_i n x S, tau_j = R_j n x S
+          call lever(nrm(1), nrm(2), nrm(3), s(1), s(2), s(3), lev(1), lev(2), lev(3))
           torque(:, i) = torque(:, i) + ri * lev
           torque(:, j) = torque(:, j) + radius(j) * lev
         end if
@@ -209,7 +226,7 @@ contains
     integer(ip), intent(in) :: i
     real(dp), intent(in) :: delta, nrm(3), vw(3), slip_dt
     logical, intent(in) :: tang
-    real(dp) :: fn, fc(3), vc(3), ds(3), s(3), rw(3)
+    real(dp) :: fn, fc(3), ds(3), s(3), rw(3), lev(3)
     if (delta <= 0.0_dp) then
       if (wh_dmax(k, i) /= 0.0_dp) then
         wh_dmax(k, i) = 0.0_dp; wh_s(:, k, i) = 0.0_dp; wh_tstar(k, i) = 0.0_dp; wh_nold(k, i) = 0.0_dp
@@ -220,25 +237,18 @@ contains
     call normal_force(delta, k1_wall, unload_ratio_wall, slope_mode, slope_wall, wh_dmax(k, i), fn)
     fc = -fn * nrm
     if (tang) then
-      rw = radius(i) * w(:, i)
-      vc = vw - v(:, i) - cross(rw, nrm)
-      ds = (vc - (vc(1)*nrm(1) + vc(2)*nrm(2) + vc(3)*nrm(3)) * nrm) * slip_dt
+      rw = radius(i) * w(:, i)            ! the wall does not rotate
+      call slip_increment(vw(1) - v(1, i), vw(2) - v(2, i), vw(3) - v(3, i), rw(1), rw(2), rw(3), &
+                          nrm(1), nrm(2), nrm(3), slip_dt, ds(1), ds(2), ds(3))
       s = wh_s(:, k, i)
       call tangential_force(nrm, ds, fn, mu_wall, kt0_wall, tangential_exponent, s, wh_tstar(k, i), wh_dir(k, i), wh_nold(k, i))
       wh_s(:, k, i) = s
       fc = fc + s
-      torque(:, i) = torque(:, i) + radius(i) * cross(nrm, s)
+      call lever(nrm(1), nrm(2), nrm(3), s(1), s(2), s(3), lev(1), lev(2), lev(3))
+      torque(:, i) = torque(:, i) + radius(i) * lev
     end if
     ! power of the boundary on the sphere, over the step that brought it here (zero at rest)
     boundary_work = boundary_work + (fc(1)*vw(1) + fc(2)*vw(2) + fc(3)*vw(3)) * slip_dt
     force(:, i) = force(:, i) + fc
   end subroutine wall_law
-
-  pure function cross(a, b) result(c)
-    real(dp), intent(in) :: a(3), b(3)
-    real(dp) :: c(3)
-    c(1) = a(2)*b(3) - a(3)*b(2)
-    c(2) = a(3)*b(1) - a(1)*b(3)
-    c(3) = a(1)*b(2) - a(2)*b(1)
-  end function cross
 end module tapdem_forces

@@ -18,7 +18,8 @@ module tapdem_integ2
                           gravity, msd_on, msd_sum, msd_steps, acc_disp, tangential_model, particle_label
   use tapdem_neighbours, only: build_tables
   use tapdem_forces, only: compute_forces
-  use tapdem_pair_kernel, only: note_step_displacement, omp_threads, thread_range, MAX_THREADS
+  use tapdem_threads, only: omp_threads, thread_range, MAX_THREADS
+  use tapdem_pair_kernel, only: note_step_displacement
   !$ use omp_lib, only: omp_get_thread_num
   use tapdem_boundaries, only: advance_boundaries, wrap_periodic
   use tapdem_sleep, only: sleep_on, sleep_ensure, sleep_update, all_asleep, awake_r

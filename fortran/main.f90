@@ -12,8 +12,8 @@
 !> measures over the spheres in the lowest fraction F of the fill height (default with --relax rest
 !> REST_REGION_DEFAULT, 1: all; 0.8: the bulk measuring region, docs/protocol.md; with --relax fixed
 !> it decides only the at-rest column, default 1). --thesis-protocol is the thesis protocol as it
-!> was, whatever the defaults: a fixed tpour, ntcol = 40 (THESIS_NTCOL, over the file's ntcol), no
-!> sleeping spheres and double-precision laws (THESIS_KNOBS, as tapdem.THESIS_KNOBS and
+!> was, whatever the defaults: a fixed tpour, ntcol = 40 (THESIS_NTCOL, over the file's ntcol) and no
+!> sleeping spheres (THESIS_KNOBS, as tapdem.THESIS_KNOBS and
 !> tapdem.thesis_protocol); not with --relax, --rest-region or an override of one of those
 !> knobs. --threads N runs the core's step on N OpenMP threads (default 1; docs/performance.md,
 !> "Threads"). --sort sorts
@@ -43,7 +43,7 @@ program tapdem_sim
                           REST_CHECKS => REST_CHECKS_DEFAULT, RELAX_MODE_DEFAULT, REST_REGION_DEFAULT
   use tapdem_checkpoint, only: write_checkpoint_file, read_checkpoint_file
   use tapdem_observables, only: kinetic_energy, contact_stats, bulk_solids_fraction
-  use tapdem_pair_kernel, only: set_threads, MAX_THREADS
+  use tapdem_threads, only: set_threads, MAX_THREADS
   use iso_fortran_env, only: output_unit, error_unit
   implicit none
 
@@ -52,7 +52,7 @@ program tapdem_sim
   !> p of thesis Eq. 2.10 in the thesis protocol (Appendix B), tapdem.THESIS_STEPS_PER_COLLISION
   integer, parameter :: THESIS_NTCOL = 40
   !> the namelist records of every speed knob at its thesis value (tapdem.THESIS_KNOBS)
-  character(len=*), parameter :: THESIS_KNOBS = 'ntcol = 40, sleepv = 0, lawprec = double'
+  character(len=*), parameter :: THESIS_KNOBS = 'ntcol = 40, sleepv = 0'
 
   type(params_t) :: p
   character(len=:), allocatable :: path, overrides, arg, prefix, restart, val
@@ -131,7 +131,7 @@ program tapdem_sim
       else
         if (index(arg, '=') == 0) call fail_msg('override "' // arg // '" is not of the form name=value')
         val = lower(trim(adjustl(arg(1:index(arg, '=') - 1))))
-        if (val == 'ntcol' .or. val == 'sleepv' .or. val == 'lawprec') knob_given = val
+        if (val == 'ntcol' .or. val == 'sleepv') knob_given = val
         overrides = overrides // '&var ' // quoted_if_string(arg) // ' /command-line override' // new_line('a')
         nover = nover + 1
       end if
@@ -145,8 +145,7 @@ program tapdem_sim
                                            '; not allowed with an override of ' // knob_given)
     relax_mode = 0
     overrides = overrides // '&var ntcol = ' // itoa(THESIS_NTCOL) // ' /--thesis-protocol' // new_line('a') // &
-                '&var sleepv = 0 /--thesis-protocol' // new_line('a') // &
-                "&var lawprec = 'double' /--thesis-protocol" // new_line('a')
+                '&var sleepv = 0 /--thesis-protocol' // new_line('a')
   end if
   ! not given: the default region until rest; every sphere with a fixed tpour (the at-rest column only)
   if (rest_region < 0.0_dp) rest_region = merge(REST_REGION_DEFAULT, REST_REGION_ALL, relax_mode == 1)

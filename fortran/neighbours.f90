@@ -2,25 +2,26 @@
 !> A pair (i<j) is in the table when its gap |x_j - x_i| - R_i - R_j is below `search`; a particle is
 !> in a wall's list when its gap to that wall is below `search`. The table is rebuilt by the
 !> trigger-distance rule (integ2), which keeps every force evaluation within search/2 of accumulated
-!> displacement, so no contact is ever missed. Contact histories survive rebuilds: pair histories are
-!> matched by (i, j); wall histories are stored per particle. With sort_on, each rebuild first puts
-!> the particles' slots in the order of their cells (permute_slots), so that the partners of a
-!> sphere lie near it in memory; the old table is carried into the new slots with its histories.
+!> displacement, so no contact is ever missed. Contact histories (owned by tapdem_contacts) survive
+!> rebuilds: pair histories are matched by (i, j); wall histories are stored per particle. With
+!> sort_on, each rebuild first puts the particles' slots in the order of their cells
+!> (permute_slots), so that the partners of a sphere lie near it in memory; the old table is carried
+!> into the new slots with its histories.
 module tapdem_neighbours
-  use tapdem_kinds, only: dp, ip
+  use tapdem_kinds, only: dp, ip, i8
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_ALLOC, set_error
   use tapdem_state, only: scene_params, n, x, images, v, w, force, torque, radius, inv_mass, inv_inertia, mass, &
-                          slot_id, sort_on, n_sorts, box, periodic, fast_kernel, inner_list, floor_u, &
-                          wall_u, acc_disp, n_rebuilds
-  use tapdem_pair_kernel, only: invalidate_inner, inner_pairs, omp_threads, thread_range, flush_histories, &
-                                invalidate_histories
+                          slot_id, sort_on, n_sorts, box, periodic, floor_u, wall_u, acc_disp, n_rebuilds
+  use tapdem_threads, only: omp_threads, thread_range
+  use tapdem_contacts, only: h_dmax, h_s, h_tstar, h_nold, h_dir, wh_dmax, wh_s, wh_tstar, wh_nold, wh_dir, &
+                             allocate_wall_histories, free_histories, sync_histories, forget_contact_order
   !$ use omp_lib, only: omp_get_thread_num
   implicit none
   private
   public :: build_tables, free_tables, min_image, count_missed_contacts, pair_overlap
-  public :: first, partner, npairs, h_dmax, h_s, h_tstar, h_dir, h_nold
-  public :: N_WALLS, wall_active, wall_count, wall_list, wh_dmax, wh_s, wh_tstar, wh_dir, wh_nold
-  public :: allocate_wall_history, permute_extra, slot_hook, sync_histories
+  public :: first, partner, npairs, table_serial
+  public :: N_WALLS, wall_active, wall_count, wall_list
+  public :: allocate_wall_history, permute_extra, slot_hook
 
   !> A procedure that permutes per-slot data kept outside this module (tapdem_sleep's counters and
   !> flags): slot s takes what slot order(s) held. permute_slots calls it, when set, with the
@@ -34,28 +35,20 @@ module tapdem_neighbours
   procedure(slot_hook), pointer, save :: permute_extra => null()
 
   ! ---- Verlet table in compressed rows: partners of i are partner(first(i):first(i+1)-1), ascending
+  ! (the pair histories of tapdem_contacts are parallel to partner)
   integer(ip), allocatable, save :: first(:), partner(:)
   integer(ip), save :: npairs = 0
-  ! ---- pair contact histories, parallel to partner (docs/model.md sec. 3.3)
-  real(dp), allocatable, save :: h_dmax(:), h_s(:,:), h_tstar(:), h_nold(:)
-  integer(ip), allocatable, save :: h_dir(:)
+  !> changes whenever the table is remade or freed, never repeats in a process: what is derived
+  !> from the table (the pair kernel's inner list) compares it with the value it was made at
+  integer(i8), protected, save :: table_serial = 0
 
   ! ---- walls: 1 floor (y), 2 x-low, 3 x-high, 4 z-low, 5 z-high
   integer, parameter :: N_WALLS = 5
   logical, save :: wall_active(N_WALLS) = .false.
   integer(ip), save :: wall_count(N_WALLS) = 0
   integer(ip), allocatable, save :: wall_list(:,:)       !< (n, N_WALLS)
-  real(dp), allocatable, save :: wh_dmax(:,:), wh_s(:,:,:), wh_tstar(:,:), wh_nold(:,:)
-  integer(ip), allocatable, save :: wh_dir(:,:)
 
 contains
-
-  !> The pair histories (h_dmax .. h_dir) brought up to date: the pair kernel keeps its contacts'
-  !> histories in contact order between steps (tapdem_pair_kernel's header) and writes them back
-  !> here. Call it before reading the pair histories anywhere else.
-  subroutine sync_histories()
-    if (allocated(h_dmax)) call flush_histories(h_dmax, h_s, h_tstar, h_nold, h_dir)
-  end subroutine sync_histories
 
   !> Minimum-image separation in the periodic directions (positions are wrapped, |d| < L).
   pure subroutine min_image(d)
@@ -83,28 +76,30 @@ contains
     delta = radius(i) + radius(j) - norm2(d)
   end function pair_overlap
 
+  !> The near-wall lists, empty, and the wall histories (tapdem_contacts), zero.
   subroutine allocate_wall_history(ierr)
     integer(ip), intent(out) :: ierr
     integer :: st
     ierr = TAPDEM_OK
-    if (allocated(wall_list)) deallocate(wall_list, wh_dmax, wh_s, wh_tstar, wh_nold, wh_dir)
-    allocate(wall_list(n, N_WALLS), wh_dmax(N_WALLS, n), wh_s(3, N_WALLS, n), wh_tstar(N_WALLS, n), &
-             wh_nold(N_WALLS, n), wh_dir(N_WALLS, n), stat=st)
+    if (allocated(wall_list)) deallocate(wall_list)
+    allocate(wall_list(n, N_WALLS), stat=st)
     if (st /= 0) then
       call set_error(ierr, TAPDEM_ERR_ALLOC, 'cannot allocate wall contact histories'); return
     end if
-    wh_dmax = 0.0_dp; wh_s = 0.0_dp; wh_tstar = 0.0_dp; wh_nold = 0.0_dp; wh_dir = 0
     wall_list = 0                       ! the entries past wall_count go into checkpoints too
     wall_count = 0
+    call allocate_wall_histories(N_WALLS, n, ierr)
   end subroutine allocate_wall_history
 
+  !> The table, the wall lists and every contact history gone.
   subroutine free_tables()
     if (allocated(first)) deallocate(first)
     if (allocated(partner)) deallocate(partner)
-    if (allocated(h_dmax)) deallocate(h_dmax, h_s, h_tstar, h_nold, h_dir)
-    if (allocated(wall_list)) deallocate(wall_list, wh_dmax, wh_s, wh_tstar, wh_nold, wh_dir)
+    if (allocated(wall_list)) deallocate(wall_list)
+    call free_histories()
     npairs = 0
     wall_count = 0
+    table_serial = table_serial + 1
   end subroutine free_tables
 
   !> Rebuild the Verlet table and the near-wall lists from the current positions.
@@ -230,8 +225,8 @@ contains
     end do
     n_rebuilds = n_rebuilds + 1
     acc_disp = 0.0_dp
-    call invalidate_inner()             ! the pair indices of the inner list are the old table's,
-    call invalidate_histories()         ! and those of the pair kernel's contact-ordered histories
+    table_serial = table_serial + 1     ! the pair indices of the kernel's inner list are the old table's,
+    call forget_contact_order()         ! and those of the contact-ordered histories
 
   contains
 
@@ -428,22 +423,23 @@ contains
     end do
   end subroutine neighbour_offsets
 
-  !> O(N^2) check of the tables: contacts (overlap > 0) that the Verlet table, the pair kernel's
-  !> inner list (when it is in use) or a wall list lacks.
-  subroutine count_missed_contacts(missed, contacts)
+  !> O(N^2) check of the tables: contacts (overlap > 0) that the Verlet table, the subset of its
+  !> pairs inner (the pair kernel's inner list, when one is in use) or a wall list lacks.
+  subroutine count_missed_contacts(missed, contacts, inner)
     integer(ip), intent(out) :: missed, contacts
-    integer(ip) :: i, j, k, a, q, n_in
-    integer(ip), allocatable :: inner(:)
+    integer(ip), intent(in), optional :: inner(:)    !< pair indices of the table (absent: all of them)
+    integer(ip) :: i, j, k, a, q
     logical, allocatable :: in_inner(:)
     real(dp) :: d(3), r2
     logical :: found
     missed = 0; contacts = 0
-    call inner_pairs(inner, n_in)
     allocate(in_inner(npairs))
-    in_inner = n_in < 0 .or. .not. (fast_kernel .and. inner_list)
-    do q = 1, max(n_in, 0)
-      in_inner(inner(q)) = .true.
-    end do
+    in_inner = .not. present(inner)
+    if (present(inner)) then
+      do q = 1, size(inner)
+        in_inner(inner(q)) = .true.
+      end do
+    end if
     do i = 1, n
       do j = i + 1, n
         d = x(:, j) - x(:, i)

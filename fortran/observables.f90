@@ -5,6 +5,7 @@ module tapdem_observables
                           k1_pair, k1_wall, unload_ratio_pair, unload_ratio_wall, kt0_pair, kt0_wall, &
                           slope_pair, slope_wall, slope_mode, gravity, box, tangential_model
   use tapdem_neighbours
+  use tapdem_contacts, only: h_dmax, h_s, wh_dmax, wh_s, sync_histories
   use tapdem_forces, only: wall_geometry
   use tapdem_params, only: PI
   use tapdem_sleep, only: is_asleep

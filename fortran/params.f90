@@ -7,14 +7,12 @@ module tapdem_params
   use tapdem_kinds, only: dp, ip
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, set_error
   use tapdem_param_table, only: params_t, MAX_GROUPS, WALLS_PERIODIC, WALLS_SOLID, WALLS_SOLID_MOVING, &
-                                TAP_VERTICAL, TAP_HORIZONTAL, TAP_ALTERNATING, walls_name, tapdir_name, &
-                                LAW_DOUBLE, LAW_SINGLE
+                                TAP_VERTICAL, TAP_HORIZONTAL, TAP_ALTERNATING, walls_name, tapdir_name
   implicit none
   private
   public :: params_t, MAX_GROUPS, PI
   public :: WALLS_PERIODIC, WALLS_SOLID, WALLS_SOLID_MOVING
   public :: TAP_VERTICAL, TAP_HORIZONTAL, TAP_ALTERNATING
-  public :: LAW_DOUBLE, LAW_SINGLE
   public :: validate_params, check_fit, time_step, stiffest_omega_dt, n_free, max_radius, min_radius
   public :: walls_name, tapdir_name, STABILITY_LIMIT
 

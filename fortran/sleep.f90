@@ -15,7 +15,8 @@
 module tapdem_sleep
   use tapdem_kinds, only: dp, ip, i8
   use tapdem_state, only: scene_params, n, v, w, radius, gravity, dt, motion, cyc_phase, floor_v, wall_v
-  use tapdem_neighbours, only: first, partner, h_dmax, wh_dmax, wall_active, N_WALLS, permute_extra, sync_histories
+  use tapdem_neighbours, only: first, partner, wall_active, N_WALLS, permute_extra
+  use tapdem_contacts, only: h_dmax, wh_dmax, sync_histories
   implicit none
   private
   public :: sleep_on, sleep_ensure, sleep_release, sleep_update, sleep_get, sleep_set, all_asleep, n_asleep, &

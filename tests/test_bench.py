@@ -195,13 +195,13 @@ def test_set_takes_scene_parameters_by_their_python_names():
     from tapdem.studies.bench import scene_overrides
     from tapdem.errors import InputError
 
-    got = scene_overrides(["law_precision=single", "sleep_speed=0.01", "steps_per_collision=30"])
-    assert got == {"law_precision": "single", "sleep_speed": 0.01, "steps_per_collision": 30}
+    got = scene_overrides(["lateral_walls=solid", "sleep_speed=0.01", "steps_per_collision=30"])
+    assert got == {"lateral_walls": "solid", "sleep_speed": 0.01, "steps_per_collision": 30}
     assert isinstance(got["steps_per_collision"], int) and isinstance(got["sleep_speed"], float)
     for bad, words in ((["nonsense=1"], ("nonsense", "not a scene parameter")),
                        (["sleep_speed"], ("NAME=VALUE",)),
                        (["steps_per_collision=3.5"], ("steps_per_collision", "int")),
-                       (["law_precision=half"], ("law_precision", "single"))):
+                       (["law_precision=single"], ("law_precision", "'single' was removed", "no faster"))):
         with pytest.raises(InputError) as info:
             scene_overrides(bad)
         assert all(w in str(info.value) for w in words), str(info.value)
@@ -215,21 +215,21 @@ def test_a_knob_is_timed_on_the_same_settled_bed(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     _tiny(steps_per_collision=40, msd=False).to_namelist(str(tmp_path / "bed.in"))
     runs = {}
-    for label, extra in (("default", []), ("single", ["--set", "law_precision=single"])):
+    for label, extra in (("default", []), ("sleep", ["--set", "sleep_speed=0.01"])):
         assert cli.main(["bench", "--json", "--repeats", "1", "--no-cycle", "--bed", str(tmp_path / "bed.in"),
                          *extra]) == 0
         runs[label] = json.loads(capsys.readouterr().out)
-    assert runs["default"]["overrides"] == {} and runs["single"]["overrides"] == {"law_precision": "single"}
-    assert runs["single"]["rest_particle_steps_per_s"] > 0
+    assert runs["default"]["overrides"] == {} and runs["sleep"]["overrides"] == {"sleep_speed": 0.01}
+    assert runs["sleep"]["rest_particle_steps_per_s"] > 0
     assert len(list((tmp_path / "cache" / "tapdem").glob("settled-*.npy"))) == 1   # settled once, without the knob
-    assert cli.main(["bench", "--json", "--set", "law_precision=single", "--compare-lammps"]) == 2
+    assert cli.main(["bench", "--json", "--set", "sleep_speed=0.01", "--compare-lammps"]) == 2
     assert "--set" in capsys.readouterr().err
 
 
 def test_a_wall_override_is_timed_on_a_bed_settled_with_those_walls(tmp_path, monkeypatch):
     """tapdem bench --set lateral_walls=solid: a bed settled with periodic walls has spheres across
     the place of a solid wall, so it would be timed far from rest. The bench settles with the
-    walls of --set (SETTLE_WITH), and times a knob (law_precision) on the default's settled bed."""
+    walls of --set (SETTLE_WITH), and times a knob (sleep_speed) on the default's settled bed."""
     import numpy as np
 
     from tapdem.studies import bench
@@ -237,7 +237,7 @@ def test_a_wall_override_is_timed_on_a_bed_settled_with_those_walls(tmp_path, mo
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     bed = _tiny(steps_per_collision=40, msd=False)
     lines = []
-    for overrides in ({}, {"law_precision": "single"}, {"lateral_walls": "solid"}):
+    for overrides in ({}, {"sleep_speed": 0.01}, {"lateral_walls": "solid"}):
         bench.run_bench(repeats=1, rest_steps=50, full_cycle=False, bed=bed, overrides=overrides, log=lines.append)
     files = sorted((tmp_path / "cache").rglob("settled-*.npy"))
     assert len(files) == 2                                  # the knob took the default's bed; the walls their own

@@ -78,7 +78,6 @@ REFUSED = {
     "gravity": (dict(gravity=(0.0, -9.0, 0.0)), r"gravity\[1\] \(gravy\) -9\.81E\+00 in the checkpoint, -9\.0E\+00"),
     "search distance": (dict(search_distance=0.01), r"search_distance \(search\) 8\.0E-03 in the checkpoint"),
     "sleeping spheres": (dict(sleep_speed=0.02), r"sleep_speed \(sleepv\) 0\.0E\+00 in the checkpoint, 2\.0E-02"),
-    "law precision": (dict(law_precision="single"), r"law_precision \(lawprec\) double in the checkpoint, single"),
     # the contact parameters in the time step (thesis Eq. 2.10): refused for dt first, named after
     "stiffness": (dict(normal_stiffness=3.0e5), r"it was taken with the time step .* it belongs to another scene "
                                                 r"\(normal_stiffness \(skn1\) 2\.8E\+05 in the checkpoint, 3\.0E\+05"),

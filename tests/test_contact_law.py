@@ -146,13 +146,11 @@ def test_sliding_sphere_reaches_rolling(v0):
     assert abs(slip[-1]) < 0.01 * v0
 
 
-@pytest.mark.parametrize("law_precision", ["double", "single"])
-def test_energy_conserved_with_e1_mu0(law_precision):
-    """Frictionless spheres with e = 1 and no gravity conserve KE + elastic energy over 1e4 steps,
-    with the pair laws in double or in single precision (docs/model.md §10.2)."""
+def test_energy_conserved_with_e1_mu0():
+    """Frictionless spheres with e = 1 and no gravity conserve KE + elastic energy over 1e4 steps."""
     scene = tapdem.Scene(
         gravity=(0.0, 0.0, 0.0), friction=0.0, wall_friction=0.0, restitution=1.0,
-        wall_restitution=1.0, n_particles=125, box=(0.12, 0.6, 0.12), law_precision=law_precision,
+        wall_restitution=1.0, n_particles=125, box=(0.12, 0.6, 0.12),
     )
     rng = np.random.default_rng(7)
     grid = (np.stack(np.meshgrid(np.arange(5), np.arange(5), np.arange(5), indexing="ij"), -1).reshape(-1, 3) + 0.5)

@@ -43,6 +43,12 @@ def _continue(scene, arrays, meta, kernel, steps=1):
 
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_fused_kernel_reproduces_the_reference_loop(case):
+    """One step from the same state through the fused kernel and through the reference loop.
+    Both call the laws of fortran/contact_law.f90 (tests/test_fortran_layout.py: there is no
+    other copy), so a law changed there changes both paths; what this test guards is that they
+    still agree to rounding, including the one place a path can differ, the roundings chosen by
+    the laws' ``fused`` argument (a unit vector by a reciprocal square root or by a division,
+    the Coulomb test on squares or on the norm)."""
     changes, tap = CASES[case]
     scene = _scene(**changes)
     sim = tapdem.Simulation.on_lattice(scene)

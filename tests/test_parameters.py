@@ -16,7 +16,8 @@ from tapdem import _parameters as table
 
 REPO = Path(__file__).resolve().parents[1]
 ROWS = table.PARAMETERS
-DIRECT = [p for p in ROWS if p.field and not p.derived and not p.group]
+#: the rows copied as they are into their field, but for a string with one word (no other value to set)
+DIRECT = [p for p in ROWS if p.field and not p.derived and not p.group and not (p.kind == "s" and len(p.choices) < 2)]
 
 
 def test_every_row_is_a_known_name_of_the_core_with_its_kind_and_role():
@@ -94,6 +95,24 @@ def test_choices_of_the_table_are_the_python_words_and_codes():
     assert TAP_DIRECTION_CODES == {"vertical": 1, "horizontal": 2}
     for word in tapdem.scene.LATERAL_WALLS:
         assert tapdem.Scene(lateral_walls=word).lateral_walls == word
+
+
+REMOVED = [(p, word, why) for p in ROWS for word, why in p.removed]
+
+
+@pytest.mark.parametrize("p, word, why", REMOVED, ids=[f"{p.legacy}={w}" for p, w, _ in REMOVED])
+def test_a_removed_word_is_refused_saying_why(p, word, why):
+    """A word that was a choice once (law_precision = 'single', docs/model.md §10.2): Scene and the
+    core's reader both refuse it naming the parameter and why it is gone, not as an unknown word."""
+    message = f"{p.message_label}: {word!r} was {why}"
+    with pytest.raises(tapdem.InputError) as exc:
+        tapdem.Scene(**{p.field_name: word})
+    assert str(exc.value) == message
+    with pytest.raises(tapdem.InputError) as exc:
+        tapdem.Scene.from_namelist_text(f"t\n\n&var {p.legacy} = '{word}' /\n")
+    assert message in str(exc.value) and "line 3" in str(exc.value), str(exc.value)
+    assert getattr(tapdem.Scene.from_namelist_text(f"t\n\n&var {p.legacy} = '{p.default}' /\n"), p.field_name) \
+        == p.default
 
 
 def test_docs_tables_are_up_to_date():

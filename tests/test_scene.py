@@ -50,7 +50,7 @@ THESIS = dict(
     msd=False,
     sleep_speed=0.0,  # no sleeping spheres: not a thesis feature, off by default
     sleep_time=0.005,
-    law_precision="double",  # the thesis's arithmetic; 'single' is a knob (docs/model.md §10.2)
+    law_precision="double",  # the thesis's arithmetic, and the only one (docs/model.md §10.2)
 )
 
 

@@ -177,13 +177,14 @@ def test_thesis_protocol_is_p40_and_a_fixed_tpour_over_the_files_ntcol(sim, tmp_
 
 
 def test_thesis_protocol_turns_off_every_speed_knob_of_the_file(sim, tmp_path):
-    """--thesis-protocol on a file with every knob on (p = 20, sleeping spheres, single-precision
-    laws) runs the thesis protocol bit for bit as the demo file does (p = 40, no knob) with a fixed
-    tpour; the knobs' file at p = 40 without it runs otherwise (so that the comparison sees them)."""
+    """--thesis-protocol on a file with every knob on (p = 20, sleeping spheres) runs the thesis
+    protocol bit for bit as the demo file does (p = 40, no knob) with a fixed
+    tpour; the knobs' file at p = 40 without it runs otherwise (so that the comparison sees them:
+    sleepv = 0.05, since with 0.01 no sphere of this short run sleeps and the runs are the same)."""
     text = re.sub(r"^&var ntcol = 40 ", "&var ntcol = 20 ", demo_text(), flags=re.M)
     assert "&var finis" in text and "sleepv" not in text and "lawprec" not in text
     knobs = tmp_path / "knobs.in"
-    knobs.write_text(text.replace("&var finis", "&var sleepv = 0.01 /\n&var lawprec = 'single' /\n&var finis"))
+    knobs.write_text(text.replace("&var finis", "&var sleepv = 0.05 /\n&var finis"))
     assert (tapdem.thesis_protocol(tapdem.Scene.from_namelist(str(knobs)))[0]
             == tapdem.Scene.from_namelist(str(DEMO)))
     short = ("nrcg=2", "tpour=0.1", "t2move=0.2")
@@ -318,16 +319,27 @@ def test_restart_file_that_is_not_a_checkpoint(sim, tmp_path):
                                                 "not allowed with --relax or --rest-region"),
     (["--rest-region", "0.5", "--thesis-protocol"], "option --thesis-protocol sets the relaxation (a fixed tpour); "
                                                      "not allowed with --relax or --rest-region"),
-    (["--thesis-protocol", "NTCOL=30"], "option --thesis-protocol sets ntcol = 40, sleepv = 0, lawprec = double; "
+    (["--thesis-protocol", "NTCOL=30"], "option --thesis-protocol sets ntcol = 40, sleepv = 0; "
                                         "not allowed with an override of ntcol"),
-    (["lawprec=single", "--thesis-protocol"], "option --thesis-protocol sets ntcol = 40, sleepv = 0, "
-                                              "lawprec = double; not allowed with an override of lawprec"),
+    (["sleepv=0.01", "--thesis-protocol"], "option --thesis-protocol sets ntcol = 40, sleepv = 0; "
+                                           "not allowed with an override of sleepv"),
     (["-o"], "option -o needs a value (the output prefix)"),
 ])
 def test_bad_options(sim, args, message):
     proc = run(sim, DEMO, *args)
     assert proc.returncode == 2
     assert error_line(proc) == f"tapdem-sim: error: {message}"
+
+
+def test_the_removed_single_precision_laws_are_refused_saying_why(sim, tmp_path):
+    """lawprec = 'single' (the single-precision pair laws, removed: docs/model.md sec. 10.2) is an
+    error that says why, not an unknown word; 'double', the only arithmetic, is still read."""
+    proc = run(sim, DEMO, "lawprec='single'")
+    assert proc.returncode == 2
+    assert error_line(proc) == (f"tapdem-sim: error: {DEMO}: override 1: law_precision (lawprec): 'single' was "
+                                "removed, since it measured no faster than 'double' (docs/model.md sec. 10.2)")
+    proc = run(sim, DEMO, "lawprec='double'", "nrcg=0", "t2move=0.02", "-o", tmp_path / "d")
+    assert proc.returncode == 0, proc.stderr
 
 
 def test_a_sorted_restart_continues_bit_for_bit(sim, tmp_path):

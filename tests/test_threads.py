@@ -117,7 +117,6 @@ CASES = {
     "solid-moving walls": dict(lateral_walls="solid-moving"),
     "slope unloading": dict(slope_mode=True),
     "no friction": dict(friction=0.0, wall_friction=0.0),
-    "single-precision laws": dict(law_precision="single"),
 }
 
 

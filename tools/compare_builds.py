@@ -3,7 +3,7 @@ of each burst and the ratio of the two builds, both under the same load of the m
 (docs/performance-history.md, "Wall contacts").
 
     python tools/compare_builds.py OLD NEW [--walls solid] [--bursts 80] [--burst-steps 500] [--tap vertical]
-                                   [--set law_precision=single ...] [--new-set NAME=VALUE ...]
+                                   [--set sleep_speed=0.01 ...] [--new-set NAME=VALUE ...]
 
 OLD and NEW are directories that each hold an installed ``tapdem`` package (a venv's
 site-packages, or a copy of one taken before a change). Each is loaded under its own name, with
@@ -12,10 +12,12 @@ the given lateral walls and the ``--set`` scene fields (``tapdem.studies.bench.s
 after 3000 steps of warm-up with the NEW build; its checkpoint is restored into both. With ``--tap`` a tap starts at the first
 burst. The bursts alternate (old, new), (new, old), ... on one thread. The JSON printed holds the
 median rate of each build, the median and quartiles of the per-burst ratios new / old (the
-figure to quote: the bed's rate changes during a tap, the two builds' ratio does not), and
-whether both builds end with the same positions bit for bit. ``--new-set`` gives scene fields for
+figure to quote: the bed's rate changes during a tap, the two builds' ratio does not), each
+build's total seconds over all its bursts and their ratio old / new (with ``--tap`` and bursts
+that add up to a tap cycle, the paired time of that cycle), and whether both builds end with the
+same positions bit for bit. ``--new-set`` gives scene fields for
 the NEW side only, so that OLD = NEW prices a knob in one process (e.g. ``--new-set
-law_precision=single``; the knob must keep the time step, so that the checkpoint fits).
+sleep_speed=0.01``; the knob must keep the time step, so that the checkpoint fits).
 """
 import argparse
 import importlib
@@ -44,7 +46,7 @@ def main():
     ap.add_argument("--burst-steps", type=int, default=500)
     ap.add_argument("--tap", choices=("vertical", "horizontal"))
     ap.add_argument("--set", nargs="+", default=[], metavar="NAME=VALUE",
-                    help="scene fields over the bench bed's, e.g. law_precision=single (as tapdem bench --set)")
+                    help="scene fields over the bench bed's, e.g. sleep_speed=0.01 (as tapdem bench --set)")
     ap.add_argument("--new-set", nargs="+", default=[], metavar="NAME=VALUE",
                     help="scene fields for the NEW side only (a knob priced against OLD = NEW)")
     args = ap.parse_args()
@@ -66,7 +68,7 @@ def main():
         pkgs = {"old": _load(args.old, "tapdem_old", tmp), "new": _load(args.new, "tapdem_new", tmp)}
         new = pkgs["new"]
         scene = new.Scene(**fields)
-        bed = importlib.import_module("tapdem_new.bench").settled_bed(scene, log=lambda *a: print(*a, file=sys.stderr))
+        bed = importlib.import_module("tapdem_new.studies.bench").settled_bed(scene, log=lambda *a: print(*a, file=sys.stderr))
         sim = new.Simulation(scene, bed)
         sim.step(3000)
         arrays, meta = sim.checkpoint()
@@ -82,11 +84,14 @@ def main():
                 sims[name].start_tap(args.tap)
         n = sims["new"].n_particles
         rates = {name: [] for name in sims}
+        seconds = {name: 0.0 for name in sims}
         for b in range(args.bursts):
             for name in (("old", "new") if b % 2 == 0 else ("new", "old")):
                 t0 = time.perf_counter()
                 sims[name].step(args.burst_steps)
-                rates[name].append(n * args.burst_steps / (time.perf_counter() - t0))
+                took = time.perf_counter() - t0
+                seconds[name] += took
+                rates[name].append(n * args.burst_steps / took)
         ratios = [a / b for a, b in zip(rates["new"], rates["old"])]
         print(json.dumps({
             "scene": {k: v for k, v in fields.items() if k != "lateral_walls"},
@@ -95,6 +100,8 @@ def main():
             "median_rate": {name: statistics.median(r) for name, r in rates.items()},
             "median_ratio_new_over_old": statistics.median(ratios),
             "ratio_quartiles": statistics.quantiles(ratios, n=4),
+            "total_seconds": seconds,
+            "total_ratio_old_over_new": seconds["old"] / seconds["new"],
             "same_positions": bool((sims["old"].positions == sims["new"].positions).all()),
         }, indent=1))
     finally:

@@ -62,7 +62,7 @@ def wrap_list(items: list[str], per_line: int, indent: str = "    ") -> str:
 
 def choice_words(p) -> str:
     words = [f"'{c[0]}'" for c in p.choices]
-    return ", ".join(words[:-1]) + " or " + words[-1]
+    return words[0] if len(words) == 1 else ", ".join(words[:-1]) + " or " + words[-1]
 
 
 def generate(t) -> tuple[str, str]:
@@ -198,6 +198,9 @@ def generate(t) -> tuple[str, str]:
             w("    select case (trim(s))")
             for word, const, _ in p.choices:
                 w(f"    case ('{word}'); {ref(p)} = {const}")
+            for word, why in p.removed:
+                w(f"    case ('{word}')")
+                w(f"      bad = '{p.legacy}'; msg = {fstr(f'{p.message_label}: {word!r} was {why}')}; return")
             w("    case default")
             head = f"{p.message_label}: must be {choice_words(p)}, got '"
             w(f"      bad = '{p.legacy}'; msg = {fstr(head)} // trim(s) // \"'\"; return")

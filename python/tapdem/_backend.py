@@ -291,13 +291,6 @@ def cbrt(values: np.ndarray) -> np.ndarray:
     return _api.api_cbrt(values)
 
 
-def cbrt_single(values: np.ndarray) -> np.ndarray:
-    """The single-precision cube root of ``law_precision = 'single'`` (valid on [2**-126, 2**127]):
-    the values rounded to float32, their roots returned as float64."""
-    values = np.ascontiguousarray(values, dtype=np.float64)
-    return _api.api_cbrt_single(values)
-
-
 def check_table() -> tuple[int, int]:
     missed, contacts, ierr = _api.api_check_table()
     check(ierr)

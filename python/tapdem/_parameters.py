@@ -46,6 +46,9 @@ derived
     groups, ``vamp``, ``tbump``), False when the legacy value is copied as it is.
 choices
     for ``s``: ``(word, Fortran constant, code)`` in code order.
+removed
+    for ``s``: ``(word, why)`` of words that were choices once: the core and ``Scene`` refuse
+    each with its own message (``why`` ends the message), not as an unknown word.
 field_text, default_text, why
     docs/inputs.md overrides: the "Scene field" and "default" cells, and why a name is ignored
     (roles ``g``, ``z``) or must be 0.
@@ -95,6 +98,7 @@ class Param(NamedTuple):
     why: str = ""
     omit: bool = False
     protocol: bool = False
+    removed: tuple = ()
 
     @property
     def field_name(self) -> str:
@@ -119,7 +123,8 @@ class Param(NamedTuple):
 
 _WALLS = (("periodic", "WALLS_PERIODIC", 0), ("solid", "WALLS_SOLID", 1), ("solid-moving", "WALLS_SOLID_MOVING", 2))
 _TAPDIR = (("vertical", "TAP_VERTICAL", 1), ("horizontal", "TAP_HORIZONTAL", 2), ("alternating", "TAP_ALTERNATING", 3))
-_LAWPREC = (("double", "LAW_DOUBLE", 0), ("single", "LAW_SINGLE", 1))
+_LAWPREC = (("double", "LAW_DOUBLE", 0),)
+_LAWPREC_REMOVED = (("single", "removed, since it measured no faster than 'double' (docs/model.md sec. 10.2)"),)
 _NB = "number of boundary particles in the {} direction at {}"
 _G = "i"  # kind of most ignored names
 
@@ -225,10 +230,9 @@ PARAMETERS: tuple[Param, ...] = (
       "how long a sphere stays below the `sleep_speed` threshold before it sleeps (used only when "
       "`sleep_speed > 0`)", comment="time below the sleep threshold before a sphere sleeps", omit=True),
     P("lawprec", "s", "x", "law_precision", "", "double", "",
-      "arithmetic of the pair contact laws in the fast kernel: `'double'`, or `'single'` (docs/model.md "
-      "§10.2: the law's lane arithmetic in single precision; positions, velocities, forces summed into the "
-      "spheres and the contact histories stay double)", comment="double | single: precision of the pair laws",
-      choices=_LAWPREC, omit=True),
+      "arithmetic of the pair contact laws: `'double'` only. `'single'` was removed, since it measured no "
+      "faster (docs/model.md §10.2); it is an error that says so", comment="double: precision of the pair laws",
+      choices=_LAWPREC, omit=True, removed=_LAWPREC_REMOVED),
     # ---------------------------------------------------------------- used legacy names without a field
     P("np", "i", "u", "", "", -1, "= free particles + nb (§3)",
       "total number of particles in the cell: free particles plus the legacy boundary particles (3456 + 1 in "

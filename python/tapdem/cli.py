@@ -222,7 +222,7 @@ def _parser() -> argparse.ArgumentParser:
                          "section 'Validation on the thesis bed' (docs/accuracy.md)")
     tb = st.add_argument_group("--thesis-bed options")
     tb.add_argument("--knobs", nargs="+", metavar="KNOB",
-                    help="knobs to price (default all: bulk_rest rest p20 p30 sleep single)")
+                    help="knobs to price (default all: bulk_rest rest p20 p30 sleep)")
     tb.add_argument("--solid", nargs="+", metavar="KNOB", help="of those knobs, the ones priced with solid walls "
                     "too, against a solid-wall reference (as a knob that is on by default always is)")
     tb.add_argument("--realizations", type=int, metavar="R", help="realizations per case (default 8)")
@@ -263,8 +263,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="OpenMP threads of the core (default 1); several counts: the rates at each, "
                         "interleaved in one run, and their ratios to the first")
     b.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="overrides",
-                   help="a scene parameter of the bench bed, by its Python name (e.g. law_precision=single, "
-                        "sleep_speed=0.01); repeatable. The tap cycle of --input keeps the file's own values")
+                   help="a scene parameter of the bench bed, by its Python name (e.g. sleep_speed=0.01, "
+                        "steps_per_collision=30); repeatable. The tap cycle of --input keeps the file's own values")
     b.add_argument("--sort", action="store_true",
                    help="with --scaling: each size also with the spheres sorted in space at the table "
                         "rebuilds, interleaved with the unsorted runs, and the ratio")

@@ -151,8 +151,8 @@ class RunOptions:
 
 def thesis_protocol(scene: Scene, options: RunOptions | None = None) -> tuple[Scene, RunOptions]:
     """``(scene, options)`` on the thesis protocol as it was: every speed knob of the scene at its
-    thesis value (:data:`tapdem.THESIS_KNOBS`: p = 40 steps per collision, no sleeping spheres,
-    double-precision laws) and a fixed relaxation of ``tpour`` after every tap
+    thesis value (:data:`tapdem.THESIS_KNOBS`: p = 40 steps per collision, no sleeping spheres)
+    and a fixed relaxation of ``tpour`` after every tap
     (:data:`tapdem.THESIS_RELAX`); everything else as given (``options`` default ``RunOptions()``).
     The defaults differ from it only by the speed knobs that passed on the thesis bed
     (docs/accuracy.md): relaxation until the bulk is at rest and p = 20. This is

@@ -40,12 +40,11 @@ __all__ = ["Scene", "FIELDS", "LATERAL_WALLS", "TAP_DIRECTIONS", "THESIS_KNOBS",
 THESIS_STEPS_PER_COLLISION = 40
 
 #: every scene field that is a speed knob (docs/accuracy.md), at its value in the thesis protocol:
-#: p of Eq. 2.10, no sleeping spheres, the pair laws in double precision. ``Scene()`` differs from
+#: p of Eq. 2.10, no sleeping spheres. ``Scene()`` differs from
 #: these only by the knobs that passed on the thesis bed; :func:`tapdem.thesis_protocol` and the
 #: runs that mean the thesis protocol (``tapdem reproduce``, the accuracy study's reference, the
 #: bench bed) set all of them, so that a knob made default later does not enter them.
-THESIS_KNOBS = types.MappingProxyType({"steps_per_collision": THESIS_STEPS_PER_COLLISION, "sleep_speed": 0.0,
-                                       "law_precision": "double"})
+THESIS_KNOBS = types.MappingProxyType({"steps_per_collision": THESIS_STEPS_PER_COLLISION, "sleep_speed": 0.0})
 
 
 
@@ -58,6 +57,8 @@ LATERAL_WALLS = _choices("walls")
 TAP_DIRECTIONS = _choices("tapdir")
 LAW_PRECISIONS = _choices("lawprec")
 _CHOICES = {"lateral_walls": LATERAL_WALLS, "tap_direction": TAP_DIRECTIONS, "law_precision": LAW_PRECISIONS}
+#: words that were choices once, with why they are gone (the table's ``removed``)
+_REMOVED = {f.field_name: dict(f.removed) for f in _table.PARAMETERS if f.removed}
 
 
 @dataclass(frozen=True)
@@ -181,6 +182,9 @@ class Scene(_SceneFields):
                 set_(f.name, bool(value))
             else:
                 allowed = _CHOICES[f.name]
+                why = _REMOVED.get(f.name, {}).get(value) if isinstance(value, str) else None
+                if why:
+                    raise InputError(f"{f.name} ({f.legacy[0]}): {value!r} was {why}")
                 if value not in allowed:
                     raise InputError(
                         f"{f.name} ({f.legacy[0]}): must be one of {', '.join(map(repr, allowed))}, got {value!r}"

@@ -675,10 +675,10 @@ def scene_overrides(items) -> dict:
         name, eq, text = str(item).partition("=")
         name = name.strip()
         if not eq or not name:
-            raise InputError(f"--set: {item!r}: give NAME=VALUE, e.g. law_precision=single")
+            raise InputError(f"--set: {item!r}: give NAME=VALUE, e.g. sleep_speed=0.01")
         if name not in fields:
             raise InputError(f"--set: {name!r} is not a scene parameter (the Python names of docs/inputs.md, "
-                             "e.g. law_precision, sleep_speed, steps_per_collision)")
+                             "e.g. sleep_speed, steps_per_collision)")
         default = getattr(base, name)
         try:
             if isinstance(default, bool):

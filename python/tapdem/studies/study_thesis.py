@@ -93,8 +93,6 @@ KNOBS = {k.name: k for k in (
     Knob("p30", "p = 30 steps per collision (steps_per_collision, thesis Eq. 2.10)", (("steps_per_collision", 30),)),
     Knob("sleep", "sleeping spheres, sleep_speed = 0.01 and sleep_time = 0.005 s (docs/model.md sec. 10.1)",
          (("sleep_speed", 0.01), ("sleep_time", 0.005))),
-    Knob("single", "the pair laws in single precision, law_precision = 'single' (docs/model.md sec. 10.2)",
-         (("law_precision", "single"),)),
 )}
 
 

@@ -526,6 +526,9 @@ contains
         call slip_increment(v(1, ja(l)) - v(1, ia(l)), v(2, ja(l)) - v(2, ia(l)), v(3, ja(l)) - v(3, ia(l)), &
                             w1, w2, w3, n1(l), n2(l), n3(l), slip_dt, ds1(l), ds2(l), ds3(l))
       end do
+      ! (on the whole lane arrays, a loop of its own: called lane by lane in the slip's loop it took
+      ! 1.43 times the instructions with gfortran 12, by the count no longer vectorised, and it
+      ! rounded otherwise; 2026-12-24, docs/performance.md, "Contact law stated once")
       call tangential_axis(.true., n1, n2, n3, ds1, ds2, ds3, fn, mu, s1, s2, s3, no, tst, dr, &
                            smag, e1, e2, e3, dpar, q1, q2, q3, fmax, ok, denom, base)
 

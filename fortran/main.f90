@@ -12,9 +12,9 @@
 !> measures over the spheres in the lowest fraction F of the fill height (default with --relax rest
 !> REST_REGION_DEFAULT, 1: all; 0.8: the bulk measuring region, docs/protocol.md; with --relax fixed
 !> it decides only the at-rest column, default 1). --thesis-protocol is the thesis protocol as it
-!> was, whatever the defaults: a fixed tpour, ntcol = 40 (THESIS_NTCOL, over the file's ntcol) and no
-!> sleeping spheres (THESIS_KNOBS, as tapdem.THESIS_KNOBS and
-!> tapdem.thesis_protocol); not with --relax, --rest-region or an override of one of those
+!> was, whatever the defaults: a fixed tpour and every speed knob at its thesis value over the
+!> file's (ntcol = 40, no sleeping spheres: THESIS_KNOB_RECORDS, generated from the table's column
+!> thesis, as tapdem.THESIS_KNOBS and tapdem.thesis_protocol); not with --relax, --rest-region or an override of one of those
 !> knobs. --threads N runs the core's step on N OpenMP threads (default 1; docs/performance.md,
 !> "Threads"). --sort sorts
 !> the spheres in space at every Verlet-table rebuild (off by default; a memory layout that changes
@@ -33,7 +33,7 @@ program tapdem_sim
   use tapdem_kinds, only: dp, ip, i8
   use tapdem_errors, only: TAPDEM_OK, last_error
   use tapdem_params
-  use tapdem_param_table, only: lower
+  use tapdem_param_table, only: lower, THESIS_KNOB_RECORDS, THESIS_KNOB_NAMES, THESIS_KNOB_TEXT
   use tapdem_namelist_io, only: read_namelist_file
   use tapdem_state, only: n, dt, time, nstep, msd_on, msd_sum, cyc_label, cyc_steps, &
                           cyc_relax_steps, cyc_at_rest, cyc_max_overlap, sort_on
@@ -50,10 +50,8 @@ program tapdem_sim
 
   ! the rest criterion and fault limits: those of tapdem.RelaxPolicy's defaults (tapdem_cycle)
   real(dp), parameter :: REST_REGION_ALL = 1.0_dp   !< the pour's settling: every sphere at rest
-  !> p of thesis Eq. 2.10 in the thesis protocol (Appendix B), tapdem.THESIS_STEPS_PER_COLLISION
-  integer, parameter :: THESIS_NTCOL = 40
-  !> the namelist records of every speed knob at its thesis value (tapdem.THESIS_KNOBS)
-  character(len=*), parameter :: THESIS_KNOBS = 'ntcol = 40, sleepv = 0'
+  ! the speed knobs at their thesis values: THESIS_KNOB_RECORDS, _NAMES and _TEXT of the generated
+  ! tapdem_param_table, from the table's column thesis (as tapdem.THESIS_KNOBS)
 
   type(params_t) :: p
   character(len=:), allocatable :: path, overrides, arg, prefix, restart, val
@@ -132,7 +130,7 @@ program tapdem_sim
       else
         if (index(arg, '=') == 0) call fail_msg('override "' // arg // '" is not of the form name=value')
         val = lower(trim(adjustl(arg(1:index(arg, '=') - 1))))
-        if (val == 'ntcol' .or. val == 'sleepv') knob_given = val
+        if (index(THESIS_KNOB_NAMES, ' ' // val // ' ') > 0) knob_given = val
         overrides = overrides // '&var ' // quoted_if_string(arg) // ' /command-line override' // new_line('a')
         nover = nover + 1
       end if
@@ -142,11 +140,10 @@ program tapdem_sim
   if (thesis_protocol) then
     if (relax_given) call fail_msg('option --thesis-protocol sets the relaxation (a fixed tpour); ' // &
                                    'not allowed with --relax or --rest-region')
-    if (len(knob_given) > 0) call fail_msg('option --thesis-protocol sets ' // THESIS_KNOBS // &
+    if (len(knob_given) > 0) call fail_msg('option --thesis-protocol sets ' // THESIS_KNOB_TEXT // &
                                            '; not allowed with an override of ' // knob_given)
     relax_mode = 0
-    overrides = overrides // '&var ntcol = ' // itoa(THESIS_NTCOL) // ' /--thesis-protocol' // new_line('a') // &
-                '&var sleepv = 0 /--thesis-protocol' // new_line('a')
+    overrides = overrides // THESIS_KNOB_RECORDS
   end if
   ! not given: the default region until rest; every sphere with a fixed tpour (the at-rest column only)
   if (rest_region < 0.0_dp) rest_region = merge(REST_REGION_DEFAULT, REST_REGION_ALL, relax_mode == 1)

@@ -87,6 +87,21 @@ def generate(t) -> tuple[str, str]:
     w("            table_str")
     w("  public :: var, " + wrap_list([p.legacy for p in rows], 12))
     w("  public :: N_RECORDED, RECORDED, RECORDED_KIND, RECORDED_FIELD, RECORDED_LABEL")
+    w("  public :: THESIS_KNOB_RECORDS, THESIS_KNOB_NAMES, THESIS_KNOB_TEXT")
+    w("")
+    knobs = [p for p in rows if p.thesis is not None]
+    w("  !> The speed knobs at their values in the thesis protocol (the table's column thesis), for")
+    w("  !> tapdem-sim --thesis-protocol, as tapdem.THESIS_KNOBS: the records to append, the names")
+    w("  !> (space-separated, padded) and the text of a message.")
+    def knob_value(p) -> str:   # the thesis value as a namelist record writes it
+        return {"i": lambda v: str(int(v)), "r": lambda v: f"{float(v):g}",
+                "b": lambda v: "1" if v else "0", "s": lambda v: f"'{v}'"}[p.kind](p.thesis)
+    records = " // new_line('a') // &\n    ".join(
+        fstr(f"&var {p.legacy} = {knob_value(p)} /--thesis-protocol") for p in knobs)
+    w(f"  character(len=*), parameter :: THESIS_KNOB_RECORDS = &\n    {records} // new_line('a')")
+    w(f"  character(len=*), parameter :: THESIS_KNOB_NAMES = {fstr(' ' + ' '.join(p.legacy for p in knobs) + ' ')}")
+    w(f"  character(len=*), parameter :: THESIS_KNOB_TEXT = "
+      f"{fstr(', '.join(f'{p.legacy} = {knob_value(p)}' for p in knobs))}")
     w("")
     w(f"  integer, parameter :: MAX_GROUPS = {mg}          !< particle groups number(k), radius(k)")
     for p in rows:

@@ -99,6 +99,9 @@ class Param(NamedTuple):
     omit: bool = False
     protocol: bool = False
     removed: tuple = ()
+    #: a speed knob's value in the thesis protocol (None: not a knob); tapdem.THESIS_KNOBS and
+    #: tapdem-sim's --thesis-protocol (THESIS_KNOB_RECORDS of the generated Fortran) come from it
+    thesis: object = None
 
     @property
     def field_name(self) -> str:
@@ -203,7 +206,7 @@ PARAMETERS: tuple[Param, ...] = (
     P("ntcol", "i", "u", "steps_per_collision", "", 20, ">= 1",
       "number of time steps during a collision, `p` of thesis Eq. 2.10 (and the stability rule, §5); the default "
       "20 is a speed knob priced on the thesis bed (docs/accuracy.md), the thesis used 40",
-      comment="p of thesis Eq. 2.10"),
+      comment="p of thesis Eq. 2.10", thesis=40),
     P("dt", "r", "u", "time_step", "s", 0.0, ">= 0",
       "time step; 0 means `dt = pi*e*sqrt(m/(2*k1))/ntcol` (thesis Eq. 2.10) with `m` the mass of the "
       "smallest sphere", comment="time step; 0 = pi*e*sqrt(m/(2*k1))/p",
@@ -247,7 +250,7 @@ PARAMETERS: tuple[Param, ...] = (
       "deactivation of resting spheres (docs/model.md §10.1): a sphere sleeps once its speed and "
       "`R` times its spin, and those of its contact partners, stay below `sleep_speed*sqrt(abs(g)*d_max)` "
       "for `sleep_time`; 0: off", comment="rest threshold of sleeping spheres, fraction of sqrt(g d_max); 0 = off",
-      omit=True),
+      omit=True, thesis=0.0),
     P("sleept", "r", "x", "sleep_time", "s", 0.005, "> 0",
       "how long a sphere stays below the `sleep_speed` threshold before it sleeps (used only when "
       "`sleep_speed > 0`)", comment="time below the sleep threshold before a sphere sleeps", omit=True),

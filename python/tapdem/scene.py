@@ -34,17 +34,18 @@ from .errors import InputError
 
 __all__ = ["Scene", "FIELDS", "LATERAL_WALLS", "TAP_DIRECTIONS", "TAP_WAVEFORMS", "CONTAINERS", "THESIS_KNOBS", "THESIS_STEPS_PER_COLLISION"]
 
+#: every scene field that is a speed knob (docs/accuracy.md), at its value in the thesis protocol:
+#: p of Eq. 2.10, no sleeping spheres; from the table of parameters' column ``thesis``, as
+#: ``tapdem-sim --thesis-protocol`` takes them. ``Scene()`` differs from these only by the knobs
+#: that passed on the thesis bed; :func:`tapdem.thesis_protocol` and the runs that mean the thesis
+#: protocol (``tapdem reproduce``, the accuracy study's reference, the bench bed) set all of them,
+#: so that a knob made default later does not enter them.
+THESIS_KNOBS = types.MappingProxyType({p.field: p.thesis for p in _table.PARAMETERS if p.thesis is not None})
+
 #: p of thesis Eq. 2.10 in the thesis protocol (Appendix B: ntcol = 40). ``Scene()``'s default is
 #: 20, a speed knob that passed on the thesis bed (docs/accuracy.md, "Validation on the thesis
 #: bed"); code that means the thesis's time step names this.
-THESIS_STEPS_PER_COLLISION = 40
-
-#: every scene field that is a speed knob (docs/accuracy.md), at its value in the thesis protocol:
-#: p of Eq. 2.10, no sleeping spheres. ``Scene()`` differs from
-#: these only by the knobs that passed on the thesis bed; :func:`tapdem.thesis_protocol` and the
-#: runs that mean the thesis protocol (``tapdem reproduce``, the accuracy study's reference, the
-#: bench bed) set all of them, so that a knob made default later does not enter them.
-THESIS_KNOBS = types.MappingProxyType({"steps_per_collision": THESIS_STEPS_PER_COLLISION, "sleep_speed": 0.0})
+THESIS_STEPS_PER_COLLISION = THESIS_KNOBS["steps_per_collision"]
 
 
 

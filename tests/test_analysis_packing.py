@@ -137,6 +137,36 @@ def test_voronoi_sc_solid_lateral_walls():
     np.testing.assert_allclose(nu[~top], NU_SC, rtol=1e-9)
 
 
+@pytest.mark.parametrize("periodic", [True, False], ids=["periodic", "solid"])
+def test_voronoi_random_in_a_box_with_lx_ne_lz(periodic):
+    """Random centres in a 1.0 x 0.6 box (x by z), periodic in x and z or between solid walls:
+    each measured cell's volume equals the volume of the grid points whose nearest centre it is
+    (minimum images with each axis's own period; with walls, none), so the images across the z
+    faces (or the mirrors at z = Lz) must use Lz. Seen to fail with the lateral images of both axes
+    taken with Lx (a lattice test cannot: a lattice is commensurate with both periods)."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(5)
+    n, lx, lz = 80, 1.0, 0.6
+    box = np.array([lx, 1.0, lz])
+    pos = np.column_stack([rng.uniform(0, lx, n), rng.uniform(0.05, 0.6, n), rng.uniform(0, lz, n)])
+    r = np.full(n, 0.04)
+    per = (periodic, False, periodic)
+    vols = packing.voronoi_cell_volumes(pos, r, box, periodic=per, margin=0.6)
+    ok = ~np.isnan(vols)
+    assert ok.sum() >= 20
+    h = 0.01
+    gx, gz = (np.arange(int(lx / h)) + 0.5) * h, (np.arange(int(lz / h)) + 0.5) * h
+    top = np.max(pos[:, 1] + r)
+    gy = (np.arange(int(np.ceil(top / h))) + 0.5) * h
+    X, Y, Z = np.meshgrid(gx, gy, gz, indexing="ij")
+    pts = np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])
+    tree = cKDTree(pos, boxsize=[lx, 1e6, lz]) if periodic else cKDTree(pos)
+    _, owner = tree.query(pts)
+    counts = np.bincount(owner, minlength=n) * h**3
+    np.testing.assert_allclose(vols[ok], counts[ok], rtol=0.04, atol=3e-4)
+
+
 @pytest.mark.parametrize("kind,nu_exact", [("fcc", NU_FCC), ("bcc", NU_BCC), ("sc", NU_SC)])
 def test_voronoi_lattice_bulk_value(kind, nu_exact):
     a = 0.02

@@ -9,7 +9,7 @@
 module tapdem_forces
   use tapdem_kinds, only: dp, ip
   use tapdem_state, only: scene_params, n, x, v, w, force, torque, radius, k1_pair, k1_wall, &
-                          unload_ratio_pair, unload_ratio_wall, kt0_pair, kt0_wall, mu_pair, mu_wall, mu_floor, &
+                          unload_ratio_pair, unload_ratio_wall, kt0_pair, kt0_wall, friction, wall_friction, floor_mu, &
                           tangential_exponent, slope_pair, slope_wall, slope_mode, box, periodic, &
                           fast_kernel, fast_walls, inner_list, floor_u, floor_v, wall_u, wall_v, boundary_work, &
                           tangential_model
@@ -44,7 +44,7 @@ contains
     if (fast_kernel .and. allocated(partner)) then
       call pair_forces(n, npairs, first, partner, table_serial, x, v, w, radius, force, torque, &
                        h_dmax, h_s, h_tstar, h_nold, h_dir, &
-                       box, periodic, k1_pair, unload_ratio_pair, slope_mode, slope_pair, kt0_pair, mu_pair, &
+                       box, periodic, k1_pair, unload_ratio_pair, slope_mode, slope_pair, kt0_pair, friction, &
                            tangential_exponent, slip_dt, tang, &
                        merge(INNER_SKIN_FRACTION * scene_params%search_distance, 0.0_dp, inner_list), &
                        sleeping, awake_i)
@@ -123,7 +123,7 @@ contains
           call slip_increment(v(1, j) - v(1, i), v(2, j) - v(2, i), v(3, j) - v(3, i), lev(1), lev(2), lev(3), &
                               nrm(1), nrm(2), nrm(3), slip_dt, ds(1), ds(2), ds(3))
           s = h_s(:, a)
-          call tangential_force(nrm, ds, fn, mu_pair, kt0_pair, tangential_exponent, s, h_tstar(a), h_dir(a), h_nold(a))
+          call tangential_force(nrm, ds, fn, friction, kt0_pair, tangential_exponent, s, h_tstar(a), h_dir(a), h_nold(a))
           h_s(:, a) = s
           fc = fc + s
           ! tau_i = R_i n x S, tau_j = R_j n x S
@@ -259,8 +259,8 @@ contains
       call slip_increment(vw(1) - v(1, i), vw(2) - v(2, i), vw(3) - v(3, i), rw(1), rw(2), rw(3), &
                           nrm(1), nrm(2), nrm(3), slip_dt, ds(1), ds(2), ds(3))
       s = wh_s(:, k, i)
-      mu = mu_wall
-      if (k == 1) mu = mu_floor   ! wall 1 is the floor (wall_frame)
+      mu = wall_friction
+      if (k == 1) mu = floor_mu   ! wall 1 is the floor (wall_frame)
       call tangential_force(nrm, ds, fn, mu, kt0_wall, tangential_exponent, s, wh_tstar(k, i), wh_dir(k, i), wh_nold(k, i))
       wh_s(:, k, i) = s
       fc = fc + s

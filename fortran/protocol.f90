@@ -6,7 +6,7 @@ module tapdem_protocol
   use tapdem_params
   use tapdem_state, only: scene_params, initialised, n, x, images, v, w, force, torque, radius, inv_mass, &
                           inv_inertia, mass, dt, time, nstep, k1_pair, k1_wall, unload_ratio_pair, &
-                          unload_ratio_wall, kt0_pair, kt0_wall, mu_pair, mu_wall, mu_floor, tangential_exponent, &
+                          unload_ratio_wall, kt0_pair, kt0_wall, friction, wall_friction, floor_mu, tangential_exponent, &
                           slope_pair, slope_wall, slope_mode, gravity, box, periodic, tangential_on, &
                           shortcuts, msd_on, fast_kernel, inner_list, floor_u, floor_v, wall_u, wall_v, &
                           motion, msd_sum, msd_steps, acc_disp, n_rebuilds, boundary_work, cyc_phase, &
@@ -226,14 +226,14 @@ contains
     k1_pair = p%normal_stiffness; k1_wall = p%wall_normal_stiffness
     unload_ratio_pair = 1.0_dp - p%restitution**2; unload_ratio_wall = 1.0_dp - p%wall_restitution**2
     kt0_pair = p%tangential_stiffness_ratio * k1_pair; kt0_wall = p%tangential_stiffness_ratio * k1_wall
-    mu_pair = p%friction; mu_wall = p%wall_friction
-    mu_floor = merge(p%wall_friction, p%floor_friction, p%floor_friction < 0.0_dp)
+    friction = p%friction; wall_friction = p%wall_friction
+    floor_mu = merge(p%wall_friction, p%floor_friction, p%floor_friction < 0.0_dp)
     tangential_exponent = p%tangential_exponent
     slope_mode = p%slope_mode; slope_pair = p%unloading_slope; slope_wall = p%wall_unloading_slope
     gravity = p%gravity
     box = p%box
     periodic = p%lateral_walls == WALLS_PERIODIC
-    tangential_on = mu_pair > 0.0_dp .or. mu_wall > 0.0_dp .or. mu_floor > 0.0_dp
+    tangential_on = friction > 0.0_dp .or. wall_friction > 0.0_dp .or. floor_mu > 0.0_dp
   end subroutine derive_constants
 
   !> Masses and inverse inertias from the radii and the density.

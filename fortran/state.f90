@@ -7,7 +7,7 @@ module tapdem_state
   private
   public :: scene_params, initialised, n, x, images, v, w, force, torque, radius, inv_mass, inv_inertia, &
             mass, dt, time, nstep, k1_pair, k1_wall, unload_ratio_pair, unload_ratio_wall, kt0_pair, &
-            kt0_wall, mu_pair, mu_wall, mu_floor, tangential_exponent, slope_pair, slope_wall, slope_mode, gravity, &
+            kt0_wall, friction, wall_friction, floor_mu, tangential_exponent, slope_pair, slope_wall, slope_mode, gravity, &
             box, periodic, tangential_on, shortcuts, msd_on, fast_kernel, fast_walls, inner_list, floor_u, floor_v, &
             wall_u, wall_v, motion, motion_t0, motion_amp, motion_omega, msd_sum, msd_steps, acc_disp, &
             n_rebuilds, boundary_work, cyc_phase, cyc_mode, cyc_label, cyc_steps, cyc_relax_steps, &
@@ -48,8 +48,8 @@ module tapdem_state
   real(dp), save :: k1_pair = 0.0_dp, k1_wall = 0.0_dp !< loading stiffness [N/m]
   real(dp), save :: unload_ratio_pair = 0.0_dp, unload_ratio_wall = 0.0_dp !< 1 - k1/k2 = 1 - e^2 (constant-k2 mode)
   real(dp), save :: kt0_pair = 0.0_dp, kt0_wall = 0.0_dp !< initial tangential stiffness ratk*k1 [N/m]
-  real(dp), save :: mu_pair = 0.0_dp, mu_wall = 0.0_dp
-  real(dp), save :: mu_floor = 0.0_dp !< the floor's friction: floor_friction, or wall_friction when that is -1
+  real(dp), save :: friction = 0.0_dp, wall_friction = 0.0_dp
+  real(dp), save :: floor_mu = 0.0_dp !< the floor's friction: floor_friction, or wall_friction when that is -1
   real(dp), save :: tangential_exponent = 1.0_dp/3.0_dp !< tangential exponent
   real(dp), save :: slope_pair = 0.0_dp, slope_wall = 0.0_dp !< slope mode S [1/m]
   logical, save :: slope_mode = .false.

@@ -56,14 +56,7 @@ contains
       call wall_forces(slip_dt, tang, sleeping)
     else
       do k = 1, N_WALLS
-        if (.not. wall_active(k)) cycle
-        do q = 1, wall_count(k)
-          i = wall_list(q, k)
-          if (sleeping) then
-            if (awake_i(i) == 0) cycle
-          end if
-          call wall_contact(k, i, slip_dt, tang)
-        end do
+        if (wall_active(k)) call wall_list_contacts(k, slip_dt, tang, sleeping)
       end do
     end if
   end subroutine compute_forces
@@ -207,13 +200,7 @@ contains
     do k = 1, N_WALLS
       if (.not. wall_active(k)) cycle
       if (curved_wall(k)) then             ! a curved wall: the geometry of each sphere's contact
-        do q = 1, wall_count(k)
-          i = wall_list(q, k)
-          if (sleeping) then
-            if (awake_i(i) == 0) cycle
-          end if
-          call wall_contact(k, i, slip_dt, tang)
-        end do
+        call wall_list_contacts(k, slip_dt, tang, sleeping)
         cycle
       end if
       call wall_frame(k, c, low, ref, nrm, vw)
@@ -226,6 +213,22 @@ contains
       end do
     end do
   end subroutine wall_forces
+
+  !> Wall k's near-wall list, one wall_contact per entry (its geometry per sphere): the reference
+  !> wall loop, and a curved wall's in the default one. Sleeping spheres are passed over.
+  subroutine wall_list_contacts(k, slip_dt, tang, sleeping)
+    integer, intent(in) :: k
+    real(dp), intent(in) :: slip_dt
+    logical, intent(in) :: tang, sleeping
+    integer(ip) :: q, i
+    do q = 1, wall_count(k)
+      i = wall_list(q, k)
+      if (sleeping) then
+        if (awake_i(i) == 0) cycle
+      end if
+      call wall_contact(k, i, slip_dt, tang)
+    end do
+  end subroutine wall_list_contacts
 
   !> One sphere-wall contact: the same law with the boundary parameters, m* = m (D5).
   subroutine wall_contact(k, i, slip_dt, tang)

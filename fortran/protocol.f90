@@ -278,14 +278,8 @@ contains
     if (nx < 1 .or. nz < 1) then
       call set_error(ierr, TAPDEM_ERR_VALUE, 'lattice: the box is narrower than one lattice spacing'); return
     end if
-    ny = (np + nx*nz - 1) / (nx*nz)
-    if (a * ny > p%box(2)) then
-      write(buf, '(a,i0,a,i0,a,es12.5,a,es12.5,a)') 'n_particles: ', np, ' spheres need ', ny, &
-           ' lattice layers, ', a*ny, ' m, but box[1] (ycell) is ', p%box(2), ' m'
-      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
-    end if
-    state = seed_state(seed)
-    jit = 0.004_dp * a
+    call layers(nx * nz)
+    if (ierr /= TAPDEM_OK) return
     do i = 1, np
       ix = mod(i - 1, nx); iz = mod((i - 1) / nx, nz); iy = (i - 1) / (nx * nz)
       xo(1, i) = (ix + 0.5_dp) * (p%box(1) / nx) + jit * (2.0_dp * uniform(state) - 1.0_dp)
@@ -293,6 +287,20 @@ contains
       xo(3, i) = (iz + 0.5_dp) * (p%box(3) / nz) + jit * (2.0_dp * uniform(state) - 1.0_dp)
     end do
   contains
+
+    !> ny layers of per_layer sites each: refused if they do not fit under ycell; then the
+    !> jitter's generator seeded and its size set.
+    subroutine layers(per_layer)
+      integer(ip), intent(in) :: per_layer
+      ny = (np + per_layer - 1) / per_layer
+      if (a * ny > p%box(2)) then
+        write(buf, '(a,i0,a,i0,a,es12.5,a,es12.5,a)') 'n_particles: ', np, ' spheres need ', ny, &
+             ' lattice layers, ', a*ny, ' m, but box[1] (ycell) is ', p%box(2), ' m'
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      end if
+      state = seed_state(seed)
+      jit = 0.004_dp * a
+    end subroutine layers
 
     !> In the cylinder: the sites of a square lattice of spacing a centred on the axis whose
     !> spheres lie inside the tube (with the jitter), layer after layer.
@@ -312,14 +320,8 @@ contains
       if (m < 1) then
         call set_error(ierr, TAPDEM_ERR_VALUE, 'lattice: the cylinder holds no lattice site'); return
       end if
-      ny = (np + m - 1) / m
-      if (a * ny > p%box(2)) then
-        write(buf, '(a,i0,a,i0,a,es12.5,a,es12.5,a)') 'n_particles: ', np, ' spheres need ', ny, &
-             ' lattice layers, ', a*ny, ' m, but box[1] (ycell) is ', p%box(2), ' m'
-        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
-      end if
-      state = seed_state(seed)
-      jit = 0.004_dp * a
+      call layers(m)
+      if (ierr /= TAPDEM_OK) return
       cx = 0.5_dp * p%box(1); cz = 0.5_dp * p%box(3)
       do i = 1, np
         ix = mod(i - 1, m) + 1; iy = (i - 1) / m

@@ -171,13 +171,15 @@ def _parser() -> argparse.ArgumentParser:
                                     "(the small bed), with figures and one table of the thesis's numbers "
                                     "against tapdem's, each with a verdict (docs/reproduce/README.md).")
     rp.add_argument("chapter", nargs="+", metavar="CHAPTER",
-                    choices=("chapter3", "chapter4", "chapter5", "all", "census", "keep"),
+                    choices=("chapter3", "chapter4", "chapter5", "all", "census", "keep", "tube"),
                     help="a chapter (chapter3, chapter4, chapter5), all three, census: docs/reproduce/census.md, "
                          "every claim of Chapters 3-6 with the pages' verdicts, from the kept ensembles (runs "
                          "nothing), or keep CHAPTER [CHAPTER ...]: keep the working thesis-bed runs copied into "
                          "--runs (the step that ends a session): each chapter's working manifest made whole, its "
                          "shared cases seeded from the other chapters' kept runs, then --no-run --keep; in the "
-                         "order given, the chapter that owns a shared case first (keep chapter4 chapter5 chapter3)")
+                         "order given, the chapter that owns a shared case first (keep chapter4 chapter5 chapter3); or "
+                         "tube: tapdem beside the tube experiments the thesis cites (Knight et al. 1995, Nowak et "
+                         "al. 1997; tapdem.studies.tube), docs/reproduce/tube.md")
     rp.add_argument("--bed", choices=("thesis", "small"),
                     help="thesis (default): 3456 spheres, 12 d x 12 d, 4 realizations x 60 taps (Chapter 3: "
                          "3 x 60, then 60 per branch; nu(Gamma) at 2, 4, 5 with 2 each); small: 144 spheres, "

@@ -288,6 +288,9 @@ def main(args) -> int:
         return census_main(args)
     if args.chapter == "keep":
         return keep_main(args)
+    if args.chapter == "tube":
+        from .tube import main as tube_main
+        return tube_main(args)
     bed = _bed(args)
     small = bed == "small"
     if args.no_history and not args.keep:

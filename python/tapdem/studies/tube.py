@@ -1,0 +1,286 @@
+"""``tapdem reproduce tube``: tapdem beside the tube experiments the thesis measures itself
+against (Ching 2014 §1.2: Knight et al. 1995, Nowak et al. 1997).
+
+The geometry is Knight's as the thesis gives it: a tube 9.4 sphere diameters wide holding a bed
+about 43.5 diameters deep (3456 spheres: the thesis bed's count fills the tube to 43.5 d at
+ν ≈ 0.60). The spheres, their contact law and its time step are the thesis's (d = 2 cm,
+Appendix B), so a tap costs what a thesis tap costs. The taps are the experiments' full sine
+cycles (Nowak et al. 1997: 30 Hz for 1–3 mm beads), at a frequency scaled to these spheres so
+that the tap period in units of a sphere's fall time sqrt(d/g) is the experiment's with 2 mm
+beads: f = 30 Hz × sqrt(2 mm / 20 mm) = 9.49 Hz (inputs/knight_tube.in). The tube moves with its
+floor (solid-moving walls), as a shaken tube does.
+
+Two ensembles, their values fixed before any run:
+
+* relaxation at constant Γ = 1.5, 3 and 6 (:data:`GAMMAS`, across the tapped-column range), each
+  fitted with the logarithmic law (thesis Eq. 1.3 as docs/model.md D8 writes it), the stretched
+  exponential and the power law, the laws ranked by AIC (:mod:`tapdem.analysis.fits`);
+* the reversible branch: Γ ramped up from 1 to 6 in steps of 0.5 and back down (:data:`RAMP`), ν at
+  the end of each step compared on the way down against the way up, realization by realization.
+
+The page compares in shape, by the rules of the thesis pages (docs/reproduce/README.md): each
+experimental claim is stated from the thesis's own summary of it; no number of the experiments is
+compared, since the thesis gives none.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import sys
+
+import numpy as np
+
+from ..errors import InputError
+from ..scene import THESIS_KNOBS, Scene
+
+__all__ = ["TUBE_INPUT", "GAMMAS", "RAMP", "SCALES", "tube_scene", "tube_specs", "branch_table", "down_slope",
+           "write_page", "main"]
+
+#: the scene file under inputs/ (Knight's tube with the thesis's spheres)
+TUBE_INPUT = "knight_tube.in"
+#: the constant intensities of the relaxation ensembles, chosen before the runs
+GAMMAS = (1.5, 3.0, 6.0)
+#: the ramp of the reversible branch: (start, stop, step), up and back down
+RAMP = (1.0, 6.0, 0.5)
+#: the small bed: a tube 6 d wide, 150 spheres (a quick check of the whole page)
+SMALL_TUBE = {"n_particles": 150, "box": (0.12, 0.9, 0.12), "container_radius": 0.06}
+
+
+@dataclasses.dataclass(frozen=True)
+class Scale:
+    realizations: int
+    taps: int  #: taps per realization at each constant Gamma
+    taps_per_step: int  #: taps at each Gamma of the ramp
+
+
+#: the page's scale per bed: the thesis bed size as the issue of record asks (>= 2 x >= 300), and
+#: the small bed
+SCALES = {"thesis": Scale(2, 300, 10), "small": Scale(2, 12, 2)}
+
+
+def tube_scene(bed: str, inputs: str = "inputs") -> Scene:
+    """The tube's scene (inputs/knight_tube.in), with the thesis protocol's speed knobs; the small
+    bed: 150 spheres in a tube 6 d wide."""
+    if bed not in SCALES:
+        raise InputError(f"bed: must be one of {', '.join(SCALES)}, got {bed!r}")
+    scene = Scene.from_namelist(os.path.join(inputs, TUBE_INPUT)).replace(**THESIS_KNOBS)
+    if scene.container != "cylinder":
+        raise InputError(f"{os.path.join(inputs, TUBE_INPUT)}: contain must be 'cylinder' for the tube page")
+    return scene.replace(**SMALL_TUBE) if bed == "small" else scene
+
+
+def tube_specs(bed: str, *, inputs: str = "inputs", realizations: int | None = None, taps: int | None = None):
+    """([constant-Gamma EnsembleSpec, ramp EnsembleSpec], Scale, Scene) of the page."""
+    from ..ensemble import ensemble_spec
+    from .reproduce import THESIS_OPTIONS
+
+    if bed not in SCALES:
+        raise InputError(f"bed: must be one of {', '.join(SCALES)}, got {bed!r}")
+    sc = SCALES[bed]
+    for name, v in (("realizations", realizations), ("taps", taps)):
+        if v is not None:
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise InputError(f"{name}: must be an integer >= 1, got {v!r}")
+            sc = dataclasses.replace(sc, **{name: v})
+    scene = tube_scene(bed, inputs)
+    const = ensemble_spec(scene, realizations=sc.realizations, taps=sc.taps, gammas=GAMMAS,
+                          walls=(scene.lateral_walls,), directions=("vertical",), options=THESIS_OPTIONS)
+    ramp = ensemble_spec(scene, realizations=sc.realizations, ramp=RAMP, taps_per_step=sc.taps_per_step,
+                         walls=(scene.lateral_walls,), directions=("vertical",), options=THESIS_OPTIONS)
+    return [const, ramp], sc, scene
+
+
+# ====================================================================== the analysis
+
+
+def _ci(values) -> tuple[float, float, int]:
+    from scipy import stats
+
+    v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return math.nan, math.nan, 0
+    if v.size == 1:
+        return float(v[0]), math.nan, 1
+    return float(v.mean()), float(stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size)), int(v.size)
+
+
+def _pm(m, ci, digits=4) -> str:
+    if not np.isfinite(m):
+        return "—"
+    return f"{m:.{digits}f}" + ("" if not np.isfinite(ci) else f" ± {ci:.{digits}f}")
+
+
+def _step_ends(case):
+    """(ν of the ramp case, realizations x taps; [(Γ, the step's last tap), ...]; index of the top step)."""
+    nu = np.asarray(case.values.get("solids_fraction", np.zeros((0, 0))), dtype=float)
+    ends, t = [], 0
+    for g, n in case.gamma_steps or ():
+        t += n
+        ends.append((g, t))
+    peak = max(range(len(ends)), key=lambda k: ends[k][0]) if ends else -1
+    return nu, ends, peak
+
+
+def branch_table(case) -> list[dict]:
+    """The ramp case's ν at the end of each step: for each Γ visited on the way up and again on the
+    way down, per realization the bulk ν after the step's last tap; the paired difference down − up
+    with its 95 % CI over the realizations (Student's t)."""
+    nu, ends, peak = _step_ends(case)
+    rows = []
+    for k in range(peak + 1):
+        g, t_up = ends[k]
+        down = [e for e in ends[peak + 1:] if abs(e[0] - g) < 1e-9]
+        up = nu[:, t_up - 1] if nu.shape[1] >= t_up else np.full(nu.shape[0], np.nan)
+        if down and nu.shape[1] >= down[0][1]:
+            dn = nu[:, down[0][1] - 1]
+        else:
+            dn = np.full(nu.shape[0], np.nan)
+        rows.append({"gamma": g, "up": _ci(up), "down": _ci(dn), "diff": _ci(dn - up),
+                     "tap_up": t_up, "tap_down": down[0][1] if down else None})
+    return rows
+
+
+def down_slope(case) -> tuple[float, float, int]:
+    """dν/dΓ on the way down (the reversible branch): per realization the least-squares slope of ν
+    at the end of each step of the way down against its Γ (the peak's step included), then mean ±
+    95 % CI over the realizations."""
+    nu, ends, peak = _step_ends(case)
+    if not ends:
+        return math.nan, math.nan, 0
+    down = [(g, t) for g, t in ends[peak:] if t <= nu.shape[1]]
+    if len(down) < 3:
+        return math.nan, math.nan, 0
+    g = np.array([d[0] for d in down])
+    slopes = [np.polyfit(g, nu[r, [d[1] - 1 for d in down]], 1)[0] for r in range(nu.shape[0])
+              if np.all(np.isfinite(nu[r, [d[1] - 1 for d in down]]))]
+    return _ci(slopes)
+
+
+def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: str) -> str:
+    """Write docs/reproduce/tube.md (or the small bed's) from the two ensembles; returns its path."""
+    from ..analysis.fits import ensemble_sigma, fit_relaxation
+    from .reproduce import NU_RESOLUTION, verdict_sign
+
+    os.makedirs(out, exist_ok=True)
+    path = os.path.join(out, "tube.md")
+    const_cases = [c.name for c in specs[0].cases]
+    ramp_name = specs[1].cases[0].name
+    lines = ["# Tapdem beside the tube experiments (Knight et al. 1995; Nowak et al. 1997)", "",
+             f"Generated by `tapdem reproduce tube{' --bed small' if bed == 'small' else ''}` from `{source}`. "
+             "What is modelled and why: `tapdem.studies.tube` (Knight's tube, 9.4 d wide, bed about 43.5 d; "
+             "the thesis's spheres; full sine taps at 9.49 Hz, the experiments' 30 Hz scaled by "
+             "sqrt(d) to these spheres; the tube moving with its floor; the thesis protocol's fixed relaxation "
+             "of tpour after each tap).", "",
+             "## The claims, from the thesis's summary (§1.2.2, §1.2.3)", "",
+             "- Knight et al. 1995: the relaxation under discrete taps from the initial to an equilibrium state; "
+             "the stretched exponential (KWW) fit well, the power law did not, and the logarithmic law "
+             "(Eq. 1.3) fit better than the stretched exponential.",
+             "- Nowak et al. 1997: from a loose bed, ν rises with Γ up to the densest state (the irreversible "
+             "branch); decreasing Γ from there ν stays the same or increases (the reversible branch), and on "
+             "the reversible branch ν falls as Γ rises.",
+             "- The experiments' numbers are not in the thesis; none is compared here.", "",
+             f"Scale: {sc.realizations} realizations × {sc.taps} taps at each Γ of {', '.join(map(str, GAMMAS))}; "
+             f"the ramp Γ = {RAMP[0]:g} → {RAMP[1]:g} → {RAMP[0]:g} in steps of {RAMP[2]:g}, "
+             f"{sc.taps_per_step} taps per step.", ""]
+    lines += ["## Relaxation at constant Γ", "",
+              "The ensemble mean ν(t) is fitted with the logarithmic law (`knight`, thesis Eq. 1.3 as docs/model.md "
+              "D8 writes it), the stretched exponential (`kww`) and the power law (`power`), weighted by one pooled "
+              "standard error (with 2–3 realizations a per-tap spread is too noisy to weigh taps by), and ranked "
+              "by AIC; laws within ΔAIC < 2 of the best cannot be told apart (not resolved).", "",
+              "| Γ | realizations | taps | ν after the pour | ν at the last tap | best law (AIC) | ΔAIC of the others | "
+              "τ of the best law | verdict: log law best |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    taus = []
+    for name in const_cases:
+        c = const_ens[name] if name in const_ens.cases else None
+        g = next(cs.gamma for cs in specs[0].cases if cs.name == name)
+        if c is None or c.taps.size < 10:
+            lines.append(f"| {g:g} | {0 if c is None else len(c.seeds)} | {0 if c is None else c.taps.size} | — | — | "
+                         "— | — | — | **not resolved** (fewer than 10 taps) |")
+            continue
+        nu = c.values["solids_fraction"]
+        pour = _ci(c.pour.get("solids_fraction", np.full(nu.shape[0], np.nan)))
+        last = _ci(nu[:, -1])
+        # the ensemble mean weighted by one pooled standard error (the rms over taps of the per-tap
+        # ones): with 2-3 realizations a per-tap spread is itself too noisy to weigh taps by
+        t, mean, sem = ensemble_sigma(c)
+        fit = fit_relaxation(t, mean, sigma=np.full(t.size, math.sqrt(float(np.mean(sem * sem)))),
+                             laws=("knight", "kww", "power"), label=f"tube case {name}")
+        best = fit.best
+        delta = fit.delta
+        others = ", ".join(f"{k} +{v:.1f}" for k, v in sorted(delta.items(), key=lambda kv: kv[1]) if k != best
+                           and np.isfinite(v))
+        tau = fit[best].params.get("tau", math.nan) if best else math.nan
+        taus.append((g, tau, best))
+        if best is None:
+            verdict = "**not resolved** (no law converged)"
+        elif len(fit.indistinguishable) > 1:
+            verdict = f"**not resolved** (within ΔAIC < 2: {', '.join(fit.indistinguishable)})"
+        else:
+            verdict = "**agrees**" if best == "knight" else f"**disagrees** ({best})"
+        lines.append(f"| {g:g} | {len(c.seeds)} | {c.taps.size} | {_pm(*pour[:2])} | {_pm(*last[:2])} | {best or '—'} | "
+                     f"{others or '—'} | {tau:.3g} | {verdict} |")
+    lines += ["", "τ against Γ (the best law's τ, in taps): " +
+              (", ".join(f"Γ = {g:g}: {t:.3g} ({b})" for g, t, b in taus) if taus else "—") + ".", ""]
+    lines += ["## The reversible branch", "",
+              "ν at the end of each step of the ramp, on the way up and on the way down, mean ± 95 % CI over the "
+              "realizations; down − up paired by realization. The claim \"stays the same or increases\" is "
+              "`verdict_sign(..., claim='>=')` of the thesis pages: it disagrees where the whole CI of down − up "
+              f"is below 0, agrees where the CI is no wider than ±{NU_RESOLUTION} (their ν resolution) and "
+              "not below it, else it is not resolved.", "",
+              "| Γ | ν up | ν down | down − up | verdict: down ≥ up |", "| --- | --- | --- | --- | --- |"]
+    if ramp_name in ramp_ens.cases:
+        case = ramp_ens[ramp_name]
+        for r in branch_table(case):
+            m, ci, n = r["diff"]
+            v = ("— (the top of the ramp)" if r["tap_down"] is None else "**not resolved** (not reached)") if n == 0 else \
+                "**" + verdict_sign(m, ci, claim=">=", resolution=NU_RESOLUTION)[0] + "**"
+            lines.append(f"| {r['gamma']:g} | {_pm(*r['up'][:2])} | {_pm(*r['down'][:2])} | {_pm(m, ci)} | {v} |")
+        m, ci, n = down_slope(case)
+        v = "not resolved (fewer than 3 steps down)" if n == 0 else verdict_sign(-m, ci, claim=">")[0]
+        lines += ["", f"On the way down ν falls as Γ rises (the reversible branch's slope dν/dΓ < 0): slope "
+                      f"{_pm(m, ci)} per unit Γ over {n} realizations: **{v}**."]
+    else:
+        lines.append("| — | — | — | — | **not attempted** (no ramp runs) |")
+    lines.append("")
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write("\n".join(lines))
+    return path
+
+
+def main(args) -> int:
+    """``tapdem reproduce tube [--bed small] [--realizations R] [--taps N] [--no-run] [--keep]``."""
+    from ..ensemble import MANIFEST_NAME, compact_ensemble, open_ensemble, run_ensemble, seed_from_kept
+
+    bed = "small" if getattr(args, "reduced", False) else (args.bed or "thesis")
+    specs, sc, scene = tube_specs(bed, inputs=args.inputs, realizations=args.realizations, taps=args.taps)
+    work = os.path.join(args.runs, "tube" if bed == "thesis" else "tube-small")
+    kept = os.path.join(args.kept, "tube")
+    if args.keep and bed != "thesis":
+        raise InputError("--keep: only the thesis-size tube is kept (--bed thesis)")
+    failed = False
+    if not args.no_run:
+        os.makedirs(work, exist_ok=True)
+        if bed == "thesis":
+            for path in seed_from_kept(kept, work, specs):
+                print(f"reproduce: resuming the kept run {path}", file=sys.stderr)
+        report = run_ensemble(specs, work, scheduler=args.scheduler, workers=args.workers,
+                              progress=lambda p: print(f"reproduce {work}: {p.line()}", file=sys.stderr, flush=True),
+                              progress_every=args.progress_every, command=" ".join(["tapdem"] + sys.argv[1:]))
+        for case, seed, message in report.failures:
+            print(f"tapdem: error: case {case} seed {seed}: {message}", file=sys.stderr)
+        failed = bool(report.failures)
+    if args.keep:
+        sizes = compact_ensemble(work, kept, history=not args.no_history,
+                                 log=lambda m: print(f"reproduce: {m}", file=sys.stderr))
+        print(f"kept {work} in {kept}: {len(sizes)} run files, {sum(sizes.values()) / 1e6:.1f} MB", file=sys.stderr)
+    if args.no_pages:
+        return 4 if failed else 0
+    from_kept = bed == "thesis" and (args.keep or args.no_run) and os.path.isfile(os.path.join(kept, MANIFEST_NAME))
+    source = kept if from_kept else work
+    ens = open_ensemble(source, refresh=args.no_run and not from_kept)
+    out = args.out or (os.path.join("docs", "reproduce") if bed == "thesis" else os.path.join("docs", "reproduce", "small"))
+    print(write_page(ens, ens, specs, sc, bed=bed, out=out, source=source))
+    return 4 if failed else 0

@@ -1,0 +1,115 @@
+"""``tapdem reproduce tube`` (tapdem.studies.tube): its cases, and its two verdicts computed on
+constructed ensembles whose answers are known (a ramp whose way down lies above its way up, or
+below; ν(t) drawn from the logarithmic law or from the stretched exponential)."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+from tapdem.analysis.fits import KNIGHT, KWW
+from tapdem.studies import tube
+
+
+def test_the_cases_are_knights_tube_at_the_chosen_intensities():
+    specs, sc, scene = tube.tube_specs("thesis", inputs=str(REPO / "inputs"))
+    assert (scene.container, scene.lateral_walls, scene.tap_waveform) == ("cylinder", "solid-moving", "full-sine")
+    assert scene.n_particles == 3456 and 2 * scene.container_radius / (2 * scene.radius) == pytest.approx(9.4)
+    assert scene.tap_frequency == pytest.approx(30.0 * math.sqrt(0.002 / 0.02), rel=1e-4)
+    assert scene.steps_per_collision == 40 and scene.sleep_speed == 0.0       # the thesis protocol's knobs
+    const, ramp = specs
+    assert [c.gamma for c in const.cases] == list(tube.GAMMAS)
+    assert all(c.taps == sc.taps == 300 for c in const.cases) and len(const.seeds) == sc.realizations == 2
+    steps = ramp.cases[0].options.gamma_steps
+    gammas = [g for g, _ in steps]
+    assert gammas[0] == 1.0 and max(gammas) == 6.0 and gammas[-1] == 1.0 and len(gammas) == 21
+    assert all(n == sc.taps_per_step for _, n in steps)
+    small, _, sscene = tube.tube_specs("small", inputs=str(REPO / "inputs"))
+    assert sscene.n_particles == 150 and sscene.container == "cylinder"
+    with pytest.raises(Exception, match="bed"):
+        tube.tube_specs("huge", inputs=str(REPO / "inputs"))
+
+
+def _ramp_case(offset: float, slope_down: float, realizations: int = 3, k: int = 2):
+    """A ramp case: Γ 1..6..1 by 0.5, k taps per step; ν = 0.60 + 0.005 Γ on the way up and
+    offset + slope_down (Γ - 6) + 0.63 on the way down, each realization shifted by a little noise."""
+    steps = tuple((g, k) for g in [1 + 0.5 * i for i in range(11)] + [6 - 0.5 * i for i in range(1, 11)])
+    rng = np.random.default_rng(2)
+    cols = []
+    for i, (g, n) in enumerate(steps):
+        v = 0.60 + 0.005 * g if i <= 10 else 0.63 + offset + slope_down * (g - 6)
+        cols += [v] * n
+    base = np.array(cols)
+    values = base[None, :] + rng.normal(0, 2e-4, (realizations, base.size))
+    return SimpleNamespace(gamma_steps=steps, values={"solids_fraction": values})
+
+
+def test_branch_table_pairs_each_gamma_up_and_down():
+    case = _ramp_case(offset=0.0, slope_down=-0.002)
+    rows = tube.branch_table(case)
+    assert [r["gamma"] for r in rows] == [1 + 0.5 * i for i in range(11)]
+    r1 = rows[0]                      # Gamma = 1: up at 0.605, down at 0.63 - 0.002 * (1 - 6) = 0.64
+    assert r1["up"][0] == pytest.approx(0.605, abs=1e-3) and r1["down"][0] == pytest.approx(0.64, abs=1e-3)
+    assert r1["diff"][0] == pytest.approx(0.035, abs=1e-3) and r1["diff"][2] == 3
+    assert rows[-1]["tap_down"] is None          # the peak is visited once
+    m, ci, n = tube.down_slope(case)
+    assert m == pytest.approx(-0.002, abs=2e-4) and n == 3
+    m2, _, _ = tube.down_slope(_ramp_case(offset=0.0, slope_down=+0.002))
+    assert m2 == pytest.approx(0.002, abs=2e-4)
+
+
+def _const_case(law, params, taps=300, realizations=4, sigma=1e-4, seed=4):
+    t = np.arange(1, taps + 1, dtype=float)
+    rng = np.random.default_rng(seed)
+    truth = law.evaluate(t, **params)
+    values = truth[None, :] + rng.normal(0, sigma, (realizations, taps))
+    mean, std = values.mean(0), values.std(0, ddof=1)
+    ci = 3.182 * std / math.sqrt(realizations)
+    return SimpleNamespace(taps=t.astype(int), seeds=tuple(range(realizations)), values={"solids_fraction": values},
+                           mean={"solids_fraction": mean}, std={"solids_fraction": std},
+                           ci95={"solids_fraction": ci}, count={"solids_fraction": np.full(taps, realizations)},
+                           pour={"solids_fraction": np.full(realizations, params["nu_0"])}, name="c")
+
+
+class _Ens(dict):
+    @property
+    def cases(self):
+        return tuple(self)
+
+
+def _page(tmp_path, const_law, const_params, ramp_offset):
+    specs, sc, _ = tube.tube_specs("small", inputs=str(REPO / "inputs"))
+    ens = _Ens({c.name: _const_case(const_law, const_params, seed=3 + i) for i, c in enumerate(specs[0].cases)})
+    ens[specs[1].cases[0].name] = _ramp_case(offset=ramp_offset, slope_down=-0.002)
+    path = tube.write_page(ens, ens, specs, sc, bed="small", out=str(tmp_path), source="constructed")
+    return open(path).read()
+
+
+def test_page_verdicts_follow_the_constructed_data(tmp_path):
+    """Data from the logarithmic law: the relaxation rows say it is the best law (agrees) or cannot
+    be told apart (not resolved), never disagrees; from the stretched exponential: never agrees.
+    A way down 0.02 above the way up: every Γ of the branch agrees; 0.05 below: disagrees; the
+    slope down −0.002 per unit Γ: agrees. Seen to fail with the branch's down and up swapped and
+    with the slope's sign reversed in the verdict."""
+    knight = dict(nu_inf=0.66, nu_0=0.60, beta=0.8, tau=3.0)
+    text = _page(tmp_path, KNIGHT, knight, ramp_offset=0.02)
+    rows = [ln for ln in text.splitlines() if ln.startswith("| ") and ln.count("|") == 10
+            and ln.split("|")[1].strip() in ("1.5", "3", "6")]
+    assert len(rows) == 3 and all("disagrees" not in r for r in rows), rows
+    branch = [ln for ln in text.splitlines() if ln.startswith("| ") and "down ≥ up" not in ln
+              and ln.count("|") == 6 and ln.split("|")[1].strip().replace(".", "").isdigit()]
+    assert len(branch) == 11
+    assert all(r.rstrip().endswith("**agrees** |") for r in branch[:-1]), branch
+    assert "falls as Γ rises" in text and text.count("**agrees**.") == 1
+    kww = dict(nu_inf=0.66, nu_0=0.60, tau=30.0, beta=0.5)
+    text2 = _page(tmp_path, KWW, kww, ramp_offset=-0.05)
+    rows2 = [ln for ln in text2.splitlines() if ln.startswith("| ") and ln.count("|") == 10
+             and ln.split("|")[1].strip() in ("1.5", "3", "6")]
+    assert all("**agrees**" not in r for r in rows2), rows2
+    branch2 = [ln for ln in text2.splitlines() if ln.startswith("| ") and ln.count("|") == 6
+               and ln.split("|")[1].strip().replace(".", "").isdigit()]
+    assert sum("**disagrees**" in r for r in branch2) >= 9, branch2

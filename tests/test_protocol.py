@@ -388,3 +388,21 @@ def test_a_tap_that_could_pass_tmax_is_refused():
     assert [r.direction for r in recs] == [1, 2, 1]
     assert recs[-1].time == pytest.approx(3 * (tbump + 0.05), abs=3 * sim.dt)
     assert not sim.tap_fits(0.05)      # a fourth would end at 0.33 s
+
+
+def test_the_pour_column_of_unequal_spheres_has_no_overlap():
+    """The random column of a pour (before settling) with radii 6 and 14 mm: every pair at least
+    r_i + r_j apart, every sphere inside the box and above the floor. Seen to fail with the
+    overlap test taken as 2 r_i (the radius of the sphere being placed) instead of r_i + r_j, which
+    no settled-bed test saw."""
+    from scipy.spatial.distance import pdist
+
+    scene = tapdem.Scene(n_particles=100, radius=0.014, extra_groups=((200, 0.006),),
+                         box=(0.12, 1.2, 0.12), lateral_walls="solid")
+    pos, _, radii = _backend.pour(scene._token, scene.total_particles, 7)
+    assert sorted(set(np.round(radii, 6))) == [0.006, 0.014]
+    gap = pdist(pos) - (radii[:, None] + radii[None, :])[np.triu_indices(len(radii), 1)]
+    assert gap.min() >= -1e-12, gap.min()
+    assert np.all(pos[:, 1] - radii >= -1e-12)
+    for a in (0, 2):
+        assert np.all(pos[:, a] - radii >= -1e-12) and np.all(pos[:, a] + radii <= scene.box[a] + 1e-12)

@@ -113,3 +113,21 @@ def test_page_verdicts_follow_the_constructed_data(tmp_path):
     branch2 = [ln for ln in text2.splitlines() if ln.startswith("| ") and ln.count("|") == 6
                and ln.split("|")[1].strip().replace(".", "").isdigit()]
     assert sum("**disagrees**" in r for r in branch2) >= 9, branch2
+
+
+def test_a_short_relaxation_gets_no_verdict_on_the_laws(tmp_path, monkeypatch):
+    """Fewer taps than TAPS_NEEDED: not resolved, whatever law wins (a 12-tap ensemble once read as
+    'disagrees'); the same data at 300 taps get a verdict."""
+    knight = dict(nu_inf=0.66, nu_0=0.60, beta=0.8, tau=3.0)
+    specs, sc, _ = tube.tube_specs("small", inputs=str(REPO / "inputs"))
+
+    def page(taps):
+        ens = _Ens({c.name: _const_case(KNIGHT, knight, taps=taps, seed=3 + i) for i, c in enumerate(specs[0].cases)})
+        ens[specs[1].cases[0].name] = _ramp_case(offset=0.02, slope_down=-0.002)
+        text = open(tube.write_page(ens, ens, specs, sc, bed="small", out=str(tmp_path), source="c")).read()
+        return [ln for ln in text.splitlines() if ln.startswith("| ") and ln.count("|") == 10
+                and ln.split("|")[1].strip() in ("1.5", "3", "6")]
+
+    short = page(tube.TAPS_NEEDED - 1)
+    assert all(f"a verdict on the laws needs {tube.TAPS_NEEDED}" in r for r in short), short
+    assert not any(f"needs {tube.TAPS_NEEDED}" in r for r in page(300))

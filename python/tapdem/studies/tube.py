@@ -44,6 +44,9 @@ TUBE_INPUT = "knight_tube.in"
 GAMMAS = (1.5, 3.0, 6.0)
 #: the ramp of the reversible branch: (start, stop, step), up and back down
 RAMP = (1.0, 6.0, 0.5)
+#: the taps a relaxation row needs for a verdict on the laws (Knight's claims are about a relaxation
+#: over hundreds of taps; the thesis-size scale runs 300)
+TAPS_NEEDED = 100
 #: the small bed: a tube 6 d wide, 150 spheres (a quick check of the whole page)
 SMALL_TUBE = {"n_particles": 150, "box": (0.12, 0.9, 0.12), "container_radius": 0.06}
 
@@ -213,17 +216,24 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
         others = ", ".join(f"{k} +{v:.1f}" for k, v in sorted(delta.items(), key=lambda kv: kv[1]) if k != best
                            and np.isfinite(v))
         tau = fit[best].params.get("tau", math.nan) if best else math.nan
+        if not np.isfinite(tau):
+            tau = math.nan
         taus.append((g, tau, best))
         if best is None:
             verdict = "**not resolved** (no law converged)"
-        elif len(fit.indistinguishable) > 1:
+        elif c.taps.size < TAPS_NEEDED:
+            verdict = f"**not resolved** ({c.taps.size} taps: a verdict on the laws needs {TAPS_NEEDED})"
+        elif not fit["knight"].converged:
+            verdict = "**not resolved** (the log law did not converge)"
+        elif len(fit.indistinguishable) > 1 and "knight" in fit.indistinguishable:
             verdict = f"**not resolved** (within ΔAIC < 2: {', '.join(fit.indistinguishable)})"
         else:
-            verdict = "**agrees**" if best == "knight" else f"**disagrees** ({best})"
+            verdict = "**agrees**" if best == "knight" else f"**disagrees** ({best} by ΔAIC {delta['knight']:.1f})"
         lines.append(f"| {g:g} | {len(c.seeds)} | {c.taps.size} | {_pm(*pour[:2])} | {_pm(*last[:2])} | {best or '—'} | "
-                     f"{others or '—'} | {tau:.3g} | {verdict} |")
+                     f"{others or '—'} | {'—' if not np.isfinite(tau) else f'{tau:.3g}'} | {verdict} |")
+    shown = [(g, t, b) for g, t, b in taus if b is not None and np.isfinite(t)]
     lines += ["", "τ against Γ (the best law's τ, in taps): " +
-              (", ".join(f"Γ = {g:g}: {t:.3g} ({b})" for g, t, b in taus) if taus else "—") + ".", ""]
+              (", ".join(f"Γ = {g:g}: {t:.3g} ({b})" for g, t, b in shown) if shown else "—") + ".", ""]
     lines += ["## The reversible branch", "",
               "ν at the end of each step of the ramp, on the way up and on the way down, mean ± 95 % CI over the "
               "realizations; down − up paired by realization. The claim \"stays the same or increases\" is "

@@ -219,3 +219,23 @@ def test_the_source_archive_carries_no_reproduction_data():
 
         names = tarfile.open(fileobj=io.BytesIO(listed)).getnames()
         assert names and not [n for n in names if n.startswith("reproduce/")]
+
+
+@pytest.mark.parametrize("chapter", ["chapter3", "chapter4", "chapter5"])
+def test_the_kept_cases_are_still_the_cases_the_chapter_asks_for(chapter):
+    """Every case the repository keeps for a chapter has the identity (scene text with its
+    comments, run options, branch source) that `tapdem reproduce` asks for today, so that a
+    continuation resumes the kept runs instead of refusing them or starting again. Seen to fail
+    when a parameter's namelist comment was reworded (the kept namelists keep the old words)."""
+    import json
+
+    from tapdem.ensemble import CaseSpec
+    from tapdem.studies.reproduce import bed_specs
+
+    kept = json.loads((ROOT / "reproduce" / chapter / "ensemble.json").read_text())["cases"]
+    specs, _, _ = bed_specs(chapter, "thesis", inputs=str(ROOT / "inputs"))
+    asked = {c.name: c for sp in specs for c in sp.cases}
+    assert set(kept) <= set(asked), sorted(set(kept) - set(asked))
+    for name, d in kept.items():
+        old, new = CaseSpec.from_json(name, d).identity(), asked[name].identity()
+        assert old == new, f"{chapter} {name}: {[k for k in old if old[k] != new[k]]} changed"

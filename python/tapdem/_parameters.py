@@ -237,7 +237,8 @@ PARAMETERS: tuple[Param, ...] = (
     P("tmax", "r", "u", "max_time", "s", 4800.0, "> 0",
       "maximum simulated time; `tapdem-sim` and `Run.run` stop before a tap that could pass it "
       "(docs/protocol.md, \"One driver\")",
-      comment="upper bound on simulated time", protocol=True),
+      comment="upper bound on simulated time (tapdem-sim)", protocol=True),  # the comment is part of
+    # every kept case's identity (its namelist text): it keeps the words it had when the runs began
     P("t2move", "r", "u", "settle_time", "s", 0.5, ">= 0",
       "time when the floor starts to move: the upper bound of the pour's settling (it ends earlier once "
       "the bed is at rest, docs/protocol.md)", comment="settling time before the first tap (tapdem-sim)",

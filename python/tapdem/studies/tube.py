@@ -34,6 +34,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..scene import THESIS_KNOBS, Scene
+from .reproduce import _ci, _pm  # the thesis pages' mean ± CI and its printing
 
 __all__ = ["TUBE_INPUT", "GAMMAS", "RAMP", "SCALES", "tube_scene", "tube_specs", "branch_table", "down_slope",
            "write_page", "main"]
@@ -96,23 +97,6 @@ def tube_specs(bed: str, *, inputs: str = "inputs", realizations: int | None = N
 
 
 # ====================================================================== the analysis
-
-
-def _ci(values) -> tuple[float, float, int]:
-    from scipy import stats
-
-    v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
-    if v.size == 0:
-        return math.nan, math.nan, 0
-    if v.size == 1:
-        return float(v[0]), math.nan, 1
-    return float(v.mean()), float(stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size)), int(v.size)
-
-
-def _pm(m, ci, digits=4) -> str:
-    if not np.isfinite(m):
-        return "—"
-    return f"{m:.{digits}f}" + ("" if not np.isfinite(ci) else f" ± {ci:.{digits}f}")
 
 
 def _step_ends(case):

@@ -20,8 +20,11 @@ def test_the_cases_are_knights_tube_at_the_chosen_intensities():
     assert (scene.container, scene.lateral_walls, scene.tap_waveform) == ("cylinder", "solid-moving", "full-sine")
     assert scene.n_particles == 3456 and 2 * scene.container_radius / (2 * scene.radius) == pytest.approx(9.4)
     assert scene.tap_frequency == pytest.approx(30.0 * math.sqrt(0.002 / 0.02), rel=1e-4)
-    assert scene.steps_per_collision == 40 and scene.sleep_speed == 0.0       # the thesis protocol's knobs
+    # tapdem's protocol, the knobs validated on the thesis bed: p = 20, relaxation until the bulk is at rest
+    assert scene.steps_per_collision == 20 and scene.sleep_speed == 0.0
     const, ramp = specs
+    for spec in specs:
+        assert all(c.options.relax.mode == "rest" and c.options.relax.rest_region == 0.8 for c in spec.cases)
     assert [c.gamma for c in const.cases] == list(tube.GAMMAS)
     assert all(c.taps == sc.taps == 300 for c in const.cases) and len(const.seeds) == sc.realizations == 2
     steps = ramp.cases[0].options.gamma_steps

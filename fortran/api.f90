@@ -12,7 +12,7 @@ module tapdem_api
                           msd_steps, n_rebuilds, boundary_work, cyc_phase, cyc_label, cyc_steps, &
                           cyc_relax_steps, cyc_relax_max, cyc_at_rest, cyc_max_overlap, cyc_last_ke, &
                           cyc_last_speed, slot_id, sort_on, n_sorts
-  use tapdem_neighbours, only: npairs, build_tables, table_serial
+  use tapdem_neighbours, only: npairs, build_tables, table_serial, N_BOX_WALLS, N_FLOOR_WALLS
   use tapdem_forces, only: compute_forces, audit_tables
   use tapdem_integ2, only: integrate
   use tapdem_boundaries, only: start_tap_motion
@@ -46,7 +46,8 @@ module tapdem_api
   character(len=*), parameter :: CHECKPOINT_ARRAYS = &
     'positions=r images=i half_step_velocities=r half_step_spins=r forces=r torques=r radii=r ' // &
     'table_first=i table_partner=i pair_history=r pair_direction=i wall_list=i wall_history=r ' // &
-    'wall_direction=i slot_particle=i real_scalars=r int_scalars=l sleep_state=i'
+    'wall_direction=i slot_particle=i real_scalars=r int_scalars=l sleep_state=i floor_wall_list=i ' // &
+    'floor_wall_history=r floor_wall_direction=i floor_wall_scalars=l'
 
 contains
 
@@ -484,6 +485,10 @@ contains
     integer(ip), intent(out) :: np, npr, nrs, nis, nrec, ierr
     np = n; npr = npairs; nrs = N_REAL_SCALARS; nis = N_INT_SCALARS; nrec = 0
     ierr = TAPDEM_OK
+    if (N_BOX_WALLS /= 5 .or. N_FLOOR_WALLS /= 8 .or. N_FLOOR_SCALARS /= 16 .or. N_INT_SCALARS /= 32 .or. &
+        N_REAL_SCALARS /= 32) then   ! the literal sizes of api_checkpoint_get and _set
+      call set_error(ierr, TAPDEM_ERR_STATE, 'checkpoint: the build''s wall slots do not match the API''s sizes'); return
+    end if
     if (.not. initialised) then
       call set_error(ierr, TAPDEM_ERR_STATE, 'checkpoint: no simulation is set up'); return
     end if
@@ -494,7 +499,7 @@ contains
   !> lists with histories, the packed scalars, and the scene record as character codes (nrec of
   !> api_checkpoint_size).
   subroutine api_checkpoint_get(np, npr, nrec, xo, io, vo, wo, fo, to, ro, fi, pa, hr, hd, wl, whr, whd, so, rs, is, &
-                                sl, rc, ierr)
+                                sl, fl, fhr, fhd, fs, rc, ierr)
     integer(ip), intent(in) :: np, npr
     real(dp), intent(out) :: xo(3, np), vo(3, np), wo(3, np), fo(3, np), to(3, np), ro(np)
     integer(ip), intent(out) :: io(3, np), fi(np + 1), pa(npr), hd(npr), wl(np, 5), whd(5, np), so(np)
@@ -502,6 +507,10 @@ contains
     real(dp), intent(out) :: rs(32)
     integer(i8), intent(out) :: is(32)
     integer(ip), intent(out) :: sl(3, np)
+    ! the rough floor's slots (literal sizes for f2py: N_FLOOR_WALLS = 8, N_FLOOR_SCALARS = 16)
+    integer(ip), intent(out) :: fl(np, 8), fhd(8, np)
+    real(dp), intent(out) :: fhr(6, 8, np)
+    integer(i8), intent(out) :: fs(16)
     integer(ip), intent(in) :: nrec
     integer(ip), intent(out) :: rc(nrec)
     integer(ip), intent(out) :: ierr
@@ -516,7 +525,7 @@ contains
       call set_error(ierr, TAPDEM_ERR_STATE, 'checkpoint: the scene record is not of the size asked for'); return
     end if
     ierr = TAPDEM_OK
-    call get_arrays(np, npr, xo, io, vo, wo, fo, to, ro, fi, pa, hr, hd, wl, whr, whd, sl, so)
+    call get_arrays(np, npr, xo, io, vo, wo, fo, to, ro, fi, pa, hr, hd, wl, whr, whd, sl, so, fl, fhr, fhd, fs)
     call pack_scalars(rs, is)
     do k = 1, nrec
       rc(k) = iachar(rec(k:k))
@@ -531,7 +540,7 @@ contains
   !> pairs with one unused entry). nrec: the length of the scene record, whose character codes are
   !> the first nrec of rc (0: a checkpoint without a record; rc is then one unused entry).
   subroutine api_checkpoint_set(slot, serial, npairs, np, nps, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, &
-                                whd, si, rs, is, sl, nrec, nrc, rc, allow, ierr)
+                                whd, si, rs, is, sl, fl, fhr, fhd, fs, nrec, nrc, rc, allow, ierr)
     integer(ip), intent(in) :: np, nps, npairs
     real(dp), intent(in) :: xi(3, np), vi(3, np), wi(3, np), fi_(3, np), ti(3, np), ri(np)
     integer(ip), intent(in) :: ii(3, np), fi(np + 1), pa(nps), hd(nps), wl(np, 5), whd(5, np), si(np)
@@ -539,6 +548,9 @@ contains
     real(dp), intent(in) :: rs(32)
     integer(i8), intent(in) :: is(32)
     integer(ip), intent(in) :: sl(3, np)
+    integer(ip), intent(in) :: fl(np, 8), fhd(8, np)
+    real(dp), intent(in) :: fhr(6, 8, np)
+    integer(i8), intent(in) :: fs(16)
     integer(ip), intent(in) :: nrec, nrc
     integer(ip), intent(in) :: rc(nrc)
     character(len=*), intent(in) :: allow
@@ -561,7 +573,7 @@ contains
     call fetch_scene(slot, serial, p, ierr)
     if (ierr /= TAPDEM_OK) return
     call restore_state(p, np, npairs, xi, ii, vi, wi, fi_, ti, ri, fi, pa(1:npairs), hr(:, 1:npairs), hd(1:npairs), &
-                       wl, whr, whd, sl, si, rs, is, rec, allow, ierr)
+                       wl, whr, whd, sl, si, rs, is, fl, fhr, fhd, fs, rec, allow, ierr)
   end subroutine api_checkpoint_set
 
   !> Bulk solids fraction of the lowest `fraction` of the fill height and the fill height [m]

@@ -12,6 +12,10 @@
 !> spatial sorting has permuted them), which the checkpoint stores too, so that a restore puts
 !> every particle back into its slot and continues bit for bit. Format 1 (before slot_id) is read
 !> with the identity.
+!> The wall arrays hold the box's five wall slots (N_BOX_WALLS) as they always have; the slots of
+!> a rough floor's colours (N_FLOOR_WALLS, tapdem_container) are arrays of their own with their
+!> flags and list lengths (floor scalars), which checkpoints written before them do not have: read
+!> as no rough floor.
 !> A checkpoint also records the scene it was taken under (scene_record: the text "name=value ..."
 !> of every field but those of the tap protocol, by legacy name), and a restore under a scene where
 !> one of them differs is refused with a message naming each, unless the caller allows it by its
@@ -37,11 +41,13 @@ module tapdem_checkpoint
   use tapdem_protocol, only: release_simulation, allocate_particles, derive_constants, derive_masses, scene_count
   implicit none
   private
-  public :: CHECKPOINT_FORMAT, N_REAL_SCALARS, N_INT_SCALARS, pack_scalars, get_arrays, restore_state
+  public :: CHECKPOINT_FORMAT, N_REAL_SCALARS, N_INT_SCALARS, N_FLOOR_SCALARS, pack_scalars, get_arrays, restore_state
   public :: write_checkpoint_file, read_checkpoint_file, scene_record, check_scene_record
 
   integer(i8), parameter :: CHECKPOINT_FORMAT = 2    !< 2: with slot_id; format 1 is still read
   integer, parameter :: N_REAL_SCALARS = 32, N_INT_SCALARS = 32
+  !> the floor scalars: wall_active (0/1), then wall_count, of the slots N_BOX_WALLS + 1 .. N_WALLS
+  integer, parameter :: N_FLOOR_SCALARS = 2 * N_FLOOR_WALLS
   character(len=8), parameter :: FILE_MAGIC = 'TAPDEMCK'
 
 contains
@@ -210,7 +216,7 @@ contains
     rs(26) = cyc_last_ke; rs(27) = cyc_last_speed; rs(28) = boundary_work; rs(29) = cyc_rest_region
     is(1) = CHECKPOINT_FORMAT; is(2) = n; is(3) = npairs; is(4) = nstep; is(5) = motion; is(6) = msd_steps
     is(7) = merge(1, 0, msd_on); is(8) = n_rebuilds; is(9) = merge(1, 0, shortcuts)
-    do k = 1, N_WALLS
+    do k = 1, N_BOX_WALLS
       is(9 + k) = merge(1, 0, wall_active(k))
       is(14 + k) = wall_count(k)
     end do
@@ -232,7 +238,7 @@ contains
     cyc_rest_region = merge(rs(29), 1.0_dp, rs(29) > 0.0_dp)
     nstep = is(4); motion = int(is(5), ip); msd_steps = is(6); msd_on = is(7) /= 0; n_rebuilds = is(8)
     shortcuts = is(9) /= 0
-    do k = 1, N_WALLS
+    do k = 1, N_BOX_WALLS
       wall_active(k) = is(9 + k) /= 0
       wall_count(k) = int(is(14 + k), ip)
     end do
@@ -245,28 +251,48 @@ contains
   !> whr(:, k, i) the same for slot i and wall k; sl(:, i) = [steps below the sleep threshold,
   !> asleep (0/1), contacts at the last sleep update] of slot i (tapdem_sleep); so = slot_id. The
   !> particle arrays xo .. ro are in original order, the rest in slot order (module header).
-  subroutine get_arrays(np, npr, xo, io, vo, wo, fo, to, ro, fi, pa, hr, hd, wl, whr, whd, sl, so)
+  subroutine get_arrays(np, npr, xo, io, vo, wo, fo, to, ro, fi, pa, hr, hd, wl, whr, whd, sl, so, fl, fhr, fhd, fs)
     integer(ip), intent(in) :: np, npr
     real(dp), intent(out) :: xo(3, np), vo(3, np), wo(3, np), fo(3, np), to(3, np), ro(np)
-    integer(ip), intent(out) :: io(3, np), fi(np + 1), pa(npr), hd(npr), wl(np, N_WALLS), whd(N_WALLS, np)
+    integer(ip), intent(out) :: io(3, np), fi(np + 1), pa(npr), hd(npr), wl(np, N_BOX_WALLS), whd(N_BOX_WALLS, np)
     integer(ip), intent(out) :: sl(3, np)
-    real(dp), intent(out) :: hr(6, npr), whr(6, N_WALLS, np)
+    real(dp), intent(out) :: hr(6, npr), whr(6, N_BOX_WALLS, np)
     integer(ip), intent(out) :: so(np)
+    integer(ip), intent(out) :: fl(np, N_FLOOR_WALLS), fhd(N_FLOOR_WALLS, np)
+    real(dp), intent(out) :: fhr(6, N_FLOOR_WALLS, np)
+    integer(i8), intent(out) :: fs(N_FLOOR_SCALARS)
     xo(:, slot_id) = x; io(:, slot_id) = images; vo(:, slot_id) = v; wo(:, slot_id) = w
     fo(:, slot_id) = force; to(:, slot_id) = torque; ro(slot_id) = radius
     call sleep_get(sl)
-    call pack_histories(hr, whr)
+    call pack_histories(hr, whr, fhr)
     fi = first(1:n + 1); pa = partner(1:npairs); hd = h_dir(1:npairs)
-    wl = wall_list; whd = wh_dir; so = slot_id
+    wl = wall_list(:, 1:N_BOX_WALLS); whd = wh_dir(1:N_BOX_WALLS, :); so = slot_id
+    fl = wall_list(:, N_BOX_WALLS + 1:N_WALLS); fhd = wh_dir(N_BOX_WALLS + 1:N_WALLS, :)
+    call pack_floor_scalars(fs)
   end subroutine get_arrays
 
+  !> The floor scalars of the state (module header).
+  subroutine pack_floor_scalars(fs)
+    integer(i8), intent(out) :: fs(N_FLOOR_SCALARS)
+    integer :: k
+    do k = 1, N_FLOOR_WALLS
+      fs(k) = merge(1, 0, wall_active(N_BOX_WALLS + k))
+      fs(N_FLOOR_WALLS + k) = wall_count(N_BOX_WALLS + k)
+    end do
+  end subroutine pack_floor_scalars
+
   !> The real parts of the pair and wall contact histories, packed as get_arrays documents.
-  subroutine pack_histories(hr, whr)
-    real(dp), intent(out) :: hr(6, npairs), whr(6, N_WALLS, n)
+  subroutine pack_histories(hr, whr, fhr)
+    real(dp), intent(out) :: hr(6, npairs), whr(6, N_BOX_WALLS, n), fhr(6, N_FLOOR_WALLS, n)
+    integer :: b, f
     call sync_histories()               ! h_dir too is up to date from here
     hr(1, :) = h_dmax(1:npairs); hr(2:4, :) = h_s(:, 1:npairs); hr(5, :) = h_tstar(1:npairs)
     hr(6, :) = h_nold(1:npairs)
-    whr(1, :, :) = wh_dmax; whr(2:4, :, :) = wh_s; whr(5, :, :) = wh_tstar; whr(6, :, :) = wh_nold
+    b = N_BOX_WALLS; f = b + 1
+    whr(1, :, :) = wh_dmax(1:b, :); whr(2:4, :, :) = wh_s(:, 1:b, :); whr(5, :, :) = wh_tstar(1:b, :)
+    whr(6, :, :) = wh_nold(1:b, :)
+    fhr(1, :, :) = wh_dmax(f:, :); fhr(2:4, :, :) = wh_s(:, f:, :); fhr(5, :, :) = wh_tstar(f:, :)
+    fhr(6, :, :) = wh_nold(f:, :)
   end subroutine pack_histories
 
   !> Rebuild the state of scene p from the arrays of get_arrays and the scalars of pack_scalars
@@ -275,19 +301,23 @@ contains
   !> purpose. Every check comes before anything is released: a refused checkpoint leaves the
   !> simulation in the core as it was.
   subroutine restore_state(p, np, npr, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd, sl, si, rs, is, &
-                           rec, allow, ierr)
+                           fl, fhr, fhd, fs, rec, allow, ierr)
     type(params_t), intent(in) :: p
     integer(ip), intent(in) :: np, npr
     real(dp), intent(in) :: xi(3, np), vi(3, np), wi(3, np), fi_(3, np), ti(3, np), ri(np)
-    integer(ip), intent(in) :: ii(3, np), fi(np + 1), pa(npr), hd(npr), wl(np, N_WALLS), whd(N_WALLS, np)
+    integer(ip), intent(in) :: ii(3, np), fi(np + 1), pa(npr), hd(npr), wl(np, N_BOX_WALLS), whd(N_BOX_WALLS, np)
     integer(ip), intent(in) :: sl(3, np)
-    real(dp), intent(in) :: hr(6, npr), whr(6, N_WALLS, np)
+    real(dp), intent(in) :: hr(6, npr), whr(6, N_BOX_WALLS, np)
+    integer(ip), intent(in) :: fl(np, N_FLOOR_WALLS), fhd(N_FLOOR_WALLS, np)
+    real(dp), intent(in) :: fhr(6, N_FLOOR_WALLS, np)
+    integer(i8), intent(in) :: fs(N_FLOOR_SCALARS)
     integer(ip), intent(in) :: si(np)
     real(dp), intent(in) :: rs(N_REAL_SCALARS)
     integer(i8), intent(in) :: is(N_INT_SCALARS)
     character(len=*), intent(in) :: rec, allow
     integer(ip), intent(out) :: ierr
     integer(ip) :: i, k, st
+    integer :: b, f
     integer(ip), allocatable :: ids(:)
     logical, allocatable :: seen(:)
     character(len=200) :: buf
@@ -322,12 +352,20 @@ contains
         call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: a Verlet table partner is out of range'); return
       end if
     end do
-    do k = 1, N_WALLS
+    do k = 1, N_BOX_WALLS
       if (is(14 + k) < 0 .or. is(14 + k) > np) then
         call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: a wall list length is out of range'); return
       end if
       if (any(wl(1:is(14 + k), k) < 1) .or. any(wl(1:is(14 + k), k) > np)) then
         call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: a wall list entry is out of range'); return
+      end if
+    end do
+    do k = 1, N_FLOOR_WALLS
+      if (fs(N_FLOOR_WALLS + k) < 0 .or. fs(N_FLOOR_WALLS + k) > np) then
+        call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: a rough-floor list length is out of range'); return
+      end if
+      if (any(fl(1:fs(N_FLOOR_WALLS + k), k) < 1) .or. any(fl(1:fs(N_FLOOR_WALLS + k), k) > np)) then
+        call set_error(ierr, TAPDEM_ERR_VALUE, 'checkpoint: a rough-floor list entry is out of range'); return
       end if
     end do
     if (.not. (ri(1) > 0.0_dp) .or. any(.not. (ri > 0.0_dp))) then
@@ -366,9 +404,18 @@ contains
     end if
     first = fi; partner = pa; h_dir = hd; npairs = npr
     h_dmax = hr(1, :); h_s = hr(2:4, :); h_tstar = hr(5, :); h_nold = hr(6, :)
-    wall_list = wl; wh_dir = whd
-    wh_dmax = whr(1, :, :); wh_s = whr(2:4, :, :); wh_tstar = whr(5, :, :); wh_nold = whr(6, :, :)
+    b = N_BOX_WALLS; f = b + 1
+    wall_list(:, 1:b) = wl; wh_dir(1:b, :) = whd
+    wh_dmax(1:b, :) = whr(1, :, :); wh_s(:, 1:b, :) = whr(2:4, :, :); wh_tstar(1:b, :) = whr(5, :, :)
+    wh_nold(1:b, :) = whr(6, :, :)
+    wall_list(:, f:) = fl; wh_dir(f:, :) = fhd
+    wh_dmax(f:, :) = fhr(1, :, :); wh_s(:, f:, :) = fhr(2:4, :, :); wh_tstar(f:, :) = fhr(5, :, :)
+    wh_nold(f:, :) = fhr(6, :, :)
     call unpack_scalars(rs, is)
+    do k = 1, N_FLOOR_WALLS
+      wall_active(b + k) = fs(k) /= 0
+      wall_count(b + k) = int(fs(N_FLOOR_WALLS + k), ip)
+    end do
     call sleep_set(sl, max(0_i8, is(31)))
     scene_count = int(merge(is(30), int(n_free(p), i8), is(30) > 0), ip)
     initialised = .true.
@@ -382,20 +429,22 @@ contains
     real(dp) :: rs(N_REAL_SCALARS)
     integer(i8) :: is(N_INT_SCALARS)
     integer :: u, ios, st
-    real(dp), allocatable :: hr(:,:), whr(:,:,:), xo(:,:), vo(:,:), wo(:,:), fo(:,:), to(:,:), ro(:)
+    real(dp), allocatable :: hr(:,:), whr(:,:,:), fhr(:,:,:), xo(:,:), vo(:,:), wo(:,:), fo(:,:), to(:,:), ro(:)
     integer(ip), allocatable :: io(:,:), sl(:,:)
+    integer(i8) :: fs(N_FLOOR_SCALARS)
     character(len=:), allocatable :: rec
     ierr = TAPDEM_OK
     if (.not. initialised) then
       call set_error(ierr, TAPDEM_ERR_STATE, 'checkpoint: no simulation is set up'); return
     end if
     call pack_scalars(rs, is)
-    allocate(hr(6, npairs), whr(6, N_WALLS, n), xo(3, n), vo(3, n), wo(3, n), fo(3, n), to(3, n), ro(n), &
-             io(3, n), sl(3, n), stat=st)
+    allocate(hr(6, npairs), whr(6, N_BOX_WALLS, n), fhr(6, N_FLOOR_WALLS, n), xo(3, n), vo(3, n), wo(3, n), &
+             fo(3, n), to(3, n), ro(n), io(3, n), sl(3, n), stat=st)
     if (st /= 0) then
       call set_error(ierr, TAPDEM_ERR_ALLOC, 'checkpoint: cannot allocate buffers'); return
     end if
-    call pack_histories(hr, whr)
+    call pack_histories(hr, whr, fhr)
+    call pack_floor_scalars(fs)
     xo(:, slot_id) = x; io(:, slot_id) = images; vo(:, slot_id) = v; wo(:, slot_id) = w
     fo(:, slot_id) = force; to(:, slot_id) = torque; ro(slot_id) = radius
     call sleep_get(sl)
@@ -405,7 +454,9 @@ contains
     end if
     rec = scene_record(scene_params)
     write(u, iostat=ios) FILE_MAGIC, is, rs, xo, io, vo, wo, fo, to, ro, first(1:n + 1), partner(1:npairs), &
-                         hr, h_dir(1:npairs), wall_list, whr, wh_dir, slot_id, sl, int(len(rec), i8), rec
+                         hr, h_dir(1:npairs), wall_list(:, 1:N_BOX_WALLS), whr, wh_dir(1:N_BOX_WALLS, :), slot_id, &
+                         sl, int(len(rec), i8), rec, fs, wall_list(:, N_BOX_WALLS + 1:N_WALLS), fhr, &
+                         wh_dir(N_BOX_WALLS + 1:N_WALLS, :)
     close(u)
     if (ios /= 0) then
       call set_error(ierr, TAPDEM_ERR_IO, 'checkpoint: writing ' // path // '.tmp failed'); return
@@ -425,8 +476,9 @@ contains
     integer(i8) :: is(N_INT_SCALARS)
     integer :: u, ios, st
     integer(ip) :: np, npr
-    real(dp), allocatable :: xi(:,:), vi(:,:), wi(:,:), fi_(:,:), ti(:,:), ri(:), hr(:,:), whr(:,:,:)
-    integer(ip), allocatable :: ii(:,:), fi(:), pa(:), hd(:), wl(:,:), whd(:,:), si(:), sl(:,:)
+    real(dp), allocatable :: xi(:,:), vi(:,:), wi(:,:), fi_(:,:), ti(:,:), ri(:), hr(:,:), whr(:,:,:), fhr(:,:,:)
+    integer(ip), allocatable :: ii(:,:), fi(:), pa(:), hd(:), wl(:,:), whd(:,:), si(:), sl(:,:), fl(:,:), fhd(:,:)
+    integer(i8) :: fs(N_FLOOR_SCALARS)
     integer(i8) :: nrec
     character(len=:), allocatable :: rec
     ierr = TAPDEM_OK
@@ -444,9 +496,9 @@ contains
       call set_error(ierr, TAPDEM_ERR_IO, 'restart: ' // path // ' has impossible sizes'); return
     end if
     np = int(is(2), ip); npr = int(is(3), ip)
-    allocate(xi(3, np), vi(3, np), wi(3, np), fi_(3, np), ti(3, np), ri(np), hr(6, npr), whr(6, N_WALLS, np), &
-             ii(3, np), fi(np + 1), pa(npr), hd(npr), wl(np, N_WALLS), whd(N_WALLS, np), si(np), sl(3, np), &
-             stat=st)
+    allocate(xi(3, np), vi(3, np), wi(3, np), fi_(3, np), ti(3, np), ri(np), hr(6, npr), whr(6, N_BOX_WALLS, np), &
+             ii(3, np), fi(np + 1), pa(npr), hd(npr), wl(np, N_BOX_WALLS), whd(N_BOX_WALLS, np), si(np), sl(3, np), &
+             fl(np, N_FLOOR_WALLS), fhr(6, N_FLOOR_WALLS, np), fhd(N_FLOOR_WALLS, np), stat=st)
     if (st /= 0) then
       close(u)
       call set_error(ierr, TAPDEM_ERR_ALLOC, 'restart: cannot allocate buffers'); return
@@ -469,8 +521,14 @@ contains
       read(u, iostat=ios) rec
       if (ios /= 0) rec = ''
     end if
+    ! then the rough floor's slots: a file written before they existed has none (no rough floor)
+    fs = 0; fl = 0; fhr = 0.0_dp; fhd = 0
+    if (ios == 0) read(u, iostat=ios) fs, fl, fhr, fhd
+    if (ios /= 0) then
+      fs = 0; fl = 0; fhr = 0.0_dp; fhd = 0
+    end if
     close(u)
     call restore_state(p, np, npr, xi, ii, vi, wi, fi_, ti, ri, fi, pa, hr, hd, wl, whr, whd, sl, si, rs, is, &
-                       rec, '', ierr)
+                       fl, fhr, fhd, fs, rec, '', ierr)
   end subroutine read_checkpoint_file
 end module tapdem_checkpoint

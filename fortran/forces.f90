@@ -20,7 +20,7 @@ module tapdem_forces
                                wall_list, count_missed_contacts
   use tapdem_contacts, only: h_dmax, h_s, h_tstar, h_nold, h_dir, wh_dmax, wh_s, wh_tstar, wh_nold, wh_dir, &
                              sync_histories, forget_contact_order
-  use tapdem_container, only: curved_wall, curved_wall_contact
+  use tapdem_container, only: curved_wall, curved_wall_contact, FLOOR_SPHERE_WALL
   implicit none
   private
   public :: compute_forces, wall_geometry, audit_tables
@@ -263,7 +263,7 @@ contains
                           nrm(1), nrm(2), nrm(3), slip_dt, ds(1), ds(2), ds(3))
       s = wh_s(:, k, i)
       mu = wall_friction
-      if (k == 1) mu = floor_mu   ! wall 1 is the floor (wall_frame)
+      if (k == 1 .or. k >= FLOOR_SPHERE_WALL) mu = floor_mu   ! the floor (wall_frame) and its fixed spheres
       call tangential_force(nrm, ds, fn, mu, kt0_wall, tangential_exponent, s, wh_tstar(k, i), wh_dir(k, i), wh_nold(k, i))
       wh_s(:, k, i) = s
       fc = fc + s

@@ -21,7 +21,7 @@ module tapdem_neighbours
   private
   public :: build_tables, free_tables, min_image, count_missed_contacts, pair_overlap
   public :: first, partner, npairs, table_serial
-  public :: N_WALLS, wall_active, wall_count, wall_list
+  public :: N_WALLS, N_BOX_WALLS, N_FLOOR_WALLS, wall_active, wall_count, wall_list
   public :: allocate_wall_history, permute_extra, slot_hook
 
   !> A procedure that permutes per-slot data kept outside this module (tapdem_sleep's counters and
@@ -44,8 +44,9 @@ module tapdem_neighbours
   integer(i8), protected, save :: table_serial = 0
 
   ! ---- walls: 1 floor (y), 2 x-low, 3 x-high, 4 z-low, 5 z-high; with a cylindrical container
-  ! ---- 2 is the cylinder and 3..5 are inactive (tapdem_container)
-  integer, parameter :: N_WALLS = 5
+  ! ---- 2 is the cylinder and 3..5 are inactive; 6..13 the colours of a rough floor's lattice
+  ! ---- (tapdem_container; N_BOX_WALLS are the slots a checkpoint's wall arrays have always held)
+  integer, parameter :: N_WALLS = 13, N_BOX_WALLS = 5, N_FLOOR_WALLS = N_WALLS - N_BOX_WALLS
   logical, save :: wall_active(N_WALLS) = .false.
   integer(ip), save :: wall_count(N_WALLS) = 0
   integer(ip), allocatable, save :: wall_list(:,:)       !< (n, N_WALLS)

@@ -8,7 +8,8 @@ module tapdem_params
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, set_error
   use tapdem_param_table, only: params_t, MAX_GROUPS, WALLS_PERIODIC, WALLS_SOLID, WALLS_SOLID_MOVING, &
                                 TAP_VERTICAL, TAP_HORIZONTAL, TAP_ALTERNATING, walls_name, tapdir_name, &
-                                WAVE_HALF_SINE, WAVE_FULL_SINE, CONTAINER_BOX, CONTAINER_CYLINDER
+                                WAVE_HALF_SINE, WAVE_FULL_SINE, CONTAINER_BOX, CONTAINER_CYLINDER, &
+                                FLOOR_PLANE, FLOOR_TRIANGULAR
   implicit none
   private
   public :: params_t, MAX_GROUPS, PI
@@ -240,7 +241,68 @@ contains
            "'cylinder'; must be 0 with 'box', got ", p%container_radius, ' m'
       call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
     end if
+    call check_floor_lattice()
   contains
+
+    !> The rough floor (docs/model.md sec. 4.2): fixed spheres of radius r_f > 0 at pitch a >= 2 r_f
+    !> (they do not overlap) and a >= r_f + r_max (sites of one colour, 2a apart, are never touched
+    !> together); with periodic walls the colours repeat with the box (xcell a multiple of 2a, zcell
+    !> of 2h (square) or 4h (triangular), h the row spacing); with solid walls at least one site fits.
+    subroutine check_floor_lattice()
+      real(dp) :: rf, a, h, q
+      integer :: jm
+      rf = p%floor_sphere_radius
+      if (p%floor_lattice == FLOOR_PLANE) then
+        if (rf /= 0.0_dp .or. p%floor_sphere_pitch /= 0.0_dp) then
+          write(buf, '(a,es12.5,a,es12.5,a)') "floor_sphere_radius (rfloor) and floor_sphere_pitch (pfloor): are " // &
+               "used only with a floor lattice (floorlat = 'square' or 'triangular'); must be 0 with 'none', got ", &
+               rf, ' m and ', p%floor_sphere_pitch, ' m'
+          call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf))
+        end if
+        return
+      end if
+      if (.not. (rf > 0.0_dp) .or. rf > huge(rf)) then
+        write(buf, '(a,es12.5,a)') 'floor_sphere_radius (rfloor) with a floor lattice: must be > 0 m, got ', rf, ' m'
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      end if
+      a = merge(p%floor_sphere_pitch, 2.0_dp * rf, p%floor_sphere_pitch > 0.0_dp)
+      if (p%floor_sphere_pitch < 0.0_dp .or. p%floor_sphere_pitch /= p%floor_sphere_pitch .or. &
+          a < 2.0_dp * rf * (1.0_dp - 1.0e-12_dp) .or. a > huge(a)) then
+        write(buf, '(a,es12.5,a,es12.5,a)') 'floor_sphere_pitch (pfloor): must be >= 2*floor_sphere_radius = ', &
+             2.0_dp * rf, ' m (the fixed spheres may not overlap), or 0 for touching spheres, got ', &
+             p%floor_sphere_pitch, ' m'
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      end if
+      if (a < (rf + rmax) * (1.0_dp - 1.0e-12_dp)) then
+        write(buf, '(a,es12.5,a,es12.5,a)') 'floor_sphere_pitch (pfloor): must be >= floor_sphere_radius + the ' // &
+             'largest sphere radius = ', rf + rmax, ' m (a sphere may touch only one site of a colour), got a pitch of ', &
+             a, ' m'
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      end if
+      h = a; jm = 2
+      if (p%floor_lattice == FLOOR_TRIANGULAR) then
+        h = 0.5_dp * sqrt(3.0_dp) * a; jm = 4
+      end if
+      if (p%lateral_walls == WALLS_PERIODIC) then
+        q = p%box(1) / (2.0_dp * a)
+        if (abs(q - nint(q)) > 1.0e-9_dp * q .or. nint(q) < 1) then
+          write(buf, '(a,es12.5,a,es12.5,a)') 'floor_sphere_pitch (pfloor) with periodic walls: xcell must be a ' // &
+               'whole multiple of 2*pitch = ', 2.0_dp * a, ' m (the lattice''s colours repeat with the box), got xcell = ', &
+               p%box(1), ' m'
+          call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+        end if
+        q = p%box(3) / (jm * h)
+        if (abs(q - nint(q)) > 1.0e-9_dp * q .or. nint(q) < 1) then
+          write(buf, '(a,i0,a,es12.5,a,es12.5,a)') 'floor_sphere_pitch (pfloor) with periodic walls: zcell must be a ' // &
+               'whole multiple of ', jm, ' rows = ', jm * h, ' m (the lattice''s colours repeat with the box), got zcell = ', &
+               p%box(3), ' m'
+          call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+        end if
+      else if (min(p%box(1), p%box(3)) < 2.0_dp * rf + merge(0.5_dp * a, 0.0_dp, jm == 4)) then
+        write(buf, '(a,es12.5,a)') 'floor_sphere_radius (rfloor): no fixed sphere fits between the walls, got ', rf, ' m'
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      end if
+    end subroutine check_floor_lattice
 
     subroutine positive(x, what, unit)
       real(dp), intent(in) :: x

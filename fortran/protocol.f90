@@ -17,7 +17,8 @@ module tapdem_protocol
   use tapdem_pair_kernel, only: free_scratch
   use tapdem_boundaries, only: wrap_periodic
   use tapdem_sleep, only: sleep_release
-  use tapdem_container, only: CYLINDER_WALL, container_gap_at_rest, pour_area
+  use tapdem_container, only: CYLINDER_WALL, container_gap_at_rest, pour_area, FLOOR_SPHERE_WALL, floor_colours, &
+                              floor_base, curved_wall_contact
   implicit none
   private
   public :: setup_simulation, release_simulation, place_on_lattice, particle_radii, pour_positions
@@ -135,6 +136,8 @@ contains
     else if (.not. periodic) then
       wall_active(2:5) = .true.
     end if
+    ! a rough floor: one curved wall per colour of its lattice (tapdem_container)
+    wall_active(FLOOR_SPHERE_WALL:FLOOR_SPHERE_WALL + floor_colours(p) - 1) = .true.
     call build_tables(ierr)
     if (ierr /= TAPDEM_OK) return
     call check_overlaps(ierr)
@@ -167,7 +170,7 @@ contains
   subroutine check_overlaps(ierr)
     integer(ip), intent(out) :: ierr
     integer(ip) :: i, k, j
-    real(dp) :: ov
+    real(dp) :: ov, gw, nw(3), pw(3), vw(3)
     character(len=300) :: buf
     ierr = TAPDEM_OK
     do i = 1, n
@@ -178,6 +181,15 @@ contains
           write(buf, '(a,i0,a,i0,a,es12.5,a,f4.2,a)') 'positions: particles ', &
                min(particle_label(i), particle_label(j)), ' and ', max(particle_label(i), particle_label(j)), ' overlap by ', &
                ov, ' of the smaller radius (at most ', SETUP_OVERLAP_LIMIT, ' at set-up)'
+          call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+        end if
+      end do
+      do k = FLOOR_SPHERE_WALL, FLOOR_SPHERE_WALL + floor_colours(scene_params) - 1   ! a rough floor's spheres
+        call curved_wall_contact(int(k), x(:, i), radius(i), gw, nw, pw, vw)
+        if (-gw / radius(i) > SETUP_OVERLAP_LIMIT) then
+          write(buf, '(a,i0,a,es12.5,a,f4.2,a)') 'positions: particle ', particle_label(i), &
+               ' overlaps a fixed sphere of the rough floor by ', -gw / radius(i), ' of its radius (at most ', &
+               SETUP_OVERLAP_LIMIT, ' at set-up)'
           call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
         end if
       end do
@@ -283,7 +295,7 @@ contains
     do i = 1, np
       ix = mod(i - 1, nx); iz = mod((i - 1) / nx, nz); iy = (i - 1) / (nx * nz)
       xo(1, i) = (ix + 0.5_dp) * (p%box(1) / nx) + jit * (2.0_dp * uniform(state) - 1.0_dp)
-      xo(2, i) = (iy + 0.5_dp) * a + jit * (2.0_dp * uniform(state) - 1.0_dp)
+      xo(2, i) = floor_base(p) + (iy + 0.5_dp) * a + jit * (2.0_dp * uniform(state) - 1.0_dp)
       xo(3, i) = (iz + 0.5_dp) * (p%box(3) / nz) + jit * (2.0_dp * uniform(state) - 1.0_dp)
     end do
   contains
@@ -293,7 +305,7 @@ contains
     subroutine layers(per_layer)
       integer(ip), intent(in) :: per_layer
       ny = (np + per_layer - 1) / per_layer
-      if (a * ny > p%box(2)) then
+      if (floor_base(p) + a * ny > p%box(2)) then
         write(buf, '(a,i0,a,i0,a,es12.5,a,es12.5,a)') 'n_particles: ', np, ' spheres need ', ny, &
              ' lattice layers, ', a*ny, ' m, but box[1] (ycell) is ', p%box(2), ' m'
         call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
@@ -326,7 +338,7 @@ contains
       do i = 1, np
         ix = mod(i - 1, m) + 1; iy = (i - 1) / m
         xo(1, i) = cx + sx(ix) + jit * (2.0_dp * uniform(state) - 1.0_dp)
-        xo(2, i) = (iy + 0.5_dp) * a + jit * (2.0_dp * uniform(state) - 1.0_dp)
+        xo(2, i) = floor_base(p) + (iy + 0.5_dp) * a + jit * (2.0_dp * uniform(state) - 1.0_dp)
         xo(3, i) = cz + sz(ix) + jit * (2.0_dp * uniform(state) - 1.0_dp)
       end do
     end subroutine cylinder_lattice
@@ -395,7 +407,7 @@ contains
     else
       height = vol / (POUR_COLUMN_FRACTION * p%box(1) * p%box(3)) + 2.0_dp * rmax   ! (as before, bit for bit)
     end if
-    if (height > p%box(2)) then
+    if (height + floor_base(p) > p%box(2)) then
       write(buf, '(a,i0,a,f0.4,a,f5.3,a,f0.4,a)') 'pour: ', np, ' spheres need a column ', height, &
            ' m high at solids fraction ', POUR_COLUMN_FRACTION, ', but box[1] (ycell) is ', p%box(2), ' m'
       call leading_zeros(buf)
@@ -405,7 +417,8 @@ contains
     do k = 1, 3
       lo(k) = 0.0_dp; hi(k) = p%box(k)
     end do
-    hi(2) = height
+    lo(2) = floor_base(p)                         ! above a rough floor's spheres (0 on the plane)
+    hi(2) = height + lo(2)
     if (p%container == CONTAINER_CYLINDER) then   ! the tube's bounding square (centres outside it drawn again below)
       do k = 1, 3, 2
         lo(k) = 0.5_dp * p%box(k) - p%container_radius; hi(k) = 0.5_dp * p%box(k) + p%container_radius

@@ -60,6 +60,9 @@ def _changed_value(p):
 COUPLED = {
     "contain": (("'cylinder'", "cylinder"), {"walls": "'solid'", "cylrad": "0.1"}, ("lateral_walls", "container_radius")),
     "cylrad": (("0.1", 0.1), {"walls": "'solid'", "contain": "'cylinder'"}, ("lateral_walls", "container")),
+    "floorlat": (("'square'", "square"), {"rfloor": "0.01"}, ("floor_sphere_radius",)),
+    "rfloor": (("0.01", 0.01), {"floorlat": "'square'"}, ("floor_lattice",)),
+    "pfloor": (("0.03", 0.03), {"floorlat": "'square'", "rfloor": "0.01"}, ("floor_lattice", "floor_sphere_radius")),
 }
 
 

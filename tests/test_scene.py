@@ -54,6 +54,9 @@ THESIS = dict(
     law_precision="double",  # the thesis's arithmetic, and the only one (docs/model.md §10.2)
     container="box",  # the thesis's box; 'cylinder' is the experiments' tube (docs/model.md §4.1)
     container_radius=0.0,
+    floor_lattice="none",
+    floor_sphere_radius=0.0,
+    floor_sphere_pitch=0.0,
     tap_waveform="half-sine",  # the thesis's tap (D7); 'full-sine' is the experiments' (docs/model.md §5.1)
 )
 

@@ -393,7 +393,13 @@ MAX_THREADS = int(codes("limits")["max_threads"])
 SCENE_RECORD = "scene_record"
 #: arrays a checkpoint written before they existed lacks, read as this (sleep_state: every sphere
 #: awake, counters 0; scene_record: none, so that only the time step and sphere count are checked)
-_CHECKPOINT_OPTIONAL = ("sleep_state", SCENE_RECORD)
+_CHECKPOINT_OPTIONAL = ("sleep_state", SCENE_RECORD, "floor_wall_list", "floor_wall_history", "floor_wall_direction",
+                        "floor_wall_scalars")
+#: the shapes of the optional arrays a checkpoint lacks, for N spheres (the rough floor's wall slots,
+#: fortran/checkpoint.f90: 8 slots, 16 scalars; absent means no rough floor)
+_CHECKPOINT_DEFAULT_SHAPES = {"sleep_state": lambda n: (3, n), "floor_wall_list": lambda n: (n, 8),
+                              "floor_wall_history": lambda n: (6, 8, n), "floor_wall_direction": lambda n: (8, n),
+                              "floor_wall_scalars": lambda n: (16,)}
 #: checkpoint format 1 (fortran/checkpoint.f90) had no slot_particle: its slots are the identity
 _CHECKPOINT_V1_MISSING = {"slot_particle"}
 
@@ -434,7 +440,7 @@ def checkpoint_set(token: Token, state: dict, allow: tuple[str, ...] = ()) -> No
     n_pos = np.shape(state["positions"])[-1] if np.ndim(state["positions"]) == 2 else 0
     arg = {}
     for name, dtype in _CHECKPOINT_KINDS.items():
-        a = np.asarray(state[name]) if name in state else np.zeros((3, n_pos), dtype=np.int32)
+        a = np.asarray(state[name]) if name in state else np.zeros(_CHECKPOINT_DEFAULT_SHAPES[name](n_pos), dtype=dtype)
         arg[name] = np.asfortranarray(a.astype(dtype))
     n = arg["positions"].shape[1] if arg["positions"].ndim == 2 else -1
     if arg["positions"].shape != (3, n) or arg["table_partner"].ndim != 1:
@@ -445,8 +451,9 @@ def checkpoint_set(token: Token, state: dict, allow: tuple[str, ...] = ()) -> No
             if arg[name].size != 0:
                 raise InputError(f"checkpoint: {name} has entries but the table has no pairs")
             arg[name] = np.zeros(shape, dtype=arg[name].dtype, order="F")
-    if arg["sleep_state"].shape != (3, n):
-        raise InputError("checkpoint: sleep_state must have shape (3, N)")
+    for name, shape in _CHECKPOINT_DEFAULT_SHAPES.items():
+        if arg[name].shape != shape(n):
+            raise InputError(f"checkpoint: {name} must have shape {shape(n)} for N = {n} spheres, got {arg[name].shape}")
     args = [arg[name] for name in CHECKPOINT_ARRAYS]
     rec = np.asarray(state.get(SCENE_RECORD, np.zeros(0, dtype=np.uint8)))
     if rec.ndim != 1 or (rec.size and not np.issubdtype(rec.dtype, np.integer)):

@@ -130,6 +130,7 @@ _LAWPREC = (("double", "LAW_DOUBLE", 0),)
 _LAWPREC_REMOVED = (("single", "removed, since it measured no faster than 'double' (docs/model.md sec. 10.2)"),)
 _CONTAINER = (("box", "CONTAINER_BOX", 0), ("cylinder", "CONTAINER_CYLINDER", 1))
 _TAPWAVE = (("half-sine", "WAVE_HALF_SINE", 1), ("full-sine", "WAVE_FULL_SINE", 2))
+_FLOORLAT = (("none", "FLOOR_PLANE", 0), ("square", "FLOOR_SQUARE", 1), ("triangular", "FLOOR_TRIANGULAR", 2))
 _NB = "number of boundary particles in the {} direction at {}"
 _G = "i"  # kind of most ignored names
 
@@ -156,6 +157,21 @@ PARAMETERS: tuple[Param, ...] = (
       "> the largest sphere radius and 2*cylrad <= min(xcell, zcell) with `contain = 'cylinder'`; 0 with `'box'`",
       "inner radius R of the cylindrical container (`contain = 'cylinder'`)",
       comment="inner radius of the cylindrical container (container = cylinder)", omit=True),
+    P("floorlat", "s", "x", "floor_lattice", "", "none", "",
+      "a rough floor: `'none'` (the plane alone), or a layer of fixed spheres of radius `rfloor` resting on the "
+      "floor plane at the sites of a `'square'` or `'triangular'` lattice of pitch `pfloor`, moving with the floor "
+      "and met with the floor's contact law (the thesis code's boundary particles, `nxby0`, `nzby0`, `bdry`); "
+      "docs/model.md §4.2",
+      comment="none | square | triangular: a layer of fixed spheres on the floor", choices=_FLOORLAT, omit=True),
+    P("rfloor", "r", "x", "floor_sphere_radius", "m", 0.0,
+      "> 0 with a floor lattice; 0 with `floorlat = 'none'`",
+      "radius of the fixed spheres of the rough floor (`floorlat`)",
+      comment="radius of the fixed floor spheres (floor_lattice)", omit=True),
+    P("pfloor", "r", "x", "floor_sphere_pitch", "m", 0.0,
+      ">= 2*rfloor and >= rfloor + the largest sphere radius; 0: 2*rfloor (touching)",
+      "distance between neighbouring sites of the floor lattice (`floorlat`); 0 means `2*rfloor`, touching spheres; "
+      "with periodic walls the lattice must repeat with the box (docs/model.md §4.2)",
+      comment="pitch of the floor lattice; 0 = 2*floor_sphere_radius", omit=True),
     P("gravx", "r", "u", "gravity[0]", "m/s^2", 0.0, "", "acceleration of gravity in x",
       comment="gravitational acceleration"),
     P("gravy", "r", "u", "gravity[1]", "m/s^2", -9.81, "", "acceleration of gravity in y"),
@@ -292,7 +308,7 @@ PARAMETERS: tuple[Param, ...] = (
       why="fixed cylinders are not supported"),
     # ---------------------------------------------------------------- ignored legacy names (role g)
     P("bdry", _G, "g", doc="flag for the boundary type (1 cubic, 2 triangular)",
-      why="the floor is a plane, not a lattice of boundary particles"),
+      why="the legacy boundary particles are not read; a lattice of fixed spheres on the floor is `floorlat` (docs/model.md §4.2)"),
     P("ncmax", _G, "g", doc="number of collisions during the entire run",
       why="a run is set by `nrcg`, `tpour` and `tmax`, not by a collision count"),
     P("nout", _G, "g", doc="number of times to print out results",

@@ -8,7 +8,7 @@ module tapdem_observables
   use tapdem_contacts, only: h_dmax, h_s, wh_dmax, wh_s, sync_histories
   use tapdem_forces, only: wall_geometry
   use tapdem_params, only: PI
-  use tapdem_container, only: container_area
+  use tapdem_container, only: container_area, floor_base
   use tapdem_sleep, only: is_asleep
   implicit none
   private
@@ -126,20 +126,22 @@ contains
   end subroutine contact_stats
 
   !> Bulk solids fraction of the lowest `fraction` of the fill height (docs/model.md sec. 9, D9): H is the highest
-  !> sphere top above the floor's rest position y = 0; spheres cut by the plane y = fraction*H, or by
+  !> sphere top above the floor's rest position y = 0 (above the top of a rough floor's fixed
+  !> layer, floor_base, and the region starts there: docs/model.md sec. 4.2); spheres cut by the plane y = fraction*H, or by
   !> the floor, count with the part of their volume inside the slab, over the container's
   !> cross-section (the box's Lx Lz, or the cylinder's pi R^2). Same definition as
   !> tapdem.analysis.bulk_packing (which the tests compare it with).
   subroutine bulk_solids_fraction(fraction, nu, height)
     real(dp), intent(in) :: fraction
     real(dp), intent(out) :: nu, height
-    real(dp) :: hm, vol
+    real(dp) :: hm, vol, base
     integer(ip) :: i
-    height = maxval(x(2, :) + radius)
+    base = floor_base(scene_params)       ! a rough floor's fixed layer (0 on the plane, sec. 4.2)
+    height = maxval(x(2, :) + radius) - base
     hm = fraction * height
     vol = 0.0_dp
     do i = 1, n
-      vol = vol + below(hm, x(2, i), radius(i)) - below(0.0_dp, x(2, i), radius(i))
+      vol = vol + below(base + hm, x(2, i), radius(i)) - below(base, x(2, i), radius(i))
     end do
     nu = vol / (container_area(scene_params) * hm)   ! box: Lx Lz; the tube: pi R^2 (sec. 4.1)
   contains

@@ -267,3 +267,25 @@ def test_a_checkpoint_without_rough_floor_arrays_restores_a_box_scene():
     core = {k[5:]: v for k, v in arrays.items() if k.startswith("core/")}
     with pytest.raises(InputError, match=r"floor_wall_list must have shape \(30, 8\)"):
         _backend.checkpoint_set(sc._token, {**core, "floor_wall_list": np.zeros((3, 8), dtype=np.int32)})
+
+
+def test_the_bulk_region_starts_at_the_top_of_the_fixed_layer():
+    """Three touching cubic layers of spheres (radius R) stacked on the sites of a touching square
+    floor lattice (r_f = R), periodic, no gravity: the fill height above the layer's top is 6R and
+    the region of D9 its lowest 0.8, so nu = [2 (4/3) pi R^3 + pi (0.8R)^2 (3R - 0.8R)/3] /
+    (4 R^2 4.8 R), from the core (tapdem-sim's measure) and from tapdem.analysis.bulk_packing with
+    floor = Scene.floor_base alike.
+
+    Seen to catch: the region taken from the floor plane (the fixed layer's voids counted into the
+    bed: nu over 0 .. 6.4R instead)."""
+    sc = rough(lateral_walls="periodic", box=(0.12, 0.1, 0.12), gravity=(0.0, 0.0, 0.0), n_particles=108)
+    a, h, x0, z0, nx, nz, _ = sites(sc)
+    pos = [[x0 + i * a, (3 + 2 * k) * R, z0 + j * a] for k in range(3) for j in range(nz) for i in range(nx)]
+    sim = tapdem.Simulation(sc, pos)
+    expect = (2 * 4 / 3 * math.pi * R**3 + math.pi * (0.8 * R) ** 2 * (3 * R - 0.8 * R) / 3) / (4 * R**2 * 4.8 * R)
+    nu, height = _backend.bulk_solids_fraction(0.8)
+    assert sc.floor_base == 2 * R
+    assert height == pytest.approx(6 * R, rel=1e-12)
+    assert nu == pytest.approx(expect, rel=1e-12)
+    bp = tapdem.analysis.bulk_packing(sim.positions, sim.radii, sc.box, floor=sc.floor_base)
+    assert bp.solids_fraction == pytest.approx(expect, rel=1e-12)

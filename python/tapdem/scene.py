@@ -269,6 +269,13 @@ class Scene(_SceneFields):
         return self.box[0] * self.box[2]
 
     @property
+    def floor_base(self) -> float:
+        """The top of a rough floor's fixed layer above the floor plane, ``2*floor_sphere_radius``
+        [m] (0 without a floor lattice): the bottom of the bulk region of D9 and where heights are
+        reckoned from (docs/model.md §4.2)."""
+        return 2.0 * self.floor_sphere_radius if self.floor_lattice != "none" else 0.0
+
+    @property
     def cylinder(self) -> tuple[float, float, float] | None:
         """The tube at rest, ``(x_axis, z_axis, R)`` [m] (its axis is the box's centre line), for a
         cylindrical container; None for a box (docs/model.md §4.1). The ``cylinder`` argument of

@@ -513,8 +513,10 @@ class Simulation:
         pos, radii, vel = state["unwrapped_positions"], state["radii"], state["velocities"]
         # over the container's cross-section: the box's, or the tube's pi R^2 (docs/model.md §4.1),
         # in the region of the core's driver (BULK_REGION, D9)
+        # (above a rough floor's fixed layer, docs/model.md §4.2)
         bp = bulk_packing(pos, radii, self._scene.box, fraction=_backend.BULK_REGION,
-                          area=None if self._scene.container == "box" else self._scene.cross_section)
+                          area=None if self._scene.container == "box" else self._scene.cross_section,
+                          floor=self._scene.floor_base)
         self._cycle = None
         if cyc["kind"] == "pour":
             rec = PourRecord(seed=cyc["seed"], solids_fraction=bp.solids_fraction, fill_height=bp.fill_height,

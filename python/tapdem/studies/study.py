@@ -265,7 +265,8 @@ def rest_stop_study(taps: int = 6, region: float = 0.8, small: bool = False, log
         sim.step(max(0, int(round((scene.relaxation_time - rec.relax_time) / sim.dt))))
         cpu_fixed = cpu_bulk + time.process_time() - t1
         end = sim.unwrapped_positions
-        bp = bulk_packing(end, sim.radii, scene.box, area=None if scene.container == "box" else scene.cross_section)
+        bp = bulk_packing(end, sim.radii, scene.box, area=None if scene.container == "box" else scene.cross_section,
+                          floor=scene.floor_base)
         low = stop[:, 1] <= 0.8 * bp.fill_height
         moved = np.linalg.norm(end - stop, axis=1)[low] / d
         rows.append({"tap": k + 1, "stop_all": rec_all.relax_time, "rest_all": bool(rec_all.at_rest),

@@ -117,3 +117,40 @@ def test_an_ensemble_in_the_tube(tmp_path):
     assert report.ok, report.failures
     assert {r["case"] for r in report.results} == {"solid_vertical_G3"}
     assert write_statistics(tmp_path / "ens")
+
+
+@pytest.mark.parametrize("floor", ["plane", "rough"])
+def test_a_tube_run_killed_mid_tap_resumes_to_the_uninterrupted_run(floor, tmp_path):
+    """`tapdem run` in the tube (and in the tube on a rough floor of fixed spheres, docs/model.md
+    §4.2) SIGKILLs itself in the middle of tap 3; the file keeps taps 1-2 and their checkpoint,
+    and `tapdem run --resume` to tap 4 gives the run that was never stopped, bit for bit (the
+    series and the last snapshot's positions)."""
+    import signal
+    import subprocess
+    import sys
+
+    from conftest import CLI_ENV, run_cli
+    from test_run import SELF_SIGNAL
+
+    sc = SCENE if floor == "plane" else SCENE.replace(floor_lattice="square", floor_sphere_radius=0.008,
+                                                       floor_sphere_pitch=0.02)
+    scene_file = tmp_path / "tube.in"
+    sc.to_namelist(scene_file)
+    ref, killed = tmp_path / "ref.h5", tmp_path / "killed.h5"
+    args = ["--taps", "4", "--snapshot-every", "2", "--no-progress"]
+    assert run_cli("run", scene_file, "-o", ref, *args).returncode == 0
+    res = subprocess.run([sys.executable, "-c", SELF_SIGNAL, "SIGKILL", "tap", "3", "2", "run", str(scene_file), "-o",
+                          str(killed), *args], capture_output=True, text=True, env=CLI_ENV, timeout=600)
+    assert res.returncode == -signal.SIGKILL, res.stderr
+    with open_run(killed) as r:
+        assert r.n_taps == 2 and r.checkpoint()[0] == 2
+    res = run_cli("run", "--resume", killed, "--taps", "2", "--no-progress")
+    assert res.returncode == 0, res.stderr
+    with open_run(ref) as a, open_run(killed) as b:
+        assert a.n_taps == b.n_taps == 4
+        for name in a.series:
+            if name not in VOLATILE:
+                np.testing.assert_array_equal(a.series[name], b.series[name], err_msg=name)
+        np.testing.assert_array_equal(a.snapshot(4)["positions"], b.snapshot(4)["positions"])
+        if floor == "rough":
+            assert b.scene.floor_lattice == "square"

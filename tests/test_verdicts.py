@@ -13,7 +13,8 @@ import pytest
 from tapdem.ensemble import statistics
 from tapdem.studies.reproduce import (AGREES, DISAGREES, MSD_RELATIVE_RESOLUTION, NOT_RESOLVED, NU_RESOLUTION,
                               RATIO_RESOLUTION, THESIS, Row, _dt_sensitivity, _msd_rows, _row_msd_ratio,
-                              _row_msd_ratio_at_nu, _row_slower, _rows_chapter3, thesis_ci, verdict_peak,
+                              _row_msd_ratio_at_nu, _row_slower, _rows_chapter3, _row_branches_ordered,
+                              last_ordered_fraction, thesis_ci, verdict_peak,
                               verdict_sign, verdict_value)
 
 D = 0.02  # the spheres' diameter [m]: the thesis MSD's unit
@@ -177,6 +178,44 @@ def test_the_chapter3_rows_judge_the_branches_and_the_peak_from_the_cases_given(
     assert [r for r in short if r.quantity.startswith("branches:")][0].verdict[0] == NOT_RESOLVED
     assert [r for r in short if r.quantity.startswith("branches, averaged over their taps: ν")][0].verdict[0] \
         == AGREES
+
+
+def test_the_ordered_fraction_row_pairs_the_branches_at_one_tap():
+    """The branch claim of section 3.2 by the ordered fraction: a clear excess at 3.25 agrees, the
+    two branches swapped disagree, an excess inside the pairs' noise is not resolved, and a pair
+    whose branches stopped at different taps is left out (two pairs left are still a CI, one is
+    not)."""
+    hi = {1: (60, 0.040), 2: (60, 0.045), 3: (60, 0.050)}
+    lo = {1: (60, 0.030), 2: (60, 0.034), 3: (60, 0.041)}
+    row = _row_branches_ordered(hi, lo)
+    assert row.verdict[0] == AGREES and row.realizations == "3 pairs" and row.taps == "60 of 6000"
+    assert _row_branches_ordered(lo, hi).verdict[0] == DISAGREES
+    noisy = {1: (60, 0.045), 2: (60, 0.030), 3: (60, 0.043)}
+    assert _row_branches_ordered(noisy, lo).verdict[0] == NOT_RESOLVED
+    uneven = {**lo, 3: (80, 0.041)}
+    assert _row_branches_ordered(hi, uneven).realizations == "2 pairs"
+    one = _row_branches_ordered(hi, {1: (60, 0.03), 2: (70, 0.03)})
+    assert one.verdict[0] == NOT_RESOLVED and one.value == "n/a"
+
+
+def test_the_ordered_fraction_is_read_from_each_realizations_last_checkpoint(tmp_path):
+    """From a run file's last checkpoint: its tap, and the fraction of a poured and tapped bed of 32
+    spheres in a periodic box 4 d wide (two square layers: ordered throughout); a realization
+    without a run file is left out."""
+    import tapdem
+    from tapdem.experiment import Run, RunOptions
+
+    sc = tapdem.Scene(n_particles=32, box=(0.08, 0.4, 0.08), lateral_walls="periodic", seed=2)
+    path = tmp_path / "seed2.h5"
+    with Run.create(sc, path, options=RunOptions(snapshot_every=0)) as run:
+        run.run(1)
+
+    class Case:
+        seeds = (2, 5)
+        runs = (str(path), str(tmp_path / "seed5.h5"))
+
+    got = last_ordered_fraction(Case)
+    assert list(got) == [2] and got[2][0] == 1 and got[2][1] == 1.0
 
 
 class _Ens:

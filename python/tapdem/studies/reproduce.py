@@ -1173,6 +1173,7 @@ def _rows_chapter3(ens, names, others, dt_scale: float = 1.0) -> list[Row]:
                     verdict_sign(m, ci, claim=">", taps=T, taps_needed=need)))
     rows.append(_row_branches_averaged(ens, lo, hi, T))
     rows.append(_row_branches_averaged(ens, lo, hi, T, "bulk_movement"))
+    rows.append(_row_branches_ordered(last_ordered_fraction(hi), last_ordered_fraction(lo)))
     sweep = _sweep(ens, names)
     if len(sweep) > 1:
         N = min(_common_taps(c) for _, c in sweep)
@@ -1226,6 +1227,59 @@ def _row_branches_averaged(ens, lo, hi, T: int, what: str = "solids_fraction") -
     return Row(f"branches, averaged over their taps: {label} at Γ = 3.25 − at Γ = 2.75, paired by source (a "
                "statistic that converges faster than the state after 6000 taps)", f"> 0 (§3.2: {claim})",
                value, f"{len(common)} pairs", f"1–{T} of each", verdict)
+
+
+def last_ordered_fraction(case) -> dict[int, tuple[int, float]]:
+    """seed -> (tap, ordered fraction) of each realization of ``case`` at its run file's last
+    checkpoint: the fraction of all its spheres whose surroundings are crystal-like by
+    :class:`tapdem.analysis.order.BondOrder` with its defaults (q6 bonds, thesis §6.3's ordered
+    regions). Realizations without a run file or a checkpoint are left out."""
+    from ..analysis.order import BondOrder, periodic_axes
+    from ..errors import TapdemError
+    from ..runfile import open_run
+
+    out = {}
+    for seed, path in zip(getattr(case, "seeds", ()), getattr(case, "runs", ())):
+        path = os.path.splitext(path)[0] + ".h5"   # a kept run's series file (.tsv) sits beside its .h5
+        if not os.path.isfile(path):
+            continue
+        try:
+            with open_run(path) as r:
+                ck = r.checkpoint()
+                scene = r.scene
+        except TapdemError:
+            continue
+        if ck is None:
+            continue
+        tap, arrays, _ = ck
+        bo = BondOrder().compute(np.asarray(arrays["core/positions"]).T, np.asarray(arrays["core/radii"]), scene.box,
+                                 periodic=periodic_axes(scene.lateral_walls))
+        out[int(seed)] = (int(tap), bo.fraction())
+    return out
+
+
+def _row_branches_ordered(hi: dict, lo: dict) -> Row:
+    """The claim that more Gamma = 3.25 systems settle to an ordered close packed state (section
+    3.2), by a statistic that converges faster than a count of ordered systems after 6000 taps: per
+    source realization, the ordered fraction (:func:`last_ordered_fraction`) of the 3.25 branch minus
+    the 2.75 branch's at the same tap (pairs at different taps are left out), then its CI over the
+    pairs. ``hi``, ``lo``: seed -> (tap, fraction)."""
+    need = THESIS["branch_taps"]
+    common = sorted(s for s in hi if s in lo and hi[s][0] == lo[s][0])
+    d = np.array([hi[s][1] - lo[s][1] for s in common])
+    taps = sorted({hi[s][0] for s in common})
+    if d.size >= 2:
+        m, ci, _ = _ci(d)
+        value = (f"{_pm(m, ci)} (per source realization: " + ", ".join(f"{x:+.4f}" for x in d)
+                 + "; at 3.25: " + ", ".join(f"{hi[s][1]:.4f}" for s in common)
+                 + "; at 2.75: " + ", ".join(f"{lo[s][1]:.4f}" for s in common) + ")")
+        verdict = verdict_sign(m, ci, claim=">")
+    else:
+        value, verdict = "n/a", (NOT_RESOLVED, "fewer than 2 realizations with both branches at one tap")
+    return Row("branches, at their last tap: ordered fraction (bond order) at Γ = 3.25 − at Γ = 2.75, paired by "
+               "source (a statistic that converges faster than the count of ordered systems after 6000 taps)",
+               '> 0 (§3.2: "more Γ = 3.25 systems settling to a ordered close packed state")', value,
+               f"{len(common)} pairs", f"{'/'.join(map(str, taps)) or 0} of {need}", verdict)
 
 
 def verdict_peak(sweep, base_gamma: float, N: int) -> tuple[str, str, str]:

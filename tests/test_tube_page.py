@@ -134,3 +134,22 @@ def test_a_short_relaxation_gets_no_verdict_on_the_laws(tmp_path, monkeypatch):
     short = page(tube.TAPS_NEEDED - 1)
     assert all(f"a verdict on the laws needs {tube.TAPS_NEEDED}" in r for r in short), short
     assert not any(f"needs {tube.TAPS_NEEDED}" in r for r in page(300))
+
+
+def test_a_campaign_still_running_gets_a_page(tmp_path):
+    """One realization of a case 29 taps in, the other not begun (as the thesis-size campaign at the
+    end of a session), and the ramp not begun: the page is written, that row not resolved, and no
+    fit is attempted on taps that one realization alone has reached. Seen to fail (the page
+    stopped with 'need at least 6 points to fit') before the rows took only the taps two
+    realizations reached."""
+    knight = dict(nu_inf=0.66, nu_0=0.60, beta=0.8, tau=3.0)
+    specs, sc, _ = tube.tube_specs("small", inputs=str(REPO / "inputs"))
+    one = _const_case(KNIGHT, knight, taps=29, realizations=2, seed=5)
+    one.values["solids_fraction"][1] = np.nan
+    one.count["solids_fraction"][:] = 1
+    one.std["solids_fraction"][:] = np.nan
+    ens = _Ens({specs[0].cases[0].name: one})
+    text = open(tube.write_page(ens, ens, specs, sc, bed="small", out=str(tmp_path), source="c")).read()
+    row = [ln for ln in text.splitlines() if ln.startswith("| 1.5 |")][0]
+    assert "0 taps reached by 2 realizations" in row and "**not resolved**" in row
+    assert "not attempted** (no ramp runs)" in text

@@ -206,6 +206,10 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
         # the ensemble mean weighted by one pooled standard error (the rms over taps of the per-tap
         # ones): with 2-3 realizations a per-tap spread is itself too noisy to weigh taps by
         t, mean, sem = ensemble_sigma(c)
+        if t.size < 10:   # the taps that two realizations have reached (a campaign still running)
+            lines.append(f"| {g:g} | {len(c.seeds)} | {c.taps.size} | {_pm(*pour[:2])} | {_pm(*last[:2])} | — | — | "
+                         f"— | **not resolved** ({t.size} taps reached by 2 realizations; a fit needs 10) |")
+            continue
         fit = fit_relaxation(t, mean, sigma=np.full(t.size, math.sqrt(float(np.mean(sem * sem)))),
                              laws=("knight", "kww", "power"), label=f"tube case {name}")
         best = fit.best

@@ -13,7 +13,7 @@ import pytest
 from tapdem.ensemble import statistics
 from tapdem.studies.reproduce import (AGREES, DISAGREES, MSD_RELATIVE_RESOLUTION, NOT_RESOLVED, NU_RESOLUTION,
                               RATIO_RESOLUTION, THESIS, Row, _dt_sensitivity, _msd_rows, _row_msd_ratio,
-                              _row_msd_ratio_at_nu, _row_slower, _rows_chapter3, _row_branches_ordered,
+                              _row_msd_ratio_at_nu, _row_slower, _rows_chapter3, _row_branches_ordered, _row_vertical_over_lateral,
                               last_ordered_fraction, thesis_ci, verdict_peak,
                               verdict_sign, verdict_value)
 
@@ -178,6 +178,21 @@ def test_the_chapter3_rows_judge_the_branches_and_the_peak_from_the_cases_given(
     assert [r for r in short if r.quantity.startswith("branches:")][0].verdict[0] == NOT_RESOLVED
     assert [r for r in short if r.quantity.startswith("branches, averaged over their taps: ν")][0].verdict[0] \
         == AGREES
+
+
+def test_the_vertical_over_lateral_row_needs_more_than_a_magnitude():
+    """Fig. 4.3's "over a magnitude larger": MSD_y 40 times the lateral agrees, 8 times disagrees, 10
+    times within the realizations' noise is not resolved, and the larger lateral component is
+    the one compared (a bed whose z moves as much as y disagrees though its x is tiny)."""
+    def case(y, x, z, spread=0.01):
+        yr = y * (1 + spread * np.array([-1.5, -0.5, 0.5, 1.5]))   # the realizations' MSD_y
+        msd = np.stack([np.full((4, 60), x), np.repeat(yr[:, None], 60, axis=1), np.full((4, 60), z)], axis=2)
+        return _case(np.full(4, 0.6), np.full((4, 60), 0.62), msd=msd)
+
+    assert _row_vertical_over_lateral(case(28.0, 0.7, 0.7), "w").verdict[0] == AGREES
+    assert _row_vertical_over_lateral(case(5.6, 0.7, 0.7), "w").verdict[0] == DISAGREES
+    assert _row_vertical_over_lateral(case(7.2, 0.7, 0.7, spread=0.3), "w").verdict[0] == NOT_RESOLVED
+    assert _row_vertical_over_lateral(case(28.0, 0.1, 7.0), "w").verdict[0] == DISAGREES
 
 
 def test_the_ordered_fraction_row_pairs_the_branches_at_one_tap():

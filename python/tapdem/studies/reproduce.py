@@ -794,6 +794,19 @@ def _msd_rows(c, thesis_row, label: str, dt_scale: float = 1.0) -> list[Row]:
     return rows
 
 
+def _row_vertical_over_lateral(c, label: str, factor: float = 10.0) -> Row:
+    """Fig. 4.3's "the vertical MSD is over a magnitude larger than the horizontal MSD" (section 4.2):
+    per realization, its MSD_y per tap over the larger of its MSD_x and MSD_z (each realization's
+    last 10 taps, as the MSD rows), minus ``factor``; agrees when the whole CI of that excess is
+    above 0 (the pages' one rule for a difference > 0)."""
+    m = _msd_last(c)
+    r = m[:, 1] / np.maximum(m[:, 0], m[:, 2])
+    mean, ci, n = _ci(r)
+    return Row(f"MSD_y ÷ the larger lateral MSD per tap, {label} (Fig. 4.3: \"over a magnitude larger\")",
+               f"> {factor:g}", _pm(mean, ci, 1), str(n), _last10(c, table="4.1"),
+               verdict_sign(mean - factor, ci, claim=">", taps=_common_taps(c), taps_needed=MSD_TAPS_NEEDED))
+
+
 def _msd_mean(c, j, end=None):
     """mean, CI of component j (0..2 = x, y, z; 3 = total) of the MSD per tap over the realizations
     (the taps as for :func:`_msd_last`)."""
@@ -1098,6 +1111,8 @@ def _rows_chapter4(ens, names, others, dt_scale: float = 1.0) -> list[Row]:
     for c, key, label in ((per, "periodic_vertical", "periodic"), (sol, "solid_vertical", "solid"),
                           (mov, "solid-moving_vertical", "solid-moving")):
         rows += _msd_rows(c, t[key], f"{label} walls (Table 4.1)", dt_scale)
+    for c, label in ((per, "periodic"), (sol, "solid"), (mov, "solid-moving")):
+        rows.append(_row_vertical_over_lateral(c, f"{label} walls"))
     rows.append(_row_msd_ratio("MSD_y periodic ÷ solid walls (Table 4.1)", (per, "periodic_vertical", 1),
                                (sol, "solid_vertical", 1)))
     rows.append(_row_msd_ratio("MSD_y periodic ÷ solid-moving walls (Table 4.1)", (per, "periodic_vertical", 1),

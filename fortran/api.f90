@@ -11,7 +11,7 @@ module tapdem_api
                           shortcuts, msd_on, fast_kernel, fast_walls, inner_list, floor_u, wall_u, motion, msd_sum, &
                           msd_steps, n_rebuilds, boundary_work, cyc_phase, cyc_label, cyc_steps, &
                           cyc_relax_steps, cyc_relax_max, cyc_at_rest, cyc_max_overlap, cyc_last_ke, &
-                          cyc_last_speed, slot_id, sort_on, n_sorts
+                          cyc_last_speed, slot_id, sort_on, n_sorts, grow_on
   use tapdem_neighbours, only: npairs, build_tables, table_serial
   use tapdem_forces, only: compute_forces, audit_tables
   use tapdem_integ2, only: integrate
@@ -486,6 +486,9 @@ contains
     ierr = TAPDEM_OK
     if (.not. initialised) then
       call set_error(ierr, TAPDEM_ERR_STATE, 'checkpoint: no simulation is set up'); return
+    end if
+    if (grow_on) then
+      call set_error(ierr, TAPDEM_ERR_STATE, GROWING_MESSAGE); return
     end if
     nrec = len(scene_record(scene_params))
   end subroutine api_checkpoint_size

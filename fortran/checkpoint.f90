@@ -29,7 +29,7 @@ module tapdem_checkpoint
                           cyc_phase, cyc_mode, cyc_label, cyc_steps, cyc_relax_steps, cyc_relax_max, &
                           cyc_check_steps, cyc_rest_count, cyc_rest_needed, cyc_at_rest, cyc_rest_ke, &
                           cyc_rest_speed, cyc_rest_region, cyc_overlap_limit, cyc_max_overlap, cyc_last_ke, &
-                          cyc_last_speed, slot_id
+                          cyc_last_speed, slot_id, grow_on
   use tapdem_neighbours
   use tapdem_contacts, only: h_dmax, h_s, h_tstar, h_nold, h_dir, wh_dmax, wh_s, wh_tstar, wh_nold, wh_dir, &
                              sync_histories
@@ -38,7 +38,12 @@ module tapdem_checkpoint
   implicit none
   private
   public :: CHECKPOINT_FORMAT, N_REAL_SCALARS, N_INT_SCALARS, pack_scalars, get_arrays, restore_state
-  public :: write_checkpoint_file, read_checkpoint_file, scene_record, check_scene_record
+
+  !> A checkpoint is refused while the radii of a pour by growing radii grow: the growth is not part
+  !> of the saved state (it lasts a small part of the pour's settling, which a run file does not cut).
+  character(len=*), parameter :: GROWING_MESSAGE = 'checkpoint: not while the radii of a pour grow ' // &
+       '(pour_method = grow); advance the pour until they have reached their final size'
+  public :: write_checkpoint_file, read_checkpoint_file, scene_record, check_scene_record, GROWING_MESSAGE
 
   integer(i8), parameter :: CHECKPOINT_FORMAT = 2    !< 2: with slot_id; format 1 is still read
   integer, parameter :: N_REAL_SCALARS = 32, N_INT_SCALARS = 32
@@ -388,6 +393,9 @@ contains
     ierr = TAPDEM_OK
     if (.not. initialised) then
       call set_error(ierr, TAPDEM_ERR_STATE, 'checkpoint: no simulation is set up'); return
+    end if
+    if (grow_on) then
+      call set_error(ierr, TAPDEM_ERR_STATE, GROWING_MESSAGE); return
     end if
     call pack_scalars(rs, is)
     allocate(hr(6, npairs), whr(6, N_WALLS, n), xo(3, n), vo(3, n), wo(3, n), fo(3, n), to(3, n), ro(n), &

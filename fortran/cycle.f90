@@ -21,7 +21,7 @@ module tapdem_cycle
                           floor_u, wall_u, motion, cyc_phase, cyc_mode, cyc_label, cyc_steps, &
                           cyc_relax_steps, cyc_relax_max, cyc_check_steps, cyc_rest_count, cyc_rest_needed, &
                           cyc_at_rest, cyc_rest_ke, cyc_rest_speed, cyc_rest_region, cyc_overlap_limit, &
-                          cyc_max_overlap, cyc_last_ke, cyc_last_speed, particle_label
+                          cyc_max_overlap, cyc_last_ke, cyc_last_speed, particle_label, grow_on
   use tapdem_neighbours, only: first, partner, pair_overlap
   use tapdem_container, only: curved_wall, curved_wall_contact, CYLINDER_WALL
   use tapdem_boundaries, only: start_tap_motion
@@ -141,7 +141,7 @@ contains
       if (mod(cyc_steps, cyc_check_steps) == 0) then
         call cycle_check(ierr)
         if (ierr /= TAPDEM_OK) return
-        if (cyc_phase == PHASE_RELAXING .and. cyc_mode == 1) then
+        if (cyc_phase == PHASE_RELAXING .and. cyc_mode == 1 .and. .not. grow_on) then   ! no rest while radii grow
           if (cyc_last_ke < cyc_rest_ke .and. cyc_last_speed < cyc_rest_speed) then
             cyc_rest_count = cyc_rest_count + 1
           else

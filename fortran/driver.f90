@@ -7,9 +7,10 @@
 module tapdem_driver
   use tapdem_kinds, only: dp, ip, i8
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, TAPDEM_ERR_STATE, set_error
-  use tapdem_params, only: TAP_VERTICAL, TAP_HORIZONTAL, TAP_ALTERNATING, WAVE_FULL_SINE
+  use tapdem_params, only: TAP_VERTICAL, TAP_HORIZONTAL, TAP_ALTERNATING, WAVE_FULL_SINE, POUR_GROW
   use tapdem_state, only: scene_params, dt, time, msd_sum, msd_steps
   use tapdem_cycle, only: cycle_begin
+  use tapdem_protocol, only: start_growth
   implicit none
   private
   public :: tap_direction_of, tap_end_bound, tap_fits, begin_tap, begin_pour, BULK_REGION
@@ -84,12 +85,29 @@ contains
   end subroutine begin_tap
 
   !> Begin the settling of a pour: no boundary motion, a relaxation bounded by t_settle and by
-  !> max_time (tmax), whichever is less (arguments as begin_tap's).
+  !> max_time (tmax), whichever is less (arguments as begin_tap's). In a pour by growing radii
+  !> (pour_method 'grow') the radii begin to grow now (tapdem_protocol's start_growth), and the
+  !> bound must leave them the time to reach their final size.
   subroutine begin_pour(mode, t_settle, t_check, rest_ke, rest_speed, rest_needed, rest_region, overlap_limit, ierr)
     integer(ip), intent(in) :: mode, rest_needed
     real(dp), intent(in) :: t_settle, t_check, rest_ke, rest_speed, rest_region, overlap_limit
     integer(ip), intent(out) :: ierr
-    call cycle_begin(0_ip, 0_ip, 0.0_dp, mode, min(t_settle, scene_params%max_time), t_check, rest_ke, rest_speed, &
+    real(dp) :: t_grow, t_bound
+    character(len=300) :: buf
+    ierr = TAPDEM_OK
+    t_bound = min(t_settle, scene_params%max_time)
+    if (scene_params%pour_method == POUR_GROW) then
+      t_grow = (1.0_dp - scene_params%growth_start) / (0.01_dp * scene_params%growth_rate)
+      if (t_grow >= t_bound) then
+        write(buf, '(a,es10.3,a,es10.3,a)') 'pour: the radii grow for ', t_grow, ' s (growth_start (grow0) to 1 at ' // &
+             'growth_rate (draddt)), but the settling may last only ', t_bound, ' s (settle_time (t2move), or ' // &
+             'max_time (tmax)); raise t2move or draddt'
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      end if
+    end if
+    call cycle_begin(0_ip, 0_ip, 0.0_dp, mode, t_bound, t_check, rest_ke, rest_speed, &
                      rest_needed, rest_region, overlap_limit, ierr)
+    if (ierr /= TAPDEM_OK) return
+    if (scene_params%pour_method == POUR_GROW) call start_growth(ierr)
   end subroutine begin_pour
 end module tapdem_driver

@@ -4,9 +4,10 @@
 !> One step, with forces F(n) known at positions x(n):
 !>   1. kick:   v(n+1/2) = v(n-1/2) + (F(n)/m + g) dt ;  w(n+1/2) = w(n-1/2) + T(n)/I dt
 !>   2. drift:  dx = v(n+1/2) dt ; x(n+1) = x(n) + dx ; MSD sums += dx^2 (if on)
-!>   3. clock:  t += dt ; floor and walls moved to t
+!>   3. clock:  t += dt ; floor and walls moved to t ; in a pour by growing radii, the radii set to t
 !>   4. wrap periodic positions (image counters)
-!>   5. trigger: acc += d_max ; rebuild the tables if acc > search/2 - d_max
+!>   5. trigger: acc += d_max ; rebuild the tables if acc > search/2 - d_max (d_max: the largest
+!>      displacement, plus the largest radius increase of the step while the radii grow)
 !>   6. forces F(n+1), the slip increments taken from v(n+1/2)
 !> With sleeping spheres (tapdem_sleep, a knob that is off by default) step 1-2 run in a masked copy
 !> that leaves a sleeping sphere where it is (v = w = 0), the sleep state is updated just before
@@ -15,7 +16,8 @@ module tapdem_integ2
   use tapdem_kinds, only: dp, ip, i8
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_NUMERIC, set_error
   use tapdem_state, only: scene_params, n, x, v, w, force, torque, inv_mass, inv_inertia, dt, time, nstep, &
-                          gravity, msd_on, msd_sum, msd_steps, acc_disp, tangential_model, particle_label
+                          gravity, msd_on, msd_sum, msd_steps, acc_disp, tangential_model, particle_label, &
+                          radius, slot_id, grow_on, grow_f0, grow_rate, grow_t0, grow_final
   use tapdem_neighbours, only: build_tables
   use tapdem_forces, only: compute_forces
   use tapdem_threads, only: omp_threads, thread_range, MAX_THREADS
@@ -69,6 +71,8 @@ contains
       call advance_boundaries(dbound)
       if (omp_threads == 1) call wrap_periodic()   ! (kick_threaded wraps its shares)
       dmax = max(sqrt(d2max), dbound)
+      ! growing radii close a gap as a displacement does: the trigger counts the largest increase
+      if (grow_on) dmax = dmax + grow_radii()
       acc_disp = acc_disp + dmax
       call note_step_displacement(dmax)
       if (acc_disp > half_search - dmax) then
@@ -83,6 +87,25 @@ contains
       end if
     end do
   end subroutine integrate
+
+  !> The pour by growing radii (docs/protocol.md, "Pour"): every radius set to its final value times
+  !> min(1, grow_f0 + grow_rate*(time - grow_t0)), a function of the clock alone; once that reaches
+  !> 1 the radii are their final values exactly and the growth ends. Returns the largest increase [m].
+  real(dp) function grow_radii() result(dr)
+    real(dp) :: s, r
+    integer(ip) :: i
+    s = min(1.0_dp, grow_f0 + grow_rate * (time - grow_t0))
+    dr = 0.0_dp
+    do i = 1, n
+      r = grow_final(slot_id(i)) * s
+      dr = max(dr, r - radius(i))
+      radius(i) = r
+    end do
+    if (s >= 1.0_dp) then
+      grow_on = .false.
+      deallocate(grow_final)
+    end if
+  end function grow_radii
 
   !> Steps 1-2 for the positions: kick, drift, the largest squared displacement and the sums of
   !> the squared displacements (thesis Eq. 2.8; used only when the MSD is on). Explicit-shape

@@ -8,21 +8,28 @@ module tapdem_params
   use tapdem_errors, only: TAPDEM_OK, TAPDEM_ERR_VALUE, set_error
   use tapdem_param_table, only: params_t, MAX_GROUPS, WALLS_PERIODIC, WALLS_SOLID, WALLS_SOLID_MOVING, &
                                 TAP_VERTICAL, TAP_HORIZONTAL, TAP_ALTERNATING, walls_name, tapdir_name, &
-                                WAVE_HALF_SINE, WAVE_FULL_SINE, CONTAINER_BOX, CONTAINER_CYLINDER
+                                WAVE_HALF_SINE, WAVE_FULL_SINE, CONTAINER_BOX, CONTAINER_CYLINDER, &
+                                POUR_COLUMN, POUR_GROW
   implicit none
   private
   public :: params_t, MAX_GROUPS, PI
   public :: WALLS_PERIODIC, WALLS_SOLID, WALLS_SOLID_MOVING
   public :: TAP_VERTICAL, TAP_HORIZONTAL, TAP_ALTERNATING
-  public :: WAVE_HALF_SINE, WAVE_FULL_SINE, CONTAINER_BOX, CONTAINER_CYLINDER
+  public :: WAVE_HALF_SINE, WAVE_FULL_SINE, CONTAINER_BOX, CONTAINER_CYLINDER, POUR_COLUMN, POUR_GROW
   public :: validate_params, check_fit, container_area, time_step, stiffest_omega_dt, n_free, max_radius, min_radius
-  public :: walls_name, tapdir_name, STABILITY_LIMIT
+  public :: walls_name, tapdir_name, STABILITY_LIMIT, GROW_PER_COLLISION, collision_time
 
   real(dp), parameter :: PI = 3.14159265358979323846_dp
 
   !> Leapfrog is stable for omega*dt < 2 on one contact; z = 12 contacts raise the highest
   !> frequency by up to sqrt(z/2) (docs/model.md sec. 6), so the accepted limit is 2/sqrt(6).
   real(dp), parameter :: STABILITY_LIMIT = 0.81649658092772603_dp
+
+  !> The pour by growing radii: the radii may grow by at most this fraction of their final size
+  !> within one collision time t_c (collision_time). Two spheres growing into each other then close
+  !> at 2*R*g (g = draddt/100 per second), and overlap by about 2*R*g*t_c/(pi*e) ~ 0.7*0.03 R = 0.02 R at most, a
+  !> tenth of the overlap fault limit (docs/protocol.md, "Pour").
+  real(dp), parameter :: GROW_PER_COLLISION = 0.03_dp
 
 contains
 
@@ -65,6 +72,15 @@ contains
       dt = PI * p%restitution * sqrt(m / (2.0_dp * p%normal_stiffness)) / real(p%steps_per_collision, dp)
     end if
   end function time_step
+
+  !> Duration of a particle-particle collision of the smallest spheres, pi*e*sqrt(m/(2*k1)) (thesis
+  !> Eq. 2.10 without its 1/p) [s].
+  pure function collision_time(p) result(tc)
+    type(params_t), intent(in) :: p
+    real(dp) :: tc, m
+    m = p%density * 4.0_dp/3.0_dp * PI * min_radius(p)**3
+    tc = PI * p%restitution * sqrt(m / (2.0_dp * p%normal_stiffness))
+  end function collision_time
 
   !> omega*dt of the stiffest single-contact mode (docs/model.md sec. 6); `which` names it.
   subroutine stiffest_omega_dt(p, wdt, which)
@@ -216,6 +232,29 @@ contains
       write(buf, '(a,es14.7,a,es14.7,a)') 'tap_duration (tbump): must equal 1/(2*frq) = ', 0.5_dp/p%tap_frequency, &
            ' s within 0.1% (the tap is one half-sine), got ', p%tap_duration, ' s'
       call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+    end if
+    ! the pour (docs/protocol.md, "Pour"): the growth rate is used only by the pour by growing radii
+    if (.not. (p%growth_rate >= 0.0_dp .and. p%growth_rate < huge(1.0_dp))) then
+      write(buf, '(a,es12.5)') 'growth_rate (draddt): must be >= 0 %/s (percent of the final radius per second) and finite, got ', &
+           p%growth_rate
+      call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+    end if
+    if (p%pour_method == POUR_GROW) then
+      if (.not. (p%growth_rate > 0.0_dp)) then
+        call set_error(ierr, TAPDEM_ERR_VALUE, "growth_rate (draddt) with pour_method (pour) = 'grow': must be > 0 " // &
+             "%/s (percent of the final radius per second; the thesis file has draddt = 50.), got 0"); return
+      end if
+      if (0.01_dp * p%growth_rate * collision_time(p) > GROW_PER_COLLISION) then
+        write(buf, '(a,es12.5,a,es10.3,a,es10.3,a,f4.2,a,es10.3,a)') 'growth_rate (draddt) = ', p%growth_rate, &
+             ' %/s is too fast for the contact law: the radii would grow by ', 0.01_dp * p%growth_rate * collision_time(p), &
+             ' of their size within one collision time (', collision_time(p), ' s); at most ', GROW_PER_COLLISION, &
+             ', so draddt <= ', 100.0_dp * GROW_PER_COLLISION / collision_time(p), ' %/s'
+        call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
+      end if
+      if (p%sleep_speed > 0.0_dp) then
+        call set_error(ierr, TAPDEM_ERR_VALUE, "pour_method (pour) = 'grow' needs sleep_speed (sleepv) = 0: a " // &
+             "sleeping sphere does not see the radii grow"); return
+      end if
     end if
     ! the cylindrical container (docs/model.md sec. 4.1): solid walls, inside the box, wider than a sphere
     if (p%container == CONTAINER_CYLINDER) then

@@ -10,7 +10,8 @@ module tapdem_protocol
                           slope_pair, slope_wall, slope_mode, gravity, box, periodic, tangential_on, &
                           shortcuts, msd_on, fast_kernel, inner_list, floor_u, floor_v, wall_u, wall_v, &
                           motion, msd_sum, msd_steps, acc_disp, n_rebuilds, boundary_work, cyc_phase, &
-                          cyc_steps, cyc_relax_steps, cyc_at_rest, slot_id, n_sorts, particle_label
+                          cyc_steps, cyc_relax_steps, cyc_at_rest, slot_id, n_sorts, particle_label, &
+                          grow_on, grow_f0, grow_rate, grow_t0, grow_final
   use tapdem_neighbours, only: build_tables, free_tables, allocate_wall_history, wall_active, first, partner, &
                                pair_overlap
   use tapdem_forces, only: compute_forces
@@ -21,7 +22,7 @@ module tapdem_protocol
   implicit none
   private
   public :: setup_simulation, release_simulation, place_on_lattice, particle_radii, pour_positions
-  public :: allocate_particles, derive_constants, derive_masses, leading_zeros
+  public :: allocate_particles, derive_constants, derive_masses, leading_zeros, start_growth
 
   !> Target solids fraction of the random column a pour starts from (random sequential addition
   !> jams near 0.38; 0.30 fills quickly and leaves room between the spheres).
@@ -248,9 +249,45 @@ contains
     call free_tables()
     call free_scratch()
     call sleep_release()
+    grow_on = .false.
+    if (allocated(grow_final)) deallocate(grow_final)
     n = 0
     initialised = .false.
   end subroutine release_simulation
+
+  !> Begin the growth of the radii of a pour by growing radii (pour_method 'grow', docs/protocol.md,
+  !> "Pour"), on a state just set up from pour_positions: the masses and inertias become those of
+  !> the final spheres, kept through the growth (so the time step of thesis Eq. 2.10, set by the
+  !> full spheres' mass, holds while they grow), and the radii start at growth_start of their final
+  !> values; from here each step grows them at growth_rate percent of the final radii per second
+  !> (tapdem_integ2).
+  subroutine start_growth(ierr)
+    integer(ip), intent(out) :: ierr
+    integer :: st
+    integer(ip) :: i
+    ierr = TAPDEM_OK
+    if (n /= n_free(scene_params)) then
+      call set_error(ierr, TAPDEM_ERR_STATE, 'pour: the radii can grow only in a state of the scene''s spheres'); return
+    end if
+    if (allocated(grow_final)) deallocate(grow_final)
+    allocate(grow_final(n), stat=st)
+    if (st /= 0) then
+      call set_error(ierr, TAPDEM_ERR_ALLOC, 'pour: cannot allocate the final radii'); return
+    end if
+    call particle_radii(scene_params, grow_final)
+    do i = 1, n
+      radius(i) = grow_final(slot_id(i))
+    end do
+    call derive_masses()
+    grow_f0 = scene_params%growth_start
+    grow_rate = 0.01_dp * scene_params%growth_rate   ! percent of the final radius per second
+    grow_t0 = time
+    do i = 1, n
+      radius(i) = grow_final(slot_id(i)) * grow_f0
+    end do
+    grow_on = grow_f0 < 1.0_dp
+    if (.not. grow_on) deallocate(grow_final)
+  end subroutine start_growth
 
   !> Place the free particles of scene p on a simple cubic lattice of spacing 2.04*R_max from the
   !> floor up, each coordinate jittered by up to 0.4% of the spacing (reproducible, no initial overlap).
@@ -367,7 +404,9 @@ contains
   !> the height that holds them at solids fraction POUR_COLUMN_FRACTION (in the cylinder, of the
   !> disc open to the centres, tapdem_container's pour_area), with random velocities
   !> (components uniform in +-POUR_SPEED*sqrt(|g| d_max)). Spheres are placed in group order.
-  !> Same seed, same scene -> the same column, bit for bit.
+  !> Same seed, same scene -> the same column, bit for bit. With pour_method 'grow' the spheres are
+  !> placed, and returned, at growth_start of their radii (the column's height is still reckoned with
+  !> the final radii), and start_growth grows them when the settling begins (tapdem_driver).
   subroutine pour_positions(p, np, xo, vo, ro, seed, ierr)
     type(params_t), intent(in) :: p
     integer(ip), intent(in) :: np
@@ -401,6 +440,8 @@ contains
       call leading_zeros(buf)
       call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
     end if
+    ! the pour by growing radii places the spheres at growth_start of their radii in the same column
+    if (p%pour_method == POUR_GROW) ro = p%growth_start * ro
     ! admissible centres: x and z over the whole period, or between the solid walls; y above the floor
     do k = 1, 3
       lo(k) = 0.0_dp; hi(k) = p%box(k)

@@ -13,7 +13,8 @@ module tapdem_state
             n_rebuilds, boundary_work, cyc_phase, cyc_mode, cyc_label, cyc_steps, cyc_relax_steps, &
             cyc_relax_max, cyc_check_steps, cyc_rest_count, cyc_rest_needed, cyc_at_rest, cyc_rest_ke, &
             cyc_rest_speed, cyc_rest_region, cyc_overlap_limit, cyc_max_overlap, cyc_last_ke, &
-            cyc_last_speed, tangential_model, slot_id, sort_on, n_sorts, particle_label
+            cyc_last_speed, tangential_model, slot_id, sort_on, n_sorts, particle_label, &
+            grow_on, grow_f0, grow_rate, grow_t0, grow_final
 
   type(params_t), save :: scene_params             !< the scene being simulated
   logical, save :: initialised = .false.
@@ -34,6 +35,15 @@ module tapdem_state
   !> the identity until a sorting rebuild permutes the slots (sort_on); every array that crosses
   !> the API is mapped through it, so that the caller sees the particles in their original order
   integer(ip), allocatable, save :: slot_id(:)
+
+  ! ---- the pour by growing radii (docs/protocol.md, "Pour"): while grow_on, every step sets
+  ! radius(i) = grow_final(slot_id(i)) * min(1, grow_f0 + grow_rate*(time - grow_t0)) (tapdem_integ2);
+  ! the masses are the final spheres' throughout, so the time step of Eq. 2.10 holds
+  logical, save :: grow_on = .false.               !< the radii are growing
+  real(dp), save :: grow_f0 = 1.0_dp               !< starting radii, a fraction of the final radii
+  real(dp), save :: grow_rate = 0.0_dp             !< growth rate [final radii per second, 1/s] (0.01*growth_rate)
+  real(dp), save :: grow_t0 = 0.0_dp               !< simulated time at which the growth began [s]
+  real(dp), allocatable, save :: grow_final(:)     !< final radii in the original particle order [m]
 
   ! ---- spatial sorting (docs/performance.md, "Spatial sorting"): a layout knob, not physics
   logical, save :: sort_on = .false.               !< at each table rebuild, put the slots in cell order

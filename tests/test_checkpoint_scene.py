@@ -143,7 +143,8 @@ def test_the_protocol_may_differ_and_the_run_goes_on_bit_for_bit(checkpoint, cha
 
 def test_the_protocol_fields_are_those_of_the_table():
     assert set(RESTORE_MAY_CHANGE) == {"gamma", "tap_frequency", "tap_duration", "relaxation_time",
-                                       "tap_direction", "n_taps", "max_time", "settle_time", "seed", "msd"}
+                                       "tap_direction", "n_taps", "max_time", "settle_time", "seed", "msd",
+                                       "pour_method", "growth_start", "growth_rate"}
 
 
 def test_allow_names_a_deliberate_change(checkpoint):

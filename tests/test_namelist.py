@@ -101,6 +101,7 @@ DIRECT = {
     "tpour": lambda s: s.relaxation_time,
     "tmax": lambda s: s.max_time,
     "t2move": lambda s: s.settle_time,
+    "draddt": lambda s: s.growth_rate,  # read as the grow pour's rate; the file's pour stays the column
 }
 #: used names that map to derived Scene values, checked in test_appendix_b_derived_values
 DERIVED = {"xyrat", "zyrat", "rmassz", "vamp", "np", "number", "radius"}
@@ -170,7 +171,7 @@ def test_appendix_b_every_name_is_known_and_ignored_ones_are_reported(scene, lit
     ignored_in_file = in_file & (roles["g"] | roles["z"])
     assert set(scene.ignored) == ignored_in_file
     assert len(scene.ignored) == len(set(scene.ignored))
-    assert {"nvel", "itty", "draddt", "vseed", "vzzero"} <= set(scene.ignored)
+    assert {"nvel", "itty", "vseed", "vzzero"} <= set(scene.ignored)
     # ignored names of role z are 0 in the file (a nonzero value would be an error)
     assert all(literals[n] == 0 for n in in_file & roles["z"])
 
@@ -442,6 +443,6 @@ def test_derived_values_and_their_defaults():
 
 
 def test_ignored_names_are_reported_once_in_order_of_appearance():
-    scene = read("&var itty = 1 nvel = 20 /\n&var itty = 2 draddt = 50. vzzero = 0 /\n")
-    assert scene.ignored == ("itty", "nvel", "draddt", "vzzero")
+    scene = read("&var itty = 1 nvel = 20 /\n&var itty = 2 tstart = 50. vzzero = 0 /\n")
+    assert scene.ignored == ("itty", "nvel", "tstart", "vzzero")
     assert scene == tapdem.Scene()  # ignored values change nothing

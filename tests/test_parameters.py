@@ -60,6 +60,7 @@ def _changed_value(p):
 COUPLED = {
     "contain": (("'cylinder'", "cylinder"), {"walls": "'solid'", "cylrad": "0.1"}, ("lateral_walls", "container_radius")),
     "cylrad": (("0.1", 0.1), {"walls": "'solid'", "contain": "'cylinder'"}, ("lateral_walls", "container")),
+    "pour": (("'grow'", "grow"), {"draddt": "50."}, ("growth_rate",)),
 }
 
 

@@ -55,6 +55,9 @@ THESIS = dict(
     container="box",  # the thesis's box; 'cylinder' is the experiments' tube (docs/model.md §4.1)
     container_radius=0.0,
     tap_waveform="half-sine",  # the thesis's tap (D7); 'full-sine' is the experiments' (docs/model.md §5.1)
+    pour_method="column",  # tapdem's pour; 'grow' is the thesis code's (docs/protocol.md, "Pour")
+    growth_start=0.5,
+    growth_rate=0.0,  # draddt: used only by the grow pour
 )
 
 

@@ -130,6 +130,7 @@ _LAWPREC = (("double", "LAW_DOUBLE", 0),)
 _LAWPREC_REMOVED = (("single", "removed, since it measured no faster than 'double' (docs/model.md sec. 10.2)"),)
 _CONTAINER = (("box", "CONTAINER_BOX", 0), ("cylinder", "CONTAINER_CYLINDER", 1))
 _TAPWAVE = (("half-sine", "WAVE_HALF_SINE", 1), ("full-sine", "WAVE_FULL_SINE", 2))
+_POUR = (("column", "POUR_COLUMN", 0), ("grow", "POUR_GROW", 1))
 _NB = "number of boundary particles in the {} direction at {}"
 _G = "i"  # kind of most ignored names
 
@@ -259,6 +260,21 @@ PARAMETERS: tuple[Param, ...] = (
       "arithmetic of the pair contact laws: `'double'` only. `'single'` was removed, since it measured no "
       "faster (docs/model.md §10.2); it is an error that says so", comment="double: precision of the pair laws",
       choices=_LAWPREC, omit=True, removed=_LAWPREC_REMOVED),
+    P("pour", "s", "x", "pour_method", "", "column", "",
+      "how a seeded pour makes the bed (docs/protocol.md, \"Pour\"): `'column'` (spheres at random in a column "
+      "at solids fraction 0.30, dropped under gravity) or `'grow'` (the thesis code's procedure, Ching 2014 "
+      "Appendix B: the same column's spheres placed at random with radii `grow0` of their own, grown at "
+      "`draddt` to full size under gravity, then settled); `draddt` in the file does not select it",
+      comment="column | grow: how a pour makes the bed", choices=_POUR, omit=True, protocol=True),
+    P("grow0", "r", "x", "growth_start", "", 0.5, "in (0, 1]",
+      "radii of the spheres when placed, a fraction of their final radii, in the pour `pour = 'grow'`",
+      comment="grow pour: starting radii, fraction of the final radii", omit=True, protocol=True),
+    P("draddt", "r", "u", "growth_rate", "%/s", 0.0,
+      ">= 0; with `pour = 'grow'` > 0 and at most 3/t_c (docs/protocol.md)",
+      "rate of increase of particle radii, read as percent of the final radius per second, "
+      "`dR/dt = (draddt/100) R_final` (the thesis gives no unit; docs/protocol.md argues it): used only by the pour "
+      "`pour = 'grow'`; the thesis file's 50 grows its spheres from `grow0 = 0.5` to full size in 1 s",
+      comment="grow pour: radius growth rate, percent of the final radius per second", omit=True, protocol=True),
     # ---------------------------------------------------------------- used legacy names without a field
     P("np", "i", "u", "", "", -1, "= free particles + nb (§3)",
       "total number of particles in the cell: free particles plus the legacy boundary particles (3456 + 1 in "
@@ -319,8 +335,6 @@ PARAMETERS: tuple[Param, ...] = (
     P("vseed", "r", "g", doc="seed for random initial particle velocities",
       why="the pour's positions and velocities both come from `seed`"),
     P("tstart", "r", "g", doc="start time", why="every run starts at t = 0"),
-    P("draddt", "r", "g", doc="rate of increase of particle radii",
-      why="beds are made by a seeded random pour from a column (docs/protocol.md), not by growing the radii"),
     # ---------------------------------------------------------------- ignored legacy names that must be 0 (role z)
     P("vave", "r", "z", unit="m/s", rule="= 0",
       doc="average deviatoric translational velocity (random initial velocities)",

@@ -32,7 +32,7 @@ from . import _backend
 from . import _parameters as _table
 from .errors import InputError
 
-__all__ = ["Scene", "FIELDS", "LATERAL_WALLS", "TAP_DIRECTIONS", "TAP_WAVEFORMS", "CONTAINERS", "THESIS_KNOBS", "THESIS_STEPS_PER_COLLISION"]
+__all__ = ["Scene", "FIELDS", "LATERAL_WALLS", "TAP_DIRECTIONS", "TAP_WAVEFORMS", "CONTAINERS", "POUR_METHODS", "THESIS_KNOBS", "THESIS_STEPS_PER_COLLISION"]
 
 #: every scene field that is a speed knob (docs/accuracy.md), at its value in the thesis protocol:
 #: p of Eq. 2.10, no sleeping spheres; from the table of parameters' column ``thesis``, as
@@ -59,8 +59,9 @@ TAP_DIRECTIONS = _choices("tapdir")
 LAW_PRECISIONS = _choices("lawprec")
 TAP_WAVEFORMS = _choices("tapwave")
 CONTAINERS = _choices("contain")
+POUR_METHODS = _choices("pour")
 _CHOICES = {"lateral_walls": LATERAL_WALLS, "tap_direction": TAP_DIRECTIONS, "law_precision": LAW_PRECISIONS,
-            "tap_waveform": TAP_WAVEFORMS, "container": CONTAINERS}
+            "tap_waveform": TAP_WAVEFORMS, "container": CONTAINERS, "pour_method": POUR_METHODS}
 #: words that were choices once, with why they are gone (the table's ``removed``)
 _REMOVED = {f.field_name: dict(f.removed) for f in _table.PARAMETERS if f.removed}
 

@@ -410,8 +410,11 @@ class Simulation:
         """Seeded random pour: the spheres start at random non-overlapping places in a column of
         solids fraction 0.30 over the whole cross-section, with small random velocities, and
         settle under gravity until at rest (``relax``, default :data:`ALL_AT_REST`: every sphere), at
-        most ``max_time`` (default ``scene.settle_time``, the namelist's ``t2move``). The same
-        seed gives the same bed bit for bit. ``seed`` defaults to ``scene.seed``.
+        most ``max_time`` (default ``scene.settle_time``, the namelist's ``t2move``). With
+        ``scene.pour_method == "grow"`` they are placed at ``growth_start`` of their radii and
+        grown to full size at ``growth_rate`` (percent of the final radius per second) while
+        they settle (docs/protocol.md, "Pour"). The same seed gives the same bed bit for bit.
+        ``seed`` defaults to ``scene.seed``.
         """
         self.begin_pour(seed, relax, max_time)
         while not self.advance(100_000):

@@ -63,6 +63,7 @@ COUPLED = {
     "floorlat": (("'square'", "square"), {"rfloor": "0.01"}, ("floor_sphere_radius",)),
     "rfloor": (("0.01", 0.01), {"floorlat": "'square'"}, ("floor_lattice",)),
     "pfloor": (("0.03", 0.03), {"floorlat": "'square'", "rfloor": "0.01"}, ("floor_lattice", "floor_sphere_radius")),
+    "pour": (("'grow'", "grow"), {"draddt": "50."}, ("growth_rate",)),
 }
 
 

@@ -158,3 +158,33 @@ def test_scene_msd_holds_other_fields_with_set(ch5, capsys):
     with pytest.raises(SystemExit) as exc:       # argparse's own exit, with the usage
         cli.main(["probe", "scene-msd", str(path), "floor_friction", "0", "--set", "wall_friction"])
     assert exc.value.code == 2 and "expected FIELD=VALUE" in capsys.readouterr().err
+
+
+def test_pour_compares_the_two_pours_and_the_wall_layer(tmp_path, capsys):
+    """`tapdem probe pour`: one JSON line per scene, seed and method; nu0 is the pour record's, and
+    the core of a solid box is recomputed here from the poured positions. A bad method is refused
+    by argparse's choices."""
+    import json
+
+    from tapdem.studies.probe import wall_layer
+
+    sc = SCENE.replace(n_particles=48, lateral_walls="solid", settle_time=1.5)
+    path = tmp_path / "s.in"
+    sc.to_namelist(path)
+    assert cli.main(["probe", "pour", str(path), "--seeds", "2", "--methods", "column", "grow", "--rate", "400"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [r["method"] for r in rows] == ["column", "grow"] and all(r["at_rest"] for r in rows)
+    sim = tapdem.Simulation(sc)
+    rec = sim.pour(seed=2)
+    assert rows[0]["nu0"] == rec.solids_fraction
+    pos, rad = sim.positions, sim.radii
+    h = 0.8 * rec.fill_height
+    d = 2 * rad.max()
+    sel = pos[:, 1] <= h
+    dist = np.minimum.reduce([pos[sel, 0], sc.box[0] - pos[sel, 0], pos[sel, 2], sc.box[2] - pos[sel, 2]])
+    v = 4 / 3 * np.pi * rad[sel] ** 3
+    core = v[dist >= d].sum() / (h * (sc.box[0] - 2 * d) * (sc.box[2] - 2 * d))
+    assert rows[0]["nu_core"] == pytest.approx(core, rel=1e-12)
+    assert wall_layer(pos, rad, sc.box, h)[1] == pytest.approx(core, rel=1e-12)
+    with pytest.raises(SystemExit):
+        cli.main(["probe", "pour", str(path), "--methods", "shake"])

@@ -21,6 +21,7 @@
     tapdem probe msd-vs-nu ENSEMBLE CASE_A CASE_B [--nu NU] [--axis x|y|z] [--first TAP]
     tapdem probe scene-msd RUNFILE FIELD VALUE[,VALUE...] [--taps N] [--set FIELD=VALUE ...]
     tapdem probe alternating-msd [ENSEMBLE] [--taps N]
+    tapdem probe pour SCENE... [--seeds S...] [--methods column|grow ...] [--rate R] [--grow0 F]
     tapdem bench [--repeats N] [--json] [--write docs/performance.md] [--threads T ...] [--scaling [--sort]]
 
 Exit status: 0 done; 2 bad input or file; 3 numerical blow-up (the last good checkpoint is kept);
@@ -316,6 +317,16 @@ def _parser() -> argparse.ArgumentParser:
                     help="ensemble with solid_vertical_G3, solid_horizontal_G3 and solid_alternating_G3 sharing "
                          "their pours (default reproduce/chapter5)")
     am.add_argument("--taps", type=int, default=10, help="the last taps to average, even (default 10, Table 5.1's)")
+    po = pbs.add_parser("pour", help="the column pour against the pour by growing radii: nu0 and the wall layer",
+                        description="For each scene file, seed and pour method, pour and settle, then one JSON "
+                                    "line: nu0 (the pages' D9), the centre-based solids fraction of the layer "
+                                    "within one diameter of the lateral planes and of the core inside it.")
+    po.add_argument("inputs", nargs="+", metavar="SCENE", help="namelist files (say inputs/ch4_periodic.in)")
+    po.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3], help="pour seeds (default 1 2 3)")
+    po.add_argument("--methods", nargs="+", default=["column", "grow"], choices=["column", "grow"],
+                    help="pour methods (default both)")
+    po.add_argument("--rate", type=float, default=50.0, help="draddt of the grow pour [%%/s] (default 50)")
+    po.add_argument("--grow0", type=float, default=0.5, help="starting radii of the grow pour (default 0.5)")
     b = sub.add_parser("bench", help="particle-steps per second on the settled 3456-sphere thesis bed")
     b.add_argument("--repeats", type=int, default=5, help="timed runs per figure (median reported)")
     b.add_argument("--json", action="store_true", help="print one JSON object")

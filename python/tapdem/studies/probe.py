@@ -10,6 +10,9 @@ rerunnable on the kept ensembles and runs (they were ``tools/*.py`` scripts unti
 * ``tapdem probe alternating-msd [ENSEMBLE]`` (:func:`alternating_msd`): Chapter 5's alternating
   taps against the mean of its vertical and horizontal taps ("The alternating taps' MSD and the mean
   of the two directions").
+* ``tapdem probe pour SCENE... [--seeds S...] [--methods column grow] [--rate R] [--grow0 F]``
+  (:func:`pour_compare`): the poured bed of the column pour against the pour by growing radii, nu0
+  and the wall layer ("The pour by growing radii").
 
 Each only reads what it is given: the ensembles and run files are left as they are.
 """
@@ -25,7 +28,7 @@ import numpy as np
 from ..errors import InputError
 from .reproduce import THESIS, _ci, _common_taps, _msd_last, _msd_mean, _ratio, msd_against_nu
 
-__all__ = ["msd_vs_nu", "scene_msd", "alternating_msd", "ALTERNATING_CASES", "main"]
+__all__ = ["msd_vs_nu", "scene_msd", "alternating_msd", "pour_compare", "wall_layer", "ALTERNATING_CASES", "main"]
 
 #: the Chapter 5 cases :func:`alternating_msd` compares, sharing their pours
 ALTERNATING_CASES = ("solid_vertical_G3", "solid_horizontal_G3", "solid_alternating_G3")
@@ -182,6 +185,61 @@ def alternating_msd(path: str = os.path.join("reproduce", "chapter5"), *, window
     return 0
 
 
+def wall_layer(pos: np.ndarray, radii: np.ndarray, box, height: float) -> tuple[float, float]:
+    """Centre-based solids fractions over 0 <= y <= height: of the layer within one diameter of the
+    lateral planes x = 0, x = xcell, z = 0, z = zcell, and of the core inside it."""
+    lx, _, lz = box
+    d = 2.0 * float(np.max(radii))
+    sel = pos[:, 1] <= height
+    p, r = pos[sel], radii[sel]
+    dist = np.minimum.reduce([p[:, 0], lx - p[:, 0], p[:, 2], lz - p[:, 2]])
+    vol = 4.0 / 3.0 * np.pi * r**3
+    area_core = (lx - 2 * d) * (lz - 2 * d)
+    return (float(vol[dist < d].sum() / (height * (lx * lz - area_core))),
+            float(vol[dist >= d].sum() / (height * area_core)))
+
+
+def pour_compare(inputs, *, seeds=(1, 2, 3), methods=("column", "grow"), rate: float = 50.0, grow0: float = 0.5,
+                 out=print) -> int:
+    """For each scene file, seed and pour method, the bed after ``Simulation(scene).pour(seed)``
+    (settled until every sphere is at rest, at most the scene's ``t2move``), one JSON line each:
+    nu0 (D9, the lowest 0.8 of the fill height, as the pages use), and the centre-based solids
+    fraction of the layer within one diameter of the lateral planes (``nu_layer``) and of the core
+    inside it (``nu_core``) over the same region (:func:`wall_layer`). With solid walls the layer is
+    the wall layer; with periodic walls the planes are not special, so ``nu_layer`` = ``nu_core`` up
+    to noise: the control. ``grow``: ``pour_method='grow'`` at ``growth_rate = rate`` (%/s) from
+    ``growth_start = grow0``."""
+    import json
+
+    import tapdem
+
+    from .. import _backend
+
+    for m in methods:
+        if m not in ("column", "grow"):
+            raise InputError(f"probe pour: methods: each must be 'column' or 'grow', got {m!r}")
+    bases = {path: tapdem.Scene.from_namelist(path) for path in inputs}
+    for seed in seeds:
+        for path, base in bases.items():
+            for method in methods:
+                scene = base.replace(pour_method=method, growth_rate=rate, growth_start=grow0) \
+                    if method == "grow" else base
+                t0 = time.perf_counter()
+                sim = tapdem.Simulation(scene)
+                rec = sim.pour(seed=seed)
+                wall = time.perf_counter() - t0
+                nu_layer, nu_core = wall_layer(sim.positions, sim.radii, scene.box,
+                                               _backend.BULK_REGION * rec.fill_height)
+                sim.close()
+                out(json.dumps({"input": path, "walls": scene.lateral_walls, "method": method, "seed": seed,
+                                "rate": rate if method == "grow" else None,
+                                "grow0": grow0 if method == "grow" else None,
+                                "nu0": rec.solids_fraction, "nu_layer": nu_layer, "nu_core": nu_core,
+                                "fill_height": rec.fill_height, "settle_time": rec.time, "at_rest": rec.at_rest,
+                                "steps": rec.steps, "wall_seconds": wall}))
+    return 0
+
+
 def main(args) -> int:
     """``tapdem probe ...`` (the parsed arguments of :mod:`tapdem.cli`)."""
     def out(line):
@@ -194,4 +252,7 @@ def main(args) -> int:
         return scene_msd(args.run, args.field, args.values, taps=args.taps, held=dict(args.set or ()), out=out)
     if args.probe == "alternating-msd":
         return alternating_msd(args.ensemble, window=args.taps, out=out)
+    if args.probe == "pour":
+        return pour_compare(args.inputs, seeds=tuple(args.seeds), methods=tuple(args.methods), rate=args.rate,
+                            grow0=args.grow0, out=out)
     raise InputError(f"probe: unknown measurement {args.probe!r}")  # pragma: no cover (argparse refuses it)

@@ -22,7 +22,7 @@ from .errors import InputError, StateError
 from .scene import Scene
 
 __all__ = ["Simulation", "TAP_DIRECTION_CODES", "TAP_WAVEFORM_CODES", "RelaxPolicy", "THESIS_RELAX", "ALL_AT_REST",
-           "TapRecord", "PourRecord", "MAX_THREADS", "check_threads", "check_sort", "RESTORE_MAY_CHANGE", "scene_changes"]
+           "TapRecord", "PourRecord", "MAX_THREADS", "BULK_REGION", "check_threads", "check_sort", "RESTORE_MAY_CHANGE", "scene_changes"]
 
 #: tap direction name -> core code, from the table of parameters (the choices of tapdir, whose
 #: Fortran constants TAP_VERTICAL and TAP_HORIZONTAL are generated from the same rows)
@@ -34,6 +34,9 @@ TAP_WAVEFORM_CODES = {word: code for word, _, code in _table.row("tapwave").choi
 
 #: the largest OpenMP thread count the core accepts (read from the core: tapdem._backend.MAX_THREADS)
 MAX_THREADS = _backend.MAX_THREADS
+#: the lowest fraction of the fill height over which the bulk solids fraction is measured (D9, the
+#: core's driver, fortran/driver.f90; read from the core)
+BULK_REGION = _backend.BULK_REGION
 
 #: the Scene fields a checkpoint may be restored under changed without being named in ``allow``:
 #: those of the tap protocol (the table of parameters' column ``protocol``), which act only from

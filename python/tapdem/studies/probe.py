@@ -212,8 +212,7 @@ def pour_compare(inputs, *, seeds=(1, 2, 3), methods=("column", "grow"), rate: f
     import json
 
     import tapdem
-
-    from .. import _backend
+    from ..simulation import BULK_REGION
 
     for m in methods:
         if m not in ("column", "grow"):
@@ -229,7 +228,7 @@ def pour_compare(inputs, *, seeds=(1, 2, 3), methods=("column", "grow"), rate: f
                 rec = sim.pour(seed=seed)
                 wall = time.perf_counter() - t0
                 nu_layer, nu_core = wall_layer(sim.positions, sim.radii, scene.box,
-                                               _backend.BULK_REGION * rec.fill_height)
+                                               BULK_REGION * rec.fill_height)
                 sim.close()
                 out(json.dumps({"input": path, "walls": scene.lateral_walls, "method": method, "seed": seed,
                                 "rate": rate if method == "grow" else None,

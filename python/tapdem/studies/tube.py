@@ -14,9 +14,9 @@ The runs use tapdem's own protocol, not the thesis's: p = 20 steps per collision
 relaxation until the bulk is at rest (bounded by tpour), the two speed knobs that passed against
 the thesis protocol on the thesis bed with solid walls (docs/accuracy.md, "Validation on the
 thesis bed"). No number of the thesis is compared on this page, so its time step does not enter a
-verdict; the two knobs make a tap about five times cheaper (the knobs' measured taps per
-core-hour, 109/42 and 81/42 with solid walls), which is what brings 2 x 300 taps at three
-intensities and the ramp within reach.
+verdict. The two knobs cut the cost of a tap: the first taps of the thesis-size tube at Gamma =
+1.5 took a median of 19 s on a shared core (docs/reproduce/README.md, "Beside the tube
+experiments"), where the fixed relaxation at p = 40 had been estimated at about 35 s.
 
 Two ensembles, their values fixed before any run:
 

@@ -201,6 +201,10 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--realizations", type=int, metavar="R", help="override the scale's realizations")
     rp.add_argument("--taps", type=int, metavar="N", help="override the scale's taps (Chapter 3: the branch point)")
     rp.add_argument("--then-taps", type=int, metavar="N", help="Chapter 3: override the taps of each branch")
+    rp.add_argument("--to-state", action="store_true",
+                    help="stop each realization once it has reached the thesis's state: 10 taps from tap 11 "
+                         "on begun at nu = 0.636 +- 0.002 (the taps the matched-nu rows average); --taps is "
+                         "then the bound (the campaign: --taps 300)")
     rp.add_argument("--cases", type=_names, metavar="NAME[,NAME...]",
                     help="run only these cases (and the cases their branches start from); the pages still "
                          "cover every case")

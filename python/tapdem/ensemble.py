@@ -58,6 +58,7 @@ __all__ = [
     "Ensemble",
     "EnsembleCase",
     "ensemble_spec",
+    "StopRule",
     "run_ensemble",
     "write_statistics",
     "open_ensemble",
@@ -137,6 +138,54 @@ class EnsembleSpec:
             if c.name == name:
                 return c
         raise KeyError(name)
+
+
+@dataclass(frozen=True)
+class StopRule:
+    """Stop a realization before its case's tap count once it has reached a state: once ``taps`` of
+    its taps from tap ``first`` on began with the bulk solids fraction (nu after the tap before) within
+    ``level +- half_width``. The case's tap count stays the bound. A realization the rule stopped is
+    finished for :func:`run_ensemble` as long as the same rule is given; without it, or with a
+    larger bound and a rule it has not met, it is tapped on from its checkpoint.
+
+    Tap 1 never counts (nu before it is the pour's, which the series does not hold)."""
+
+    level: float
+    half_width: float
+    taps: int
+    first: int = 2
+
+    def __post_init__(self):
+        for name in ("level", "half_width"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise InputError(f"stop rule: {name} must be a finite number, got {v!r}")
+        if not 0.0 < self.level < 1.0:
+            raise InputError(f"stop rule: level is a solids fraction, in (0, 1); got {self.level!r}")
+        if not 0.0 < self.half_width < 1.0:
+            raise InputError(f"stop rule: half_width must be in (0, 1), got {self.half_width!r}")
+        _int_param("stop rule: taps", self.taps, 1)
+        _int_param("stop rule: first", self.first, 2)
+
+    def counted(self, nu) -> int:
+        """How many taps count, given ``nu``: the solids fraction after taps 1..n of a realization."""
+        nu = np.asarray(nu, dtype=float)
+        before = nu[self.first - 2:-1]  # nu after tap k-1 begins tap k, for k = first..n
+        return int(np.count_nonzero(np.abs(before - self.level) <= self.half_width))
+
+    def met(self, nu) -> bool:
+        """Whether a realization whose series of nu is ``nu`` has reached the state."""
+        return self.counted(nu) >= self.taps
+
+    def describe(self) -> str:
+        return (f"{self.taps} taps from tap {self.first} on begun at nu = {self.level:g} +- {self.half_width:g}")
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, d: Mapping) -> "StopRule":
+        return cls(**{k: d[k] for k in ("level", "half_width", "taps", "first")})
 
 
 def _fmt(x: float) -> str:
@@ -380,6 +429,8 @@ def _run_realization(task: dict) -> dict:
     t0 = _time.perf_counter()
     path, target, seed = task["path"], int(task["taps"]), int(task["seed"])
     where = f"case {task['case']} seed {seed}"
+    rule = StopRule.from_json(task["stop"]) if task.get("stop") else None
+    nu = np.zeros(0)  # nu after each tap done so far, for the rule
     os.makedirs(os.path.dirname(path), exist_ok=True)
     again = ""
     kept_series = series_path(path)
@@ -389,8 +440,11 @@ def _run_realization(task: dict) -> dict:
                 raise InputError(f"{kept_series}: this series file holds another scene or seed than {where}; "
                                  "move it away or use a new --out directory")
             done = f.n_taps
+            nu = np.array(f.series["solids_fraction"][:done], dtype=float)
         if done >= target:
             return _summary(task, done, "finished before (kept series)", t0)
+        if rule is not None and rule.met(nu):
+            return _summary(task, done, "stopped before by the rule (kept series)", t0)
         raise StateError(f"{where}: kept as finished at tap {done} without a checkpoint ({kept_series}), so it "
                          f"cannot be continued to tap {target}; ask for {done} taps or fewer, or remove the file "
                          "to pour the realization again")
@@ -401,11 +455,14 @@ def _run_realization(task: dict) -> dict:
                                  "move it away or use a new --out directory")
             done = f.n_taps
             cut = done == 0 and not f.has_checkpoint
+            nu = np.array(f.series["solids_fraction"][:done], dtype=float)
         if cut:  # stopped between its creation and its tap-0 checkpoint: nothing in it was finished
             os.remove(path)
             again = " again (its file had no checkpoint)"
         elif done >= target:
             return _summary(task, done, "finished before", t0)
+        elif rule is not None and rule.met(nu):
+            return _summary(task, done, "stopped before by the rule", t0)
     if os.path.exists(path):
         run = Run.resume(path)
         how = "resumed"
@@ -427,7 +484,14 @@ def _run_realization(task: dict) -> dict:
                          command=task["command"])
         how = "created" + again
     with run:
-        run.run(target - run.n_taps)
+        if rule is None:
+            run.run(target - run.n_taps)
+        else:  # tap by tap, each tap's nu joining the series the rule reads
+            nu = list(nu) if how.startswith("resumed") else []
+            while run.n_taps < target and not rule.met(nu) and not run.stopped:
+                nu.extend(r.solids_fraction for r in run.run(1))
+            if rule.met(nu):
+                how += f", stopped by the rule at tap {run.n_taps}"
         done = run.n_taps
     if run.stopped:
         raise StateError(f"{where}: {run.stopped} at tap {done} of {target}; raise tmax (max_time) in the scene")
@@ -535,7 +599,7 @@ def _remote_client(address: str):
 
 def run_ensemble(spec: EnsembleSpec | Sequence[EnsembleSpec], out, *, scheduler: str | None = None, client=None, workers: int | None = None,
                  progress: Callable[[EnsembleProgress], None] | None = None, progress_every: float = 30.0,
-                 command: str | None = None) -> EnsembleReport:
+                 command: str | None = None, stop: StopRule | None = None) -> EnsembleReport:
     """Run every realization of ``spec`` into the ensemble directory ``out`` and write its statistics.
 
     ``spec`` may be a list of specs: their cases are run together (a case named in two of them
@@ -549,6 +613,9 @@ def run_ensemble(spec: EnsembleSpec | Sequence[EnsembleSpec], out, *, scheduler:
     seconds and at the end. Failed realizations are listed in the report; the others complete.
     The statistics (:func:`write_statistics`) are written at the end, also after a failure or an
     interruption (then :class:`EnsembleInterrupted` is raised after writing them).
+
+    ``stop`` (a :class:`StopRule`) ends each realization before its case's tap count once it
+    has reached the rule's state; the tap count is then the bound.
     """
     specs = [spec] if isinstance(spec, EnsembleSpec) else list(spec)
     if not specs or not all(isinstance(s, EnsembleSpec) for s in specs):
@@ -559,6 +626,8 @@ def run_ensemble(spec: EnsembleSpec | Sequence[EnsembleSpec], out, *, scheduler:
         raise InputError("workers: only for the local cluster (the remote cluster has its own workers)")
     if workers is not None:
         _int_param("workers", workers, 1)
+    if stop is not None and not isinstance(stop, StopRule):
+        raise InputError(f"stop: expected a tapdem.ensemble.StopRule, got {type(stop).__name__}")
     out = os.path.abspath(os.fspath(out))
     command = command if command is not None else " ".join(sys.argv)
     merge_manifest(out, specs, command, write=False)  # refuse a changed case before starting anything
@@ -566,6 +635,7 @@ def run_ensemble(spec: EnsembleSpec | Sequence[EnsembleSpec], out, *, scheduler:
     seen: dict[str, dict] = {}
     for sp in specs:
         for task in _tasks(sp, out, command):
+            task["stop"] = None if stop is None else stop.to_json()
             if task["path"] in seen:
                 if seen[task["path"]]["taps"] != task["taps"]:
                     raise InputError(f"case {task['case']}: asked for with {seen[task['path']]['taps']} and "

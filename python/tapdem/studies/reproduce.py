@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..ensemble import StopRule
 from ..errors import InputError
 from ..experiment import RunOptions
 from ..scene import THESIS_KNOBS, Scene
@@ -284,6 +285,8 @@ def _seed_from_shared(key: str, kept_root: str, work: str, specs) -> list[str]:
 def main(args) -> int:
     from ..ensemble import MANIFEST_NAME, compact_ensemble, open_ensemble, run_ensemble, seed_from_kept
 
+    if getattr(args, "to_state", False) and args.chapter in ("tube", "census", "keep"):
+        raise InputError(f"--to-state: only for the thesis chapters (chapter3, chapter4, chapter5), not {args.chapter}")
     if args.chapter == "census":
         return census_main(args)
     if args.chapter == "keep":
@@ -332,7 +335,8 @@ def main(args) -> int:
 
             report = run_ensemble(specs, work, scheduler=args.scheduler, workers=args.workers,
                                   progress=show, progress_every=args.progress_every,
-                                  command=" ".join(["tapdem"] + sys.argv[1:]))
+                                  command=" ".join(["tapdem"] + sys.argv[1:]),
+                                  stop=STATE_RULE if args.to_state else None)
             for case, seed, message in report.failures:
                 print(f"tapdem: error: case {case} seed {seed}: {message}", file=sys.stderr)
             failed = failed or bool(report.failures)
@@ -897,6 +901,12 @@ def _row_msd_ratio_at_nu(what: str, a, b, nu: float = RCP) -> Row:
 #: taps a realization must have in it (the thesis's tables average 10)
 MATCHED_NU_HALF_WIDTH = 0.002
 MATCHED_NU_TAPS = 10
+
+#: ``--to-state``: the campaign's rule fixed before its runs (docs/reproduce/README.md, "The campaign
+#: to the thesis's state"): a realization has reached the thesis's state once it holds the taps the
+#: matched-nu rows average (MATCHED_NU_TAPS taps from MSD_FIT_FIRST on begun at RCP +- the window);
+#: --taps is then the bound (300 in the campaign)
+STATE_RULE = StopRule(level=RCP, half_width=MATCHED_NU_HALF_WIDTH, taps=MATCHED_NU_TAPS, first=MSD_FIT_FIRST)
 
 
 def msd_at_nu(c, j: int, nu: float = RCP, half_width: float = MATCHED_NU_HALF_WIDTH,

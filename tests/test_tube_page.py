@@ -153,3 +153,19 @@ def test_a_campaign_still_running_gets_a_page(tmp_path):
     row = [ln for ln in text.splitlines() if ln.startswith("| 1.5 |")][0]
     assert "0 taps reached by 2 realizations" in row and "**not resolved**" in row
     assert "not attempted** (no ramp runs)" in text
+
+
+def test_the_page_names_its_ensemble_without_the_machine_s_paths(tmp_path, monkeypatch):
+    """The page says where its numbers came from as the repository sees it (relative to the
+    working directory, the repository root), never an absolute path of the machine it ran on."""
+    specs, sc, _ = tube.tube_specs("small", inputs=str(REPO / "inputs"))
+    ens = _Ens({c.name: _const_case(KNIGHT, dict(nu_inf=0.66, nu_0=0.60, beta=0.8, tau=3.0), seed=3 + i)
+                for i, c in enumerate(specs[0].cases)})
+    ens[specs[1].cases[0].name] = _ramp_case(offset=0.02, slope_down=-0.002)
+    monkeypatch.chdir(tmp_path)
+    inside = tmp_path / "reproduce-runs" / "tube"
+    text = open(tube.write_page(ens, ens, specs, sc, bed="small", out=str(tmp_path), source=str(inside))).read()
+    assert "from `reproduce-runs/tube`" in text and str(tmp_path) not in text
+    text = open(tube.write_page(ens, ens, specs, sc, bed="small", out=str(tmp_path),
+                                source="/elsewhere/scratch/tube-small")).read()
+    assert "/elsewhere" not in text and "from `tube-small`" in text

@@ -14,6 +14,7 @@ from tapdem.ensemble import statistics
 from tapdem.studies.reproduce import (AGREES, DISAGREES, MSD_RELATIVE_RESOLUTION, NOT_RESOLVED, NU_RESOLUTION,
                               RATIO_RESOLUTION, THESIS, Row, _dt_sensitivity, _msd_rows, _row_msd_ratio,
                               _row_msd_ratio_at_nu, _row_slower, _rows_chapter3, _row_branches_ordered, _row_vertical_over_lateral,
+                              _row_alternating_jumps,
                               last_ordered_fraction, thesis_ci, verdict_peak,
                               verdict_sign, verdict_value)
 
@@ -195,6 +196,32 @@ def test_the_vertical_over_lateral_row_needs_more_than_a_magnitude():
     assert _row_vertical_over_lateral(case(28.0, 0.1, 7.0), "w").verdict[0] == DISAGREES
 
 
+def test_the_alternating_jumps_row_reads_each_tap_s_direction():
+    """Fig. 5.3's "larger jumps and smaller jumps": MSD_x 12 times larger at the horizontal taps (and
+    MSD_y at the vertical ones) agrees; the directions swapped (the larger jumps at the other taps)
+    disagrees; no alternation within the realizations' noise is not resolved; and the direction is
+    read from each tap, so a realization whose taps start horizontal is judged by its own taps."""
+    def case(x_h, x_v, y_h, y_v, *, first=1, spread=0.02):
+        T = 60
+        direction = np.array([[first if t % 2 == 0 else 3 - first for t in range(T)] for _ in range(4)], float)
+        noise = 1 + spread * np.array([-1.5, -0.5, 0.5, 1.5])[:, None]   # the realizations' own levels,
+        hor = direction == 2                                              # opposite at the two directions
+        x = np.where(hor, x_h * noise, x_v * noise[::-1])
+        y = np.where(hor, y_h * noise, y_v * noise[::-1])
+        c = _case(np.full(4, 0.6), np.full((4, T), 0.615), msd=np.stack([x, y, np.full((4, T), 0.6)], axis=2))
+        c.values["direction"] = direction
+        return c
+
+    assert [_row_alternating_jumps(case(8.5, 0.7, 3.0, 20.0), ax).verdict[0] for ax in "xy"] == [AGREES, AGREES]
+    assert [_row_alternating_jumps(case(8.5, 0.7, 3.0, 20.0, first=2), ax).verdict[0] for ax in "xy"] \
+        == [AGREES, AGREES]
+    assert [_row_alternating_jumps(case(0.7, 8.5, 20.0, 3.0), ax).verdict[0] for ax in "xy"] == [DISAGREES, DISAGREES]
+    assert _row_alternating_jumps(case(1.0, 1.0, 5.0, 5.0, spread=0.2), "x").verdict[0] == NOT_RESOLVED
+    short = case(8.5, 0.7, 3.0, 20.0)
+    short.n_taps = np.full(4, 30)
+    assert _row_alternating_jumps(short, "x").verdict[0] == NOT_RESOLVED   # fewer taps than the MSD rows need
+
+
 def test_the_ordered_fraction_row_pairs_the_branches_at_one_tap():
     """The branch claim of section 3.2 by the ordered fraction: a clear excess at 3.25 agrees, the
     two branches swapped disagree, an excess inside the pairs' noise is not resolved, and a pair
@@ -330,7 +357,9 @@ def test_the_chapter5_rows_follow_their_cases_and_the_percent_row_its_resolution
         msd[:, :, 0], msd[:, :, 2] = totals_y[0], 0.66
         msd[:, :, 1] = totals_y[1] * (1 + rng.normal(0, 0.002, (4, 1)))
         nu = pour[:, None] + frac * (0.636 - pour[:, None]) * taps / 50
-        return _case(pour, nu, msd=msd, gamma=gamma, walls="solid")
+        c = _case(pour, nu, msd=msd, gamma=gamma, walls="solid")
+        c.values["direction"] = np.tile(np.arange(T) % 2 + 1.0, (4, 1))   # as the alternating taps' series
+        return c
 
     ver = case((0.69, 19.72), 0.6)
     hor = case((8.51, 3.18), 0.3)

@@ -811,6 +811,30 @@ def _row_vertical_over_lateral(c, label: str, factor: float = 10.0) -> Row:
                verdict_sign(mean - factor, ci, claim=">", taps=_common_taps(c), taps_needed=MSD_TAPS_NEEDED))
 
 
+def _row_alternating_jumps(alt, ax: str) -> Row:
+    """Fig. 5.3's "the x and y directions show the alternating taps as larger jumps and smaller jumps"
+    (section 5.2): per realization of the alternating ensemble, its MSD per tap along ``ax`` over the
+    taps whose direction moves the floor along that axis (horizontal taps for x, vertical for y) over
+    the same MSD at the other taps, each realization's last 10 taps (5 of each), minus 1; agrees when
+    the whole CI of that excess is above 0 (the one rule for a difference > 0), disagrees when below.
+    The thesis does not say which taps make the larger jumps: the axis the floor moves along is read
+    as the larger, so that the verdict can fail."""
+    along = 2 if ax == "x" else 1   # the series' direction: 1 vertical (the floor in y), 2 horizontal (in x)
+    T = _common_taps(alt)
+    r = []
+    for i in range(len(alt.seeds)):
+        m = alt.values[f"msd_{ax}"][i, max(0, T - 10):T]
+        d = alt.values["direction"][i, max(0, T - 10):T]
+        ok = np.isfinite(m)
+        on, off = m[ok & (d == along)], m[ok & (d != along)]
+        r.append(on.mean() / off.mean() if on.size and off.size and off.mean() > 0 else np.nan)
+    mean, ci, n = _ci(np.array(r))
+    taps = "horizontal" if ax == "x" else "vertical"
+    return Row(f"MSD_{ax} per tap of the alternating ensemble: at its {taps} taps ÷ at the others, minus 1 "
+               "(Fig. 5.3: \"larger jumps and smaller jumps\")", "> 0", _pm(mean - 1, ci, 2), str(n),
+               _last10(alt), verdict_sign(mean - 1, ci, claim=">", taps=T, taps_needed=MSD_TAPS_NEEDED))
+
+
 def _msd_mean(c, j, end=None):
     """mean, CI of component j (0..2 = x, y, z; 3 = total) of the MSD per tap over the realizations
     (the taps as for :func:`_msd_last`)."""
@@ -1157,6 +1181,7 @@ def _rows_chapter5(ens, names, others, dt_scale: float = 1.0) -> list[Row]:
     for c, key, label in ((ver, "solid_vertical_ch5", "vertical"), (hor, "solid_horizontal", "horizontal"),
                           (alt, "solid_alternating", "alternating")):
         rows += _msd_rows(c, t[key], f"{label} taps (Table 5.1)", dt_scale)
+    rows += [_row_alternating_jumps(alt, ax) for ax in "xy"]
     rows.append(_row_msd_ratio("MSD_x of horizontal taps ÷ MSD_y of vertical taps (§5.2, Table 5.1)",
                                (hor, "solid_horizontal", 0), (ver, "solid_vertical_ch5", 1)))
     r, rci = _ratio(_msd_mean(alt, 3, T), _msd_mean(ver, 3, T))  # T: the taps both reached

@@ -177,9 +177,6 @@ class StopRule:
         """Whether a realization whose series of nu is ``nu`` has reached the state."""
         return self.counted(nu) >= self.taps
 
-    def describe(self) -> str:
-        return (f"{self.taps} taps from tap {self.first} on begun at nu = {self.level:g} +- {self.half_width:g}")
-
     def to_json(self) -> dict:
         return dataclasses.asdict(self)
 

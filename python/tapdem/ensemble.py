@@ -437,7 +437,7 @@ def _run_realization(task: dict) -> dict:
                 raise InputError(f"{kept_series}: this series file holds another scene or seed than {where}; "
                                  "move it away or use a new --out directory")
             done = f.n_taps
-            nu = np.array(f.series["solids_fraction"][:done], dtype=float)
+            nu = _nu_series(f, done) if rule is not None else nu
         if done >= target:
             return _summary(task, done, "finished before (kept series)", t0)
         if rule is not None and rule.met(nu):
@@ -452,7 +452,7 @@ def _run_realization(task: dict) -> dict:
                                  "move it away or use a new --out directory")
             done = f.n_taps
             cut = done == 0 and not f.has_checkpoint
-            nu = np.array(f.series["solids_fraction"][:done], dtype=float)
+            nu = _nu_series(f, done) if rule is not None and not cut else nu
         if cut:  # stopped between its creation and its tap-0 checkpoint: nothing in it was finished
             os.remove(path)
             again = " again (its file had no checkpoint)"
@@ -493,6 +493,13 @@ def _run_realization(task: dict) -> dict:
     if run.stopped:
         raise StateError(f"{where}: {run.stopped} at tap {done} of {target}; raise tmax (max_time) in the scene")
     return _summary(task, done, how, t0)
+
+
+def _nu_series(f, done: int) -> np.ndarray:
+    """The solids fraction after each of the ``done`` taps of the run or series file ``f`` (for a StopRule)."""
+    if "solids_fraction" not in f.series:
+        raise StateError(f"{f.path}: its series has no solids_fraction, which the stop rule reads")
+    return np.array(f.series["solids_fraction"][:done], dtype=float)
 
 
 def _summary(task: dict, taps: int, how: str, t0: float) -> dict:

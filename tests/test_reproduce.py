@@ -102,6 +102,16 @@ def test_bed_thesis_is_the_full_scale_chapter_at_this_machines_realizations_and_
     assert [(c.taps, c.source_tap) for c in specs[0].cases[1:]] == [(300, 60), (300, 60)]
     with pytest.raises(InputError, match="then_taps"):
         bed_specs("chapter4", "thesis", inputs=INPUTS, then_taps=10)
+    # --sweep-taps lengthens the nu(Gamma) sweep only (Fig. 3.1's 650): the base and its branches,
+    # whose identity holds the branch point, are the kept cases still
+    specs, sc, _ = bed_specs("chapter3", "thesis", inputs=INPUTS, sweep_taps=650)
+    assert specs[0] == bed_specs("chapter3", "thesis", inputs=INPUTS)[0][0] and sc.sweep_taps == 650
+    assert [(c.name, c.taps) for c in specs[1].cases] == [("periodic_vertical_G2", 650), ("periodic_vertical_G4", 650),
+                                                          ("periodic_vertical_G5", 650)]
+    assert [c.identity() for c in specs[1].cases] == [c.identity() for c in sweep.cases]
+    for key, bed in (("chapter4", "thesis"), ("chapter3", "small")):
+        with pytest.raises(InputError, match="sweep_taps"):
+            bed_specs(key, bed, inputs=INPUTS, sweep_taps=650)
 
 
 def test_bed_small_is_reduced_and_shares_one_scene():

@@ -181,6 +181,45 @@ def test_the_chapter3_rows_judge_the_branches_and_the_peak_from_the_cases_given(
         == AGREES
 
 
+def test_the_peak_row_is_judged_where_two_realizations_of_every_gamma_reached_650_taps():
+    """Fig. 3.1's campaign takes two realizations per Γ from the base up to 650 taps while the base's
+    third realization, the branches and the Γ = 2 sweep stay at the branch point: the peak row is
+    judged after 650 taps over the realizations there (a peak at Γ = 4 agrees), not at the common
+    60; with one Γ = 4 realization short of 650 it falls back to the taps both reached (not resolved:
+    60 of 650)."""
+    from tapdem.studies.reproduce import _peak_taps
+
+    rng = np.random.default_rng(5)
+    pour = 0.617 + rng.normal(0, 5e-4, 3)
+    T, B = 650, 60
+    late = {3.0: 0.640, 4.0: 0.645, 5.0: 0.641}
+
+    def grown(g, seeds, reach):
+        t = np.arange(1, T + 1)
+        nu = pour[:seeds, None] + (late[g] - 0.617) * (1 - np.exp(-t / 100.0)) + rng.normal(0, 2e-4, (seeds, T))
+        for r, n in enumerate(reach):
+            nu[r, n:] = np.nan
+        c = _case(pour[:seeds], nu, gamma=g)
+        c.n_taps = np.array(reach)
+        return c
+
+    base = grown(3.0, 3, [T, T, B])
+    branch = base.values["solids_fraction"][:, B - 1:B] + np.linspace(1e-4, 0.002, B)[None, :]
+    cases = {"base": base,
+             "lo": _case(pour, branch, gamma=2.75, source="base", source_tap=B),
+             "hi": _case(pour, branch + 1e-3, gamma=3.25, source="base", source_tap=B),
+             "g2": _case(pour[:2], pour[:2, None] + np.full((2, B), 0.01), gamma=2.0),
+             "g4": grown(4.0, 2, [T, T]), "g5": grown(5.0, 2, [T, T])}
+    names = ["base", "lo", "hi", "g2", "g4", "g5"]
+    peak = [r for r in _rows_chapter3(_Ens(cases), names, {}) if r.quantity.startswith("ν(Γ) after N taps peaks")][0]
+    assert peak.taps == "N = 650 of 650" and peak.realizations == "2 + 2 + 2", peak
+    assert peak.verdict[0] == AGREES and "top at Γ = 4" in peak.value, peak
+    assert _peak_taps([(3.0, base), (4.0, cases["g4"])]) == T
+    cases["g4"] = grown(4.0, 2, [T, 400])
+    peak = [r for r in _rows_chapter3(_Ens(cases), names, {}) if r.quantity.startswith("ν(Γ) after N taps peaks")][0]
+    assert peak.taps == "N = 400 of 650" and peak.verdict[0] == NOT_RESOLVED, peak
+
+
 def test_the_vertical_over_lateral_row_needs_more_than_a_magnitude():
     """Fig. 4.3's "over a magnitude larger": MSD_y 40 times the lateral agrees, 8 times disagrees, 10
     times within the realizations' noise is not resolved, and the larger lateral component is

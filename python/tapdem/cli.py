@@ -201,6 +201,9 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--realizations", type=int, metavar="R", help="override the scale's realizations")
     rp.add_argument("--taps", type=int, metavar="N", help="override the scale's taps (Chapter 3: the branch point)")
     rp.add_argument("--then-taps", type=int, metavar="N", help="Chapter 3: override the taps of each branch")
+    rp.add_argument("--sweep-taps", type=int, metavar="N",
+                    help="Chapter 3 (thesis bed): the taps of the nu(Gamma) sweep, apart from the branch point "
+                         "(Fig. 3.1: 650; the Gamma = 3 base goes on as Chapter 4's periodic case)")
     rp.add_argument("--to-state", action="store_true",
                     help="stop each realization once it has reached the thesis's state: 10 taps from tap 11 "
                          "on begun at nu = 0.636 +- 0.002 (the taps the matched-nu rows average); --taps is "

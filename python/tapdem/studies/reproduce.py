@@ -63,6 +63,7 @@ class Scale:
     taps: int
     then_taps: int | None = None
     sweep_realizations: int | None = None  #: Chapter 3: realizations per Gamma of the nu(Gamma) sweep
+    sweep_taps: int | None = None  #: Chapter 3: taps of the nu(Gamma) sweep (None: as many as the base, ``taps``)
 
 
 @dataclass(frozen=True)
@@ -129,14 +130,17 @@ RCP = 0.636
 THESIS_OPTIONS = RunOptions(relax=THESIS_RELAX)
 
 
-def _override(s: Scale, realizations, taps, then_taps) -> Scale:
-    for name, v in (("realizations", realizations), ("taps", taps), ("then_taps", then_taps)):
+def _override(s: Scale, realizations, taps, then_taps, sweep_taps=None) -> Scale:
+    for name, v in (("realizations", realizations), ("taps", taps), ("then_taps", then_taps),
+                    ("sweep_taps", sweep_taps)):
         if v is None:
             continue
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise InputError(f"{name}: must be an integer >= 1, got {v!r}")
         if name == "then_taps" and s.then_taps is None:
             raise InputError("then_taps: only Chapter 3 has branches (--then-taps)")
+        if name == "sweep_taps" and s.sweep_realizations is None:
+            raise InputError("sweep_taps: only Chapter 3 on the thesis bed has the nu(Gamma) sweep (--sweep-taps)")
         s = dataclasses.replace(s, **{name: v})
         if name == "realizations" and s.sweep_realizations is not None:
             s = dataclasses.replace(s, sweep_realizations=v)  # the sweep's seeds 1.. grow with the base's
@@ -187,13 +191,15 @@ def chapter_specs(key: str, *, reduced: bool, inputs: str = "inputs", realizatio
 
 
 def bed_specs(key: str, bed: str, *, inputs: str = "inputs", realizations: int | None = None,
-              taps: int | None = None, then_taps: int | None = None):
+              taps: int | None = None, then_taps: int | None = None, sweep_taps: int | None = None):
     """([EnsembleSpec, ...], Scale, Scene) of ``tapdem reproduce KEY --bed BED``.
 
     The first spec is :func:`chapter_specs` (for the thesis bed: its full-scale cases, seeds and
     namelists at :attr:`Chapter.thesis`'s realizations and taps, or the overrides). Chapter 3 on
     the thesis bed adds the nu(Gamma) sweep: the main case at each of ``sweep_gammas`` with
-    ``sweep_realizations`` realizations and as many taps as the Gamma = 3 base.
+    ``sweep_realizations`` realizations and as many taps as the Gamma = 3 base, or ``sweep_taps``
+    (Fig. 3.1 after 650 taps: the base's own taps are the branch point; it goes on past it as
+    Chapter 4's periodic case, the same runs).
     """
     from ..ensemble import ensemble_spec
 
@@ -203,9 +209,12 @@ def bed_specs(key: str, bed: str, *, inputs: str = "inputs", realizations: int |
     small = bed == "small"
     spec, sc, scene = chapter_specs(key, reduced=small, inputs=inputs, realizations=realizations, taps=taps,
                                     then_taps=then_taps, scale=ch.reduced if small else ch.thesis)
+    if sweep_taps is not None:  # refused where the scale has no sweep (the small bed, Chapters 4 and 5)
+        sc = _override(sc, None, None, None, sweep_taps)
     specs = [spec]
     if not small and ch.sweep_gammas:
-        specs.append(ensemble_spec(scene, realizations=sc.sweep_realizations, taps=sc.taps, gammas=ch.sweep_gammas,
+        specs.append(ensemble_spec(scene, realizations=sc.sweep_realizations, taps=sc.sweep_taps or sc.taps,
+                                   gammas=ch.sweep_gammas,
                                    walls=ch.walls, directions=ch.directions, options=THESIS_OPTIONS))
     return specs, sc, scene
 
@@ -309,7 +318,7 @@ def main(args) -> int:
     plans = {}
     for key in keys:
         specs, sc, scene = bed_specs(key, bed, inputs=args.inputs, realizations=args.realizations, taps=args.taps,
-                                     then_taps=args.then_taps)
+                                     then_taps=args.then_taps, sweep_taps=getattr(args, "sweep_taps", None))
         work = runs_dir(args.runs, key, small)
         kept = os.path.join(args.kept, key)
         by_dir.setdefault(work, []).extend(select_cases(specs, args.cases, args.seeds))
@@ -459,7 +468,8 @@ def census_main(args) -> int:
         ensembles[key] = (open_ensemble(source, refresh=source == work), source)
     for key, (ens, source) in ensembles.items():
         specs, sc, scene = bed_specs(key, "thesis", inputs=args.inputs, realizations=args.realizations,
-                                     taps=args.taps, then_taps=args.then_taps)
+                                     taps=args.taps, then_taps=args.then_taps,
+                                     sweep_taps=getattr(args, "sweep_taps", None))
         others = {k: e for k, (e, _) in ensembles.items() if k != key}
         rows[key] = page_rows(key, ens, specs, others)
         sources.append(f"`{_portable(source)}`")
@@ -1226,14 +1236,15 @@ def _rows_chapter3(ens, names, others, dt_scale: float = 1.0) -> list[Row]:
     rows.append(_row_branches_ordered(last_ordered_fraction(hi), last_ordered_fraction(lo)))
     sweep = _sweep(ens, names)
     if len(sweep) > 1:
-        N = min(_common_taps(c) for _, c in sweep)
-        if any(g == base.gamma for g, _ in sweep) and any(g > base.gamma for g, _ in sweep) and N:
-            kind, why, value = verdict_peak(sweep, base.gamma, N)
+        upper = [(g, c) for g, c in sweep if g >= base.gamma]   # a peak above Γ = 3 needs no lower Γ
+        N = _peak_taps(upper)
+        if any(g == base.gamma for g, _ in upper) and any(g > base.gamma for g, _ in upper) and N:
+            kind, why, value = verdict_peak(upper, base.gamma, N)
             need = THESIS["fig31_taps"]
             short = _short(N, need)
             rows.append(Row("ν(Γ) after N taps peaks above Γ = 3: an interior maximum at some Γ > 3",
                             f"peak above Γ = 3 after {need} taps (§3.1, Fig. 3.1)", value,
-                            " + ".join(str(len(c.seeds)) for _, c in sweep), f"N = {N} of {need}",
+                            " + ".join(str(int(np.sum(c.n_taps >= N))) for _, c in upper), f"N = {N} of {need}",
                             short if short else (kind, why)))
     planned = [ens[n] for n in names if not ens[n].source and ens[n].gamma is not None]
     if len({c.gamma for c in planned}) > 1 and len(sweep) < 2:  # the sweep is asked for, not run yet
@@ -1336,8 +1347,8 @@ def verdict_peak(sweep, base_gamma: float, N: int) -> tuple[str, str, str]:
     """(verdict, reason, value) of the claim that nu after ``N`` taps, against Gamma, peaks above
     ``base_gamma`` (Fig. 3.1): an *interior* maximum, not a rise that goes on at the highest Gamma swept.
 
-    ``sweep``: (Gamma, case) by Gamma. The top is the Gamma > base with the highest mean nu after N
-    taps. *agrees*: nu there is above the base's *and* above that of a higher Gamma, both
+    ``sweep``: (Gamma, case) by Gamma; the realizations that have not reached tap N are left out
+    (NaN). The top is the Gamma > base with the highest mean nu after N taps. *agrees*: nu there is above the base's *and* above that of a higher Gamma, both
     differences with their whole 95 % CI above 0 (paired realization by realization where the cases
     share their pours); *disagrees*: every Gamma above the base is below it (whole CI below 0);
     *not resolved* otherwise, and always when the top is the highest Gamma swept (a rise is not a peak).
@@ -1366,6 +1377,17 @@ def verdict_peak(sweep, base_gamma: float, N: int) -> tuple[str, str, str]:
     if m_up - ci_up > 0 and m_dn - ci_dn > 0:
         return AGREES, "", value
     return NOT_RESOLVED, "a CI includes 0", value
+
+
+def _peak_taps(sweep) -> int:
+    """N of the Fig. 3.1 row: the taps that at least two realizations of every Gamma of ``sweep``
+    reached (all of them where a Gamma has fewer), so that a campaign that takes two realizations per
+    Gamma to 650 taps is judged at 650 while the others stay at the branch point."""
+    out = []
+    for _, c in sweep:
+        n = np.sort(np.asarray(c.n_taps, dtype=int))[::-1]
+        out.append(int(n[1]) if n.size >= 2 else int(n[0]) if n.size else 0)
+    return min(out) if out else 0
 
 
 def _sweep(ens, names) -> list[tuple[float, object]]:

@@ -344,7 +344,8 @@ contains
       ny = (np + per_layer - 1) / per_layer
       if (floor_base(p) + a * ny > p%box(2)) then
         write(buf, '(a,i0,a,i0,a,es12.5,a,es12.5,a)') 'n_particles: ', np, ' spheres need ', ny, &
-             ' lattice layers, ', a*ny, ' m, but box[1] (ycell) is ', p%box(2), ' m'
+             ' lattice layers, up to ', floor_base(p) + a*ny, ' m (from the floor''s top), but box[1] (ycell) is ', &
+             p%box(2), ' m'
         call set_error(ierr, TAPDEM_ERR_VALUE, trim(buf)); return
       end if
       state = seed_state(seed)

@@ -289,3 +289,23 @@ def test_the_bulk_region_starts_at_the_top_of_the_fixed_layer():
     assert nu == pytest.approx(expect, rel=1e-12)
     bp = tapdem.analysis.bulk_packing(sim.positions, sim.radii, sc.box, floor=sc.floor_base)
     assert bp.solids_fraction == pytest.approx(expect, rel=1e-12)
+
+
+def test_a_lattice_start_stands_on_the_fixed_layer_and_a_box_too_low_for_it_is_named():
+    """The lattice start's first layer sits on the fixed spheres' tops (2 r_f above the plane), not in
+    them; a box tall enough for the layers but not for the layers on the fixed layer is refused,
+    naming n_particles and the height from the floor's top (seen to fail with floor_base left out of
+    either the positions or the check)."""
+    a = 2.04 * R                                     # the lattice start's spacing
+    n = 4 * 4 * 3                                    # 4 x 4 sites per layer in a 0.1 m box, 3 layers
+    fits = rough(n_particles=n, box=(0.1, 4.0 * a, 0.1))
+    sim = tapdem.Simulation.on_lattice(fits, seed=1)
+    y = sim.positions[:, 1]
+    assert y.min() > 2 * R + 0.5 * a - 0.01 * a and y.max() < 2 * R + 2.5 * a + 0.01 * a
+    sim.close()
+    tight = 3.0 * a + R                              # room for 3 layers on the plane, not on the fixed layer
+    plane = tapdem.Simulation.on_lattice(scene(n_particles=n, box=(0.1, tight, 0.1)), seed=1)
+    assert plane.positions[:, 1].max() < tight
+    plane.close()
+    with pytest.raises(InputError, match=r"n_particles: 48 spheres need 3 lattice layers, up to .* m \(from the floor's top\)"):
+        tapdem.Simulation.on_lattice(rough(n_particles=n, box=(0.1, tight, 0.1)), seed=1)

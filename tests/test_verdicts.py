@@ -311,12 +311,12 @@ class _Ens:
 # ---------------------------------------------------------------------- equal nu: no verdict on an extrapolation
 
 
-def _nu_msd_case(walls, nu0, rate, a, b, taps=60, seed=11):
+def _nu_msd_case(walls, nu0, rate, a, b, taps=60, seed=11, noise=1e-3):
     rng = np.random.default_rng(seed)
     pour = nu0 + rng.normal(0, 5e-4, 4)
     nu = pour[:, None] + rate * np.arange(1, taps + 1)
     before = np.concatenate([pour[:, None], nu[:, :-1]], axis=1)
-    y = a + b * before + rng.normal(0, 1e-3, nu.shape)
+    y = a + b * before + rng.normal(0, noise, nu.shape)
     msd = np.stack([y * 0.03, y, y * 0.03], axis=2)
     return _case(pour, nu, msd=msd, walls=walls)
 
@@ -331,6 +331,10 @@ def test_an_equal_nu_row_gives_no_verdict_beyond_the_nu_a_case_reached():
     assert r_in.verdict[0] == DISAGREES  # (10 + 30 * 0.636) / (-30 + 80 * 0.636) = 1.39 against 1.34, CI ~1e-4
     assert r_out.verdict[0] == NOT_RESOLVED and "extrapolation" in r_out.verdict[1]
     assert "extrapolated: solid from ν ≤ 0.61" in r_out.value
+    # a noisy extrapolation is not resolved for the same reason, not for its CI
+    noisy = _nu_msd_case("solid", 0.589, 4e-4, a_sol, b_sol, seed=14, noise=3.0)
+    r_noisy = _row_msd_ratio_at_nu("r", (per, "periodic_vertical", 1), (noisy, "solid_vertical", 1))
+    assert r_noisy.verdict[0] == NOT_RESOLVED and r_noisy.verdict[1].endswith("an extrapolation"), r_noisy.verdict
 
 
 # ---------------------------------------------------------------------- one dt rule

@@ -921,7 +921,7 @@ def _row_msd_ratio_at_nu(what: str, a, b, nu: float = RCP) -> Row:
              + (f"; extrapolated: {', '.join(out)}" if out else "") + ")")
     verdict = verdict_value(round(ta / tb, 2), r, ci, tol=0.005, resolution=RATIO_RESOLUTION,
                             taps=_common_taps(ca, cb), taps_needed=MSD_TAPS_NEEDED)
-    if out and verdict[0] != NOT_RESOLVED:  # no verdict on an extrapolation
+    if out:  # no verdict on an extrapolation, and that is the reason given, however wide the CI
         verdict = (NOT_RESOLVED, f"ν = {nu:g} lies beyond the ν the {' and '.join(c.walls for c, f in zip((ca, cb), fits) if f[2][1] < nu)} "
                                  f"walls reached: an extrapolation")
     n = np.concatenate([ca.n_taps, cb.n_taps]).astype(int)

@@ -80,9 +80,12 @@ def test_a_realization_stops_at_the_tap_that_meets_the_rule(reference, client, t
     spec, nu, _ = reference
     assert len(np.unique(np.round(nu[:4], 9))) == 4   # the taps' nu differ, so the window picks one
     rule = StopRule(level=float(nu[2]), half_width=1e-12, taps=1, first=2)
-    report = run_ensemble(spec, tmp_path, client=client, stop=rule)
+    seen = []
+    report = run_ensemble(spec, tmp_path, client=client, stop=rule, progress=seen.append, progress_every=0.2)
     assert report.ok, report.failures
     assert report.results[0]["taps"] == 4, report.results
+    # the progress counts the taps the rule left as not to run, not as run
+    assert (seen[-1].taps_done, seen[-1].taps_total, seen[-1].done) == (4, 4, 1), seen[-1]
     assert report.results[0]["how"] == "created, stopped by the rule at tap 4"
     got = _series(tmp_path, spec)
     np.testing.assert_array_equal(got["solids_fraction"], nu[:4])

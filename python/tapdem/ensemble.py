@@ -722,6 +722,7 @@ def _watch(futures, tasks, progress, every) -> None:
     first = None
     last_report = -math.inf
     taps_seen = {t["path"]: 0 for t in tasks}
+    stopped: dict[str, int] = {}  # path -> the taps a finished realization left of its tap count
     total = sum(int(t["taps"]) for t in tasks)
     while True:
         finished = all(f.done() for f in futures)
@@ -731,17 +732,21 @@ def _watch(futures, tasks, progress, every) -> None:
             for task, fut in zip(tasks, futures):
                 if fut.status == "finished":
                     done += 1
-                    taps_seen[task["path"]] = int(task["taps"])
+                    if task["path"] not in stopped:  # a stop rule may end it before its tap count
+                        taps = int(fut.result()["taps"])
+                        stopped[task["path"]] = int(task["taps"]) - min(taps, int(task["taps"]))
+                        taps_seen[task["path"]] = taps
                     continue
                 if fut.status == "error":
                     failed += 1
                 taps_seen[task["path"]] = _taps_in(task["path"], taps_seen[task["path"]])
             n = sum(min(v, int(t["taps"])) for v, t in zip(taps_seen.values(), tasks))
+            left = total - sum(stopped.values())   # the taps still to run: a stopped realization's are not
             if first is None:
                 first = (now, n)
             rate = (n - first[1]) / (now - first[0]) if now > first[0] and n > first[1] else None
-            eta = (total - n) / rate if rate else (0.0 if n >= total else None)
-            progress(EnsembleProgress(len(tasks), done, failed, total, n, rate, eta, now - t0))
+            eta = (left - n) / rate if rate else (0.0 if n >= left else None)
+            progress(EnsembleProgress(len(tasks), done, failed, left, n, rate, eta, now - t0))
             last_report = now
         if finished:
             return

@@ -2,7 +2,8 @@
 it has reached a state, counted on the solids fraction *before* each tap; the count it reads is the
 series the run file holds, so a stopped realization stays stopped, and without the rule it is tapped
 on to the very series of a run that never stopped. ``tapdem reproduce --to-state`` is the rule of
-the campaign to the thesis's state (docs/reproduce/README.md)."""
+the campaign to the thesis's state (docs/reproduce/README.md); the campaign's other option,
+``--sweep-taps`` (Fig. 3.1), is refused where it has no meaning, as ``--to-state`` is."""
 
 from __future__ import annotations
 
@@ -137,3 +138,8 @@ def test_the_campaign_rule_stops_at_the_tap_the_matched_rows_first_have():
     # tap 21 begins at 0.6345 (after tap 20), taps 22-27 at 0.6355, 28-31 at 0.640 (outside),
     # 32-34 at 0.6375: the tenth tap in the window is tap 34
     assert first == 34
+
+
+def test_reproduce_sweep_taps_is_refused_outside_chapter_3(tmp_path):
+    r = cli("reproduce", "chapter4", "--sweep-taps", "650", "--no-run", "--runs", str(tmp_path))
+    assert r.returncode != 0 and "--sweep-taps" in r.stderr and "Chapter 3" in r.stderr and "Traceback" not in r.stderr

@@ -312,13 +312,16 @@ def main(args) -> int:
     if args.keep and args.no_run and not all(os.path.isdir(runs_dir(args.runs, k, small)) for k in _keys(args)):
         raise InputError(f"--keep --no-run: no ensemble under {args.runs} to keep (--runs)")
     keys = _keys(args)
+    if getattr(args, "sweep_taps", None) is not None and "chapter3" not in keys:
+        raise InputError("--sweep-taps: only Chapter 3 has the nu(Gamma) sweep (tapdem reproduce chapter3 or all)")
     pages = args.out or (os.path.join("docs", "reproduce", "small") if small else os.path.join("docs", "reproduce"))
     by_dir: dict[str, list] = {}
     kept_of: dict[str, str] = {}
     plans = {}
     for key in keys:
         specs, sc, scene = bed_specs(key, bed, inputs=args.inputs, realizations=args.realizations, taps=args.taps,
-                                     then_taps=args.then_taps, sweep_taps=getattr(args, "sweep_taps", None))
+                                     then_taps=args.then_taps,
+                                     sweep_taps=getattr(args, "sweep_taps", None) if key == "chapter3" else None)
         work = runs_dir(args.runs, key, small)
         kept = os.path.join(args.kept, key)
         by_dir.setdefault(work, []).extend(select_cases(specs, args.cases, args.seeds))
@@ -469,7 +472,7 @@ def census_main(args) -> int:
     for key, (ens, source) in ensembles.items():
         specs, sc, scene = bed_specs(key, "thesis", inputs=args.inputs, realizations=args.realizations,
                                      taps=args.taps, then_taps=args.then_taps,
-                                     sweep_taps=getattr(args, "sweep_taps", None))
+                                     sweep_taps=getattr(args, "sweep_taps", None) if key == "chapter3" else None)
         others = {k: e for k, (e, _) in ensembles.items() if k != key}
         rows[key] = page_rows(key, ens, specs, others)
         sources.append(f"`{_portable(source)}`")

@@ -484,7 +484,7 @@ def _run_realization(task: dict) -> dict:
         if rule is None:
             run.run(target - run.n_taps)
         else:  # tap by tap, each tap's nu joining the series the rule reads
-            nu = list(nu) if how.startswith("resumed") else []
+            nu = list(nu)  # read above from a file that is now resumed; empty for a new run or branch
             while run.n_taps < target and not rule.met(nu) and not run.stopped:
                 nu.extend(r.solids_fraction for r in run.run(1))
             if rule.met(nu):

@@ -28,7 +28,7 @@ module tapdem_api
   implicit none
   private
   public :: api_scene_parse, api_scene_free, api_scene_ignored, api_error_message, api_get_real, api_get_int, &
-            api_get_str, api_names, api_time_step, &
+            api_get_str, api_names, api_time_step, api_geometry, &
             api_stability, api_lattice, api_setup, api_step, api_get_state, api_get_forces, api_scalars, &
             api_start_tap, api_msd, api_set_shortcuts, api_set_kernel, api_set_wall_kernel, api_set_inner_list, &
             api_inner_list_stats, &
@@ -149,6 +149,25 @@ contains
     call fetch_scene(slot, serial, p, ierr)
     if (ierr == TAPDEM_OK) value = time_step(p)
   end subroutine api_time_step
+
+  !> The container's measures of a scene, as the core reckons them (tapdem_container): the top of
+  !> a rough floor's fixed layer above the floor plane (floor_base: 2 r_f, 0 on the plane; docs/model.md
+  !> sec. 4.2), where the bulk region and the fill height start, and the horizontal cross-section
+  !> [m^2] (container_area: Lx Lz, or pi R^2 for the tube; sec. 4.1). Python's analysis of stored
+  !> positions takes them from here (tapdem.Scene.floor_base, cross_section), so each is defined once.
+  subroutine api_geometry(slot, serial, base, area, ierr)
+    use tapdem_container, only: floor_base, container_area
+    integer(ip), intent(in) :: slot, serial
+    real(dp), intent(out) :: base, area
+    integer(ip), intent(out) :: ierr
+    type(params_t) :: p
+    base = 0.0_dp
+    area = 0.0_dp
+    call fetch_scene(slot, serial, p, ierr)
+    if (ierr /= TAPDEM_OK) return
+    base = floor_base(p)
+    area = container_area(p)
+  end subroutine api_geometry
 
   !> omega*dt of the stiffest contact mode of a scene, its name, and the accepted limit.
   subroutine api_stability(slot, serial, wdt, which, limit, ierr)

@@ -151,6 +151,14 @@ def time_step(token: Token) -> float:
     return float(value)
 
 
+def geometry(token: Token) -> tuple[float, float]:
+    """(the top of a rough floor's fixed layer above the floor plane [m], the container's
+    horizontal cross-section [m^2]) of a scene, from the core's container (fortran/container.f90)."""
+    base, area, ierr = _api.api_geometry(*token)
+    check(ierr)
+    return float(base), float(area)
+
+
 def stability(token: Token) -> tuple[float, str, float]:
     """(omega*dt of the stiffest contact mode, its name, the accepted limit) of a scene."""
     wdt, which, limit, ierr = _api.api_stability(*token)

@@ -223,6 +223,10 @@ class Scene(_SceneFields):
         set_("_token", token)
         weakref.finalize(self, _backend.free, token)
         set_("_dt", _backend.time_step(token))
+        # the container's measures, from the core's container module (one definition, in Fortran)
+        base, area = _backend.geometry(token)
+        set_("_floor_base", base)
+        set_("_cross_section", area)
 
     def __reduce__(self):
         # a copy or an unpickled scene (another process) parses its own text: a token is only
@@ -265,17 +269,17 @@ class Scene(_SceneFields):
     @property
     def cross_section(self) -> float:
         """The container's horizontal cross-section [m^2]: ``box[0]*box[2]``, or ``pi R^2`` for the
-        cylinder (``container_radius``; docs/model.md §4.1)."""
-        if self.container == "cylinder":
-            return math.pi * self.container_radius**2
-        return self.box[0] * self.box[2]
+        cylinder (``container_radius``; docs/model.md §4.1), as the core's container reckons it
+        (computed once, when the scene is made)."""
+        return self._cross_section
 
     @property
     def floor_base(self) -> float:
         """The top of a rough floor's fixed layer above the floor plane, ``2*floor_sphere_radius``
         [m] (0 without a floor lattice): the bottom of the bulk region of D9 and where heights are
-        reckoned from (docs/model.md §4.2)."""
-        return 2.0 * self.floor_sphere_radius if self.floor_lattice != "none" else 0.0
+        reckoned from (docs/model.md §4.2), as the core's container reckons it (computed once, when
+        the scene is made)."""
+        return self._floor_base
 
     @property
     def cylinder(self) -> tuple[float, float, float] | None:

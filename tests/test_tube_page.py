@@ -169,3 +169,29 @@ def test_the_page_names_its_ensemble_without_the_machine_s_paths(tmp_path, monke
     text = open(tube.write_page(ens, ens, specs, sc, bed="small", out=str(tmp_path),
                                 source="/elsewhere/scratch/tube-small")).read()
     assert "/elsewhere" not in text and "from `tube-small`" in text
+
+
+def test_cases_and_seeds_choose_the_tube_runs_and_the_chapters_knobs_are_refused():
+    """``tapdem reproduce tube --seeds 2`` runs the second realization of every case alone (the way
+    a campaign gets its second realization's first taps before the first one's last), ``--cases``
+    one case; a case that is not the tube's, and Chapter 3's ``--then-taps``/``--sweep-taps``,
+    are refused, naming themselves, instead of being ignored (as they were before: the tube's main
+    ran every spec whatever --seeds said)."""
+    from tapdem.errors import InputError
+
+    specs, _, _ = tube.tube_specs("thesis", inputs=str(REPO / "inputs"))
+    none = SimpleNamespace(cases=None, seeds=None, then_taps=None, sweep_taps=None)
+    assert tube.run_selection(specs, none) == specs
+    two = tube.run_selection(specs, SimpleNamespace(**{**vars(none), "seeds": [2]}))
+    assert [sp.seeds for sp in two] == [(2,), (2,)]
+    assert [[c.name for c in sp.cases] for sp in two] == [[c.name for c in sp.cases] for sp in specs]
+    ramp = specs[1].cases[0].name
+    only = tube.run_selection(specs, SimpleNamespace(**{**vars(none), "cases": [ramp]}))
+    assert [[c.name for c in sp.cases] for sp in only] == [[ramp]] and only[0].seeds == (1, 2)
+    with pytest.raises(InputError, match="cases: solid_vertical_G3: not a case"):
+        tube.run_selection(specs, SimpleNamespace(**{**vars(none), "cases": ["solid_vertical_G3"]}))
+    with pytest.raises(InputError, match="seeds: 3: "):
+        tube.run_selection(specs, SimpleNamespace(**{**vars(none), "seeds": [3]}))
+    for flag in ("then_taps", "sweep_taps"):
+        with pytest.raises(InputError, match="--" + flag.replace("_", "-") + ": only for Chapter 3"):
+            tube.run_selection(specs, SimpleNamespace(**{**vars(none), flag: 600}))

@@ -43,7 +43,7 @@ import numpy as np
 from ..errors import InputError
 from ..experiment import RunOptions
 from ..scene import Scene
-from .reproduce import _ci, _pm, _portable  # the thesis pages' mean ± CI and its printing; a path as a page shows it
+from .reproduce import _ci, _pm, _portable, select_cases  # the thesis pages' mean ± CI and its printing; a path as a page shows it
 
 __all__ = ["TUBE_INPUT", "GAMMAS", "RAMP", "SCALES", "tube_scene", "tube_specs", "branch_table", "down_slope",
            "write_page", "main"]
@@ -261,12 +261,26 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
     return path
 
 
+def run_selection(specs, args) -> list:
+    """The specs ``tapdem reproduce tube`` runs: all of them, or only the ``--cases`` and ``--seeds``
+    given (as for the thesis chapters, tapdem.studies.reproduce.select_cases; the page still covers
+    every case). The chapters' own knobs are refused, naming themselves: the tube has no branches
+    (``--then-taps``) and no Γ sweep apart from its cases (``--sweep-taps``); ``--to-state`` is
+    refused before (tapdem.studies.reproduce.main)."""
+    for flag, name in (("--then-taps", "then_taps"), ("--sweep-taps", "sweep_taps")):
+        if getattr(args, name, None) is not None:
+            raise InputError(f"{flag}: only for Chapter 3 (chapter3), not the tube")
+    return select_cases(specs, getattr(args, "cases", None), getattr(args, "seeds", None))
+
+
 def main(args) -> int:
-    """``tapdem reproduce tube [--bed small] [--realizations R] [--taps N] [--no-run] [--keep]``."""
+    """``tapdem reproduce tube [--bed small] [--realizations R] [--taps N] [--cases ...] [--seeds ...]
+    [--no-run] [--keep]``."""
     from ..ensemble import MANIFEST_NAME, compact_ensemble, open_ensemble, run_ensemble, seed_from_kept
 
     bed = "small" if getattr(args, "reduced", False) else (args.bed or "thesis")
     specs, sc, scene = tube_specs(bed, inputs=args.inputs, realizations=args.realizations, taps=args.taps)
+    to_run = run_selection(specs, args)
     work = os.path.join(args.runs, "tube" if bed == "thesis" else "tube-small")
     kept = os.path.join(args.kept, "tube")
     if args.keep and bed != "thesis":
@@ -277,7 +291,7 @@ def main(args) -> int:
         if bed == "thesis":
             for path in seed_from_kept(kept, work, specs):
                 print(f"reproduce: resuming the kept run {path}", file=sys.stderr)
-        report = run_ensemble(specs, work, scheduler=args.scheduler, workers=args.workers,
+        report = run_ensemble(to_run, work, scheduler=args.scheduler, workers=args.workers,
                               progress=lambda p: print(f"reproduce {work}: {p.line()}", file=sys.stderr, flush=True),
                               progress_every=args.progress_every, command=" ".join(["tapdem"] + sys.argv[1:]))
         for case, seed, message in report.failures:

@@ -713,3 +713,25 @@ def test_a_page_names_every_build_that_started_its_runs(chapter4, tmp_path, monk
     assert f"(its runs started by builds of commits {shown} and `{other[:12]}`)" in line
     set_commit(runs[-1], first)
     assert f"(its runs started by a build of commit {shown})" in first_line()
+
+
+def test_the_scale_table_gives_each_realization_s_taps_where_cases_were_tapped_on():
+    """A chapter whose solid-walled case was tapped on toward the thesis's state (--to-state) past
+    the taps its periodic case has: the scale table's taps are those every realization reached, and
+    then each realization's own, case by case, so that the page does not say 60 of a case tapped
+    to 202. Where every realization has the same taps, the one number alone."""
+    from tapdem.studies.reproduce import _scale_table
+
+    def case(n_taps):
+        return SimpleNamespace(source=None, gamma=3.0, seeds=tuple(range(1, len(n_taps) + 1)),
+                               n_taps=np.array(n_taps), values={"wall_seconds": np.full((len(n_taps), 3), 2.0)})
+
+    ens = {"periodic_vertical_G3": case([60, 60]), "solid_vertical_G3": case([202, 80])}
+    names = list(ens)
+    rows = _scale_table(SCENE, Scale(2, 60), "thesis", "chapter4", ens, names)
+    taps = [r for r in rows if r.startswith("| taps |")][0]
+    assert taps.endswith("| 60 (every realization); each realization's taps: periodic_vertical_G3 60, 60; "
+                         "solid_vertical_G3 202, 80 |")
+    ens["solid_vertical_G3"] = case([60, 60])
+    taps = [r for r in _scale_table(SCENE, Scale(2, 60), "thesis", "chapter4", ens, names) if r.startswith("| taps |")][0]
+    assert taps.endswith("| 60 |")

@@ -1489,6 +1489,12 @@ def _scale_table(scene: Scene, sc: Scale, bed: str, key: str, ens, names) -> lis
     got = Scale(min(len(c.seeds) for c in main), _common_taps(*main),
                 _common_taps(*branches) if branches else None)
 
+    # the taps every case has reached, and each realization's own where cases were tapped on
+    # beyond them (a stop rule, --to-state; a case continued alone): not a single number
+    shown = [n for n in names if any(ens[n] is c for c in main) and len(ens[n].n_taps)]
+    beyond = any(int(np.max(ens[n].n_taps)) > got.taps for n in shown)
+    own = "" if not beyond else " (every realization); each realization's taps: " + "; ".join(
+        f"{n} {', '.join(str(int(t)) for t in ens[n].n_taps)}" for n in shown)
     rows = [
         "| | thesis | this page |",
         "| --- | --- | --- |",
@@ -1498,7 +1504,7 @@ def _scale_table(scene: Scene, sc: Scale, bed: str, key: str, ens, names) -> lis
         f"| realizations per case | {full.realizations} | {got.realizations}"
         + ("" if got.realizations == sc.realizations else f" (of the {sc.realizations} asked for)") + " |",
         f"| taps | {ch.taps_said or taps(full)} | {taps(got)}" + ("" if (got.taps, got.then_taps) == (sc.taps, sc.then_taps)
-                                                 else f" (of {taps(sc)} asked for)") + " |",
+                                                 else f" (of {taps(sc)} asked for)") + own + " |",
     ]
     if sweep:
         n_got = _common_taps(*(c for _, c in swept))

@@ -46,7 +46,7 @@ from ..scene import Scene
 from .reproduce import _ci, _pm, _portable, select_cases  # the thesis pages' mean ± CI and its printing; a path as a page shows it
 
 __all__ = ["TUBE_INPUT", "GAMMAS", "RAMP", "SCALES", "tube_scene", "tube_specs", "branch_table", "down_slope",
-           "write_page", "main"]
+           "write_page", "run_selection", "main"]
 
 #: the scene file under inputs/ (Knight's tube with the thesis's spheres)
 TUBE_INPUT = "knight_tube.in"

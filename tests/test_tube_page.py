@@ -151,7 +151,7 @@ def test_a_campaign_still_running_gets_a_page(tmp_path):
     ens = _Ens({specs[0].cases[0].name: one})
     text = open(tube.write_page(ens, ens, specs, sc, bed="small", out=str(tmp_path), source="c")).read()
     row = [ln for ln in text.splitlines() if ln.startswith("| 1.5 |")][0]
-    assert "0 taps reached by 2 realizations" in row and "**not resolved**" in row
+    assert "0 taps reached by all 2 realizations" in row and "**not resolved**" in row
     assert "not attempted** (no ramp runs)" in text
 
 
@@ -195,3 +195,26 @@ def test_cases_and_seeds_choose_the_tube_runs_and_the_chapters_knobs_are_refused
     for flag in ("then_taps", "sweep_taps"):
         with pytest.raises(InputError, match="--" + flag.replace("_", "-") + ": only for Chapter 3"):
             tube.run_selection(specs, SimpleNamespace(**{**vars(none), flag: 600}))
+
+
+def test_the_laws_are_judged_on_the_taps_every_realization_reached(tmp_path):
+    """One realization 150 taps in, the other 60 (the second realization catching up): the row
+    gives the 60 both reached (and the longest), ν at tap 60 over both, and no verdict on the laws,
+    which need TAPS_NEEDED taps of the ensemble; the longer realization's taps do not count. Seen
+    to fail when the tap count was the longest realization's (a verdict given on 60 common taps)."""
+    knight = dict(nu_inf=0.66, nu_0=0.60, beta=0.8, tau=3.0)
+    specs, sc, _ = tube.tube_specs("small", inputs=str(REPO / "inputs"))
+    one = _const_case(KNIGHT, knight, taps=150, realizations=2, seed=5)
+    v = one.values["solids_fraction"]
+    v[1, 60:] = np.nan
+    one.count["solids_fraction"][60:] = 1
+    one.std["solids_fraction"][60:] = np.nan
+    one.mean["solids_fraction"][60:] = v[0, 60:]
+    ens = _Ens({specs[0].cases[0].name: one})
+    text = open(tube.write_page(ens, ens, specs, sc, bed="small", out=str(tmp_path), source="c")).read()
+    row = [ln for ln in text.splitlines() if ln.startswith("| 1.5 |")][0]
+    cells = [x.strip() for x in row.split("|")[1:-1]]
+    assert cells[2] == "60 (the longest: 150)"
+    assert cells[4].startswith(f"{np.mean(v[:, 59]):.4f} ± ")
+    assert f"60 taps: a verdict on the laws needs {tube.TAPS_NEEDED}" in cells[-1]
+    assert tube.TAPS_NEEDED > 60

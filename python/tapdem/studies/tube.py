@@ -189,7 +189,7 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
               "D8 writes it), the stretched exponential (`kww`) and the power law (`power`), weighted by one pooled "
               "standard error (with 2–3 realizations a per-tap spread is too noisy to weigh taps by), and ranked "
               "by AIC; laws within ΔAIC < 2 of the best cannot be told apart (not resolved).", "",
-              "| Γ | realizations | taps | ν after the pour | ν at the last tap | best law (AIC) | ΔAIC of the others | "
+              "| Γ | realizations | taps reached by all | ν after the pour | ν at the last of them | best law (AIC) | ΔAIC of the others | "
               "τ of the best law | verdict: log law best |",
               "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     taus = []
@@ -202,13 +202,22 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
             continue
         nu = c.values["solids_fraction"]
         pour = _ci(c.pour.get("solids_fraction", np.full(nu.shape[0], np.nan)))
-        last = _ci(nu[:, -1])
+        # the taps every realization has reached (a campaign still running has one realization
+        # ahead): the fit, the last tap's ν and the verdict's tap count are all taken over them
+        every = np.all(np.isfinite(nu), axis=0)
+        common = int(every.size if every.all() else np.argmax(~every))
+        taps_cell = f"{common}" + (f" (the longest: {c.taps.size})" if c.taps.size > common else "")
+        last = _ci(nu[:, common - 1]) if common else (math.nan, math.nan)
         # the ensemble mean weighted by one pooled standard error (the rms over taps of the per-tap
         # ones): with 2-3 realizations a per-tap spread is itself too noisy to weigh taps by
         t, mean, sem = ensemble_sigma(c)
-        if t.size < 10:   # the taps that two realizations have reached (a campaign still running)
-            lines.append(f"| {g:g} | {len(c.seeds)} | {c.taps.size} | {_pm(*pour[:2])} | {_pm(*last[:2])} | — | — | "
-                         f"— | **not resolved** ({t.size} taps reached by 2 realizations; a fit needs 10) |")
+        if common:
+            inside = t <= c.taps[common - 1]
+            t, mean, sem = t[inside], mean[inside], sem[inside]
+        if common < 10 or t.size < 10:   # a campaign still running
+            lines.append(f"| {g:g} | {len(c.seeds)} | {taps_cell} | {_pm(*pour[:2])} | {_pm(*last[:2])} | — | — | "
+                         f"— | **not resolved** ({common} taps reached by all {len(c.seeds)} realizations; "
+                         "a fit needs 10) |")
             continue
         fit = fit_relaxation(t, mean, sigma=np.full(t.size, math.sqrt(float(np.mean(sem * sem)))),
                              laws=("knight", "kww", "power"), label=f"tube case {name}")
@@ -222,15 +231,15 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
         taus.append((g, tau, best))
         if best is None:
             verdict = "**not resolved** (no law converged)"
-        elif c.taps.size < TAPS_NEEDED:
-            verdict = f"**not resolved** ({c.taps.size} taps: a verdict on the laws needs {TAPS_NEEDED})"
+        elif common < TAPS_NEEDED:
+            verdict = f"**not resolved** ({common} taps: a verdict on the laws needs {TAPS_NEEDED})"
         elif not fit["knight"].converged:
             verdict = "**not resolved** (the log law did not converge)"
         elif len(fit.indistinguishable) > 1 and "knight" in fit.indistinguishable:
             verdict = f"**not resolved** (within ΔAIC < 2: {', '.join(fit.indistinguishable)})"
         else:
             verdict = "**agrees**" if best == "knight" else f"**disagrees** ({best} by ΔAIC {delta['knight']:.1f})"
-        lines.append(f"| {g:g} | {len(c.seeds)} | {c.taps.size} | {_pm(*pour[:2])} | {_pm(*last[:2])} | {best or '—'} | "
+        lines.append(f"| {g:g} | {len(c.seeds)} | {taps_cell} | {_pm(*pour[:2])} | {_pm(*last[:2])} | {best or '—'} | "
                      f"{others or '—'} | {'—' if not np.isfinite(tau) else f'{tau:.3g}'} | {verdict} |")
     shown = [(g, t, b) for g, t, b in taus if b is not None and np.isfinite(t)]
     lines += ["", "τ against Γ (the best law's τ, in taps): " +

@@ -108,6 +108,7 @@ def test_page_verdicts_follow_the_constructed_data(tmp_path):
     assert len(branch) == 11
     assert all(r.rstrip().endswith("**agrees** |") for r in branch[:-1]), branch
     assert "falls as Γ rises" in text and text.count("**agrees**.") == 1
+    assert "(tube_nu.png)" in text and (tmp_path / "tube_nu.png").stat().st_size > 10_000
     kww = dict(nu_inf=0.66, nu_0=0.60, tau=30.0, beta=0.5)
     text2 = _page(tmp_path, KWW, kww, ramp_offset=-0.05)
     rows2 = [ln for ln in text2.splitlines() if ln.startswith("| ") and ln.count("|") == 10

@@ -46,7 +46,7 @@ from ..scene import Scene
 from .reproduce import _ci, _pm, _portable, select_cases  # the thesis pages' mean ± CI and its printing; a path as a page shows it
 
 __all__ = ["TUBE_INPUT", "GAMMAS", "RAMP", "SCALES", "tube_scene", "tube_specs", "branch_table", "down_slope",
-           "write_page", "run_selection", "main"]
+           "write_page", "figure_tube", "run_selection", "main"]
 
 #: the scene file under inputs/ (Knight's tube with the thesis's spheres)
 TUBE_INPUT = "knight_tube.in"
@@ -193,6 +193,7 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
               "τ of the best law | verdict: log law best |",
               "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     taus = []
+    curves = {}   # Gamma -> (the fitted taps, the best law's fit or None, its name): the figure's
     for name in const_cases:
         c = const_ens[name] if name in const_ens.cases else None
         g = next(cs.gamma for cs in specs[0].cases if cs.name == name)
@@ -229,6 +230,7 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
         if not np.isfinite(tau):
             tau = math.nan
         taus.append((g, tau, best))
+        curves[g] = (t, fit[best] if best else None, best)
         if best is None:
             verdict = "**not resolved** (no law converged)"
         elif common < TAPS_NEEDED:
@@ -244,6 +246,14 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
     shown = [(g, t, b) for g, t, b in taus if b is not None and np.isfinite(t)]
     lines += ["", "τ against Γ (the best law's τ, in taps): " +
               (", ".join(f"Γ = {g:g}: {t:.3g} ({b})" for g, t, b in shown) if shown else "—") + ".", ""]
+    rows = branch_table(ramp_ens[ramp_name]) if ramp_name in ramp_ens.cases else []
+    png = figure_tube(const_ens, [(c.name, c.gamma) for c in specs[0].cases], curves, rows,
+                      os.path.join(out, "tube_nu.png"))
+    lines += [f"![nu per tap in the tube, and the reversible branch]({os.path.basename(png)})", "",
+              "One panel per Γ: thin lines, each realization (tap 0 is the poured bed); thick line and band, the "
+              "ensemble mean and its 95 % CI (Student's t) over the taps every realization reached; dashed, the "
+              "best law fitted to that mean. Last panel: ν at the end of each step of the ramp against Γ, up and "
+              "down, mean ± 95 % CI over the realizations that reached it.", ""]
     lines += ["## The reversible branch", "",
               "ν at the end of each step of the ramp, on the way up and on the way down, mean ± 95 % CI over the "
               "realizations; down − up paired by realization. The claim \"stays the same or increases\" is "
@@ -267,6 +277,67 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
     lines.append("")
     with open(path, "w", encoding="utf-8") as fh:
         fh.write("\n".join(lines))
+    return path
+
+
+def figure_tube(const_ens, cases, curves, rows, path) -> str:
+    """ν against tap at each constant Γ (each realization, the mean with its 95 % CI over the taps
+    every realization reached, the best law's fit) and the ramp's ν at each step's end against Γ,
+    up and down; ``cases`` are (name, Γ), ``curves`` Γ -> (taps, LawFit or None, law name) and
+    ``rows`` :func:`branch_table`'s."""
+    from .reproduce import _plt
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(cases) + 1, figsize=(3.4 * (len(cases) + 1), 3.3), squeeze=False)
+    axes = axes[0]
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, (name, g) in enumerate(cases):
+        ax, col = axes[k], colors[k % len(colors)]
+        ax.set_title(f"Γ = {g:g}", fontsize=9)
+        ax.set_xlabel("tap number")
+        ax.grid(True, alpha=0.3)
+        c = const_ens[name] if name in const_ens.cases else None
+        if c is None or not len(c.seeds):
+            ax.text(0.5, 0.5, "no runs yet", ha="center", va="center", transform=ax.transAxes)
+            continue
+        nu = np.asarray(c.values["solids_fraction"], dtype=float)
+        pour = np.asarray(c.pour.get("solids_fraction", np.full(nu.shape[0], np.nan)), dtype=float)
+        taps = np.concatenate([[0], np.asarray(c.taps, dtype=float)])
+        vals = np.column_stack([pour, nu])
+        for r in range(vals.shape[0]):
+            ax.plot(taps, vals[r], color=col, alpha=0.35, linewidth=0.8)
+        every = np.all(np.isfinite(vals), axis=0)
+        n = int(every.size if every.all() else np.argmax(~every))
+        lo, hi = np.nanmin(vals), np.nanmax(vals)   # the realizations set the scale, not the CI band
+        ax.set_ylim(lo - 0.1 * (hi - lo) - 1e-3, hi + 0.1 * (hi - lo) + 1e-3)
+        if n > 1 and vals.shape[0] > 1:
+            mean = np.mean(vals[:, :n], axis=0)
+            ci = np.array([_ci(vals[:, j])[1] for j in range(n)])
+            ax.plot(taps[:n], mean, color=col, linewidth=1.8, label="mean")
+            ax.fill_between(taps[:n], mean - ci, mean + ci, color=col, alpha=0.2, linewidth=0)
+        t, fit, law = curves.get(g, (None, None, None))
+        if fit is not None and t is not None and t.size:
+            ax.plot(t, fit(t), color="k", linestyle="--", linewidth=1, label=f"{law} fit")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=6, loc="lower right")
+    axes[0].set_ylabel(r"bulk solids fraction $\nu$")
+    ax = axes[-1]
+    for key, style, label in (("up", "o-", "Γ rising"), ("down", "s--", "Γ falling")):
+        pts = [(r["gamma"], r[key][0], r[key][1]) for r in rows if np.isfinite(r[key][0])]
+        if pts:
+            g, m, ci = (np.array(v) for v in zip(*pts))
+            ax.errorbar(g, m, yerr=np.where(np.isfinite(ci), ci, 0.0), fmt=style, markersize=3, capsize=2,
+                        linewidth=1, label=label)
+    if not rows:
+        ax.text(0.5, 0.5, "no ramp runs yet", ha="center", va="center", transform=ax.transAxes)
+    ax.set_title("the ramp: ν at each step's end", fontsize=9)
+    ax.set_xlabel("Γ")
+    ax.grid(True, alpha=0.3)
+    if rows:
+        ax.legend(fontsize=6, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
     return path
 
 

@@ -236,7 +236,9 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
         elif common < TAPS_NEEDED:
             verdict = f"**not resolved** ({common} taps: a verdict on the laws needs {TAPS_NEEDED})"
         elif not fit["knight"].converged:
-            verdict = "**not resolved** (the log law did not converge)"
+            # why, in the fit's own words (at a few hundred taps: nu_inf run to its bound, no saturation yet)
+            why = str(getattr(fit["knight"], "message", "") or "").split(":")[0].strip()
+            verdict = "**not resolved** (the log law did not converge" + (f": {why})" if why else ")")
         elif len(fit.indistinguishable) > 1 and "knight" in fit.indistinguishable:
             verdict = f"**not resolved** (within ΔAIC < 2: {', '.join(fit.indistinguishable)})"
         else:

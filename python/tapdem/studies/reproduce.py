@@ -291,6 +291,12 @@ def _seed_from_shared(key: str, kept_root: str, work: str, specs) -> list[str]:
     return copied
 
 
+def _sweep_taps(args, key: str) -> int | None:
+    """``--sweep-taps`` for chapter ``key``: Chapter 3's alone (``all`` and ``census`` run the other
+    chapters with it too, which have no nu(Gamma) sweep)."""
+    return getattr(args, "sweep_taps", None) if key == "chapter3" else None
+
+
 def main(args) -> int:
     from ..ensemble import MANIFEST_NAME, compact_ensemble, open_ensemble, run_ensemble, seed_from_kept
 
@@ -320,8 +326,7 @@ def main(args) -> int:
     plans = {}
     for key in keys:
         specs, sc, scene = bed_specs(key, bed, inputs=args.inputs, realizations=args.realizations, taps=args.taps,
-                                     then_taps=args.then_taps,
-                                     sweep_taps=getattr(args, "sweep_taps", None) if key == "chapter3" else None)
+                                     then_taps=args.then_taps, sweep_taps=_sweep_taps(args, key))
         work = runs_dir(args.runs, key, small)
         kept = os.path.join(args.kept, key)
         by_dir.setdefault(work, []).extend(select_cases(specs, args.cases, args.seeds))
@@ -471,8 +476,7 @@ def census_main(args) -> int:
         ensembles[key] = (open_ensemble(source, refresh=source == work), source)
     for key, (ens, source) in ensembles.items():
         specs, sc, scene = bed_specs(key, "thesis", inputs=args.inputs, realizations=args.realizations,
-                                     taps=args.taps, then_taps=args.then_taps,
-                                     sweep_taps=getattr(args, "sweep_taps", None) if key == "chapter3" else None)
+                                     taps=args.taps, then_taps=args.then_taps, sweep_taps=_sweep_taps(args, key))
         others = {k: e for k, (e, _) in ensembles.items() if k != key}
         rows[key] = page_rows(key, ens, specs, others)
         sources.append(f"`{_portable(source)}`")
@@ -1483,15 +1487,17 @@ def _scale_table(scene: Scene, sc: Scale, bed: str, key: str, ens, names) -> lis
     def taps(s):
         return f"{s.taps}" + (f", then {s.then_taps} at each new Γ" if s.then_taps is not None else "")
 
-    main = [ens[n] for n in names if not ens[n].source and ens[n].gamma in (None, ch.gamma)]  # not the sweep
+    main_names = [n for n in names if not ens[n].source and ens[n].gamma in (None, ch.gamma)]  # not the sweep
     branches = [ens[n] for n in names if ens[n].source]
-    main = [c for c in main if len(c.seeds)] or main  # the cases not run yet are named under the table
+    # the cases not run yet are named under the table
+    main_names = [n for n in main_names if len(ens[n].seeds)] or main_names
+    main = [ens[n] for n in main_names]
     got = Scale(min(len(c.seeds) for c in main), _common_taps(*main),
                 _common_taps(*branches) if branches else None)
 
     # the taps every case has reached, and each realization's own where cases were tapped on
     # beyond them (a stop rule, --to-state; a case continued alone): not a single number
-    shown = [n for n in names if any(ens[n] is c for c in main) and len(ens[n].n_taps)]
+    shown = [n for n in main_names if len(ens[n].n_taps)]
     beyond = any(int(np.max(ens[n].n_taps)) > got.taps for n in shown)
     own = "" if not beyond else " (every realization); each realization's taps: " + "; ".join(
         f"{n} {', '.join(str(int(t)) for t in ens[n].n_taps)}" for n in shown)

@@ -205,8 +205,7 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
         pour = _ci(c.pour.get("solids_fraction", np.full(nu.shape[0], np.nan)))
         # the taps every realization has reached (a campaign still running has one realization
         # ahead): the fit, the last tap's ν and the verdict's tap count are all taken over them
-        every = np.all(np.isfinite(nu), axis=0)
-        common = int(every.size if every.all() else np.argmax(~every))
+        common = _taps_reached_by_all(nu)
         taps_cell = f"{common}" + (f" (the longest: {c.taps.size})" if c.taps.size > common else "")
         last = _ci(nu[:, common - 1]) if common else (math.nan, math.nan)
         # the ensemble mean weighted by one pooled standard error (the rms over taps of the per-tap
@@ -237,7 +236,7 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
             verdict = f"**not resolved** ({common} taps: a verdict on the laws needs {TAPS_NEEDED})"
         elif not fit["knight"].converged:
             # why, in the fit's own words (at a few hundred taps: nu_inf run to its bound, no saturation yet)
-            why = str(getattr(fit["knight"], "message", "") or "").split(":")[0].strip()
+            why = fit["knight"].message.split(":")[0].strip()
             verdict = "**not resolved** (the log law did not converge" + (f": {why})" if why else ")")
         elif len(fit.indistinguishable) > 1 and "knight" in fit.indistinguishable:
             verdict = f"**not resolved** (within ΔAIC < 2: {', '.join(fit.indistinguishable)})"
@@ -282,6 +281,12 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
     return path
 
 
+def _taps_reached_by_all(nu) -> int:
+    """How many taps, from the first, every realization (a row of ``nu``) has reached."""
+    every = np.all(np.isfinite(nu), axis=0)
+    return int(every.size if every.all() else np.argmax(~every))
+
+
 def figure_tube(const_ens, cases, curves, rows, path) -> str:
     """ν against tap at each constant Γ (each realization, the mean with its 95 % CI over the taps
     every realization reached, the best law's fit) and the ramp's ν at each step's end against Γ,
@@ -308,15 +313,14 @@ def figure_tube(const_ens, cases, curves, rows, path) -> str:
         vals = np.column_stack([pour, nu])
         for r in range(vals.shape[0]):
             ax.plot(taps, vals[r], color=col, alpha=0.35, linewidth=0.8)
-        every = np.all(np.isfinite(vals), axis=0)
-        n = int(every.size if every.all() else np.argmax(~every))
         lo, hi = np.nanmin(vals), np.nanmax(vals)   # the realizations set the scale, not the CI band
         ax.set_ylim(lo - 0.1 * (hi - lo) - 1e-3, hi + 0.1 * (hi - lo) + 1e-3)
-        if n > 1 and vals.shape[0] > 1:
-            mean = np.mean(vals[:, :n], axis=0)
-            ci = np.array([_ci(vals[:, j])[1] for j in range(n)])
-            ax.plot(taps[:n], mean, color=col, linewidth=1.8, label="mean")
-            ax.fill_between(taps[:n], mean - ci, mean + ci, color=col, alpha=0.2, linewidth=0)
+        n = _taps_reached_by_all(nu)
+        if n and vals.shape[0] > 1:   # the pour (tap 0), then the ensemble's statistics over those taps
+            mean = np.concatenate([[np.mean(pour)], c.mean["solids_fraction"][:n]])
+            ci = np.concatenate([[_ci(pour)[1]], c.ci95["solids_fraction"][:n]])
+            ax.plot(taps[:n + 1], mean, color=col, linewidth=1.8, label="mean")
+            ax.fill_between(taps[:n + 1], mean - ci, mean + ci, color=col, alpha=0.2, linewidth=0)
         t, fit, law = curves.get(g, (None, None, None))
         if fit is not None and t is not None and t.size:
             ax.plot(t, fit(t), color="k", linestyle="--", linewidth=1, label=f"{law} fit")

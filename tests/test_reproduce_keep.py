@@ -88,6 +88,9 @@ def test_keep_writes_the_kept_form_with_one_checkpoint_per_realization(session, 
             assert _checkpoints(h5) == 1
             with open_run(h5) as r, open_run(h5.with_suffix(".tsv")) as t:
                 assert r.n_taps == t.n_taps == 2 and len(r.snapshot_taps) == 0
+            # Chapter 4's pages read no bulk movement: its checkpoints are kept without the window
+            with open_run(runs / "chapter4" / "runs" / case / f"seed{s}.h5") as w, open_run(h5) as r:
+                assert "python/history" in w.checkpoint()[1] and "python/history" not in r.checkpoint()[1]
     assert (pages / "chapter4.md").exists()
 
 

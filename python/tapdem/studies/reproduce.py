@@ -297,6 +297,20 @@ def _sweep_taps(args, key: str) -> int | None:
     return getattr(args, "sweep_taps", None) if key == "chapter3" else None
 
 
+#: the chapters whose kept checkpoints carry the bulk-movement window (the positions of the last
+#: ``bulk_window`` taps): only Chapter 3's pages read bulk movement (Eq. 3.1, its branch rows).
+#: Chapters 4 and 5 read none, so a run of theirs that advanced is kept without it, as
+#: ``--no-history`` keeps it (half the size of a 3456-sphere checkpoint; the motion still resumes
+#: bit for bit): the budget of docs/reproduce/README.md, "What the repository keeps"
+WINDOW_CHAPTERS = ("chapter3",)
+
+
+def keeps_window(key: str, args) -> bool:
+    """Whether the kept checkpoints of ``key`` (a chapter, or ``"tube"``) carry the bulk-movement
+    window: only the chapters of :data:`WINDOW_CHAPTERS`, and not with ``--no-history``."""
+    return not args.no_history and key in WINDOW_CHAPTERS
+
+
 def main(args) -> int:
     from ..ensemble import MANIFEST_NAME, compact_ensemble, open_ensemble, run_ensemble, seed_from_kept
 
@@ -360,7 +374,7 @@ def main(args) -> int:
     if args.keep:
         for key in keys:
             specs, sc, scene, work, kept = plans[key]
-            sizes = compact_ensemble(work, kept, history=not args.no_history,
+            sizes = compact_ensemble(work, kept, history=keeps_window(key, args),
                                      log=lambda m: print(f"reproduce: {m}", file=sys.stderr))
             print(f"kept {work} in {kept}: {len(sizes)} run files, {sum(sizes.values()) / 1e6:.1f} MB",
                   file=sys.stderr)

@@ -43,7 +43,7 @@ import numpy as np
 from ..errors import InputError
 from ..experiment import RunOptions
 from ..scene import Scene
-from .reproduce import _ci, _pm, _portable, select_cases  # the thesis pages' mean ± CI and its printing; a path as a page shows it
+from .reproduce import _ci, _pm, _portable, keeps_window, select_cases  # the thesis pages' mean ± CI and its printing; a path as a page shows it
 
 __all__ = ["TUBE_INPUT", "GAMMAS", "RAMP", "SCALES", "tube_scene", "tube_specs", "branch_table", "down_slope",
            "write_page", "figure_tube", "run_selection", "main"]
@@ -384,7 +384,7 @@ def main(args) -> int:
             print(f"tapdem: error: case {case} seed {seed}: {message}", file=sys.stderr)
         failed = bool(report.failures)
     if args.keep:
-        sizes = compact_ensemble(work, kept, history=not args.no_history,
+        sizes = compact_ensemble(work, kept, history=keeps_window("tube", args),
                                  log=lambda m: print(f"reproduce: {m}", file=sys.stderr))
         print(f"kept {work} in {kept}: {len(sizes)} run files, {sum(sizes.values()) / 1e6:.1f} MB", file=sys.stderr)
     if args.no_pages:

@@ -115,7 +115,7 @@ py.install_sources(
   'python/tapdem/studies/__init__.py', 'python/tapdem/studies/reproduce.py',
   'python/tapdem/studies/study.py', 'python/tapdem/studies/study_thesis.py',
   'python/tapdem/studies/bench.py', 'python/tapdem/studies/census.py', 'python/tapdem/studies/probe.py',
-  'python/tapdem/studies/tube.py',
+  'python/tapdem/studies/tube.py', 'python/tapdem/studies/fig31.py',
   subdir: 'tapdem/studies')
 py.install_sources('python/tapdem/studies/data/thesis_claims.json', subdir: 'tapdem/studies/data')
 py.install_sources(

@@ -220,6 +220,38 @@ def test_the_peak_row_is_judged_where_two_realizations_of_every_gamma_reached_65
     assert peak.taps == "N = 400 of 650" and peak.verdict[0] == NOT_RESOLVED, peak
 
 
+def test_the_fig31_row_judges_the_ensemble_at_tapdems_protocol_by_the_peak_rule_and_only_at_650_taps():
+    """``tapdem reproduce fig31``'s row on Chapter 3's page: Γ = 3, 4 and 5 paired by pour. A maximum at
+    Γ = 4 clear of both neighbours agrees at 650 taps; the same Gammas with the levels of 4 and 5
+    swapped (a rise) are not resolved, never a peak; falling above 3 disagrees; 400 taps of the peak
+    are not resolved (400 of 650); no ensemble, or one Γ alone, is not resolved and says what to run."""
+    from tapdem.studies.reproduce import FIG31_ROW, _row_fig31
+
+    rng = np.random.default_rng(8)
+    pour = 0.60 + rng.normal(0, 5e-4, 2)
+
+    def ens(levels, T=650):
+        t = np.arange(1, T + 1)
+        out = {}
+        for g, late in levels.items():
+            nu = pour[:, None] + (late - 0.60) * (1 - np.exp(-t / 80.0)) + rng.normal(0, 2e-4, (2, T))
+            out[f"periodic_vertical_G{g:g}"] = _case(pour, nu, gamma=g)
+        return _Ens(out)
+
+    peak = _row_fig31(ens({3.0: 0.640, 4.0: 0.645, 5.0: 0.641}), 3.0)
+    assert peak.quantity.startswith(FIG31_ROW) and peak.taps == "N = 650 of 650" and peak.realizations == "2 + 2 + 2"
+    assert peak.verdict[0] == AGREES and "top at Γ = 4" in peak.value, peak
+    rise = _row_fig31(ens({3.0: 0.640, 4.0: 0.641, 5.0: 0.645}), 3.0)
+    assert rise.verdict[0] == NOT_RESOLVED and "not yet a peak" in rise.verdict[1], rise
+    fall = _row_fig31(ens({3.0: 0.645, 4.0: 0.640, 5.0: 0.636}), 3.0)
+    assert fall.verdict[0] == DISAGREES, fall
+    early = _row_fig31(ens({3.0: 0.640, 4.0: 0.645, 5.0: 0.641}, T=400), 3.0)
+    assert early.verdict == (NOT_RESOLVED, "400 of the 650 taps it needs"), early
+    for none in (None, ens({3.0: 0.640})):
+        row = _row_fig31(none, 3.0)
+        assert row.verdict[0] == NOT_RESOLVED and "tapdem reproduce fig31" in row.verdict[1], row
+
+
 def test_the_vertical_over_lateral_row_needs_more_than_a_magnitude():
     """Fig. 4.3's "over a magnitude larger": MSD_y 40 times the lateral agrees, 8 times disagrees, 10
     times within the realizations' noise is not resolved, and the larger lateral component is

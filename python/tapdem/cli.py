@@ -13,7 +13,7 @@
     tapdem export RUN.h5 [--out DIR] [--format xyz|vtu|all] [--taps T ...] [--no-wrap]
     tapdem plateaus RUN.h5 [--json]
     tapdem order RUN.h5 [--taps T ...] [--json]
-    tapdem reproduce chapter3|chapter4|chapter5|all|census [--bed thesis|small] [--keep] [--no-run] ...
+    tapdem reproduce chapter3|chapter4|chapter5|all|census|tube|fig31 [--bed thesis|small] [--keep] [--no-run] ...
     tapdem reproduce keep CHAPTER [CHAPTER ...] [--runs DIR] [--kept DIR] [--no-history] [--no-pages]
     tapdem study accuracy [--out docs/accuracy.md] [--quick]
     tapdem study accuracy --thesis-bed [--knobs K ...] [--realizations R] [--taps N] [--keep] [--no-run]
@@ -172,7 +172,7 @@ def _parser() -> argparse.ArgumentParser:
                                     "(the small bed), with figures and one table of the thesis's numbers "
                                     "against tapdem's, each with a verdict (docs/reproduce/README.md).")
     rp.add_argument("chapter", nargs="+", metavar="CHAPTER",
-                    choices=("chapter3", "chapter4", "chapter5", "all", "census", "keep", "tube"),
+                    choices=("chapter3", "chapter4", "chapter5", "all", "census", "keep", "tube", "fig31"),
                     help="a chapter (chapter3, chapter4, chapter5), all three, census: docs/reproduce/census.md, "
                          "every claim of Chapters 3-6 with the pages' verdicts, from the kept ensembles (runs "
                          "nothing), or keep CHAPTER [CHAPTER ...]: keep the working thesis-bed runs copied into "
@@ -180,7 +180,9 @@ def _parser() -> argparse.ArgumentParser:
                          "shared cases seeded from the other chapters' kept runs, then --no-run --keep; in the "
                          "order given, the chapter that owns a shared case first (keep chapter4 chapter5 chapter3); or "
                          "tube: tapdem beside the tube experiments the thesis cites (Knight et al. 1995, Nowak et "
-                         "al. 1997; tapdem.studies.tube), docs/reproduce/tube.md")
+                         "al. 1997; tapdem.studies.tube), docs/reproduce/tube.md; or fig31: thesis Fig. 3.1, nu "
+                         "after 650 taps at Gamma = 3, 4 and 5 at tapdem's protocol (p = 20, relaxation until bulk "
+                         "rest; tapdem.studies.fig31), its row on docs/reproduce/chapter3.md")
     rp.add_argument("--bed", choices=("thesis", "small"),
                     help="thesis (default): 3456 spheres, 12 d x 12 d, 4 realizations x 60 taps (Chapter 3: "
                          "3 x 60, then 60 per branch; nu(Gamma) at 2, 4, 5 with 2 each); small: 144 spheres, "
@@ -398,7 +400,7 @@ def main(argv=None) -> int:
             if words[0] == "keep":
                 args.chapter, args.keep_chapters = "keep", tuple(words[1:])
             elif len(words) > 1 or "keep" in words:
-                parser.error(f"reproduce: give one of chapter3, chapter4, chapter5, all, census, or keep CHAPTER "
+                parser.error(f"reproduce: give one of chapter3, chapter4, chapter5, all, census, tube, fig31, or keep CHAPTER "
                              f"[CHAPTER ...]; got {' '.join(words)}")
             else:
                 args.chapter = words[0]

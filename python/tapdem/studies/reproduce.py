@@ -314,7 +314,7 @@ def keeps_window(key: str, args) -> bool:
 def main(args) -> int:
     from ..ensemble import MANIFEST_NAME, compact_ensemble, open_ensemble, run_ensemble, seed_from_kept
 
-    if getattr(args, "to_state", False) and args.chapter in ("tube", "census", "keep"):
+    if getattr(args, "to_state", False) and args.chapter in ("tube", "fig31", "census", "keep"):
         raise InputError(f"--to-state: only for the thesis chapters (chapter3, chapter4, chapter5), not {args.chapter}")
     if args.chapter == "census":
         return census_main(args)
@@ -323,6 +323,9 @@ def main(args) -> int:
     if args.chapter == "tube":
         from .tube import main as tube_main
         return tube_main(args)
+    if args.chapter == "fig31":
+        from .fig31 import main as fig31_main
+        return fig31_main(args)
     bed = _bed(args)
     small = bed == "small"
     if args.no_history and not args.keep:
@@ -393,6 +396,8 @@ def main(args) -> int:
         others = {k: e for k, (e, _) in ensembles.items() if k != key}
         if key == "chapter5" and "chapter4" not in others and not small:
             others.update(_other_ensemble("chapter4", args, from_kept=source == kept))
+        if key == "chapter3" and not small:  # its Fig. 3.1 row at 650 taps (tapdem.studies.fig31)
+            others.update(_other_ensemble("fig31", args, from_kept=getattr(args, "fig31_from_kept", source == kept)))
         path = write_page(key, ens, specs, sc, bed=bed, out=pages, source=source, others=others)
         print(path)
     return 4 if failed else 0
@@ -488,12 +493,15 @@ def census_main(args) -> int:
         if not os.path.isfile(os.path.join(source, MANIFEST_NAME)):
             raise InputError(f"census: no ensemble of {key} in {kept} or {work}; run tapdem reproduce {key} first")
         ensembles[key] = (open_ensemble(source, refresh=source == work), source)
+    fig31 = _other_ensemble("fig31", args, from_kept=os.path.isfile(os.path.join(args.kept, "fig31", MANIFEST_NAME)))
     for key, (ens, source) in ensembles.items():
         specs, sc, scene = bed_specs(key, "thesis", inputs=args.inputs, realizations=args.realizations,
                                      taps=args.taps, then_taps=args.then_taps, sweep_taps=_sweep_taps(args, key))
-        others = {k: e for k, (e, _) in ensembles.items() if k != key}
+        others = {**fig31, **{k: e for k, (e, _) in ensembles.items() if k != key}}
         rows[key] = page_rows(key, ens, specs, others)
         sources.append(f"`{_portable(source)}`")
+    if fig31:
+        sources.append(f"`{_portable(fig31['fig31'].directory)}`")
     out = args.out or os.path.join("docs", "reproduce")
     os.makedirs(out, exist_ok=True)
     tap = _tap_seconds(ensembles["chapter4"][0], list(ensembles["chapter4"][0].cases))
@@ -1267,6 +1275,7 @@ def _rows_chapter3(ens, names, others, dt_scale: float = 1.0) -> list[Row]:
                             f"peak above Γ = 3 after {need} taps (§3.1, Fig. 3.1)", value,
                             " + ".join(str(int(np.sum(c.n_taps >= N))) for _, c in upper), f"N = {N} of {need}",
                             short if short else (kind, why)))
+    rows.append(_row_fig31(others.get("fig31"), base.gamma))
     planned = [ens[n] for n in names if not ens[n].source and ens[n].gamma is not None]
     if len({c.gamma for c in planned}) > 1 and len(sweep) < 2:  # the sweep is asked for, not run yet
         idle = sorted(c.gamma for c in planned if not len(c.seeds))
@@ -1274,6 +1283,30 @@ def _rows_chapter3(ens, names, others, dt_scale: float = 1.0) -> list[Row]:
                         "(§3.1, Fig. 3.1)", "n/a", " + ".join(str(len(c.seeds)) for c in planned), "0",
                         (NOT_RESOLVED, "no runs yet at Γ = " + ", ".join(f"{g:g}" for g in idle))))
     return rows
+
+
+#: the Fig. 3.1 row of the ensemble at tapdem's protocol (tapdem.studies.fig31); the census's claims
+#: of Fig. 3.1 name it by this start
+FIG31_ROW = "ν(Γ) after 650 taps at tapdem's protocol (p = 20, relaxation until bulk rest) peaks above Γ = 3"
+
+
+def _row_fig31(ens, base_gamma: float) -> Row:
+    """Fig. 3.1's claim, the peak of ν(Γ) after 650 taps above Γ = 3, on the ensemble of
+    :mod:`tapdem.studies.fig31` (``tapdem reproduce fig31``: Γ = 3, 4 and 5 at tapdem's protocol),
+    by the rule of the 60-tap sweep's row (:func:`verdict_peak`), and only at N = 650: before, it is
+    *not resolved* with the taps it has."""
+    need = THESIS["fig31_taps"]
+    quantity = f"{FIG31_ROW}: an interior maximum at some Γ > 3 (`tapdem reproduce fig31`)"
+    thesis = f"peak above Γ = 3 after {need} taps (§3.1, Fig. 3.1)"
+    sweep = _sweep(ens, list(ens.cases)) if ens is not None else []
+    N = _peak_taps(sweep) if sweep else 0
+    if not any(g == base_gamma for g, _ in sweep) or not any(g > base_gamma for g, _ in sweep) or not N:
+        return Row(quantity, thesis, "n/a", "0", "0",
+                   (NOT_RESOLVED, "no runs yet: tapdem reproduce fig31 runs Γ = 3, 4, 5, 2 realizations × 650 taps"))
+    kind, why, value = verdict_peak(sweep, base_gamma, N)
+    short = _short(N, need)
+    return Row(quantity, thesis, value, " + ".join(str(int(np.sum(c.n_taps >= N))) for _, c in sweep),
+               f"N = {N} of {need}", short if short else (kind, why))
 
 
 def _row_branches_averaged(ens, lo, hi, T: int, what: str = "solids_fraction") -> Row:
@@ -1701,6 +1734,16 @@ def write_page(key: str, ens, specs, sc: Scale, *, bed: str, out: str, source: s
         figures += [f"![nu after N taps against Gamma]({os.path.basename(g_png)})", "",
                     "ν after the taps every realization reached, against Γ (thesis Fig. 3.1 after 650 taps): "
                     "each realization and the mean with its 95 % CI.", ""]
+    fig31 = (others or {}).get("fig31")
+    sweep31 = _sweep(fig31, list(fig31.cases)) if fig31 is not None and key == "chapter3" else []
+    if len(sweep31) > 1:
+        g_png = figure_nu_gamma(sweep31, os.path.join(out, f"{key}_fig31.png"),
+                                "Fig. 3.1 at tapdem's protocol (p = 20, relaxation until bulk rest)")
+        figures += [f"![nu after N taps against Gamma, tapdem's protocol]({os.path.basename(g_png)})", "",
+                    f"The same for the ensemble of `tapdem reproduce fig31` (`{_portable(fig31.directory)}`: Γ = 3, "
+                    "4 and 5 at tapdem's protocol, p = 20 and relaxation until the bulk is at rest, 2 "
+                    "realizations, the same pours at every Γ), after the taps every realization reached: the "
+                    "row “" + FIG31_ROW + "” of the table below.", ""]
     what = "on the thesis's bed" if bed == "thesis" else "on a small bed (a quick check)"
     lines = [f"# {ch.title}: tapdem {what}", "", _provenance(ens, names, source), ""]
     lines += ["## Protocol", "", PROTOCOLS[key], ""]

@@ -1,0 +1,66 @@
+"""``tapdem reproduce fig31`` (tapdem.studies.fig31): thesis Fig. 3.1 after 650 taps at tapdem's protocol.
+Its cases are Chapter 3's Γ = 3 base scene with only the two validated speed knobs changed, at the
+Gammas and scale fixed before the runs; it refuses what it does not do, naming the option."""
+
+from __future__ import annotations
+
+import pytest
+
+import tapdem
+from tapdem import cli
+from tapdem.studies import fig31
+from tapdem.studies.reproduce import CHAPTERS, bed_specs, chapter_scene
+
+
+def test_fig31_is_chapter3s_scene_with_tapdems_two_knobs_and_nothing_else():
+    specs, sc, scene = fig31.fig31_specs()
+    thesis = chapter_scene(CHAPTERS["chapter3"], False, "inputs")
+    assert scene.steps_per_collision == tapdem.Scene().steps_per_collision == 20 and thesis.steps_per_collision == 40
+    assert scene.replace(**{k: getattr(thesis, k) for k in tapdem.THESIS_KNOBS}) == thesis
+    assert scene.dt == pytest.approx(thesis.dt * 2)  # Eq. 2.10: dt = t_collision / p
+    (spec,) = specs
+    assert [c.gamma for c in spec.cases] == [3.0, 4.0, 5.0] and spec.seeds == (1, 2)
+    assert {c.walls for c in spec.cases} == {"periodic"} and {c.direction for c in spec.cases} == {"vertical"}
+    assert all(c.taps == 650 and c.options.relax.mode == "rest" and c.options.relax.rest_region == 0.8
+               for c in spec.cases)
+    # the same pours as Chapter 3's base only in seed, not in trajectory: another time step
+    base = bed_specs("chapter3", "thesis")[0][0].cases[0]
+    assert base.options.relax.mode == "fixed" and spec.cases[0].namelist != base.namelist
+
+
+def test_fig31_refuses_what_it_does_not_do(capsys, tmp_path):
+    for extra in (["--bed", "small"], ["--then-taps", "10"], ["--sweep-taps", "650"], ["--to-state"],
+                  ["--taps", "0"]):
+        assert cli.main(["reproduce", "fig31", "--runs", str(tmp_path / "runs"), "--kept", str(tmp_path / "kept"),
+                         "--no-run", *extra]) == 2, extra
+    err = capsys.readouterr().err
+    assert "fig31: only on the thesis bed" in err and "--then-taps: only for Chapter 3" in err
+    assert "--sweep-taps: only for Chapter 3" in err and "--to-state: only for the thesis chapters" in err
+    assert "taps: must be an integer >= 1" in err
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "kept").exists()
+
+
+def test_fig31_runs_resumes_and_keeps_its_ensemble_without_the_window(tmp_path):
+    """The command on a tiny stand-in for the thesis's scenes (``--inputs``: 64 spheres): every Γ and
+    seed run to 2 taps, then one more tap resumed from the run files, kept in ``--kept``/fig31
+    with one checkpoint per realization and no bulk-movement window (no page reads it)."""
+    from tapdem.runfile import open_run
+
+    tiny = tapdem.Scene().replace(n_particles=64, box=(0.08, 0.3, 0.08), msd=True, settle_time=0.5,
+                                  relaxation_time=0.05, seed=1)
+    inputs = tmp_path / "inputs"
+    inputs.mkdir()
+    for name in ("ch4_periodic.in", "ch3_gamma3.in"):
+        tiny.to_namelist(inputs / name, title=("tiny thesis bed", ""))
+    common = ["--inputs", str(inputs), "--runs", str(tmp_path / "runs"), "--kept", str(tmp_path / "kept"),
+              "--workers", "1", "--no-pages"]
+    assert cli.main(["reproduce", "fig31", "--taps", "2", *common]) == 0
+    assert cli.main(["reproduce", "fig31", "--taps", "3", "--keep", *common]) == 0
+    kept = tmp_path / "kept" / "fig31" / "runs"
+    assert sorted(p.name for p in kept.iterdir()) == [f"periodic_vertical_G{g}" for g in (3, 4, 5)]
+    for g in (3, 4, 5):
+        for s in (1, 2):
+            with open_run(kept / f"periodic_vertical_G{g}" / f"seed{s}.h5") as r:
+                tap, state, _ = r.checkpoint()
+                assert r.n_taps == tap == 3 and "python/history" not in state
+                assert r.scene.steps_per_collision == 20

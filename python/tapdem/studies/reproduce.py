@@ -299,7 +299,7 @@ def _sweep_taps(args, key: str) -> int | None:
 
 #: the chapters whose kept checkpoints carry the bulk-movement window (the positions of the last
 #: ``bulk_window`` taps): only Chapter 3's pages read bulk movement (Eq. 3.1, its branch rows).
-#: Chapters 4 and 5 read none, so a run of theirs that advanced is kept without it, as
+#: Chapters 4 and 5, the tube and fig31 read none, so a run of theirs that advanced is kept without it, as
 #: ``--no-history`` keeps it (half the size of a 3456-sphere checkpoint; the motion still resumes
 #: bit for bit): the budget of docs/reproduce/README.md, "What the repository keeps"
 WINDOW_CHAPTERS = ("chapter3",)

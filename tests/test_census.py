@@ -20,9 +20,9 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_every_claim_of_chapters_3_to_6_is_there_once_with_what_it_needs():
     claims = load_claims()
     ids = [c["id"] for c in claims]
-    assert len(ids) == len(set(ids)) == 154
+    assert len(ids) == len(set(ids)) == 170
     chapters = Counter(c["section"].lstrip("§")[0] for c in claims)
-    assert chapters == {"3": 55, "4": 34, "5": 34, "6": 31}
+    assert chapters == {"3": 64, "4": 37, "5": 35, "6": 34}
     for c in claims:
         assert c["words"].strip() and c["section"].startswith("§") and c["role"] in (
             "result", "protocol", "method", "hypothesis", "expectation"), c["id"]
@@ -60,7 +60,7 @@ def test_the_census_from_the_kept_ensembles_judges_every_mapped_claim(tmp_path, 
     assert [line.split(" | ")[0][2:] for line in lines] == [c["id"] for c in claims]
     total = [line for line in text.splitlines() if line.startswith("| **all** |")][0]
     counts = [int(x.strip("* ")) for x in total.split("|")[2:-1]]
-    assert counts[0] == 154 and sum(counts[1:]) == 154
+    assert counts[0] == 170 and sum(counts[1:]) == 170
     for c, line in zip(claims, lines):
         verdict = line.rsplit(" | ", 1)[1]
         if c["rows"]:

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from tapdem import cli
-from tapdem.studies.census import NOT_A_RESULT, NOT_ATTEMPTED, judge, load_claims
+from tapdem.studies.census import NOT_A_RESULT, NOT_ATTEMPTED, direct_taps, judge, load_claims
 from tapdem.errors import InputError
 from tapdem.studies.reproduce import Row
 
@@ -27,7 +27,16 @@ def test_every_claim_of_chapters_3_to_6_is_there_once_with_what_it_needs():
         assert c["words"].strip() and c["section"].startswith("§") and c["role"] in (
             "result", "protocol", "method", "hypothesis", "expectation"), c["id"]
         n = c["needs"]
-        assert n["taps"] >= 200 and n["realizations"] >= 5 and n["cases"] >= 2, c["id"]
+        assert n["taps"] >= 200 and n["realizations"] >= 5 and n["cases"] >= 1, c["id"]
+        assert n.get("shared_taps", 0) in (0, 650), c["id"]  # only Chapter 3's Γ = 3 base is shared
+    # the branches' direct test: the base once, then each branch (§3.1-3.2: 25 × (650 + 2 × 6000))
+    k = next(c for c in claims if c["id"] == "3.2-k")
+    assert direct_taps(k["needs"]) == 25 * (650 + 2 * 6000)
+    # Fig. 3.1's peak after 650 taps is judged by the ensemble that reaches 650 (tapdem reproduce fig31),
+    # not by the 60-tap sweep, which could only ever leave it unresolved
+    from tapdem.studies.reproduce import FIG31_ROW
+
+    assert [c["rows"] for c in claims if c["id"] in ("3.1-b", "3.1-f")] == [[["chapter3", FIG31_ROW]]] * 2
     # the 24 values of Tables 4.1 and 5.1 are all there and each is judged by its page row
     table = [c for c in claims if re.match(r"[45]\.2-T\d\d$", c["id"])]
     assert len(table) == 24 and all(len(c["rows"]) >= 1 for c in table)

@@ -18,7 +18,7 @@ from importlib import resources
 
 from ..errors import InputError
 
-__all__ = ["load_claims", "judge", "write_census", "ATTEMPTED", "NOT_ATTEMPTED", "NOT_A_RESULT"]
+__all__ = ["load_claims", "judge", "direct_taps", "write_census", "ATTEMPTED", "NOT_ATTEMPTED", "NOT_A_RESULT"]
 
 NOT_ATTEMPTED = "not attempted"
 NOT_A_RESULT = "not a result"
@@ -63,12 +63,19 @@ def judge(claim: dict, rows: dict[str, list]) -> tuple[str, list]:
     return "not resolved", found
 
 
+def direct_taps(needs: dict) -> int:
+    """The thesis taps a direct test takes: per realization, the taps of a base its cases share
+    (``shared_taps``: Chapter 3's Γ = 3 base, run once before its branches) and each case's ``taps``."""
+    return needs["realizations"] * (needs.get("shared_taps", 0) + needs["cases"] * needs["taps"])
+
+
 def _cost(claim: dict, tap_seconds: float) -> str:
     n = claim["needs"]
-    taps = n["taps"] * n["realizations"] * n["cases"]
+    taps = direct_taps(n)
     hours = taps * tap_seconds / 3600
-    return (f"{taps:,} thesis taps ({n['cases']} × {n['realizations']} × {n['taps']:,}: {n['why']}): "
-            f"{hours:,.0f} core-hours at {tap_seconds:g} s per tap")
+    how = (f"{n['realizations']} × ({n['shared_taps']:,} + {n['cases']} × {n['taps']:,})" if n.get("shared_taps")
+           else f"{n['cases']} × {n['realizations']} × {n['taps']:,}")
+    return f"{taps:,} thesis taps ({how}: {n['why']}): {hours:,.0f} core-hours at {tap_seconds:g} s per tap"
 
 
 def _cell(text: str) -> str:
@@ -89,7 +96,8 @@ def write_census(rows: dict[str, list], out: str, *, tap_seconds: float, provena
         "how the thesis ran (*protocol*, *method*: not a result to reproduce, stated so that none is left "
         "out). A claim a reproduction page judges has that page's value and verdict, by the page's rules "
         "(docs/reproduce/README.md, \"The one table\"); the others are *not attempted*, with the thesis "
-        "taps a direct test would take (at the thesis's scale: its cases × realizations × taps) and "
+        "taps a direct test would take (at the thesis's scale: its cases × realizations × taps, with the "
+        "taps of a base that the cases share, Chapter 3's Γ = 3 base of its branches, counted once) and "
         "their cost at today's measured speed. The thesis's in-text figure numbers are section numbers "
         "(every figure cited in §3.2 is called \"Figure 3.2\"); *where* gives the real figure, by the "
         "order and content of the captions.", ""]

@@ -1317,8 +1317,11 @@ def _row_branches_averaged(ens, lo, hi, T: int, what: str = "solids_fraction") -
     its CI over the realizations. ``solids_fraction``: which branch is denser over the taps run (the
     thesis: the 3.25 ensemble "has risen much higher"); ``bulk_movement``: which moves more (the
     thesis: "more bulk movement"). The row states what the direct test costs."""
+    from .census import direct_taps, load_claims
+
     need = THESIS["branch_taps"]
-    direct = 2 * 25 * need  # two branch ensembles of 25, 6000 taps each (section 3.2)
+    # the census's direct test of the branch claim: the Γ = 3 base once, then two branches of 25 × 6000
+    direct = direct_taps(next(c for c in load_claims() if c["id"] == "3.2-k")["needs"])
     cost = f"direct test: {direct:,} thesis taps, {direct * FULL_TAP_SECONDS / 3600:,.0f} core-hours"
     label, claim, digits = {
         "solids_fraction": ("ν", '"risen much higher"', 4),

@@ -123,6 +123,11 @@ def test_a_sign_row_changes_its_verdict_when_its_cases_are_swapped():
     assert verdict_sign(-0.03, 0.04, claim=">=", resolution=0.1)[0] == AGREES
     assert verdict_sign(-0.05, 0.04, claim=">=", resolution=0.1)[0] == DISAGREES
     assert verdict_sign(0.0, 0.11, claim=">=", resolution=0.1)[0] == NOT_RESOLVED
+    # a CI wholly above 0 is "faster", which the claim allows, however wide; the same CI moved down
+    # across 0 by more than the resolution tells nothing, and wholly below 0 disagrees
+    assert verdict_sign(0.3, 0.2, claim=">=", resolution=0.1)[0] == AGREES
+    assert verdict_sign(0.05, 0.2, claim=">=", resolution=0.1)[0] == NOT_RESOLVED
+    assert verdict_sign(-0.3, 0.2, claim=">=", resolution=0.1)[0] == DISAGREES
 
 
 # ---------------------------------------------------------------------- a peak is not a rise

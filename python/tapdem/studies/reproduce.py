@@ -660,8 +660,9 @@ def verdict_sign(mean: float, ci: float, *, claim: str = ">", resolution: float 
     faster") against tapdem's ``mean ± ci``.
 
     ``>``: agrees when the whole CI is above 0, disagrees when it is below, else not resolved.
-    ``>=``: disagrees when the whole CI is below 0, agrees when the CI is no wider than
-    ``resolution`` and its lower end not below ``-resolution``, else not resolved.
+    ``>=``: disagrees when the whole CI is below 0; agrees when the whole CI is above 0 (more, which
+    the claim allows, however wide the CI), or when the CI is no wider than ``resolution`` and its
+    lower end not below ``-resolution`` (the same, to the resolution); else not resolved.
     """
     if claim not in (">", ">="):
         raise InputError(f"claim: must be '>' or '>=', got {claim!r}")
@@ -675,7 +676,7 @@ def verdict_sign(mean: float, ci: float, *, claim: str = ">", resolution: float 
         return DISAGREES, "the whole CI is below 0"
     if claim == ">":
         return (AGREES, "") if lo > 0 else (NOT_RESOLVED, "the CI includes 0")
-    if ci <= resolution and lo >= -resolution:
+    if lo > 0 or (ci <= resolution and lo >= -resolution):
         return AGREES, ""
     return NOT_RESOLVED, f"the CI reaches {lo:.2g}"
 
@@ -1498,7 +1499,9 @@ VERDICT_RULES = (
     f"{MSD_RELATIVE_RESOLUTION:.0%} of the thesis's value (the time-step question alone is 6 %); ratios of MSD "
     f"± {RATIO_RESOLUTION} (the disputed periodic / solid gap is 0.1); percentages ± {100 * PERCENT_RESOLUTION:.0f} "
     f"points; the fraction of the way to RCP ± {RISE_RESOLUTION} for an \"as fast or faster\" claim. A claim "
-    "that a difference is > 0 agrees when its whole CI is above 0, disagrees when it is below. A peak (Fig. "
+    "that a difference is > 0 agrees when its whole CI is above 0, disagrees when it is below; one that it is "
+    "≥ 0 (\"as fast or faster\") disagrees when its whole CI is below 0 and agrees when it is wholly above 0, or "
+    "no wider than the resolution and not below it. A peak (Fig. "
     "3.1) agrees only as an interior maximum: above Γ = 3 *and* above a higher Γ, both CIs clear of 0; ν "
     "still rising at the highest Γ swept is not resolved, never a peak. Rises are compared as the fraction "
     f"of the way from each realization's pour to ν = {RCP} (the random close packed level the thesis's "

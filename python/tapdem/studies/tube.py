@@ -259,8 +259,8 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
               "ν at the end of each step of the ramp, on the way up and on the way down, mean ± 95 % CI over the "
               "realizations; down − up paired by realization. The claim \"stays the same or increases\" is "
               "`verdict_sign(..., claim='>=')` of the thesis pages: it disagrees where the whole CI of down − up "
-              f"is below 0, agrees where the CI is no wider than ±{NU_RESOLUTION} (their ν resolution) and "
-              "not below it, else it is not resolved.", "",
+              f"is below 0, agrees where it is wholly above 0 (ν increased), or no wider than ±{NU_RESOLUTION} "
+              "(their ν resolution) and not below it (ν stayed the same), else it is not resolved.", "",
               "| Γ | ν up | ν down | down − up | verdict: down ≥ up |", "| --- | --- | --- | --- | --- |"]
     if ramp_name in ramp_ens.cases:
         case = ramp_ens[ramp_name]

@@ -25,14 +25,14 @@ docs/reproduce/README.md ("What the repository keeps"), without the bulk-movemen
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import os
-import sys
 
 from ..errors import InputError
 from ..experiment import RunOptions
 from ..scene import THESIS_KNOBS, Scene
-from .reproduce import CHAPTERS, chapter_scene, keeps_window, select_cases
+from .reproduce import CHAPTERS, chapter_scene, run_and_keep, select_cases
 
 __all__ = ["KEY", "GAMMAS", "SCALE", "OPTIONS", "KNOBS", "fig31_scene", "fig31_specs", "main"]
 
@@ -83,7 +83,6 @@ def main(args) -> int:
     [--keep] [--no-pages]``: run the ensemble into ``--runs``/fig31 (resuming the kept runs), keep it
     in ``--kept``/fig31, then write Chapter 3's page, whose Fig. 3.1 row it is (from the kept
     ensembles with ``--keep`` or ``--no-run``)."""
-    from ..ensemble import compact_ensemble, run_ensemble, seed_from_kept
     from . import reproduce
 
     if (args.bed or "thesis") != "thesis" or getattr(args, "reduced", False):
@@ -94,27 +93,9 @@ def main(args) -> int:
     specs, sc, scene = fig31_specs(inputs=args.inputs, realizations=args.realizations, taps=args.taps)
     to_run = select_cases(specs, getattr(args, "cases", None), getattr(args, "seeds", None))
     work, kept = os.path.join(args.runs, KEY), os.path.join(args.kept, KEY)
-    failed = False
-    if not args.no_run:
-        os.makedirs(work, exist_ok=True)
-        for path in seed_from_kept(kept, work, specs):
-            print(f"reproduce: resuming the kept run {path}", file=sys.stderr)
-        report = run_ensemble(to_run, work, scheduler=args.scheduler, workers=args.workers,
-                              progress=lambda p: print(f"reproduce {work}: {p.line()}", file=sys.stderr, flush=True),
-                              progress_every=args.progress_every, command=" ".join(["tapdem"] + sys.argv[1:]))
-        for case, seed, message in report.failures:
-            print(f"tapdem: error: case {case} seed {seed}: {message}", file=sys.stderr)
-        failed = bool(report.failures)
-    if args.keep:
-        if not os.path.isdir(work):
-            raise InputError(f"--keep: no ensemble under {work} to keep (--runs)")
-        sizes = compact_ensemble(work, kept, history=keeps_window(KEY, args),
-                                 log=lambda m: print(f"reproduce: {m}", file=sys.stderr))
-        print(f"kept {work} in {kept}: {len(sizes)} run files, {sum(sizes.values()) / 1e6:.1f} MB", file=sys.stderr)
+    failed = run_and_keep(KEY, specs, to_run, work, kept, args)
     if args.no_pages:
         return 4 if failed else 0
-    import argparse
-
     # Chapter 3's page from its kept ensemble, with this one's row from what was just kept or run
     page = argparse.Namespace(**{**vars(args), "chapter": "chapter3", "no_run": True, "keep": False, "cases": None,
                                  "seeds": None, "realizations": None, "taps": None,

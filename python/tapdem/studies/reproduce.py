@@ -311,6 +311,35 @@ def keeps_window(key: str, args) -> bool:
     return not args.no_history and key in WINDOW_CHAPTERS
 
 
+def run_and_keep(key: str, specs, to_run, work: str, kept: str, args, *, seed: bool = True) -> bool:
+    """The run and keep of a study with one ensemble directory (the tube, fig31): unless
+    ``--no-run``, the kept runs of ``specs`` copied from ``kept`` into ``work`` (``seed``) and
+    ``to_run`` run there, resuming what is there; with ``--keep``, ``work`` compacted into ``kept``
+    (with the bulk-movement window as :func:`keeps_window` says for ``key``). Returns whether a
+    realization failed (each failure printed, naming its case and seed)."""
+    from ..ensemble import compact_ensemble, run_ensemble, seed_from_kept
+
+    failed = False
+    if not args.no_run:
+        os.makedirs(work, exist_ok=True)
+        if seed:
+            for path in seed_from_kept(kept, work, specs):
+                print(f"reproduce: resuming the kept run {path}", file=sys.stderr)
+        report = run_ensemble(to_run, work, scheduler=args.scheduler, workers=args.workers,
+                              progress=lambda p: print(f"reproduce {work}: {p.line()}", file=sys.stderr, flush=True),
+                              progress_every=args.progress_every, command=" ".join(["tapdem"] + sys.argv[1:]))
+        for case, seed_, message in report.failures:
+            print(f"tapdem: error: case {case} seed {seed_}: {message}", file=sys.stderr)
+        failed = bool(report.failures)
+    if args.keep:
+        if not os.path.isdir(work):
+            raise InputError(f"--keep: no ensemble under {work} to keep (--runs)")
+        sizes = compact_ensemble(work, kept, history=keeps_window(key, args),
+                                 log=lambda m: print(f"reproduce: {m}", file=sys.stderr))
+        print(f"kept {work} in {kept}: {len(sizes)} run files, {sum(sizes.values()) / 1e6:.1f} MB", file=sys.stderr)
+    return failed
+
+
 def main(args) -> int:
     from ..ensemble import MANIFEST_NAME, compact_ensemble, open_ensemble, run_ensemble, seed_from_kept
 

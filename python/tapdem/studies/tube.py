@@ -36,14 +36,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import sys
 
 import numpy as np
 
 from ..errors import InputError
 from ..experiment import RunOptions
 from ..scene import Scene
-from .reproduce import _ci, _pm, _portable, keeps_window, select_cases  # the thesis pages' mean ± CI and its printing; a path as a page shows it
+from .reproduce import _ci, _pm, _portable, run_and_keep, select_cases  # the thesis pages' mean ± CI and its printing; a path as a page shows it
 
 __all__ = ["TUBE_INPUT", "GAMMAS", "RAMP", "SCALES", "tube_scene", "tube_specs", "branch_table", "down_slope",
            "write_page", "figure_tube", "run_selection", "main"]
@@ -362,7 +361,7 @@ def run_selection(specs, args) -> list:
 def main(args) -> int:
     """``tapdem reproduce tube [--bed small] [--realizations R] [--taps N] [--cases ...] [--seeds ...]
     [--no-run] [--keep]``."""
-    from ..ensemble import MANIFEST_NAME, compact_ensemble, open_ensemble, run_ensemble, seed_from_kept
+    from ..ensemble import MANIFEST_NAME, open_ensemble
 
     bed = "small" if getattr(args, "reduced", False) else (args.bed or "thesis")
     specs, sc, scene = tube_specs(bed, inputs=args.inputs, realizations=args.realizations, taps=args.taps)
@@ -371,22 +370,7 @@ def main(args) -> int:
     kept = os.path.join(args.kept, "tube")
     if args.keep and bed != "thesis":
         raise InputError("--keep: only the thesis-size tube is kept (--bed thesis)")
-    failed = False
-    if not args.no_run:
-        os.makedirs(work, exist_ok=True)
-        if bed == "thesis":
-            for path in seed_from_kept(kept, work, specs):
-                print(f"reproduce: resuming the kept run {path}", file=sys.stderr)
-        report = run_ensemble(to_run, work, scheduler=args.scheduler, workers=args.workers,
-                              progress=lambda p: print(f"reproduce {work}: {p.line()}", file=sys.stderr, flush=True),
-                              progress_every=args.progress_every, command=" ".join(["tapdem"] + sys.argv[1:]))
-        for case, seed, message in report.failures:
-            print(f"tapdem: error: case {case} seed {seed}: {message}", file=sys.stderr)
-        failed = bool(report.failures)
-    if args.keep:
-        sizes = compact_ensemble(work, kept, history=keeps_window("tube", args),
-                                 log=lambda m: print(f"reproduce: {m}", file=sys.stderr))
-        print(f"kept {work} in {kept}: {len(sizes)} run files, {sum(sizes.values()) / 1e6:.1f} MB", file=sys.stderr)
+    failed = run_and_keep("tube", specs, to_run, work, kept, args, seed=bed == "thesis")
     if args.no_pages:
         return 4 if failed else 0
     from_kept = bed == "thesis" and (args.keep or args.no_run) and os.path.isfile(os.path.join(kept, MANIFEST_NAME))

@@ -188,3 +188,60 @@ def test_pour_compares_the_two_pours_and_the_wall_layer(tmp_path, capsys):
     assert wall_layer(pos, rad, sc.box, h)[1] == pytest.approx(core, rel=1e-12)
     with pytest.raises(SystemExit):
         cli.main(["probe", "pour", str(path), "--methods", "shake"])
+
+
+def _rest_shares(ch5, rest_ke, rest_speed):
+    """{(case, direction): % of taps whose end state meets the criterion}, counted from the series."""
+    out = {}
+    for case in ("vertical", "horizontal", "alternating"):
+        runs = _runs(ch5, f"solid_{case}_G3")
+        for code, way in ((1, "vertical"), (2, "horizontal")):
+            n = sum(int((s["direction"] == code).sum()) for s, _ in runs)
+            if n:
+                at = sum(int(((s["rest_ke"] <= rest_ke) & (s["max_speed"] <= rest_speed) & (s["direction"] == code)).sum())
+                         for s, _ in runs)
+                out[(case, way)] = 100 * at / n
+    return out
+
+
+def _printed_shares(text):
+    out = {}
+    for case in ("vertical", "horizontal", "alternating"):
+        block = text.split(f"solid_{case}_G3 (relaxation fixed")[1].split("solid_")[0]
+        for line in block.splitlines():
+            m = re.match(r"\s+(vertical|horizontal): .* at rest ([\d.]+) %", line)
+            if m:
+                out[(case, m.group(1))] = float(m.group(2))
+    return out
+
+
+def test_rest_counts_the_taps_that_end_at_rest_by_the_cases_own_criterion(ch5, tmp_path, capsys):
+    """The thesis protocol relaxes for a fixed time (here 0.05 s, too short for this bed to settle):
+    the share of taps whose end state meets the rest criterion, per direction (the alternating case
+    both), is the one counted here from the series with the case's own RelaxPolicy thresholds: the
+    same runs under a policy with other thresholds (read from the manifest) give other shares."""
+    import json
+
+    relax = THESIS_OPTIONS.relax
+    assert cli.main(["probe", "rest", str(ch5.path)]) == 0
+    printed = _printed_shares(capsys.readouterr().out)
+    assert set(printed) == {("vertical", "vertical"), ("horizontal", "horizontal"), ("alternating", "vertical"),
+                            ("alternating", "horizontal")}
+    assert printed == pytest.approx(_rest_shares(ch5, relax.rest_ke, relax.rest_speed), abs=0.05)
+    # the same runs under a looser policy: any energy, and a rest speed at the median end speed
+    speeds = np.concatenate([s["max_speed"] for c in ("vertical", "horizontal", "alternating")
+                             for s, _ in _runs(ch5, f"solid_{c}_G3")])
+    loose = float(np.median(speeds))
+    copy = tmp_path / "chapter5"
+    shutil.copytree(ch5.path, copy)
+    doc = json.loads((copy / "ensemble.json").read_text(encoding="utf-8"))
+    for case in doc["cases"].values():
+        case["options"]["relax"].update(rest_ke=1.0, rest_speed=loose)
+    (copy / "ensemble.json").write_text(json.dumps(doc), encoding="utf-8")
+    assert cli.main(["probe", "rest", str(copy)]) == 0
+    printed = _printed_shares(capsys.readouterr().out)
+    expected = _rest_shares(ch5, 1.0, loose)
+    assert printed == pytest.approx(expected, abs=0.05)
+    assert 0 < sum(expected.values()) / len(expected) < 100  # some taps at rest, some not
+    assert cli.main(["probe", "rest", str(tmp_path / "nothing")]) == 2
+    assert "probe rest" in capsys.readouterr().err

@@ -22,6 +22,7 @@
     tapdem probe scene-msd RUNFILE FIELD VALUE[,VALUE...] [--taps N] [--set FIELD=VALUE ...]
     tapdem probe alternating-msd [ENSEMBLE] [--taps N]
     tapdem probe pour SCENE... [--seeds S...] [--methods column|grow ...] [--rate R] [--grow0 F]
+    tapdem probe rest ENSEMBLE...
     tapdem bench [--repeats N] [--json] [--write docs/performance.md] [--threads T ...] [--scaling [--sort]]
 
 Exit status: 0 done; 2 bad input or file; 3 numerical blow-up (the last good checkpoint is kept);
@@ -337,6 +338,12 @@ def _parser() -> argparse.ArgumentParser:
                     help="pour methods (default both)")
     po.add_argument("--rate", type=float, default=50.0, help="draddt of the grow pour [%%/s] (default 50)")
     po.add_argument("--grow0", type=float, default=0.5, help="starting radii of the grow pour (default 0.5)")
+    rs = pbs.add_parser("rest", help="how many taps end with the bed at rest, by the case's own rest criterion",
+                        description="For each case of each ensemble and each tap direction: the taps whose end "
+                                    "state meets the rest criterion of the case's relaxation policy (rest_ke and "
+                                    "rest_speed, once), per realization and mean with its 95 % CI, and the median "
+                                    "and largest rest_ke and max_speed.")
+    rs.add_argument("ensembles", nargs="+", metavar="ENSEMBLE", help="ensemble directories (say reproduce/chapter4)")
     b = sub.add_parser("bench", help="particle-steps per second on the settled 3456-sphere thesis bed")
     b.add_argument("--repeats", type=int, default=5, help="timed runs per figure (median reported)")
     b.add_argument("--json", action="store_true", help="print one JSON object")

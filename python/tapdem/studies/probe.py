@@ -13,6 +13,9 @@ rerunnable on the kept ensembles and runs (they were ``tools/*.py`` scripts unti
 * ``tapdem probe pour SCENE... [--seeds S...] [--methods column grow] [--rate R] [--grow0 F]``
   (:func:`pour_compare`): the poured bed of the column pour against the pour by growing radii, nu0
   and the wall layer ("The pour by growing radii").
+* ``tapdem probe rest ENSEMBLE...`` (:func:`rest_at_tap_end`): how many taps end with the bed at
+  rest by the case's own rest criterion, per tap direction ("Is the bed at rest when the next tap
+  starts?").
 
 Each only reads what it is given: the ensembles and run files are left as they are.
 """
@@ -28,7 +31,8 @@ import numpy as np
 from ..errors import InputError
 from .reproduce import THESIS, _ci, _common_taps, _msd_last, _msd_mean, _ratio, msd_against_nu
 
-__all__ = ["msd_vs_nu", "scene_msd", "alternating_msd", "pour_compare", "wall_layer", "ALTERNATING_CASES", "main"]
+__all__ = ["msd_vs_nu", "scene_msd", "alternating_msd", "pour_compare", "wall_layer", "rest_at_tap_end",
+           "ALTERNATING_CASES", "main"]
 
 #: the Chapter 5 cases :func:`alternating_msd` compares, sharing their pours
 ALTERNATING_CASES = ("solid_vertical_G3", "solid_horizontal_G3", "solid_alternating_G3")
@@ -239,6 +243,48 @@ def pour_compare(inputs, *, seeds=(1, 2, 3), methods=("column", "grow"), rate: f
     return 0
 
 
+#: the tap directions of the series (docs/outputs.md: ``direction``)
+_DIRECTIONS = {1: "vertical", 2: "horizontal"}
+
+
+def rest_at_tap_end(paths, *, out=print) -> int:
+    """How many taps of each case of the ensembles ``paths`` ended with the bed at rest, by the rest
+    criterion of the case's own relaxation policy (its ``RelaxPolicy``; docs/protocol.md) applied
+    once, to the state at the tap's end: ``rest_ke`` (translational kinetic energy over Σ m|g|d of
+    the rest region, at the tap's last check, within ``check_interval`` of its end) at most
+    ``RelaxPolicy.rest_ke`` and the fastest sphere at the end (``max_speed``) at most
+    ``RelaxPolicy.rest_speed``. A relaxation until rest ends there by construction; a fixed one
+    (the thesis's tpour) need not. Per case and tap direction (alternating taps: each direction
+    apart): the taps, the share at rest (per realization, then mean ± 95 % CI over them, Student's
+    t), and the median and largest ``rest_ke`` and ``max_speed``. Returns 0."""
+    from ..ensemble import read_manifest
+    from ..experiment import RunOptions
+
+    for path in paths:
+        ens = _ensemble(path, "rest")
+        manifest = read_manifest(path)["cases"]
+        for name in ens.cases:
+            c = ens[name]
+            if not len(c.seeds) or not {"rest_ke", "max_speed", "direction"} <= set(c.values):
+                continue
+            relax = RunOptions.from_json(manifest[name]["options"]).relax
+            ke, speed, way = (np.asarray(c.values[k], dtype=float) for k in ("rest_ke", "max_speed", "direction"))
+            rest = (ke <= relax.rest_ke) & (speed <= relax.rest_speed)
+            out(f"{path} {name} (relaxation {relax.mode}; at rest: rest_ke <= {relax.rest_ke:g} and max_speed "
+                f"<= {relax.rest_speed:g} m/s at the tap's end)")
+            for code in sorted({int(w) for w in way[np.isfinite(way)]}):
+                here = way == code
+                n = here.sum(axis=1)
+                share = np.where(n > 0, (rest & here).sum(axis=1) / np.maximum(n, 1), np.nan)
+                m, ci, k = _ci(share[n > 0])
+                out(f"  {_DIRECTIONS.get(code, code)}: {int(n.sum())} taps of {k} realizations, at rest "
+                    f"{100 * (rest & here).sum() / n.sum():.1f} % (per realization "
+                    + ", ".join(f"{100 * x:.0f}" for x in share[n > 0]) + f" %; {100 * m:.1f} +- {100 * ci:.1f} %); "
+                    f"rest_ke median {np.median(ke[here]):.2g}, largest {np.max(ke[here]):.2g}; max_speed median "
+                    f"{np.median(speed[here]):.2g} m/s, largest {np.max(speed[here]):.2g} m/s")
+    return 0
+
+
 def main(args) -> int:
     """``tapdem probe ...`` (the parsed arguments of :mod:`tapdem.cli`)."""
     def out(line):
@@ -251,6 +297,8 @@ def main(args) -> int:
         return scene_msd(args.run, args.field, args.values, taps=args.taps, held=dict(args.set or ()), out=out)
     if args.probe == "alternating-msd":
         return alternating_msd(args.ensemble, window=args.taps, out=out)
+    if args.probe == "rest":
+        return rest_at_tap_end(args.ensembles, out=out)
     if args.probe == "pour":
         return pour_compare(args.inputs, seeds=tuple(args.seeds), methods=tuple(args.methods), rate=args.rate,
                             grow0=args.grow0, out=out)

@@ -462,3 +462,49 @@ def test_the_chapter5_rows_follow_their_cases_and_the_percent_row_its_resolution
     rows3 = {r.quantity: r for r in _rows_chapter5(_Ens({"v": ver, "h": hor, "a": alt_far}), ["v", "h", "a"],
                                                    {"chapter4": _Ens({"periodic_vertical_G3": per})})}
     assert [r for q, r in rows3.items() if q.startswith("total MSD of alternating taps below")][0].verdict[0] == DISAGREES
+
+
+def test_a_same_or_apart_claim_is_symmetric_and_turns_at_the_resolution():
+    """verdict_same: "the same" agrees only when the whole CI of the difference lies within ± the
+    resolution, and disagrees when it lies wholly beyond it; "apart" the other way round. Swapping
+    the two quantities (the sign of the difference) changes nothing, by design; moving the
+    difference past the resolution changes the verdict."""
+    from tapdem.studies.reproduce import verdict_same
+
+    r = NU_RESOLUTION
+    for sign in (1, -1):
+        assert verdict_same(sign * 0.002, 0.002, resolution=r)[0] == AGREES
+        assert verdict_same(sign * 0.002, 0.002, resolution=r, claim="apart")[0] == DISAGREES
+        assert verdict_same(sign * 0.009, 0.002, resolution=r)[0] == DISAGREES
+        assert verdict_same(sign * 0.009, 0.002, resolution=r, claim="apart")[0] == AGREES
+        assert verdict_same(sign * 0.005, 0.002, resolution=r)[0] == NOT_RESOLVED  # the CI reaches across
+    assert verdict_same(0.0, 0.006, resolution=r)[0] == NOT_RESOLVED  # too wide to tell
+    assert verdict_same(0.0, 0.001, resolution=r, taps=30, taps_needed=60)[0] == NOT_RESOLVED
+
+
+def test_the_alternating_and_vertical_taps_cross_at_tap_60_then_part():
+    """§5.2, Fig. 5.2: the same ν after tap 60, apart after the last common tap. Constructed from
+    the same pours: alternating ν equal to the vertical one at tap 60 and 0.01 above by tap 200
+    agrees on both rows; together to tap 200 disagrees on the second; together only to tap 120 is
+    not resolved (of the thesis's 200); 0.01 apart already at tap 60 disagrees on the first."""
+    from tapdem.studies.reproduce import _rows_alternating_crossing
+
+    rng = np.random.default_rng(4)
+    pour = 0.588 + rng.normal(0, 5e-4, 4)
+    t = np.arange(1, 201)
+    base = pour[:, None] + 0.03 * (1 - np.exp(-t / 80.0))
+    ver = _case(pour, base + rng.normal(0, 3e-4, base.shape), walls="solid")
+
+    def alt(offset, T=200):
+        nu = base + offset[None, :] + rng.normal(0, 3e-4, base.shape)
+        return _case(pour, nu[:, :T], walls="solid")
+
+    def verdicts(a, v=ver):
+        return [r.verdict[0] for r in _rows_alternating_crossing(a, v)]
+
+    parting = np.clip((t - 60) / 140.0, 0, None) * 0.01
+    assert verdicts(alt(parting)) == [AGREES, AGREES]
+    assert verdicts(alt(np.zeros(200))) == [AGREES, DISAGREES]
+    assert verdicts(alt(np.zeros(200), T=120)) == [AGREES, NOT_RESOLVED]
+    assert verdicts(alt(np.full(200, 0.01))) == [DISAGREES, AGREES]
+    assert verdicts(alt(np.zeros(200), T=60)) == [AGREES, NOT_RESOLVED]

@@ -45,7 +45,7 @@ from ..scene import THESIS_KNOBS, Scene
 from ..simulation import THESIS_RELAX
 
 __all__ = ["CHAPTERS", "THESIS", "BEDS", "chapter_specs", "bed_specs", "select_cases", "write_page",
-           "verdict_value", "verdict_sign", "verdict_interval", "msd_against_nu", "main", "keep_main",
+           "verdict_value", "verdict_sign", "verdict_same", "verdict_interval", "msd_against_nu", "main", "keep_main",
            "keep_chapter", "advanced_runs", "KEEP_CHAPTERS"]
 
 #: the small bed: 144 spheres of d = 2 cm in a 6 d x 6 d box, 0.4 m tall (4 layers of spheres)
@@ -710,6 +710,32 @@ def verdict_sign(mean: float, ci: float, *, claim: str = ">", resolution: float 
     return NOT_RESOLVED, f"the CI reaches {lo:.2g}"
 
 
+def verdict_same(mean: float, ci: float, *, resolution: float, claim: str = "same", taps: int | None = None,
+                 taps_needed: int | None = None) -> tuple[str, str]:
+    """(verdict, reason) of the thesis's claim that two quantities are the same (``claim="same"``)
+    or apart (``"apart"``), against tapdem's difference ``mean ± ci``, to the quantity's
+    ``resolution``: *the same* when the whole CI lies within ± resolution, *apart* when it lies
+    wholly beyond it (|mean| − ci > resolution); the claim agrees with the one it names, disagrees
+    with the other, and neither is not resolved. Symmetric: swapping the two quantities changes
+    nothing; moving them past the resolution does."""
+    if claim not in ("same", "apart"):
+        raise InputError(f"claim: must be 'same' or 'apart', got {claim!r}")
+    short = _short(taps, taps_needed) if taps is not None else None
+    if short:
+        return short
+    if not (np.isfinite(mean) and np.isfinite(ci)):
+        return NOT_RESOLVED, "no confidence interval: fewer than 2 realizations"
+    if abs(mean) + ci <= resolution:
+        found = "same"
+    elif abs(mean) - ci > resolution:
+        found = "apart"
+    else:
+        return NOT_RESOLVED, f"the CI reaches across ± {resolution:g}"
+    if found == claim:
+        return AGREES, ""
+    return DISAGREES, ("within" if found == "same" else "beyond") + f" ± {resolution:g}"
+
+
 def verdict_interval(thesis: float, lo: float, hi: float, *, tol: float, resolution: float) -> tuple[str, str]:
     """(verdict, reason) of a tapdem interval ``[lo, hi]`` (``hi`` may be inf: not reached yet)
     against ``thesis ± tol``: disagrees when they do not overlap, agrees when they do and the
@@ -1247,6 +1273,7 @@ def _rows_chapter5(ens, names, others, dt_scale: float = 1.0) -> list[Row]:
     rows.append(Row("densification, alternating − vertical taps: the same", "≥ 0, \"as fast or faster\" (§6.3)",
                     _pm(m, ci, 2), f"{len(alt.seeds)} + {len(ver.seeds)}", f"at tap {k}",
                     verdict_sign(m, ci, claim=">=", resolution=RISE_RESOLUTION, taps=T, taps_needed=10)))
+    rows += _rows_alternating_crossing(alt, ver)
     for c, key, label in ((ver, "solid_vertical_ch5", "vertical"), (hor, "solid_horizontal", "horizontal"),
                           (alt, "solid_alternating", "alternating")):
         rows += _msd_rows(c, t[key], f"{label} taps (Table 5.1)", dt_scale)
@@ -1269,6 +1296,38 @@ def _rows_chapter5(ens, names, others, dt_scale: float = 1.0) -> list[Row]:
     else:
         rows.append(Row("taps to reach ν = 0.636, alternating ÷ periodic vertical (Ch. 4)", "about 4 (§6.3)", "n/a",
                         "", "", (NOT_RESOLVED, "no Chapter 4 periodic ensemble beside this one")))
+    return rows
+
+
+def _rows_alternating_crossing(alt, ver) -> list[Row]:
+    """§5.2, Fig. 5.2: the vertical and the alternating ensembles "have the same solids fraction …
+    around tap number 60, but then the solids fraction of the two ensembles diverges again". Two
+    rows, by :func:`verdict_same` at the ν resolution, paired by pour: ν alternating − vertical
+    after tap 60 *the same*; and after the last tap both reached, *apart*: that one needs taps
+    after 60 to agree, and the thesis's 200 (§6.3) before it can say they stayed together."""
+    T = _common_taps(alt, ver)
+    paired = _same_pours(alt, ver)
+    need = THESIS["alternating_taps_to_0636"]  # the taps the thesis ran its Chapter 5 ensembles to (§6.3)
+
+    def at(k):
+        if not k:
+            return np.nan, np.nan
+        return _diff(alt.values["solids_fraction"][:, k - 1], ver.values["solids_fraction"][:, k - 1], paired)
+
+    n = f"{len(alt.seeds)} + {len(ver.seeds)}"
+    m, ci = at(min(60, T))
+    rows = [Row("ν, alternating − vertical taps, after tap 60: the same", "0 ± resolution (§5.2, Fig. 5.2: \"the "
+                "same solids fraction … around tap number 60\")", _pm(m, ci, 4), n, f"at tap {min(60, T)}",
+                verdict_same(m, ci, resolution=NU_RESOLUTION, taps=T, taps_needed=60))]
+    m, ci = at(T) if T > 60 else (np.nan, np.nan)
+    if T <= 60:
+        verdict = (NOT_RESOLVED, f"{T} taps: none after tap 60 yet")
+    else:
+        verdict = verdict_same(m, ci, resolution=NU_RESOLUTION, claim="apart")
+        if verdict[0] == DISAGREES and T < need:
+            verdict = (NOT_RESOLVED, f"still together at tap {T}, of the {need} taps it needs to say they stay so")
+    rows.append(Row("ν, alternating − vertical taps, after the last tap both reached: apart", "beyond ± resolution "
+                    "(§5.2, Fig. 5.2: \"then … diverges again\")", _pm(m, ci, 4), n, f"at tap {T}", verdict))
     return rows
 
 

@@ -40,27 +40,40 @@ def test_fig31_refuses_what_it_does_not_do(capsys, tmp_path):
     assert not (tmp_path / "runs").exists() and not (tmp_path / "kept").exists()
 
 
-def test_fig31_runs_resumes_and_keeps_its_ensemble_without_the_window(tmp_path):
-    """The command on a tiny stand-in for the thesis's scenes (``--inputs``: 64 spheres): every Γ and
-    seed run to 2 taps, then one more tap resumed from the run files, kept in ``--kept``/fig31
-    with one checkpoint per realization and no bulk-movement window (no page reads it)."""
+def test_fig31_runs_resumes_and_keeps_its_ensemble_without_the_window(tmp_path, monkeypatch, capsys):
+    """The command on a tiny stand-in for the thesis's scenes (``--inputs``: 64 spheres) and a scale
+    of 3 taps: every Γ and seed run to 2 taps (a session's shorter ``--taps``) and kept, each with its
+    one checkpoint and no bulk-movement window (no page reads it); then run on to the scale's 3 from
+    the kept files alone and kept again: done, each keeps its series and no checkpoint (a finished
+    study), and asking for more taps is refused, naming the file."""
     from tapdem.runfile import open_run
 
+    monkeypatch.setattr(fig31, "SCALE", fig31.Scale(2, 3))
     tiny = tapdem.Scene().replace(n_particles=64, box=(0.08, 0.3, 0.08), msd=True, settle_time=0.5,
                                   relaxation_time=0.05, seed=1)
     inputs = tmp_path / "inputs"
     inputs.mkdir()
     for name in ("ch4_periodic.in", "ch3_gamma3.in"):
         tiny.to_namelist(inputs / name, title=("tiny thesis bed", ""))
-    common = ["--inputs", str(inputs), "--runs", str(tmp_path / "runs"), "--kept", str(tmp_path / "kept"),
-              "--workers", "1", "--no-pages"]
-    assert cli.main(["reproduce", "fig31", "--taps", "2", *common]) == 0
-    assert cli.main(["reproduce", "fig31", "--taps", "3", "--keep", *common]) == 0
+    common = ["--inputs", str(inputs), "--kept", str(tmp_path / "kept"), "--workers", "1", "--no-pages"]
+    assert cli.main(["reproduce", "fig31", "--taps", "2", "--keep", "--runs", str(tmp_path / "runs"), *common]) == 0
     kept = tmp_path / "kept" / "fig31" / "runs"
     assert sorted(p.name for p in kept.iterdir()) == [f"periodic_vertical_G{g}" for g in (3, 4, 5)]
     for g in (3, 4, 5):
         for s in (1, 2):
             with open_run(kept / f"periodic_vertical_G{g}" / f"seed{s}.h5") as r:
                 tap, state, _ = r.checkpoint()
-                assert r.n_taps == tap == 3 and "python/history" not in state
+                assert r.n_taps == tap == 2 and "python/history" not in state
                 assert r.scene.steps_per_collision == 20
+    # a fresh working directory: the runs resume from the kept files
+    assert cli.main(["reproduce", "fig31", "--keep", "--runs", str(tmp_path / "runs2"), *common]) == 0
+    assert "checkpoint dropped" in capsys.readouterr().err
+    for g in (3, 4, 5):
+        for s in (1, 2):
+            run = kept / f"periodic_vertical_G{g}" / f"seed{s}"
+            assert not run.with_suffix(".h5").exists()
+            with open_run(run.with_suffix(".tsv")) as t:
+                assert t.n_taps == 3
+    assert cli.main(["reproduce", "fig31", "--taps", "4", "--runs", str(tmp_path / "runs3"), *common]) == 4
+    err = capsys.readouterr().err
+    assert "seed 1: kept as finished at tap 3 without a checkpoint" in err and "seed1.tsv" in err, err

@@ -1143,7 +1143,17 @@ def _series_from_run(src: str, dst_series: str, root: str) -> str:
                             series={k: np.asarray(v)[:tap] for k, v in r.series.items()})
 
 
-def compact_ensemble(src, dst, *, history: bool = True, checkpoints: bool | str = True, log=None) -> dict[str, int]:
+def _keeps_checkpoint(checkpoints, name: str, case: Mapping, taps: int) -> bool:
+    """Whether a kept realization of case ``name`` (its manifest entry ``case``) at ``taps`` taps
+    keeps its checkpoint under :func:`compact_ensemble`'s ``checkpoints``."""
+    if checkpoints is True or checkpoints is False:
+        return checkpoints
+    goal = int(case["taps"]) if checkpoints == "unfinished" else checkpoints.get(name)
+    return goal is None or taps < int(goal)
+
+
+def compact_ensemble(src, dst, *, history: bool = True, checkpoints: bool | str | Mapping = True,
+                     log=None) -> dict[str, int]:
     """Copy the ensemble directory ``src`` into the compact ensemble directory ``dst``; returns
     ``{file relative to dst: size in bytes}`` of the files written.
 
@@ -1153,7 +1163,9 @@ def compact_ensemble(src, dst, *, history: bool = True, checkpoints: bool | str 
     replaced when the run advanced. ``checkpoints=False`` keeps a finished study: the series only,
     and every run file of ``dst`` is removed once its series file is there. ``"unfinished"`` keeps a
     checkpoint only for the realizations short of their case's taps (a study cut short goes on
-    where it stopped; a finished one carries no checkpoint).
+    where it stopped; a finished one carries no checkpoint). A mapping ``{case: taps}`` does the same
+    against the taps it gives, where the manifest's hold only the last command's (``--taps 100``
+    on the way to 300 must not finish a realization); a case it does not name keeps its checkpoints.
 
     A run file of ``src`` without a checkpoint (stopped between its creation and its tap-0
     checkpoint: it holds no finished tap, and running the ensemble again starts it over) is left
@@ -1200,7 +1212,7 @@ def compact_ensemble(src, dst, *, history: bool = True, checkpoints: bool | str 
                     with open_run(kept) as a:
                         if a.n_taps >= b.checkpoint()[0] and (a.namelist, a.seed) == (b.namelist, b.seed):
                             continue  # the kept run is as far or ahead on the same trajectory
-            keep_ckpt = checkpoints is True or (checkpoints == "unfinished" and b.n_taps < int(case["taps"]))
+            keep_ckpt = _keeps_checkpoint(checkpoints, name, case, b.n_taps)
             if keep_ckpt:
                 sizes[os.path.relpath(target, dst)] = compact_run(path, target, root=src, history=history)
                 how = _keep_series(target, src)
@@ -1209,6 +1221,9 @@ def compact_ensemble(src, dst, *, history: bool = True, checkpoints: bool | str 
                 if os.path.exists(target):
                     os.remove(target)
                     sizes[os.path.relpath(target, dst)] = 0
+                    if log is not None:
+                        log(f"{target}: checkpoint dropped (a finished study keeps its series, "
+                            f"{os.path.basename(series_path(target))})")
             if how != "unchanged":
                 sizes[os.path.relpath(series_path(target), dst)] = os.path.getsize(series_path(target))
     sizes.update(_migrate_kept(dst, merged, checkpoints, log))
@@ -1223,7 +1238,8 @@ def compact_ensemble(src, dst, *, history: bool = True, checkpoints: bool | str 
 def _migrate_kept(dst: str, manifest: dict, checkpoints, log) -> dict[str, int]:
     """Give every compact run file of ``dst`` its series file (kept ensembles written before series
     files existed); then remove the run files that ``checkpoints`` does not keep (False: all;
-    ``"unfinished"``: those at their case's taps in ``manifest``). Returns the files written."""
+    ``"unfinished"``: those at their case's taps in ``manifest``; a mapping: those at its taps).
+    Returns the files written."""
     import glob
 
     sizes = {}
@@ -1233,9 +1249,9 @@ def _migrate_kept(dst: str, manifest: dict, checkpoints, log) -> dict[str, int]:
         if not os.path.exists(tsv) or _taps_in(tsv, -1) < taps:
             _keep_series(h5, dst)
             sizes[os.path.relpath(tsv, dst)] = os.path.getsize(tsv)
-        case = manifest["cases"].get(os.path.basename(os.path.dirname(h5)))
-        finished = case is not None and taps >= int(case["taps"])
-        if checkpoints is False or (checkpoints == "unfinished" and finished):
+        name = os.path.basename(os.path.dirname(h5))
+        case = manifest["cases"].get(name)
+        if case is not None and not _keeps_checkpoint(checkpoints, name, case, taps) or checkpoints is False:
             os.remove(h5)
             sizes[os.path.relpath(h5, dst)] = 0
             if log is not None:

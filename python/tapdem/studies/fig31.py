@@ -93,7 +93,7 @@ def main(args) -> int:
     specs, sc, scene = fig31_specs(inputs=args.inputs, realizations=args.realizations, taps=args.taps)
     to_run = select_cases(specs, getattr(args, "cases", None), getattr(args, "seeds", None))
     work, kept = os.path.join(args.runs, KEY), os.path.join(args.kept, KEY)
-    failed = run_and_keep(KEY, specs, to_run, work, kept, args)
+    failed = run_and_keep(KEY, specs, to_run, work, kept, args, scale=fig31_specs(inputs=args.inputs)[0])
     if args.no_pages:
         return 4 if failed else 0
     # Chapter 3's page from its kept ensemble, with this one's row from what was just kept or run

@@ -311,12 +311,16 @@ def keeps_window(key: str, args) -> bool:
     return not args.no_history and key in WINDOW_CHAPTERS
 
 
-def run_and_keep(key: str, specs, to_run, work: str, kept: str, args, *, seed: bool = True) -> bool:
+def run_and_keep(key: str, specs, to_run, work: str, kept: str, args, *, scale, seed: bool = True) -> bool:
     """The run and keep of a study with one ensemble directory (the tube, fig31): unless
     ``--no-run``, the kept runs of ``specs`` copied from ``kept`` into ``work`` (``seed``) and
     ``to_run`` run there, resuming what is there; with ``--keep``, ``work`` compacted into ``kept``
-    (with the bulk-movement window as :func:`keeps_window` says for ``key``). Returns whether a
-    realization failed (each failure printed, naming its case and seed)."""
+    (with the bulk-movement window as :func:`keeps_window` says for ``key``), a checkpoint kept only
+    for a realization short of its case's taps at the study's own ``scale`` (the specs without
+    overrides) or at ``specs``'s, whichever is more: a realization that is done keeps its series
+    alone, by the rule for a finished study (docs/reproduce/README.md, "What the repository
+    keeps"), and a session's shorter ``--taps`` does not finish one.
+    Returns whether a realization failed (each failure printed, naming its case and seed)."""
     from ..ensemble import compact_ensemble, run_ensemble, seed_from_kept
 
     failed = False
@@ -334,7 +338,9 @@ def run_and_keep(key: str, specs, to_run, work: str, kept: str, args, *, seed: b
     if args.keep:
         if not os.path.isdir(work):
             raise InputError(f"--keep: no ensemble under {work} to keep (--runs)")
-        sizes = compact_ensemble(work, kept, history=keeps_window(key, args),
+        full = {c.name: c.taps for sp in scale for c in sp.cases}
+        goal = {c.name: max(c.taps, full.get(c.name, 0)) for sp in specs for c in sp.cases}
+        sizes = compact_ensemble(work, kept, history=keeps_window(key, args), checkpoints=goal,
                                  log=lambda m: print(f"reproduce: {m}", file=sys.stderr))
         print(f"kept {work} in {kept}: {len(sizes)} run files, {sum(sizes.values()) / 1e6:.1f} MB", file=sys.stderr)
     return failed

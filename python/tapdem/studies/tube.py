@@ -370,7 +370,8 @@ def main(args) -> int:
     kept = os.path.join(args.kept, "tube")
     if args.keep and bed != "thesis":
         raise InputError("--keep: only the thesis-size tube is kept (--bed thesis)")
-    failed = run_and_keep("tube", specs, to_run, work, kept, args, seed=bed == "thesis")
+    failed = run_and_keep("tube", specs, to_run, work, kept, args, scale=tube_specs(bed, inputs=args.inputs)[0],
+                          seed=bed == "thesis")
     if args.no_pages:
         return 4 if failed else 0
     from_kept = bed == "thesis" and (args.keep or args.no_run) and os.path.isfile(os.path.join(kept, MANIFEST_NAME))

@@ -199,8 +199,8 @@ def _parser() -> argparse.ArgumentParser:
                     help="after running, compact each thesis-bed ensemble into --kept and write the pages from it")
     rp.add_argument("--no-history", action="store_true",
                     help="with --keep: leave the bulk-movement window out of the kept checkpoints (about half "
-                         "the size; bulk_movement restarts its 10-tap window after a resume); Chapters 4 and 5 and "
-                         "the tube, whose pages read no bulk movement, are always kept so")
+                         "the size; bulk_movement restarts its 10-tap window after a resume); Chapters 4 and 5, "
+                         "the tube and fig31, whose pages read no bulk movement, are always kept so")
     rp.add_argument("--inputs", default="inputs", metavar="DIR", help="directory of the thesis scenes")
     rp.add_argument("--realizations", type=int, metavar="R", help="override the scale's realizations")
     rp.add_argument("--taps", type=int, metavar="N", help="override the scale's taps (Chapter 3: the branch point)")

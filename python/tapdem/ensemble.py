@@ -1251,7 +1251,7 @@ def _migrate_kept(dst: str, manifest: dict, checkpoints, log) -> dict[str, int]:
             sizes[os.path.relpath(tsv, dst)] = os.path.getsize(tsv)
         name = os.path.basename(os.path.dirname(h5))
         case = manifest["cases"].get(name)
-        if case is not None and not _keeps_checkpoint(checkpoints, name, case, taps) or checkpoints is False:
+        if checkpoints is False or (case is not None and not _keeps_checkpoint(checkpoints, name, case, taps)):
             os.remove(h5)
             sizes[os.path.relpath(h5, dst)] = 0
             if log is not None:

@@ -31,6 +31,9 @@ def test_the_cases_are_knights_tube_at_the_chosen_intensities():
     gammas = [g for g, _ in steps]
     assert gammas[0] == 1.0 and max(gammas) == 6.0 and gammas[-1] == 1.0 and len(gammas) == 21
     assert all(n == sc.taps_per_step for _, n in steps)
+    # the ramp's paired verdicts need a t(0.975, n - 1) short of 12.7: three realizations, seeds 1-3
+    assert ramp.seeds == (1, 2, 3) and sc.ramp_realizations == 3
+    assert tube.tube_specs("thesis", inputs=str(REPO / "inputs"), realizations=4)[0][1].seeds == (1, 2, 3, 4)
     small, _, sscene = tube.tube_specs("small", inputs=str(REPO / "inputs"))
     assert sscene.n_particles == 150 and sscene.container == "cylinder"
     with pytest.raises(Exception, match="bed"):
@@ -188,11 +191,13 @@ def test_cases_and_seeds_choose_the_tube_runs_and_the_chapters_knobs_are_refused
     assert [[c.name for c in sp.cases] for sp in two] == [[c.name for c in sp.cases] for sp in specs]
     ramp = specs[1].cases[0].name
     only = tube.run_selection(specs, SimpleNamespace(**{**vars(none), "cases": [ramp]}))
-    assert [[c.name for c in sp.cases] for sp in only] == [[ramp]] and only[0].seeds == (1, 2)
+    assert [[c.name for c in sp.cases] for sp in only] == [[ramp]] and only[0].seeds == (1, 2, 3)
+    third = tube.run_selection(specs, SimpleNamespace(**{**vars(none), "seeds": [3]}))  # the ramp's alone
+    assert [[c.name for c in sp.cases] for sp in third] == [[ramp]] and third[0].seeds == (3,)
     with pytest.raises(InputError, match="cases: solid_vertical_G3: not a case"):
         tube.run_selection(specs, SimpleNamespace(**{**vars(none), "cases": ["solid_vertical_G3"]}))
-    with pytest.raises(InputError, match="seeds: 3: "):
-        tube.run_selection(specs, SimpleNamespace(**{**vars(none), "seeds": [3]}))
+    with pytest.raises(InputError, match="seeds: 4: "):
+        tube.run_selection(specs, SimpleNamespace(**{**vars(none), "seeds": [4]}))
     for flag in ("then_taps", "sweep_taps"):
         with pytest.raises(InputError, match="--" + flag.replace("_", "-") + ": only for Chapter 3"):
             tube.run_selection(specs, SimpleNamespace(**{**vars(none), flag: 600}))

@@ -62,14 +62,19 @@ SMALL_TUBE = {"n_particles": 150, "box": (0.12, 0.9, 0.12), "container_radius": 
 
 @dataclasses.dataclass(frozen=True)
 class Scale:
-    realizations: int
+    realizations: int  #: realizations at each constant Gamma
     taps: int  #: taps per realization at each constant Gamma
     taps_per_step: int  #: taps at each Gamma of the ramp
+    ramp_realizations: int  #: realizations of the ramp
 
 
 #: the page's scale per bed: the thesis bed size as the issue of record asks (>= 2 x >= 300), and
-#: the small bed
-SCALES = {"thesis": Scale(2, 300, 10), "small": Scale(2, 12, 2)}
+#: the small bed. The ramp takes 3 realizations on the thesis bed (decided on 2026-12-25, before
+#: the first realization's way down was run): its verdicts are paired differences over the
+#: realizations, whose 95 % CI is t(0.975, n - 1) s / sqrt(n), 9.0 s with two (t = 12.7) and 2.5 s
+#: with three (t = 4.30), so that two realizations could not resolve a difference of a few times
+#: their spread; the fits at constant Gamma rank laws on the ensemble mean and keep 2.
+SCALES = {"thesis": Scale(2, 300, 10, 3), "small": Scale(2, 12, 2, 2)}
 
 #: the runs' options: tapdem's default relaxation, until the bulk is at rest (tpour the bound)
 TUBE_OPTIONS = RunOptions()
@@ -97,11 +102,11 @@ def tube_specs(bed: str, *, inputs: str = "inputs", realizations: int | None = N
         if v is not None:
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise InputError(f"{name}: must be an integer >= 1, got {v!r}")
-            sc = dataclasses.replace(sc, **{name: v})
+            sc = dataclasses.replace(sc, **{name: v}, **({"ramp_realizations": v} if name == "realizations" else {}))
     scene = tube_scene(bed, inputs)
     const = ensemble_spec(scene, realizations=sc.realizations, taps=sc.taps, gammas=GAMMAS,
                           walls=(scene.lateral_walls,), directions=("vertical",), options=TUBE_OPTIONS)
-    ramp = ensemble_spec(scene, realizations=sc.realizations, ramp=RAMP, taps_per_step=sc.taps_per_step,
+    ramp = ensemble_spec(scene, realizations=sc.ramp_realizations, ramp=RAMP, taps_per_step=sc.taps_per_step,
                          walls=(scene.lateral_walls,), directions=("vertical",), options=TUBE_OPTIONS)
     return [const, ramp], sc, scene
 
@@ -182,7 +187,7 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
              "- The experiments' numbers are not in the thesis; none is compared here.", "",
              f"Scale: {sc.realizations} realizations × {sc.taps} taps at each Γ of {', '.join(map(str, GAMMAS))}; "
              f"the ramp Γ = {RAMP[0]:g} → {RAMP[1]:g} → {RAMP[0]:g} in steps of {RAMP[2]:g}, "
-             f"{sc.taps_per_step} taps per step.", ""]
+             f"{sc.taps_per_step} taps per step, {sc.ramp_realizations} realizations.", ""]
     lines += ["## Relaxation at constant Γ", "",
               "The ensemble mean ν(t) is fitted with the logarithmic law (`knight`, thesis Eq. 1.3 as docs/model.md "
               "D8 writes it), the stretched exponential (`kww`) and the power law (`power`), weighted by one pooled "

@@ -32,7 +32,7 @@ import os
 from ..errors import InputError
 from ..experiment import RunOptions
 from ..scene import THESIS_KNOBS, Scene
-from .reproduce import CHAPTERS, chapter_scene, run_and_keep, select_cases
+from .reproduce import CHAPTERS, THESIS, chapter_scene, run_and_keep, select_cases
 
 __all__ = ["KEY", "GAMMAS", "SCALE", "OPTIONS", "KNOBS", "fig31_scene", "fig31_specs", "main"]
 
@@ -49,7 +49,7 @@ class Scale:
 
 
 #: realizations per Gamma (the same pours at every Gamma) and taps (Fig. 3.1: after 650 taps)
-SCALE = Scale(2, 650)
+SCALE = Scale(2, THESIS["fig31_taps"])
 #: tapdem's default speed knobs, where the chapters take the thesis's (THESIS_KNOBS): p = 20, no sleep
 KNOBS = {k: getattr(Scene(), k) for k in THESIS_KNOBS}
 #: tapdem's default run options: relaxation until the bulk is at rest, tpour the bound

@@ -1396,8 +1396,11 @@ def _row_fig31(ens, base_gamma: float) -> Row:
     sweep = _sweep(ens, list(ens.cases)) if ens is not None else []
     N = _peak_taps(sweep) if sweep else 0
     if not any(g == base_gamma for g, _ in sweep) or not any(g > base_gamma for g, _ in sweep) or not N:
+        from .fig31 import GAMMAS, SCALE
+
         return Row(quantity, thesis, "n/a", "0", "0",
-                   (NOT_RESOLVED, "no runs yet: tapdem reproduce fig31 runs Γ = 3, 4, 5, 2 realizations × 650 taps"))
+                   (NOT_RESOLVED, f"no runs yet: tapdem reproduce fig31 runs Γ = {', '.join(f'{g:g}' for g in GAMMAS)}, "
+                                  f"{SCALE.realizations} realizations × {SCALE.taps} taps"))
     kind, why, value = verdict_peak(sweep, base_gamma, N)
     short = _short(N, need)
     return Row(quantity, thesis, value, " + ".join(str(int(np.sum(c.n_taps >= N))) for _, c in sweep),
@@ -1840,9 +1843,9 @@ def write_page(key: str, ens, specs, sc: Scale, *, bed: str, out: str, source: s
         g_png = figure_nu_gamma(sweep31, os.path.join(out, f"{key}_fig31.png"),
                                 "Fig. 3.1 at tapdem's protocol (p = 20, relaxation until bulk rest)")
         figures += [f"![nu after N taps against Gamma, tapdem's protocol]({os.path.basename(g_png)})", "",
-                    f"The same for the ensemble of `tapdem reproduce fig31` (`{_portable(fig31.directory)}`: Γ = 3, "
-                    "4 and 5 at tapdem's protocol, p = 20 and relaxation until the bulk is at rest, 2 "
-                    "realizations, the same pours at every Γ), after the taps every realization reached: the "
+                    f"The same for the ensemble of `tapdem reproduce fig31` (`{_portable(fig31.directory)}`: Γ = "
+                    + ", ".join(f"{g:g}" for g, _ in sweep31) + " at tapdem's protocol, p = 20 and relaxation until "
+                    "the bulk is at rest, the same pours at every Γ), after the taps every realization reached: the "
                     "row “" + FIG31_ROW + "” of the table below.", ""]
     what = "on the thesis's bed" if bed == "thesis" else "on a small bed (a quick check)"
     lines = [f"# {ch.title}: tapdem {what}", "", _provenance(ens, names, source), ""]

@@ -9,7 +9,7 @@ import pytest
 import tapdem
 from tapdem import cli
 from tapdem.studies import fig31
-from tapdem.studies.reproduce import CHAPTERS, bed_specs, chapter_scene
+from tapdem.studies.reproduce import CHAPTERS, FIG31_ROW, bed_specs, chapter_scene
 
 
 def test_fig31_is_chapter3s_scene_with_tapdems_two_knobs_and_nothing_else():
@@ -77,3 +77,29 @@ def test_fig31_runs_resumes_and_keeps_its_ensemble_without_the_window(tmp_path, 
     assert cli.main(["reproduce", "fig31", "--taps", "4", "--runs", str(tmp_path / "runs3"), *common]) == 4
     err = capsys.readouterr().err
     assert "seed 1: kept as finished at tap 3 without a checkpoint" in err and "seed1.tsv" in err, err
+
+
+def test_fig31_writes_its_row_and_figure_on_the_chapter3_page(tmp_path):
+    """End to end on the tiny stand-in: Chapter 3 run and kept at 2 taps, then fig31 run and kept;
+    fig31's command rewrites the Chapter 3 page from the kept ensembles, with its row judged at the
+    taps it has (2 of 650: not resolved, and it says so) and its figure."""
+    tiny = tapdem.Scene().replace(n_particles=64, box=(0.08, 0.3, 0.08), msd=True, settle_time=0.5,
+                                  relaxation_time=0.05, seed=1)
+    inputs = tmp_path / "inputs"
+    inputs.mkdir()
+    for name in ("ch4_periodic.in", "ch3_gamma3.in"):
+        tiny.to_namelist(inputs / name, title=("tiny thesis bed", ""))
+    where = ["--inputs", str(inputs), "--runs", str(tmp_path / "runs"), "--kept", str(tmp_path / "kept"),
+             "--out", str(tmp_path / "pages"), "--workers", "1"]
+    assert cli.main(["reproduce", "chapter3", "--realizations", "2", "--taps", "2", "--then-taps", "2",
+                     "--sweep-taps", "2", "--keep", *where]) == 0
+    page = (tmp_path / "pages" / "chapter3.md").read_text(encoding="utf-8")
+    row = [ln for ln in page.splitlines() if ln.startswith("| " + FIG31_ROW)]
+    assert len(row) == 1 and "no runs yet" in row[0] and not (tmp_path / "pages" / "chapter3_fig31.png").exists()
+    assert cli.main(["reproduce", "fig31", "--taps", "2", "--keep", *where]) == 0
+    page = (tmp_path / "pages" / "chapter3.md").read_text(encoding="utf-8")
+    row = [ln for ln in page.splitlines() if ln.startswith("| " + FIG31_ROW)]
+    assert len(row) == 1 and "| 2 + 2 + 2 | N = 2 of 650 |" in row[0], row
+    assert "**not resolved** (2 of the 650 taps it needs)" in row[0], row
+    assert (tmp_path / "pages" / "chapter3_fig31.png").stat().st_size > 0
+    assert "chapter3_fig31.png" in page and "`tapdem reproduce fig31`" in page

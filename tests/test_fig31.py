@@ -40,6 +40,17 @@ def test_fig31_refuses_what_it_does_not_do(capsys, tmp_path):
     assert not (tmp_path / "runs").exists() and not (tmp_path / "kept").exists()
 
 
+def _tiny_inputs(tmp_path):
+    """A 64-sphere stand-in for the thesis's Chapter 3 and 4 scenes (``--inputs``)."""
+    tiny = tapdem.Scene().replace(n_particles=64, box=(0.08, 0.3, 0.08), msd=True, settle_time=0.5,
+                                  relaxation_time=0.05, seed=1)
+    inputs = tmp_path / "inputs"
+    inputs.mkdir()
+    for name in ("ch4_periodic.in", "ch3_gamma3.in"):
+        tiny.to_namelist(inputs / name, title=("tiny thesis bed", ""))
+    return inputs
+
+
 def test_fig31_runs_resumes_and_keeps_its_ensemble_without_the_window(tmp_path, monkeypatch, capsys):
     """The command on a tiny stand-in for the thesis's scenes (``--inputs``: 64 spheres) and a scale
     of 3 taps: every Γ and seed run to 2 taps (a session's shorter ``--taps``) and kept, each with its
@@ -49,12 +60,7 @@ def test_fig31_runs_resumes_and_keeps_its_ensemble_without_the_window(tmp_path, 
     from tapdem.runfile import open_run
 
     monkeypatch.setattr(fig31, "SCALE", fig31.Scale(2, 3))
-    tiny = tapdem.Scene().replace(n_particles=64, box=(0.08, 0.3, 0.08), msd=True, settle_time=0.5,
-                                  relaxation_time=0.05, seed=1)
-    inputs = tmp_path / "inputs"
-    inputs.mkdir()
-    for name in ("ch4_periodic.in", "ch3_gamma3.in"):
-        tiny.to_namelist(inputs / name, title=("tiny thesis bed", ""))
+    inputs = _tiny_inputs(tmp_path)
     common = ["--inputs", str(inputs), "--kept", str(tmp_path / "kept"), "--workers", "1", "--no-pages"]
     assert cli.main(["reproduce", "fig31", "--taps", "2", "--keep", "--runs", str(tmp_path / "runs"), *common]) == 0
     kept = tmp_path / "kept" / "fig31" / "runs"
@@ -83,12 +89,7 @@ def test_fig31_writes_its_row_and_figure_on_the_chapter3_page(tmp_path):
     """End to end on the tiny stand-in: Chapter 3 run and kept at 2 taps, then fig31 run and kept;
     fig31's command rewrites the Chapter 3 page from the kept ensembles, with its row judged at the
     taps it has (2 of 650: not resolved, and it says so) and its figure."""
-    tiny = tapdem.Scene().replace(n_particles=64, box=(0.08, 0.3, 0.08), msd=True, settle_time=0.5,
-                                  relaxation_time=0.05, seed=1)
-    inputs = tmp_path / "inputs"
-    inputs.mkdir()
-    for name in ("ch4_periodic.in", "ch3_gamma3.in"):
-        tiny.to_namelist(inputs / name, title=("tiny thesis bed", ""))
+    inputs = _tiny_inputs(tmp_path)
     where = ["--inputs", str(inputs), "--runs", str(tmp_path / "runs"), "--kept", str(tmp_path / "kept"),
              "--out", str(tmp_path / "pages"), "--workers", "1"]
     assert cli.main(["reproduce", "chapter3", "--realizations", "2", "--taps", "2", "--then-taps", "2",

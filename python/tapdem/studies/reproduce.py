@@ -689,6 +689,17 @@ def verdict_value(thesis: float, mean: float, ci: float, *, tol: float = 0.0, re
     return AGREES, ""
 
 
+def _not_judged(mean: float, ci: float, taps: int | None, taps_needed: int | None) -> tuple[str, str] | None:
+    """*not resolved* with its reason where a difference ``mean ± ci`` cannot be judged: fewer taps
+    than it needs, or no CI (fewer than 2 realizations); else None."""
+    short = _short(taps, taps_needed) if taps is not None else None
+    if short:
+        return short
+    if not (np.isfinite(mean) and np.isfinite(ci)):
+        return NOT_RESOLVED, "no confidence interval: fewer than 2 realizations"
+    return None
+
+
 def verdict_sign(mean: float, ci: float, *, claim: str = ">", resolution: float | None = None,
                  taps: int | None = None, taps_needed: int | None = None) -> tuple[str, str]:
     """(verdict, reason) of the thesis's claim that a difference is ``> 0`` (or ``>= 0``, "as fast or
@@ -701,11 +712,9 @@ def verdict_sign(mean: float, ci: float, *, claim: str = ">", resolution: float 
     """
     if claim not in (">", ">="):
         raise InputError(f"claim: must be '>' or '>=', got {claim!r}")
-    short = _short(taps, taps_needed) if taps is not None else None
-    if short:
-        return short
-    if not (np.isfinite(mean) and np.isfinite(ci)):
-        return NOT_RESOLVED, "no confidence interval: fewer than 2 realizations"
+    early = _not_judged(mean, ci, taps, taps_needed)
+    if early:
+        return early
     lo, hi = mean - ci, mean + ci
     if hi < 0:
         return DISAGREES, "the whole CI is below 0"
@@ -726,11 +735,9 @@ def verdict_same(mean: float, ci: float, *, resolution: float, claim: str = "sam
     nothing; moving them past the resolution does."""
     if claim not in ("same", "apart"):
         raise InputError(f"claim: must be 'same' or 'apart', got {claim!r}")
-    short = _short(taps, taps_needed) if taps is not None else None
-    if short:
-        return short
-    if not (np.isfinite(mean) and np.isfinite(ci)):
-        return NOT_RESOLVED, "no confidence interval: fewer than 2 realizations"
+    early = _not_judged(mean, ci, taps, taps_needed)
+    if early:
+        return early
     if abs(mean) + ci <= resolution:
         found = "same"
     elif abs(mean) - ci > resolution:

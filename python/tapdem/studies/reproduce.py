@@ -306,7 +306,7 @@ WINDOW_CHAPTERS = ("chapter3",)
 
 
 def keeps_window(key: str, args) -> bool:
-    """Whether the kept checkpoints of ``key`` (a chapter, or ``"tube"``) carry the bulk-movement
+    """Whether the kept checkpoints of ``key`` (a chapter, ``"tube"`` or ``"fig31"``) carry the bulk-movement
     window: only the chapters of :data:`WINDOW_CHAPTERS`, and not with ``--no-history``."""
     return not args.no_history and key in WINDOW_CHAPTERS
 

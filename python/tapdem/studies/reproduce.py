@@ -1405,9 +1405,8 @@ def _row_fig31(ens, base_gamma: float) -> Row:
     if not any(g == base_gamma for g, _ in sweep) or not any(g > base_gamma for g, _ in sweep) or not N:
         from .fig31 import GAMMAS, SCALE
 
-        return Row(quantity, thesis, "n/a", "0", "0",
-                   (NOT_RESOLVED, f"no runs yet: tapdem reproduce fig31 runs Γ = {', '.join(f'{g:g}' for g in GAMMAS)}, "
-                                  f"{SCALE.realizations} realizations × {SCALE.taps} taps"))
+        plan = f"Γ = {', '.join(f'{g:g}' for g in GAMMAS)}, {SCALE.realizations} realizations × {SCALE.taps} taps"
+        return Row(quantity, thesis, "n/a", "0", "0", (NOT_RESOLVED, f"no runs yet: tapdem reproduce fig31 runs {plan}"))
     kind, why, value = verdict_peak(sweep, base_gamma, N)
     short = _short(N, need)
     return Row(quantity, thesis, value, " + ".join(str(int(np.sum(c.n_taps >= N))) for _, c in sweep),

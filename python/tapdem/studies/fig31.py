@@ -32,7 +32,7 @@ import os
 from ..errors import InputError
 from ..experiment import RunOptions
 from ..scene import THESIS_KNOBS, Scene
-from .reproduce import CHAPTERS, THESIS, chapter_scene, run_and_keep, select_cases
+from .reproduce import CHAPTERS, THESIS, chapter_scene, override_scale, run_and_keep, select_cases
 
 __all__ = ["KEY", "GAMMAS", "SCALE", "OPTIONS", "KNOBS", "fig31_scene", "fig31_specs", "main"]
 
@@ -65,12 +65,7 @@ def fig31_specs(*, inputs: str = "inputs", realizations: int | None = None, taps
     """([EnsembleSpec], Scale, Scene): Γ = 3, 4 and 5, periodic walls, vertical taps."""
     from ..ensemble import ensemble_spec
 
-    sc = SCALE
-    for name, v in (("realizations", realizations), ("taps", taps)):
-        if v is not None:
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise InputError(f"{name}: must be an integer >= 1, got {v!r}")
-            sc = dataclasses.replace(sc, **{name: v})
+    sc = override_scale(SCALE, realizations=realizations, taps=taps)
     scene = fig31_scene(inputs)
     ch = CHAPTERS["chapter3"]
     spec = ensemble_spec(scene, realizations=sc.realizations, taps=sc.taps, gammas=GAMMAS, walls=ch.walls,

@@ -130,6 +130,18 @@ RCP = 0.636
 THESIS_OPTIONS = RunOptions(relax=THESIS_RELAX)
 
 
+def override_scale(sc, **values):
+    """The scale ``sc`` (a frozen dataclass) with each of ``values`` not None put in, each checked to
+    be an integer >= 1 (the error names the field): the overrides of ``--realizations``/``--taps``
+    for the tube and fig31."""
+    for name, v in values.items():
+        if v is not None:
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise InputError(f"{name}: must be an integer >= 1, got {v!r}")
+            sc = dataclasses.replace(sc, **{name: v})
+    return sc
+
+
 def _override(s: Scale, realizations, taps, then_taps, sweep_taps=None) -> Scale:
     for name, v in (("realizations", realizations), ("taps", taps), ("then_taps", then_taps),
                     ("sweep_taps", sweep_taps)):

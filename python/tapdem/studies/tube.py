@@ -42,7 +42,7 @@ import numpy as np
 from ..errors import InputError
 from ..experiment import RunOptions
 from ..scene import Scene
-from .reproduce import _ci, _pm, _portable, run_and_keep, select_cases  # the thesis pages' mean ± CI and its printing; a path as a page shows it
+from .reproduce import _ci, _pm, _portable, override_scale, run_and_keep, select_cases  # the thesis pages' mean ± CI and its printing; a path as a page shows it
 
 __all__ = ["TUBE_INPUT", "GAMMAS", "RAMP", "SCALES", "tube_scene", "tube_specs", "branch_table", "down_slope",
            "write_page", "figure_tube", "run_selection", "main"]
@@ -97,12 +97,7 @@ def tube_specs(bed: str, *, inputs: str = "inputs", realizations: int | None = N
 
     if bed not in SCALES:
         raise InputError(f"bed: must be one of {', '.join(SCALES)}, got {bed!r}")
-    sc = SCALES[bed]
-    for name, v in (("realizations", realizations), ("taps", taps)):
-        if v is not None:
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise InputError(f"{name}: must be an integer >= 1, got {v!r}")
-            sc = dataclasses.replace(sc, **{name: v}, **({"ramp_realizations": v} if name == "realizations" else {}))
+    sc = override_scale(SCALES[bed], realizations=realizations, ramp_realizations=realizations, taps=taps)
     scene = tube_scene(bed, inputs)
     const = ensemble_spec(scene, realizations=sc.realizations, taps=sc.taps, gammas=GAMMAS,
                           walls=(scene.lateral_walls,), directions=("vertical",), options=TUBE_OPTIONS)

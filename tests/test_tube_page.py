@@ -224,3 +224,29 @@ def test_the_laws_are_judged_on_the_taps_every_realization_reached(tmp_path):
     assert cells[4].startswith(f"{np.mean(v[:, 59]):.4f} ± ")
     assert f"60 taps: a verdict on the laws needs {tube.TAPS_NEEDED}" in cells[-1]
     assert tube.TAPS_NEEDED > 60
+
+
+def test_a_relaxation_that_has_not_saturated_says_why_no_law_fits_and_flags_a_tau_beyond_its_taps(tmp_path):
+    """ν rising linearly over all 300 taps (no level in sight, as the tube's Γ = 3 at 300 taps):
+    every law's ν∞ runs to its bound, and the row names each law with that reason instead of a bare
+    'no law converged'. A stretched exponential with τ = 3000 taps fitted over 300: τ is given and
+    flagged as beyond the taps fitted, in the row and in the τ-against-Γ line; τ = 30 is not
+    flagged. Seen to fail before the rows named the reasons and flagged τ (the page said only 'no
+    law converged' and gave τ = 7.05e+03 from 300 taps unmarked)."""
+    rising = SimpleNamespace(evaluate=lambda t, nu_0, slope: nu_0 + slope * t)
+    text = _page(tmp_path, rising, dict(nu_0=0.59, slope=1e-4), ramp_offset=0.02)
+    rows = [ln for ln in text.splitlines() if ln.split("|")[1:2] and ln.split("|")[1].strip() in ("1.5", "3", "6")
+            and ln.count("|") == 10]
+    assert len(rows) == 3
+    for r in rows:
+        assert "no law converged: " in r and "ran to the bound of the allowed range" in r, r
+        assert all(law in r for law in ("knight", "kww", "power")), r
+    text = _page(tmp_path, KWW, dict(nu_inf=0.66, nu_0=0.59, tau=3000.0, beta=0.5), ramp_offset=0.02)
+    rows = [ln for ln in text.splitlines() if ln.startswith("| 1.5 |") and ln.count("|") == 10]
+    cells = [x.strip() for x in rows[0].split("|")[1:-1]]
+    assert cells[5] == "kww" and cells[7].endswith("(beyond the 300 taps fitted)"), cells
+    assert 1500 < float(cells[7].split()[0]) < 6000   # poorly fixed by 300 taps, as the flag says
+    tau_line = [ln for ln in text.splitlines() if ln.startswith("τ against Γ")][0]
+    assert tau_line.count("(beyond the 300 taps fitted)") == 3, tau_line
+    text = _page(tmp_path, KWW, dict(nu_inf=0.66, nu_0=0.59, tau=30.0, beta=0.5), ramp_offset=0.02)
+    assert "(beyond the" not in text

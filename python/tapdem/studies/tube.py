@@ -187,7 +187,10 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
               "The ensemble mean ν(t) is fitted with the logarithmic law (`knight`, thesis Eq. 1.3 as docs/model.md "
               "D8 writes it), the stretched exponential (`kww`) and the power law (`power`), weighted by one pooled "
               "standard error (with 2–3 realizations a per-tap spread is too noisy to weigh taps by), and ranked "
-              "by AIC; laws within ΔAIC < 2 of the best cannot be told apart (not resolved).", "",
+              "by AIC; laws within ΔAIC < 2 of the best cannot be told apart (not resolved). A law whose fit does not "
+              "converge gets no rank, and the row says why in the fit's words: where ν still rises at the last tap, "
+              "the taps run do not fix the level a law approaches (ν∞ runs to the bound of its allowed range, 1). "
+              "A τ beyond the taps fitted is flagged: it is the law's extrapolation, not a time the runs measured.", "",
               "| Γ | realizations | taps reached by all | ν after the pour | ν at the last of them | best law (AIC) | ΔAIC of the others | "
               "τ of the best law | verdict: log law best |",
               "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -227,25 +230,26 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
         tau = fit[best].params.get("tau", math.nan) if best else math.nan
         if not np.isfinite(tau):
             tau = math.nan
-        taus.append((g, tau, best))
+        taus.append((g, tau, best, float(t.max())))
         curves[g] = (t, fit[best] if best else None, best)
         if best is None:
-            verdict = "**not resolved** (no law converged)"
+            verdict = f"**not resolved** (no law converged: {_why_not(fit, ('knight', 'kww', 'power'))})"
         elif common < TAPS_NEEDED:
             verdict = f"**not resolved** ({common} taps: a verdict on the laws needs {TAPS_NEEDED})"
         elif not fit["knight"].converged:
             # why, in the fit's own words (at a few hundred taps: nu_inf run to its bound, no saturation yet)
-            why = fit["knight"].message.split(":")[0].strip()
+            why = _reason(fit["knight"])
             verdict = "**not resolved** (the log law did not converge" + (f": {why})" if why else ")")
         elif len(fit.indistinguishable) > 1 and "knight" in fit.indistinguishable:
             verdict = f"**not resolved** (within ΔAIC < 2: {', '.join(fit.indistinguishable)})"
         else:
             verdict = "**agrees**" if best == "knight" else f"**disagrees** ({best} by ΔAIC {delta['knight']:.1f})"
         lines.append(f"| {g:g} | {len(c.seeds)} | {taps_cell} | {_pm(*pour[:2])} | {_pm(*last[:2])} | {best or '—'} | "
-                     f"{others or '—'} | {'—' if not np.isfinite(tau) else f'{tau:.3g}'} | {verdict} |")
-    shown = [(g, t, b) for g, t, b in taus if b is not None and np.isfinite(t)]
+                     f"{others or '—'} | {_tau_cell(tau, t)} | {verdict} |")
+    shown = [(g, tau_, b, span) for g, tau_, b, span in taus if b is not None and np.isfinite(tau_)]
     lines += ["", "τ against Γ (the best law's τ, in taps): " +
-              (", ".join(f"Γ = {g:g}: {t:.3g} ({b})" for g, t, b in shown) if shown else "—") + ".", ""]
+              (", ".join(f"Γ = {g:g}: {_tau_cell(tau_, np.array([span]))} ({b})" for g, tau_, b, span in shown)
+               if shown else "—") + ".", ""]
     rows = branch_table(ramp_ens[ramp_name]) if ramp_name in ramp_ens.cases else []
     png = figure_tube(const_ens, [(c.name, c.gamma) for c in specs[0].cases], curves, rows,
                       os.path.join(out, "tube_nu.png"))
@@ -278,6 +282,29 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
     with open(path, "w", encoding="utf-8") as fh:
         fh.write("\n".join(lines))
     return path
+
+
+def _reason(law_fit) -> str:
+    """Why a law's fit did not converge, in the fit's own words: the first clause of its
+    :class:`~tapdem.analysis.fits.LawFit` message."""
+    return law_fit.message.split(":")[0].strip()
+
+
+def _why_not(fit, laws) -> str:
+    """:func:`_reason` for each of ``laws``, laws with the same reason named together."""
+    reasons: dict[str, list[str]] = {}
+    for law in laws:
+        reasons.setdefault(_reason(fit[law]), []).append(law)
+    return "; ".join(f"{', '.join(names)}: {why}" for why, names in reasons.items())
+
+
+def _tau_cell(tau: float, taps) -> str:
+    """A fitted τ as the page gives it: flagged when it lies beyond the last tap fitted (``taps``),
+    where no run measured the relaxation it describes."""
+    if not np.isfinite(tau):
+        return "—"
+    span = int(np.max(taps))
+    return f"{tau:.3g}" + (f" (beyond the {span} taps fitted)" if tau > span else "")
 
 
 def _taps_reached_by_all(nu) -> int:

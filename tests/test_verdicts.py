@@ -508,3 +508,27 @@ def test_the_alternating_and_vertical_taps_cross_at_tap_60_then_part():
     assert verdicts(alt(np.zeros(200), T=120)) == [AGREES, NOT_RESOLVED]
     assert verdicts(alt(np.full(200, 0.01))) == [DISAGREES, AGREES]
     assert verdicts(alt(np.zeros(200), T=60)) == [AGREES, NOT_RESOLVED]
+
+
+def test_alternating_slightly_higher_is_judged_as_higher_not_as_the_same():
+    """§5.2, Fig. 5.2: alternating ν "slightly higher" than vertical, judged on each pour's difference
+    averaged over taps 11 to the last both reached (> 0). Constructed from the same pours: 0.002
+    above agrees; the two swapped disagrees; the same ν is not resolved, where the "as fast or
+    faster" row, which the census used for this claim before, read the same rise as agreeing; and
+    fewer than 11 common taps give no verdict."""
+    from tapdem.studies.reproduce import _row_alternating_higher
+
+    rng = np.random.default_rng(7)
+    pour = 0.588 + rng.normal(0, 5e-4, 4)
+    t = np.arange(1, 61)
+    base = pour[:, None] + 0.03 * (1 - np.exp(-t / 80.0))
+
+    def case(offset, T=60):
+        return _case(pour, (base + offset + rng.normal(0, 3e-4, base.shape))[:, :T], walls="solid")
+
+    ver = case(0.0)
+    higher = case(0.002)
+    assert _row_alternating_higher(higher, ver).verdict[0] == AGREES
+    assert _row_alternating_higher(ver, higher).verdict[0] == DISAGREES
+    assert _row_alternating_higher(case(0.0), ver).verdict[0] == NOT_RESOLVED
+    assert _row_alternating_higher(case(0.002, T=10), ver).verdict[0] == NOT_RESOLVED

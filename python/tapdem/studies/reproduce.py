@@ -1298,6 +1298,7 @@ def _rows_chapter5(ens, names, others, dt_scale: float = 1.0) -> list[Row]:
     rows.append(Row("densification, alternating − vertical taps: the same", "≥ 0, \"as fast or faster\" (§6.3)",
                     _pm(m, ci, 2), f"{len(alt.seeds)} + {len(ver.seeds)}", f"at tap {k}",
                     verdict_sign(m, ci, claim=">=", resolution=RISE_RESOLUTION, taps=T, taps_needed=10)))
+    rows.append(_row_alternating_higher(alt, ver))
     rows += _rows_alternating_crossing(alt, ver)
     for c, key, label in ((ver, "solid_vertical_ch5", "vertical"), (hor, "solid_horizontal", "horizontal"),
                           (alt, "solid_alternating", "alternating")):
@@ -1322,6 +1323,26 @@ def _rows_chapter5(ens, names, others, dt_scale: float = 1.0) -> list[Row]:
         rows.append(Row("taps to reach ν = 0.636, alternating ÷ periodic vertical (Ch. 4)", "about 4 (§6.3)", "n/a",
                         "", "", (NOT_RESOLVED, "no Chapter 4 periodic ensemble beside this one")))
     return rows
+
+
+def _row_alternating_higher(alt, ver) -> Row:
+    """§5.2, Fig. 5.2: the alternating ensemble's ν is "slightly higher" than the vertical one's, a
+    claim that ν alternating − vertical is > 0 (:func:`verdict_sign`). Its statistic: each pour's
+    difference averaged over taps 11 (:data:`MSD_FIT_FIRST`: the taps before are the transient after
+    the pour) to the last both reached, paired by pour; a time average converges faster than one
+    tap's difference. Not the "as fast or faster" row: a rise that is the same to the resolution is
+    not "higher"."""
+    T = _common_taps(alt, ver)
+    n = f"{len(alt.seeds)} + {len(ver.seeds)}"
+    if T < MSD_FIT_FIRST:
+        m, ci = np.nan, np.nan
+    else:
+        span = slice(MSD_FIT_FIRST - 1, T)
+        m, ci = _diff(np.mean(alt.values["solids_fraction"][:, span], axis=1),
+                      np.mean(ver.values["solids_fraction"][:, span], axis=1), _same_pours(alt, ver))
+    return Row("ν, alternating − vertical taps, averaged over taps 11 to the last both reached", "> 0 (§5.2, Fig. "
+               "5.2: \"slightly higher\")", _pm(m, ci, 4), n, f"taps {MSD_FIT_FIRST}–{T}",
+               verdict_sign(m, ci, claim=">", taps=T, taps_needed=MSD_FIT_FIRST))
 
 
 def _rows_alternating_crossing(alt, ver) -> list[Row]:

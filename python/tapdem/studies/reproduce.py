@@ -133,7 +133,7 @@ THESIS_OPTIONS = RunOptions(relax=THESIS_RELAX)
 def override_scale(sc, **values):
     """The scale ``sc`` (a frozen dataclass) with each of ``values`` not None put in, each checked to
     be an integer >= 1 (the error names the field): the overrides of ``--realizations``/``--taps``
-    for the tube and fig31."""
+    for the tube and fig31, and the check of each of the chapters' (:func:`_override`)."""
     for name, v in values.items():
         if v is not None:
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -147,13 +147,12 @@ def _override(s: Scale, realizations, taps, then_taps, sweep_taps=None) -> Scale
                     ("sweep_taps", sweep_taps)):
         if v is None:
             continue
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise InputError(f"{name}: must be an integer >= 1, got {v!r}")
+        replaced = override_scale(s, **{name: v})  # checks v, naming the field
         if name == "then_taps" and s.then_taps is None:
             raise InputError("then_taps: only Chapter 3 has branches (--then-taps)")
         if name == "sweep_taps" and s.sweep_realizations is None:
             raise InputError("sweep_taps: only Chapter 3 on the thesis bed has the nu(Gamma) sweep (--sweep-taps)")
-        s = dataclasses.replace(s, **{name: v})
+        s = replaced
         if name == "realizations" and s.sweep_realizations is not None:
             s = dataclasses.replace(s, sweep_realizations=v)  # the sweep's seeds 1.. grow with the base's
     return s

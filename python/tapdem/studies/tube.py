@@ -230,10 +230,11 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
         tau = fit[best].params.get("tau", math.nan) if best else math.nan
         if not np.isfinite(tau):
             tau = math.nan
-        taus.append((g, tau, best, float(t.max())))
+        span = float(t.max())   # the last tap fitted
+        taus.append((g, tau, best, span))
         curves[g] = (t, fit[best] if best else None, best)
         if best is None:
-            verdict = f"**not resolved** (no law converged: {_why_not(fit, ('knight', 'kww', 'power'))})"
+            verdict = f"**not resolved** (no law converged: {_why_not(fit)})"
         elif common < TAPS_NEEDED:
             verdict = f"**not resolved** ({common} taps: a verdict on the laws needs {TAPS_NEEDED})"
         elif not fit["knight"].converged:
@@ -245,10 +246,10 @@ def write_page(const_ens, ramp_ens, specs, sc, *, bed: str, out: str, source: st
         else:
             verdict = "**agrees**" if best == "knight" else f"**disagrees** ({best} by ΔAIC {delta['knight']:.1f})"
         lines.append(f"| {g:g} | {len(c.seeds)} | {taps_cell} | {_pm(*pour[:2])} | {_pm(*last[:2])} | {best or '—'} | "
-                     f"{others or '—'} | {_tau_cell(tau, t)} | {verdict} |")
-    shown = [(g, tau_, b, span) for g, tau_, b, span in taus if b is not None and np.isfinite(tau_)]
+                     f"{others or '—'} | {_tau_cell(tau, span)} | {verdict} |")
+    shown = [(g, tau_, b, last) for g, tau_, b, last in taus if b is not None and np.isfinite(tau_)]
     lines += ["", "τ against Γ (the best law's τ, in taps): " +
-              (", ".join(f"Γ = {g:g}: {_tau_cell(tau_, np.array([span]))} ({b})" for g, tau_, b, span in shown)
+              (", ".join(f"Γ = {g:g}: {_tau_cell(tau_, last)} ({b})" for g, tau_, b, last in shown)
                if shown else "—") + ".", ""]
     rows = branch_table(ramp_ens[ramp_name]) if ramp_name in ramp_ens.cases else []
     png = figure_tube(const_ens, [(c.name, c.gamma) for c in specs[0].cases], curves, rows,
@@ -290,21 +291,21 @@ def _reason(law_fit) -> str:
     return law_fit.message.split(":")[0].strip()
 
 
-def _why_not(fit, laws) -> str:
-    """:func:`_reason` for each of ``laws``, laws with the same reason named together."""
+def _why_not(fit) -> str:
+    """:func:`_reason` for each law of ``fit`` (a :class:`~tapdem.analysis.fits.RelaxationFit`),
+    laws with the same reason named together."""
     reasons: dict[str, list[str]] = {}
-    for law in laws:
-        reasons.setdefault(_reason(fit[law]), []).append(law)
+    for law, law_fit in fit.fits.items():
+        reasons.setdefault(_reason(law_fit), []).append(law)
     return "; ".join(f"{', '.join(names)}: {why}" for why, names in reasons.items())
 
 
-def _tau_cell(tau: float, taps) -> str:
-    """A fitted τ as the page gives it: flagged when it lies beyond the last tap fitted (``taps``),
+def _tau_cell(tau: float, span: float) -> str:
+    """A fitted τ as the page gives it: flagged when it lies beyond ``span``, the last tap fitted,
     where no run measured the relaxation it describes."""
     if not np.isfinite(tau):
         return "—"
-    span = int(np.max(taps))
-    return f"{tau:.3g}" + (f" (beyond the {span} taps fitted)" if tau > span else "")
+    return f"{tau:.3g}" + (f" (beyond the {span:g} taps fitted)" if tau > span else "")
 
 
 def _taps_reached_by_all(nu) -> int:
